@@ -1,0 +1,31 @@
+//! One error type for the whole core; the binding maps it to Python `ValueError`.
+
+use thiserror::Error;
+
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum QuadError {
+    /// An argument is out of its domain; the message names it.
+    #[error("{0}")]
+    InvalidInput(String),
+    /// A numerical procedure did not converge or broke down.
+    #[error("{0}")]
+    Numerical(String),
+    /// The user asked to stop (Ctrl-C) during a long run.
+    #[error("interrupted")]
+    Interrupted,
+}
+
+pub type Result<T> = std::result::Result<T, QuadError>;
+
+/// Shorthand for an `InvalidInput` error.
+pub fn invalid<T>(msg: impl Into<String>) -> Result<T> {
+    Err(QuadError::InvalidInput(msg.into()))
+}
+
+/// Fails with a message naming `name` unless every value is finite.
+pub fn check_finite(name: &str, values: &[f64]) -> Result<()> {
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(i) => invalid(format!("{name} has a non-finite value at index {i}")),
+        None => Ok(()),
+    }
+}

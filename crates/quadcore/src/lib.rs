@@ -1,0 +1,14 @@
+//! quadcore: the pure-Rust numerical core of quadhinf.
+//!
+//! - `sim`: the nonlinear attitude simulator and Monte-Carlo runs of the uncertain loop
+//! - `ident`: frequency-response estimation and batch transfer-function fitting
+//! - `runtime`: the discrete controller that runs at 1 kHz
+//! - `analysis`: H-inf norms and structured singular values
+
+pub mod analysis;
+pub mod error;
+pub mod ident;
+pub mod runtime;
+pub mod sim;
+
+pub use error::{QuadError, Result};

@@ -1,0 +1,11 @@
+//! `quadhinf._core`: thin pyo3 wrappers over quadcore. One file per area; each registers its own functions.
+
+use pyo3::prelude::*;
+
+mod errors;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
