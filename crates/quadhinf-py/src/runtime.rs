@@ -1,0 +1,197 @@
+//! Binding of the discrete controller runtime (`quadcore::runtime`) and the embedded C export.
+
+use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use quadcore::runtime::{c_export, Controller, Controller32};
+
+use crate::errors::to_py;
+
+/// The controller in either precision.
+#[derive(Clone)]
+enum Inner {
+    F64(Controller),
+    F32(Controller32),
+}
+
+/// A discrete controller u = K (r - y) (cascade of sections, see quadcore::runtime).
+#[pyclass(name = "RuntimeController", module = "quadhinf._core")]
+#[derive(Clone)]
+pub struct PyController {
+    inner: Inner,
+    base: Controller,
+}
+
+fn slice<'a>(name: &str, a: &'a PyReadonlyArray1<'_, f64>) -> PyResult<&'a [f64]> {
+    a.as_slice()
+        .map_err(|_| PyValueError::new_err(format!("{name} must be a contiguous float64 array")))
+}
+
+#[pymethods]
+impl PyController {
+    /// From discrete state-space matrices: a (row-major n*n), b, c (n), d, sample time dt (s), output limits.
+    #[new]
+    #[pyo3(signature = (a, b, c, d, dt, u_min, u_max, precision = "f64"))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        a: PyReadonlyArray1<'_, f64>,
+        b: PyReadonlyArray1<'_, f64>,
+        c: PyReadonlyArray1<'_, f64>,
+        d: f64,
+        dt: f64,
+        u_min: f64,
+        u_max: f64,
+        precision: &str,
+    ) -> PyResult<Self> {
+        let base = Controller::from_state_space(
+            slice("a", &a)?,
+            slice("b", &b)?,
+            slice("c", &c)?,
+            d,
+            dt,
+            u_min,
+            u_max,
+        )
+        .map_err(to_py)?;
+        let inner = match precision {
+            "f64" => Inner::F64(base.clone()),
+            "f32" => Inner::F32(base.cast()),
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "precision must be 'f32' or 'f64', got {other:?}"
+                )))
+            }
+        };
+        Ok(Self { inner, base })
+    }
+
+    /// One step: returns u for reference r and measurement y.
+    fn step(&mut self, r: f64, y: f64) -> f64 {
+        match &mut self.inner {
+            Inner::F64(k) => k.step(r, y),
+            Inner::F32(k) => k.step(r as f32, y as f32) as f64,
+        }
+    }
+
+    /// Steps over whole arrays (the GIL released); returns u as float64.
+    fn run<'py>(
+        &mut self,
+        py: Python<'py>,
+        reference: PyReadonlyArray1<'_, f64>,
+        measurement: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let r = slice("reference", &reference)?;
+        let y = slice("measurement", &measurement)?;
+        if r.len() != y.len() {
+            return Err(PyValueError::new_err(format!(
+                "reference ({}) and measurement ({}) must have the same length",
+                r.len(),
+                y.len()
+            )));
+        }
+        let inner = &mut self.inner;
+        let out = py.allow_threads(|| -> quadcore::Result<Vec<f64>> {
+            let mut out = vec![0.0; r.len()];
+            match inner {
+                Inner::F64(k) => k.run(r, y, &mut out)?,
+                Inner::F32(k) => {
+                    for ((o, &ri), &yi) in out.iter_mut().zip(r).zip(y) {
+                        *o = k.step(ri as f32, yi as f32) as f64;
+                    }
+                }
+            }
+            Ok(out)
+        });
+        Ok(out.map_err(to_py)?.into_pyarray(py))
+    }
+
+    fn reset(&mut self) {
+        match &mut self.inner {
+            Inner::F64(k) => k.reset(),
+            Inner::F32(k) => k.reset(),
+        }
+    }
+
+    /// The state vector (length `order`).
+    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        match &self.inner {
+            Inner::F64(k) => k.state(),
+            Inner::F32(k) => k.state(),
+        }
+        .into_pyarray(py)
+    }
+
+    fn set_state(&mut self, state: PyReadonlyArray1<'_, f64>) -> PyResult<()> {
+        let s = slice("state", &state)?;
+        match &mut self.inner {
+            Inner::F64(k) => k.set_state(s),
+            Inner::F32(k) => k.set_state(s),
+        }
+        .map_err(to_py)
+    }
+
+    #[getter]
+    fn order(&self) -> usize {
+        self.base.order()
+    }
+
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.base.dt()
+    }
+
+    #[getter]
+    fn limits(&self) -> (f64, f64) {
+        self.base.limits()
+    }
+
+    #[getter]
+    fn precision(&self) -> &'static str {
+        match self.inner {
+            Inner::F64(_) => "f64",
+            Inner::F32(_) => "f32",
+        }
+    }
+
+    #[getter]
+    fn n_sections(&self) -> usize {
+        self.base.coeffs().len()
+    }
+
+    /// The f64 design: (input gain, [(order, f = A - I row-major 2x2, g, h, d), ...]) in cascade order.
+    #[allow(clippy::type_complexity)]
+    fn sections(&self) -> (f64, Vec<(usize, [f64; 4], [f64; 2], [f64; 2], f64)>) {
+        let secs = self
+            .base
+            .coeffs()
+            .iter()
+            .map(|c| (c.order, c.f, c.g, c.h, c.d))
+            .collect();
+        (self.base.gain(), secs)
+    }
+
+    /// State-space matrices (a row-major, b, c, d) of the realised cascade (f64 design).
+    fn to_state_space(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>, f64) {
+        self.base.to_state_space()
+    }
+
+    /// C99 header and source text for `precision` ("f32" or "f64"), functions prefixed by `name`.
+    fn c_code(&self, name: &str, precision: &str) -> PyResult<(String, String)> {
+        let code = match precision {
+            "f64" => c_export::generate(&self.base, name),
+            "f32" => c_export::generate(&self.base.cast::<f32>(), name),
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "precision must be 'f32' or 'f64', got {other:?}"
+                )))
+            }
+        }
+        .map_err(to_py)?;
+        Ok((code.header, code.source))
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyController>()?;
+    Ok(())
+}

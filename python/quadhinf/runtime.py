@@ -1,0 +1,173 @@
+"""The 1 kHz discrete controller runtime (compiled core) and its embedded C export.
+
+``Controller(K)`` realises a discrete SISO controller ``u = K (reference - measurement)`` as a cascade of first- and
+second-order sections in incremental form (x += F x + g e with F = A - I, so poles next to z = 1 keep their
+precision in f32), built from K's poles, zeros and gain; complex pole pairs use the coupled form. Output limits use
+conditional-integration anti-windup: while the output is clipped, the state update is skipped whenever it would
+push the unclipped output further past the active limit.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import pathlib
+import re
+
+import control as ct
+import numpy as np
+
+from quadhinf import _core
+
+__all__ = ["Controller", "as_discrete_siso", "ss_arrays"]
+
+
+def as_discrete_siso(K, name: str = "K") -> ct.StateSpace:
+    """Return ``K`` as a discrete SISO ``control.StateSpace`` (sample time set) or raise naming ``name``."""
+    if not isinstance(K, (ct.TransferFunction, ct.StateSpace)):
+        raise TypeError(f"{name} must be a control.TransferFunction or control.StateSpace, got {type(K).__name__}")
+    if K.ninputs != 1 or K.noutputs != 1:
+        raise ValueError(f"{name} must be SISO, got {K.ninputs} inputs and {K.noutputs} outputs")
+    dt = K.dt
+    if dt is None or dt is True or dt == 0:
+        raise ValueError(f"{name} must be discrete with a sample time (K.dt > 0), got dt={dt!r}; "
+                         "discretise it first, e.g. control.c2d(K, 1e-3, 'tustin')")
+    return K if isinstance(K, ct.StateSpace) else ct.ss(K)
+
+
+def ss_arrays(sys: ct.StateSpace, name: str = "K") -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Flat float64 (A row-major, B, C) and scalar D of a SISO state-space model, checked finite."""
+    a = np.ascontiguousarray(np.asarray(sys.A, dtype=np.float64).reshape(-1))
+    b = np.ascontiguousarray(np.asarray(sys.B, dtype=np.float64).reshape(-1))
+    c = np.ascontiguousarray(np.asarray(sys.C, dtype=np.float64).reshape(-1))
+    d = float(np.asarray(sys.D, dtype=np.float64).reshape(-1)[0])
+    for part, arr in (("A", a), ("B", b), ("C", c), ("D", np.array([d]))):
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} has a non-finite entry in its {part} matrix")
+    return a, b, c, d
+
+
+def _limit(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
+    v = float(value)
+    if math.isnan(v):
+        raise ValueError(f"{name} must not be NaN")
+    return v
+
+
+def _signal(name: str, value, n: int | None = None) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 0 and n is not None:
+        arr = np.full(n, float(arr))
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be a 1-D array (or a scalar), got shape {arr.shape}")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        raise ValueError(f"{name} has a non-finite value at index {int(np.argmax(bad))}")
+    return np.ascontiguousarray(arr)
+
+
+class Controller:
+    """A discrete controller stepping ``u = K (reference - measurement)`` at its sample time ``K.dt``.
+
+    Parameters
+    ----------
+    K : control.TransferFunction | control.StateSpace
+        Discrete SISO controller with a sample time (s).
+    u_min, u_max : float
+        Output limits (same unit as u); anti-windup by conditional integration.
+    precision : {"f64", "f32"}
+        Arithmetic of the runtime (f32 mimics a single-precision FPU such as the STM32F4's).
+    """
+
+    def __init__(self, K, *, u_min: float = -math.inf, u_max: float = math.inf, precision: str = "f64"):
+        sys = as_discrete_siso(K)
+        lo, hi = _limit("u_min", u_min), _limit("u_max", u_max)
+        if lo > hi:
+            raise ValueError(f"u_min ({lo}) must not exceed u_max ({hi})")
+        if precision not in ("f32", "f64"):
+            raise ValueError(f"precision must be 'f32' or 'f64', got {precision!r}")
+        a, b, c, d = ss_arrays(sys)
+        self._k = _core.RuntimeController(a, b, c, d, float(sys.dt), lo, hi, precision)
+        self.K = K
+
+    @property
+    def dt(self) -> float:
+        """Sample time (s)."""
+        return self._k.dt
+
+    @property
+    def order(self) -> int:
+        """Number of states."""
+        return self._k.order
+
+    @property
+    def limits(self) -> tuple[float, float]:
+        """Output limits (u_min, u_max)."""
+        return self._k.limits
+
+    @property
+    def precision(self) -> str:
+        return self._k.precision
+
+    @property
+    def state(self) -> np.ndarray:
+        """The controller state (length ``order``)."""
+        return self._k.state()
+
+    @state.setter
+    def state(self, value) -> None:
+        self._k.set_state(_signal("state", value))
+
+    def step(self, reference: float, measurement: float) -> float:
+        """One control step: the (clipped) output for this sample; advances the state."""
+        r, y = float(reference), float(measurement)
+        if not (math.isfinite(r) and math.isfinite(y)):
+            raise ValueError("reference and measurement must be finite")
+        return self._k.step(r, y)
+
+    def run(self, reference, measurement) -> np.ndarray:
+        """Steps over whole arrays in the compiled core (a scalar reference is held); returns u, float64."""
+        y = _signal("measurement", measurement)
+        r = _signal("reference", reference, n=y.size)
+        if r.size != y.size:
+            raise ValueError(f"reference ({r.size}) and measurement ({y.size}) must have the same length")
+        return self._k.run(r, y)
+
+    def reset(self) -> None:
+        """Zero state."""
+        self._k.reset()
+
+    def to_statespace(self) -> ct.StateSpace:
+        """The realised cascade as a discrete ``control.StateSpace`` (same transfer function as K)."""
+        a, b, c, d = self._k.to_state_space()
+        n = self.order
+        return ct.ss(np.reshape(a, (n, n)), np.reshape(b, (n, 1)), np.reshape(c, (1, n)), [[d]], self.dt)
+
+    def to_c(self, path, precision: str = "f32", *, name: str | None = None) -> tuple[pathlib.Path, pathlib.Path]:
+        """Write a self-contained C99 ``<path>.h`` + ``<path>.c`` (float or double); returns both paths.
+
+        The functions are ``<name>_reset(<name>_state *)`` and ``<name>_step(<name>_state *, r, y)``; ``name``
+        defaults to the file stem.
+        """
+        if precision not in ("f32", "f64"):
+            raise ValueError(f"precision must be 'f32' or 'f64', got {precision!r}")
+        p = pathlib.Path(path)
+        if p.suffix in (".c", ".h"):
+            p = p.with_suffix("")
+        name = name if name is not None else re.sub(r"\W", "_", p.name)
+        header, source = self._k.c_code(name, precision)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        h, c = p.with_name(p.name + ".h"), p.with_name(p.name + ".c")
+        if name != p.name:
+            # The source includes "<name>.h": keep the file names equal to the prefix.
+            h, c = p.with_name(name + ".h"), p.with_name(name + ".c")
+        h.write_text(header)
+        c.write_text(source)
+        return h, c
+
+    def __repr__(self) -> str:
+        lo, hi = self.limits
+        return (f"Controller(order={self.order}, sections={self._k.n_sections}, dt={self.dt:g} s, "
+                f"limits=[{lo:g}, {hi:g}], {self.precision})")
