@@ -3,9 +3,11 @@
 use pyo3::prelude::*;
 
 mod errors;
+mod flight;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    flight::register(m)?;
     Ok(())
 }

@@ -1,1 +1,9 @@
-//! See the crate docs.
+//! Nonlinear attitude simulation (`airframe`, `flight`) and its seeded random numbers (`rng`).
+
+pub mod airframe;
+pub mod flight;
+pub mod rng;
+
+pub use airframe::{Airframe, Axis, AxisGains};
+pub use flight::{linear_frf, simulate, Flight, FlightSim};
+pub use rng::Rng;

@@ -1,0 +1,263 @@
+//! Binding of the nonlinear attitude simulator (`quadcore::sim`): parameters cross as a flat dict of floats
+//! (arrays as lists), flights come back as a dict of numpy arrays.
+
+use numpy::{IntoPyArray, PyArray2, PyArrayMethods, PyReadonlyArray1};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use quadcore::sim::{self, Airframe, Axis};
+
+use crate::errors::to_py;
+
+/// Scalar fields: (name, getter, setter).
+type Scalar = (&'static str, fn(&Airframe) -> f64, fn(&mut Airframe, f64));
+
+const SCALARS: &[Scalar] = &[
+    ("mass", |p| p.mass, |p, v| p.mass = v),
+    (
+        "max_total_thrust",
+        |p| p.max_total_thrust,
+        |p, v| p.max_total_thrust = v,
+    ),
+    ("arm_length", |p| p.arm_length, |p, v| p.arm_length = v),
+    ("omega_max", |p| p.omega_max, |p, v| p.omega_max = v),
+    ("drag_factor", |p| p.drag_factor, |p, v| p.drag_factor = v),
+    (
+        "rotor_inertia",
+        |p| p.rotor_inertia,
+        |p, v| p.rotor_inertia = v,
+    ),
+    (
+        "thrust_drift",
+        |p| p.thrust_drift,
+        |p, v| p.thrust_drift = v,
+    ),
+    ("u_min", |p| p.u_min, |p, v| p.u_min = v),
+    ("u_max", |p| p.u_max, |p, v| p.u_max = v),
+    ("roll_kp", |p| p.roll.kp, |p, v| p.roll.kp = v),
+    ("roll_kd", |p| p.roll.kd, |p, v| p.roll.kd = v),
+    ("roll_ki", |p| p.roll.ki, |p, v| p.roll.ki = v),
+    ("roll_kr", |p| p.roll.kr, |p, v| p.roll.kr = v),
+    ("pitch_kp", |p| p.pitch.kp, |p, v| p.pitch.kp = v),
+    ("pitch_kd", |p| p.pitch.kd, |p, v| p.pitch.kd = v),
+    ("pitch_ki", |p| p.pitch.ki, |p, v| p.pitch.ki = v),
+    ("pitch_kr", |p| p.pitch.kr, |p, v| p.pitch.kr = v),
+    ("yaw_kp", |p| p.yaw_kp, |p, v| p.yaw_kp = v),
+    ("yaw_kd", |p| p.yaw_kd, |p, v| p.yaw_kd = v),
+    (
+        "integral_limit",
+        |p| p.integral_limit,
+        |p, v| p.integral_limit = v,
+    ),
+    (
+        "control_rate",
+        |p| p.control_rate,
+        |p, v| p.control_rate = v,
+    ),
+    (
+        "internal_rate",
+        |p| p.internal_rate,
+        |p, v| p.internal_rate = v,
+    ),
+    ("angle_noise", |p| p.angle_noise, |p, v| p.angle_noise = v),
+    ("gyro_noise", |p| p.gyro_noise, |p, v| p.gyro_noise = v),
+    ("wind_std", |p| p.wind_std, |p, v| p.wind_std = v),
+    ("wind_tau", |p| p.wind_tau, |p, v| p.wind_tau = v),
+];
+
+const VECTORS: &[&str] = &["inertia", "rotor_pole", "cog_offset", "wind_mean"];
+
+fn vector_mut<'a>(p: &'a mut Airframe, name: &str) -> &'a mut [f64] {
+    match name {
+        "inertia" => &mut p.inertia,
+        "rotor_pole" => &mut p.rotor_pole,
+        "cog_offset" => &mut p.cog_offset,
+        _ => &mut p.wind_mean,
+    }
+}
+
+/// Airframe from a dict of overrides on the defaults; unknown keys and wrong types are errors.
+pub fn airframe_from_dict(d: Option<&Bound<'_, PyDict>>) -> PyResult<Airframe> {
+    let mut p = Airframe::default();
+    let Some(d) = d else { return Ok(p) };
+    for (k, v) in d.iter() {
+        let key: String = k
+            .extract()
+            .map_err(|_| PyTypeError::new_err("params keys must be str"))?;
+        if let Some((_, _, set)) = SCALARS.iter().find(|(n, _, _)| *n == key) {
+            let x: f64 = v.extract().map_err(|_| {
+                PyTypeError::new_err(format!("params[{key:?}] must be a real number"))
+            })?;
+            set(&mut p, x);
+        } else if VECTORS.contains(&key.as_str()) {
+            let xs: Vec<f64> = v.extract().map_err(|_| {
+                PyTypeError::new_err(format!("params[{key:?}] must be a sequence of numbers"))
+            })?;
+            let slot = vector_mut(&mut p, &key);
+            if xs.len() != slot.len() {
+                return Err(PyValueError::new_err(format!(
+                    "params[{key:?}] needs {} values, got {}",
+                    slot.len(),
+                    xs.len()
+                )));
+            }
+            slot.copy_from_slice(&xs);
+        } else {
+            return Err(PyValueError::new_err(format!(
+                "unknown simulator parameter {key:?}"
+            )));
+        }
+    }
+    p.validate().map_err(to_py)?;
+    Ok(p)
+}
+
+/// The default parameters as a flat dict (the Python `Airframe` mirror reads its defaults from here).
+#[pyfunction]
+fn airframe_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let mut p = Airframe::default();
+    let d = PyDict::new(py);
+    for (name, get, _) in SCALARS {
+        d.set_item(*name, get(&p))?;
+    }
+    for name in VECTORS {
+        d.set_item(*name, vector_mut(&mut p, name).to_vec())?;
+    }
+    Ok(d)
+}
+
+/// Validates a parameter dict (raises ValueError/TypeError naming the field).
+#[pyfunction]
+#[pyo3(signature = (params=None))]
+fn airframe_validate(params: Option<&Bound<'_, PyDict>>) -> PyResult<()> {
+    airframe_from_dict(params).map(|_| ())
+}
+
+/// One flight; references at the control rate (one per tick) or empty for zero.
+#[pyfunction]
+#[pyo3(signature = (t_end, ref_roll, ref_pitch, params=None, seed=0))]
+fn simulate_flight<'py>(
+    py: Python<'py>,
+    t_end: f64,
+    ref_roll: PyReadonlyArray1<'py, f64>,
+    ref_pitch: PyReadonlyArray1<'py, f64>,
+    params: Option<&Bound<'py, PyDict>>,
+    seed: u64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let p = airframe_from_dict(params)?;
+    let rr = ref_roll
+        .as_slice()
+        .map_err(|_| PyValueError::new_err("ref_roll must be contiguous"))?;
+    let rp = ref_pitch
+        .as_slice()
+        .map_err(|_| PyValueError::new_err("ref_pitch must be contiguous"))?;
+    let f = py
+        .allow_threads(|| sim::simulate(&p, t_end, rr, rp, seed))
+        .map_err(to_py)?;
+    let out = PyDict::new(py);
+    let n = f.t.len();
+    let motors = f.motors.into_pyarray(py).reshape([n, 4])?;
+    let motors: Bound<'py, PyArray2<f64>> = motors;
+    out.set_item("motors", motors)?;
+    for (name, v) in [
+        ("t", f.t),
+        ("ref_roll", f.ref_roll),
+        ("ref_pitch", f.ref_pitch),
+        ("roll", f.roll),
+        ("pitch", f.pitch),
+        ("yaw", f.yaw),
+        ("true_roll", f.true_roll),
+        ("true_pitch", f.true_pitch),
+        ("cmd_roll", f.cmd_roll),
+        ("cmd_pitch", f.cmd_pitch),
+    ] {
+        out.set_item(name, v.into_pyarray(py))?;
+    }
+    Ok(out)
+}
+
+/// Small-signal FRF (complex array) of the sampled inner loop, reference -> angle, at `omega` (rad/s).
+#[pyfunction]
+#[pyo3(signature = (axis, omega, params=None, amplitude=0.01))]
+fn linear_frf<'py>(
+    py: Python<'py>,
+    axis: &str,
+    omega: PyReadonlyArray1<'py, f64>,
+    params: Option<&Bound<'py, PyDict>>,
+    amplitude: f64,
+) -> PyResult<Bound<'py, numpy::PyArray1<numpy::Complex64>>> {
+    let p = airframe_from_dict(params)?;
+    let axis = Axis::parse(axis).map_err(to_py)?;
+    let w = omega
+        .as_slice()
+        .map_err(|_| PyValueError::new_err("omega must be contiguous"))?;
+    let h = py
+        .allow_threads(|| sim::linear_frf(&p, axis, w, amplitude))
+        .map_err(to_py)?;
+    let v: Vec<numpy::Complex64> = h
+        .into_iter()
+        .map(|(re, im)| numpy::Complex64::new(re, im))
+        .collect();
+    Ok(v.into_pyarray(py))
+}
+
+/// Steppable simulator for Python-side closed loops (e.g. an outer controller at 1 kHz).
+#[pyclass(name = "FlightSim", module = "quadhinf._core")]
+struct PyFlightSim {
+    inner: sim::FlightSim,
+}
+
+#[pymethods]
+impl PyFlightSim {
+    #[new]
+    #[pyo3(signature = (params=None, seed=0))]
+    fn new(params: Option<&Bound<'_, PyDict>>, seed: u64) -> PyResult<Self> {
+        let p = airframe_from_dict(params)?;
+        Ok(PyFlightSim {
+            inner: sim::FlightSim::new(&p, seed).map_err(to_py)?,
+        })
+    }
+
+    /// Integrates dt seconds holding the references (rad).
+    fn advance(&mut self, dt: f64, ref_roll: f64, ref_pitch: f64) -> PyResult<()> {
+        self.inner.advance(dt, ref_roll, ref_pitch).map_err(to_py)
+    }
+
+    /// Measured (roll, pitch) in rad.
+    fn angles(&self) -> (f64, f64) {
+        self.inner.angles()
+    }
+
+    /// True (roll, pitch) in rad.
+    fn true_angles(&self) -> (f64, f64) {
+        self.inner.true_angles()
+    }
+
+    /// Motor commands 1..4 (normalised).
+    fn motor_commands(&self) -> [f64; 4] {
+        self.inner.motor_commands()
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset()
+    }
+
+    #[getter]
+    fn time(&self) -> f64 {
+        self.inner.time()
+    }
+
+    #[getter]
+    fn internal_step(&self) -> f64 {
+        self.inner.internal_step()
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(airframe_defaults, m)?)?;
+    m.add_function(wrap_pyfunction!(airframe_validate, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate_flight, m)?)?;
+    m.add_function(wrap_pyfunction!(linear_frf, m)?)?;
+    m.add_class::<PyFlightSim>()?;
+    Ok(())
+}
