@@ -2,7 +2,7 @@
 
 The simulator is the paper's eq. (2) (propeller and body gyroscopic terms), per-motor rotor lag
 ``T1/(s+T2)``, thrust ``b W^2`` and drag ``d W^2``, motor command limits, the on-board 500 Hz PD inner loop
-with zero-order hold, IMU noise and optional wind torque, integrated by RK4 at 4 kHz. The derivation of the
+with zero-order hold, IMU noise and optional wind torque, integrated by RK4 at 2 kHz. The derivation of the
 default parameters is in ``docs/simulator.md``.
 """
 

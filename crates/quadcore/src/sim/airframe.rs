@@ -99,7 +99,8 @@ pub struct Airframe {
     pub integral_limit: f64,
     /// Inner loop (and IMU, and output) rate (Hz).
     pub control_rate: f64,
-    /// RK4 integration rate (Hz), an integer multiple of `control_rate`.
+    /// RK4 integration rate (Hz), an integer multiple of `control_rate`. 2 kHz is already exact to 1e-11 rad
+    /// against 16 kHz (every time constant is >= 20 ms), so the default is the 2 kHz floor.
     pub internal_rate: f64,
     /// Attitude-estimate noise, 1 sigma (rad).
     pub angle_noise: f64,
@@ -143,7 +144,7 @@ impl Default for Airframe {
             yaw_kd: 0.5,
             integral_limit: 0.15,
             control_rate: 500.0,
-            internal_rate: 4000.0,
+            internal_rate: 2000.0,
             angle_noise: 0.1_f64.to_radians(),
             gyro_noise: 0.01,
             wind_mean: [0.0, 0.0],
