@@ -1,0 +1,90 @@
+//! Structured singular value of the SISO uncertain loop (`quadcore::analysis::mu`).
+
+use crate::errors::to_py;
+use numpy::{Complex64, PyArray1, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use quadcore::analysis::mu::{self, Siso, TimeBase};
+
+/// A SISO state-space model as passed from Python: `(A (n x n), B (n,), C (n,), D)`.
+type SsArg<'py> = (PyReadonlyArray2<'py, f64>, PyReadonlyArray1<'py, f64>, PyReadonlyArray1<'py, f64>, f64);
+
+fn to_siso(name: &str, s: &SsArg<'_>) -> PyResult<Siso> {
+    let a = s.0.as_array();
+    let (r, c) = a.dim();
+    if r != c {
+        return Err(PyValueError::new_err(format!("{name}: A must be square, got {r}x{c}")));
+    }
+    let a_rows: Vec<f64> = a.iter().copied().collect(); // ndarray iterates in logical (row-major) order
+    let b: Vec<f64> = s.1.as_array().iter().copied().collect();
+    let cc: Vec<f64> = s.2.as_array().iter().copied().collect();
+    Siso::new(name, &a_rows, &b, &cc, s.3).map_err(to_py)
+}
+
+fn to_vec(a: &PyReadonlyArray1<'_, f64>) -> Vec<f64> {
+    a.as_array().iter().copied().collect()
+}
+
+/// mu curves of the loop (G, K) with uncertainty weight W and performance weights Ws, Wu, each a state-space
+/// tuple `(A, B, C, D)`, on `omega` (rad/s); `dt` for discrete-time models (all on one sample time).
+/// Returns a dict of arrays: `robust_stability`, `rp_upper`, `rp_lower`, `d_scale`, `nominal_performance`.
+#[pyfunction]
+#[pyo3(signature = (g, k, w, ws, wu, omega, dt=None))]
+#[allow(clippy::too_many_arguments)]
+fn mu_loop<'py>(
+    py: Python<'py>,
+    g: SsArg<'py>,
+    k: SsArg<'py>,
+    w: SsArg<'py>,
+    ws: SsArg<'py>,
+    wu: SsArg<'py>,
+    omega: PyReadonlyArray1<'py, f64>,
+    dt: Option<f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let tb = TimeBase::new(dt).map_err(to_py)?;
+    let sys = [to_siso("G", &g)?, to_siso("K", &k)?, to_siso("W", &w)?, to_siso("Ws", &ws)?, to_siso("Wu", &wu)?];
+    let om = to_vec(&omega);
+    let r = py
+        .allow_threads(|| mu::mu_loop(&sys[0], &sys[1], &sys[2], &sys[3], &sys[4], &om, tb))
+        .map_err(to_py)?;
+    let out = PyDict::new(py);
+    out.set_item("robust_stability", PyArray1::from_vec(py, r.robust_stability))?;
+    out.set_item("rp_upper", PyArray1::from_vec(py, r.rp_upper))?;
+    out.set_item("rp_lower", PyArray1::from_vec(py, r.rp_lower))?;
+    out.set_item("d_scale", PyArray1::from_vec(py, r.d_scale))?;
+    out.set_item("nominal_performance", PyArray1::from_vec(py, r.nominal_performance))?;
+    Ok(out)
+}
+
+/// Frequency response of a SISO state-space tuple `(A, B, C, D)` on `omega` (rad/s), as a complex array.
+#[pyfunction]
+#[pyo3(signature = (sys, omega, dt=None, name="sys"))]
+fn freqresp_siso<'py>(
+    py: Python<'py>,
+    sys: SsArg<'py>,
+    omega: PyReadonlyArray1<'py, f64>,
+    dt: Option<f64>,
+    name: &str,
+) -> PyResult<Bound<'py, PyArray1<Complex64>>> {
+    let tb = TimeBase::new(dt).map_err(to_py)?;
+    let s = to_siso(name, &sys)?;
+    let om = to_vec(&omega);
+    let h = py.allow_threads(|| mu::freqresp(name, &s, &om, tb)).map_err(to_py)?;
+    Ok(PyArray1::from_vec(py, h))
+}
+
+/// Closed-loop poles of `u = K (r - y)`, `y = G u`, as a complex array.
+#[pyfunction]
+fn closed_loop_poles<'py>(py: Python<'py>, g: SsArg<'py>, k: SsArg<'py>) -> PyResult<Bound<'py, PyArray1<Complex64>>> {
+    let (gs, ks) = (to_siso("G", &g)?, to_siso("K", &k)?);
+    let p = py.allow_threads(|| mu::closed_loop_poles(&gs, &ks)).map_err(to_py)?;
+    Ok(PyArray1::from_vec(py, p))
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(mu_loop, m)?)?;
+    m.add_function(wrap_pyfunction!(freqresp_siso, m)?)?;
+    m.add_function(wrap_pyfunction!(closed_loop_poles, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,120 @@
+"""Structured singular value (mu) of the SISO attitude loop with multiplicative uncertainty.
+
+The uncertain plant is ``G (1 + W Delta)`` with ``|Delta(jw)| <= 1``, the controller acts on the error,
+``u = K (r - y)``, and performance is measured by ``[Ws S; Wu K S]``. Robust stability (RS) is mu for the single
+uncertainty block, exactly ``|W T|``; robust performance (RP) is mu for the uncertainty block plus a full
+performance block, computed in the compiled core as a D-scaled upper bound (optimised per frequency) and a
+power-iteration lower bound. RS < 1 at every frequency means the loop is stable for every admissible Delta;
+RP < 1 means additionally ``||[Ws S; Wu K S]||_inf < 1`` for every admissible Delta.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import control as ct
+import numpy as np
+
+from quadhinf import _core
+from quadhinf._validate import as_1d_finite
+
+__all__ = ["mu", "siso_ss", "common_dt"]
+
+
+def siso_ss(name: str, sys) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, float], float | None]:
+    """``(A, B, C, D)`` of a SISO model (TransferFunction, StateSpace or real number) and its ``dt``.
+
+    ``dt`` is ``None`` for a static gain (compatible with any time base), 0 for continuous time.
+    """
+    if isinstance(sys, numbers.Real) and not isinstance(sys, bool):
+        if not np.isfinite(sys):
+            raise ValueError(f"{name} must be finite, got {sys}")
+        return (np.zeros((0, 0)), np.zeros(0), np.zeros(0), float(sys)), None
+    if not isinstance(sys, (ct.TransferFunction, ct.StateSpace)):
+        raise TypeError(f"{name} must be a control.TransferFunction, control.StateSpace or a number, "
+                        f"got {type(sys).__name__}")
+    if sys.ninputs != 1 or sys.noutputs != 1:
+        raise ValueError(f"{name} must be SISO, got {sys.noutputs} outputs x {sys.ninputs} inputs")
+    if sys.dt is True:
+        raise ValueError(f"{name} is discrete-time with an unspecified sample time (dt=True); give dt in seconds")
+    try:
+        ss = ct.ss(sys) if isinstance(sys, ct.TransferFunction) else sys
+    except ValueError as exc:
+        raise ValueError(f"{name} must be proper ({exc})") from None
+    a = np.ascontiguousarray(ss.A, dtype=np.float64)
+    n = a.shape[0]
+    b = np.ascontiguousarray(np.asarray(ss.B, dtype=np.float64).reshape(n))
+    c = np.ascontiguousarray(np.asarray(ss.C, dtype=np.float64).reshape(n))
+    d = float(np.asarray(ss.D, dtype=np.float64).reshape(()))
+    for part, v in (("A", a), ("B", b), ("C", c)):
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"{name}.{part} has non-finite entries")
+    # A static gain is the same in every time base; a dynamic model with dt=None is taken as continuous.
+    dt = None if n == 0 else (float(sys.dt) if sys.dt else 0.0)
+    return (a, b, c, d), dt
+
+
+def common_dt(dts: dict[str, float | None]) -> float | None:
+    """The shared sample time of the models (None: continuous), or ValueError naming the mismatch."""
+    known = {k: v for k, v in dts.items() if v is not None}
+    values = set(known.values())
+    if len(values) > 1:
+        desc = ", ".join(f"{k}: {'continuous' if v == 0 else f'dt={v}'}" for k, v in known.items())
+        raise ValueError(f"the models must share one time base, got {desc}")
+    dt = values.pop() if values else 0.0
+    return dt if dt else None
+
+
+def _peak(omega: np.ndarray, values: np.ndarray) -> tuple[float, float]:
+    i = int(np.argmax(values))
+    return float(values[i]), float(omega[i])
+
+
+def mu(G, W, K, *, Ws, Wu, omega=None) -> dict:
+    """Robust-stability and robust-performance mu of the loop ``u = K (r - y)`` around ``G (1 + W Delta)``.
+
+    Parameters
+    ----------
+    G, W, K:
+        Nominal plant, multiplicative uncertainty weight and controller (SISO TransferFunction / StateSpace,
+        one time base; weights must be stable). K must stabilise G: otherwise mu has no meaning and a
+        ValueError says so.
+    Ws, Wu:
+        Performance weights on the error ``e = r - y`` and the control ``u`` (a model or a number).
+    omega:
+        Frequency grid in rad/s, positive (default: 2000 points log-spaced on 1e-2..1e4 rad/s).
+
+    Returns
+    -------
+    dict with ``omega``; ``robust_stability`` (RS mu = |W T|, exact); ``robust_performance`` (RP mu, D-scaled
+    upper bound) and ``robust_performance_lower`` (power-iteration lower bound); ``nominal_performance``
+    (|[Ws S; Wu K S]|); ``d_scale`` (optimal D scaling per frequency); the peaks ``rs_peak``,
+    ``rp_peak``, ``rp_lower_peak``, ``np_peak`` with their frequencies ``rs_peak_omega``, ``rp_peak_omega``,
+    ``np_peak_omega`` (rad/s); and ``closed_loop_poles``.
+    """
+    if omega is None:
+        omega = np.logspace(-2, 4, 2000)
+    om = as_1d_finite("omega", omega)
+    if np.any(om <= 0):
+        i = int(np.argmax(om <= 0))
+        raise ValueError(f"omega must be positive (rad/s), got {om[i]} at index {i}")
+    models = {"G": G, "K": K, "W": W, "Ws": Ws, "Wu": Wu}
+    mats, dts = {}, {}
+    for name, sys in models.items():
+        mats[name], dts[name] = siso_ss(name, sys)
+    dt = common_dt(dts)
+    r = _core.mu_loop(mats["G"], mats["K"], mats["W"], mats["Ws"], mats["Wu"], om, dt)
+    out = {
+        "omega": om,
+        "robust_stability": r["robust_stability"],
+        "robust_performance": r["rp_upper"],
+        "robust_performance_lower": r["rp_lower"],
+        "nominal_performance": r["nominal_performance"],
+        "d_scale": r["d_scale"],
+        "closed_loop_poles": _core.closed_loop_poles(mats["G"], mats["K"]),
+    }
+    out["rs_peak"], out["rs_peak_omega"] = _peak(om, out["robust_stability"])
+    out["rp_peak"], out["rp_peak_omega"] = _peak(om, out["robust_performance"])
+    out["rp_lower_peak"], _ = _peak(om, out["robust_performance_lower"])
+    out["np_peak"], out["np_peak_omega"] = _peak(om, out["nominal_performance"])
+    return out
