@@ -3,7 +3,6 @@
 import control as ct
 import numpy as np
 import pytest
-
 from quadhinf import paper
 from quadhinf.analysis import mu
 

@@ -8,13 +8,20 @@ use pyo3::types::PyDict;
 use quadcore::analysis::mu::{self, Siso, TimeBase};
 
 /// A SISO state-space model as passed from Python: `(A (n x n), B (n,), C (n,), D)`.
-type SsArg<'py> = (PyReadonlyArray2<'py, f64>, PyReadonlyArray1<'py, f64>, PyReadonlyArray1<'py, f64>, f64);
+type SsArg<'py> = (
+    PyReadonlyArray2<'py, f64>,
+    PyReadonlyArray1<'py, f64>,
+    PyReadonlyArray1<'py, f64>,
+    f64,
+);
 
 fn to_siso(name: &str, s: &SsArg<'_>) -> PyResult<Siso> {
     let a = s.0.as_array();
     let (r, c) = a.dim();
     if r != c {
-        return Err(PyValueError::new_err(format!("{name}: A must be square, got {r}x{c}")));
+        return Err(PyValueError::new_err(format!(
+            "{name}: A must be square, got {r}x{c}"
+        )));
     }
     let a_rows: Vec<f64> = a.iter().copied().collect(); // ndarray iterates in logical (row-major) order
     let b: Vec<f64> = s.1.as_array().iter().copied().collect();
@@ -43,17 +50,29 @@ fn mu_loop<'py>(
     dt: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let tb = TimeBase::new(dt).map_err(to_py)?;
-    let sys = [to_siso("G", &g)?, to_siso("K", &k)?, to_siso("W", &w)?, to_siso("Ws", &ws)?, to_siso("Wu", &wu)?];
+    let sys = [
+        to_siso("G", &g)?,
+        to_siso("K", &k)?,
+        to_siso("W", &w)?,
+        to_siso("Ws", &ws)?,
+        to_siso("Wu", &wu)?,
+    ];
     let om = to_vec(&omega);
     let r = py
         .allow_threads(|| mu::mu_loop(&sys[0], &sys[1], &sys[2], &sys[3], &sys[4], &om, tb))
         .map_err(to_py)?;
     let out = PyDict::new(py);
-    out.set_item("robust_stability", PyArray1::from_vec(py, r.robust_stability))?;
+    out.set_item(
+        "robust_stability",
+        PyArray1::from_vec(py, r.robust_stability),
+    )?;
     out.set_item("rp_upper", PyArray1::from_vec(py, r.rp_upper))?;
     out.set_item("rp_lower", PyArray1::from_vec(py, r.rp_lower))?;
     out.set_item("d_scale", PyArray1::from_vec(py, r.d_scale))?;
-    out.set_item("nominal_performance", PyArray1::from_vec(py, r.nominal_performance))?;
+    out.set_item(
+        "nominal_performance",
+        PyArray1::from_vec(py, r.nominal_performance),
+    )?;
     Ok(out)
 }
 
@@ -70,15 +89,23 @@ fn freqresp_siso<'py>(
     let tb = TimeBase::new(dt).map_err(to_py)?;
     let s = to_siso(name, &sys)?;
     let om = to_vec(&omega);
-    let h = py.allow_threads(|| mu::freqresp(name, &s, &om, tb)).map_err(to_py)?;
+    let h = py
+        .allow_threads(|| mu::freqresp(name, &s, &om, tb))
+        .map_err(to_py)?;
     Ok(PyArray1::from_vec(py, h))
 }
 
 /// Closed-loop poles of `u = K (r - y)`, `y = G u`, as a complex array.
 #[pyfunction]
-fn closed_loop_poles<'py>(py: Python<'py>, g: SsArg<'py>, k: SsArg<'py>) -> PyResult<Bound<'py, PyArray1<Complex64>>> {
+fn closed_loop_poles<'py>(
+    py: Python<'py>,
+    g: SsArg<'py>,
+    k: SsArg<'py>,
+) -> PyResult<Bound<'py, PyArray1<Complex64>>> {
     let (gs, ks) = (to_siso("G", &g)?, to_siso("K", &k)?);
-    let p = py.allow_threads(|| mu::closed_loop_poles(&gs, &ks)).map_err(to_py)?;
+    let p = py
+        .allow_threads(|| mu::closed_loop_poles(&gs, &ks))
+        .map_err(to_py)?;
     Ok(PyArray1::from_vec(py, p))
 }
 

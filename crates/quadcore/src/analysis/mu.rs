@@ -71,10 +71,16 @@ impl Siso {
     pub fn new(name: &str, a: &[f64], b: &[f64], c: &[f64], d: f64) -> Result<Self> {
         let n = b.len();
         if a.len() != n * n {
-            return invalid(format!("{name}: A has {} entries but B has {n} rows (A must be {n}x{n})", a.len()));
+            return invalid(format!(
+                "{name}: A has {} entries but B has {n} rows (A must be {n}x{n})",
+                a.len()
+            ));
         }
         if c.len() != n {
-            return invalid(format!("{name}: C has {} columns but A is {n}x{n}", c.len()));
+            return invalid(format!(
+                "{name}: C has {} columns but A is {n}x{n}",
+                c.len()
+            ));
         }
         check_finite(&format!("{name}.A"), a)?;
         check_finite(&format!("{name}.B"), b)?;
@@ -90,7 +96,12 @@ impl Siso {
 
     /// A static gain.
     pub fn gain(d: f64) -> Self {
-        Siso { a: DMatrix::zeros(0, 0), b: DVector::zeros(0), c: DVector::zeros(0), d }
+        Siso {
+            a: DMatrix::zeros(0, 0),
+            b: DVector::zeros(0),
+            c: DVector::zeros(0),
+            d,
+        }
     }
 
     pub fn order(&self) -> usize {
@@ -124,11 +135,21 @@ impl FreqEval {
     fn new(sys: &Siso) -> Self {
         let n = sys.order();
         if n == 0 {
-            return FreqEval { h: DMatrix::zeros(0, 0), b: DVector::zeros(0), c: DVector::zeros(0), d: sys.d };
+            return FreqEval {
+                h: DMatrix::zeros(0, 0),
+                b: DVector::zeros(0),
+                c: DVector::zeros(0),
+                d: sys.d,
+            };
         }
         // A = Q H Q^T, so c^T (sI - A)^-1 b = (Q^T c)^T (sI - H)^-1 (Q^T b).
         let (q, h) = sys.a.clone().hessenberg().unpack();
-        FreqEval { b: q.transpose() * &sys.b, c: q.transpose() * &sys.c, h, d: sys.d }
+        FreqEval {
+            b: q.transpose() * &sys.b,
+            c: q.transpose() * &sys.c,
+            h,
+            d: sys.d,
+        }
     }
 
     /// `c^T (sI - H)^-1 b + d`, or `None` when `s` is (numerically) a pole.
@@ -143,7 +164,8 @@ impl FreqEval {
         let mut scale = 0.0f64;
         for i in 0..n {
             for j in i.saturating_sub(1)..n {
-                let v = C64::new(-self.h[(i, j)], 0.0) + if i == j { s } else { C64::new(0.0, 0.0) };
+                let v =
+                    C64::new(-self.h[(i, j)], 0.0) + if i == j { s } else { C64::new(0.0, 0.0) };
                 scale = scale.max(v.norm());
                 m[i * n + j] = v;
             }
@@ -190,12 +212,18 @@ fn check_omega(omega: &[f64], tb: TimeBase) -> Result<()> {
     }
     check_finite("omega", omega)?;
     if let Some(i) = omega.iter().position(|&w| w <= 0.0) {
-        return invalid(format!("omega must be positive (rad/s), got {} at index {i}", omega[i]));
+        return invalid(format!(
+            "omega must be positive (rad/s), got {} at index {i}",
+            omega[i]
+        ));
     }
     if let TimeBase::Discrete(dt) = tb {
         let nyq = std::f64::consts::PI / dt;
         if let Some(i) = omega.iter().position(|&w| w > nyq * (1.0 + 1e-12)) {
-            return invalid(format!("omega[{i}] = {} rad/s is above the Nyquist frequency {nyq} rad/s", omega[i]));
+            return invalid(format!(
+                "omega[{i}] = {} rad/s is above the Nyquist frequency {nyq} rad/s",
+                omega[i]
+            ));
         }
     }
     Ok(())
@@ -208,8 +236,11 @@ pub fn freqresp(name: &str, sys: &Siso, omega: &[f64], tb: TimeBase) -> Result<V
     omega
         .par_iter()
         .map(|&w| {
-            ev.eval(tb.point(w))
-                .ok_or_else(|| QuadError::InvalidInput(format!("{name} has a pole on the grid at omega = {w} rad/s")))
+            ev.eval(tb.point(w)).ok_or_else(|| {
+                QuadError::InvalidInput(format!(
+                    "{name} has a pole on the grid at omega = {w} rad/s"
+                ))
+            })
         })
         .collect()
 }
@@ -218,7 +249,9 @@ pub fn freqresp(name: &str, sys: &Siso, omega: &[f64], tb: TimeBase) -> Result<V
 pub fn closed_loop_matrix(g: &Siso, k: &Siso) -> Result<DMatrix<f64>> {
     let q = 1.0 + k.d * g.d;
     if q.abs() < 1e-12 {
-        return invalid("the loop is ill-posed: 1 + D_K D_G = 0 (G and K have cancelling feedthrough)");
+        return invalid(
+            "the loop is ill-posed: 1 + D_K D_G = 0 (G and K have cancelling feedthrough)",
+        );
     }
     let (ng, nk) = (g.order(), k.order());
     let mut a = DMatrix::zeros(ng + nk, ng + nk);
@@ -227,10 +260,12 @@ pub fn closed_loop_matrix(g: &Siso, k: &Siso) -> Result<DMatrix<f64>> {
     let bg_ck = &g.b * k.c.transpose();
     let bk_cg = &k.b * g.c.transpose();
     let bk_ck = &k.b * k.c.transpose();
-    a.view_mut((0, 0), (ng, ng)).copy_from(&(&g.a - bg_cg * (k.d / q)));
+    a.view_mut((0, 0), (ng, ng))
+        .copy_from(&(&g.a - bg_cg * (k.d / q)));
     a.view_mut((0, ng), (ng, nk)).copy_from(&(bg_ck / q));
     a.view_mut((ng, 0), (nk, ng)).copy_from(&(-bk_cg / q));
-    a.view_mut((ng, ng), (nk, nk)).copy_from(&(&k.a - bk_ck * (g.d / q)));
+    a.view_mut((ng, ng), (nk, nk))
+        .copy_from(&(&k.a - bk_ck * (g.d / q)));
     Ok(a)
 }
 
@@ -240,7 +275,11 @@ pub fn closed_loop_poles(g: &Siso, k: &Siso) -> Result<Vec<C64>> {
 }
 
 fn unstable_poles(poles: &[C64], tb: TimeBase, a_norm: f64) -> Vec<C64> {
-    poles.iter().copied().filter(|&p| !tb.is_stable_pole(p, a_norm)).collect()
+    poles
+        .iter()
+        .copied()
+        .filter(|&p| !tb.is_stable_pole(p, a_norm))
+        .collect()
 }
 
 fn fmt_pole(p: C64) -> String {
@@ -264,7 +303,11 @@ impl LoopMatrix {
         }
         let s = rd.inv();
         let col = [w * g * k * s, ws * s, wu * k * s];
-        Some(LoopMatrix([[-col[0], col[0]], [-col[1], col[1]], [-col[2], col[2]]]))
+        Some(LoopMatrix([
+            [-col[0], col[0]],
+            [-col[1], col[1]],
+            [-col[2], col[2]],
+        ]))
     }
 }
 
@@ -288,8 +331,17 @@ pub fn rp_upper_bound(m: &LoopMatrix) -> (f64, f64) {
     // Centre the search at the ratio of the block gains: the optimum lies within a few decades of it, but a
     // +-35 (natural-log) bracket makes the search global for any data in f64 range.
     let g1: f64 = m.0[0].iter().map(|v| v.norm_sqr()).sum::<f64>().sqrt();
-    let g2: f64 = m.0[1..].iter().flat_map(|r| r.iter()).map(|v| v.norm_sqr()).sum::<f64>().sqrt();
-    let centre = if g1 > 0.0 && g2 > 0.0 { 0.5 * (g2 / g1).ln() } else { 0.0 };
+    let g2: f64 = m.0[1..]
+        .iter()
+        .flat_map(|r| r.iter())
+        .map(|v| v.norm_sqr())
+        .sum::<f64>()
+        .sqrt();
+    let centre = if g1 > 0.0 && g2 > 0.0 {
+        0.5 * (g2 / g1).ln()
+    } else {
+        0.0
+    };
     let (mut lo, mut hi) = (centre - 35.0, centre + 35.0);
     let f = |x: f64| scaled_sigma_max(m, x.exp());
     let mut x1 = hi - INV_PHI * (hi - lo);
@@ -326,7 +378,11 @@ fn block_norms_out(a: &[C64; 3]) -> [f64; 2] {
 
 fn mat_vec(m: &LoopMatrix, b: &[C64; 2]) -> [C64; 3] {
     let m = &m.0;
-    [m[0][0] * b[0] + m[0][1] * b[1], m[1][0] * b[0] + m[1][1] * b[1], m[2][0] * b[0] + m[2][1] * b[1]]
+    [
+        m[0][0] * b[0] + m[0][1] * b[1],
+        m[1][0] * b[0] + m[1][1] * b[1],
+        m[2][0] * b[0] + m[2][1] * b[1],
+    ]
 }
 
 fn mat_h_vec(m: &LoopMatrix, z: &[C64; 3]) -> [C64; 2] {
@@ -364,7 +420,10 @@ fn lower_from(m: &LoopMatrix, b: &[C64; 2]) -> f64 {
 pub fn rp_lower_bound(m: &LoopMatrix) -> f64 {
     let mut best = 0.0f64;
     // Two starts: the iteration's fixed points depend on the start, and a second costs little.
-    for start in [[C64::new(1.0, 0.0), C64::new(1.0, 0.0)], [C64::new(1.0, 0.0), C64::new(-1.0, 0.0)]] {
+    for start in [
+        [C64::new(1.0, 0.0), C64::new(1.0, 0.0)],
+        [C64::new(1.0, 0.0), C64::new(-1.0, 0.0)],
+    ] {
         let mut b = start;
         let mut w = start;
         let mut prev = -1.0;
@@ -379,7 +438,10 @@ pub fn rp_lower_bound(m: &LoopMatrix) -> f64 {
             ];
             w = mat_h_vec(m, &z);
             let wn = [w[0].norm(), w[1].norm()];
-            b = [w[0] * safe_ratio(an[0], wn[0]), w[1] * safe_ratio(an[1], wn[1])];
+            b = [
+                w[0] * safe_ratio(an[0], wn[0]),
+                w[1] * safe_ratio(an[1], wn[1]),
+            ];
             let nb = (b[0].norm_sqr() + b[1].norm_sqr()).sqrt();
             if nb == 0.0 || !nb.is_finite() {
                 break;
@@ -421,19 +483,31 @@ pub struct MuCurves {
 
 /// mu curves from frequency responses of G, K, W, Ws, Wu on one grid (the closed-loop stability is the caller's
 /// business here; [`mu_loop`] checks it).
-pub fn mu_from_responses(g: &[C64], k: &[C64], w: &[C64], ws: &[C64], wu: &[C64]) -> Result<MuCurves> {
+pub fn mu_from_responses(
+    g: &[C64],
+    k: &[C64],
+    w: &[C64],
+    ws: &[C64],
+    wu: &[C64],
+) -> Result<MuCurves> {
     let n = g.len();
     for (name, v) in [("K", k), ("W", w), ("Ws", ws), ("Wu", wu)] {
         if v.len() != n {
-            return invalid(format!("{name} has {} frequency points but G has {n}", v.len()));
+            return invalid(format!(
+                "{name} has {} frequency points but G has {n}",
+                v.len()
+            ));
         }
     }
     let rows: Vec<Result<[f64; 5]>> = (0..n)
         .into_par_iter()
         .map(|i| {
-            let m = LoopMatrix::from_responses(g[i], k[i], w[i], ws[i], wu[i]).ok_or_else(|| {
-                QuadError::InvalidInput(format!("1 + G K = 0 at frequency index {i}: the loop is singular there"))
-            })?;
+            let m =
+                LoopMatrix::from_responses(g[i], k[i], w[i], ws[i], wu[i]).ok_or_else(|| {
+                    QuadError::InvalidInput(format!(
+                        "1 + G K = 0 at frequency index {i}: the loop is singular there"
+                    ))
+                })?;
             let (ub, d) = rp_upper_bound(&m);
             let lb = rp_lower_bound(&m).min(ub);
             let np = (m.0[1][1].norm_sqr() + m.0[2][1].norm_sqr()).sqrt();
@@ -456,13 +530,24 @@ pub fn mu_from_responses(g: &[C64], k: &[C64], w: &[C64], ws: &[C64], wu: &[C64]
 ///
 /// Fails (naming the argument) when a weight is unstable or the closed loop is not internally stable: mu is only
 /// meaningful for a nominally stable loop.
-pub fn mu_loop(g: &Siso, k: &Siso, w: &Siso, ws: &Siso, wu: &Siso, omega: &[f64], tb: TimeBase) -> Result<MuCurves> {
+pub fn mu_loop(
+    g: &Siso,
+    k: &Siso,
+    w: &Siso,
+    ws: &Siso,
+    wu: &Siso,
+    omega: &[f64],
+    tb: TimeBase,
+) -> Result<MuCurves> {
     check_omega(omega, tb)?;
     for (name, sys) in [("W", w), ("Ws", ws), ("Wu", wu)] {
         let poles = sys.poles(name)?;
         let bad = unstable_poles(&poles, tb, sys.a.norm());
         if let Some(&p) = bad.first() {
-            return invalid(format!("{name} must be stable, it has a pole at {}", fmt_pole(p)));
+            return invalid(format!(
+                "{name} must be stable, it has a pole at {}",
+                fmt_pole(p)
+            ));
         }
     }
     let acl = closed_loop_matrix(g, k)?;
@@ -477,7 +562,13 @@ pub fn mu_loop(g: &Siso, k: &Siso, w: &Siso, ws: &Siso, wu: &Siso, omega: &[f64]
         ));
     }
     let fr = |name, s| freqresp(name, s, omega, tb);
-    mu_from_responses(&fr("G", g)?, &fr("K", k)?, &fr("W", w)?, &fr("Ws", ws)?, &fr("Wu", wu)?)
+    mu_from_responses(
+        &fr("G", g)?,
+        &fr("K", k)?,
+        &fr("W", w)?,
+        &fr("Ws", ws)?,
+        &fr("Wu", wu)?,
+    )
 }
 
 #[cfg(test)]
@@ -553,7 +644,11 @@ mod tests {
     #[test]
     fn bounds_bracket_mu_for_a_general_matrix() {
         // Not rank one: the bounds must still satisfy lb <= ub and, for two full blocks, meet.
-        let m = LoopMatrix([[c(0.2, 0.1), c(-0.4, 0.3)], [c(1.0, -0.5), c(0.3, 0.0)], [c(0.0, 0.2), c(0.1, 0.1)]]);
+        let m = LoopMatrix([
+            [c(0.2, 0.1), c(-0.4, 0.3)],
+            [c(1.0, -0.5), c(0.3, 0.0)],
+            [c(0.0, 0.2), c(0.1, 0.1)],
+        ]);
         let (ub, _) = rp_upper_bound(&m);
         let lb = rp_lower_bound(&m);
         assert!(lb <= ub * (1.0 + 1e-12));
@@ -570,12 +665,16 @@ mod tests {
         let w = tf(&[0.5, 1.0], &[0.01, 1.0]);
         let ws = tf(&[0.5], &[1.0, 0.01]);
         let wu = Siso::gain(0.05);
-        let om: Vec<f64> = (0..200).map(|i| 10f64.powf(-2.0 + 0.025 * i as f64)).collect();
+        let om: Vec<f64> = (0..200)
+            .map(|i| 10f64.powf(-2.0 + 0.025 * i as f64))
+            .collect();
         let r = mu_loop(&g, &k, &w, &ws, &wu, &om, TimeBase::Continuous).unwrap();
         for i in 0..om.len() {
             assert!(r.rp_lower[i] <= r.rp_upper[i] * (1.0 + 1e-12));
             assert!(r.rp_lower[i] >= 0.999 * r.rp_upper[i]);
-            assert!(r.rp_upper[i] >= r.robust_stability[i] && r.rp_upper[i] >= r.nominal_performance[i]);
+            assert!(
+                r.rp_upper[i] >= r.robust_stability[i] && r.rp_upper[i] >= r.nominal_performance[i]
+            );
         }
         // A large gain destabilises the loop: reported, not a number.
         let k_bad = tf(&[50.0, 5.0], &[1.0, 0.0]);
