@@ -7,7 +7,13 @@ import importlib
 import sys
 
 # subcommand name -> module under quadhinf.cli defining add_parser(subparsers) and run(args) -> int
-_COMMANDS: dict[str, str] = {}
+_COMMANDS: dict[str, str] = {
+    "reproduce": "reproduce",
+    "identify": "identify",
+    "design": "design",
+    "simulate": "simulate",
+    "export-fmu": "export_fmu",
+}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,138 @@
+"""``quadhinf identify``: fit the paper's 15 candidate transfer functions to flight records, pick the best."""
+
+from __future__ import annotations
+
+import argparse
+
+EPILOG = """examples:
+  quadhinf identify flight.ulg --axis roll --t0 10 --t1 50        # PX4 ULog, one segment
+  quadhinf identify log.BIN --axis pitch --t0 180 --t1 220        # ArduPilot DataFlash
+  quadhinf identify a.csv b.csv c.csv --axis pitch --out ident    # several flights: nominal + uncertainty cover
+  quadhinf identify --embedded pitch --out ident                  # the embedded chirp campaign
+
+writes (with --out): model.json (best model per flight, the nominal and, with >= 2 flights, the uncertainty
+weight W; read by 'quadhinf design'), fits.csv (every fit), identify.png (Bode and fit-vs-data figure)"""
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "identify",
+        help="fit transfer functions to flight logs or CSV files",
+        description="Frequency response and 15 continuous-time fits (poles 2..5, zeros 0..3) per flight record; the "
+        "best stable, minimum-phase model per flight by simulated fit percent; the nominal model over several "
+        "flights and, with two or more, a 2nd-order multiplicative uncertainty cover.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("files", nargs="*", help="flight records: .ulg (PX4), .bin (ArduPilot DataFlash) or .csv")
+    p.add_argument("--axis", help="roll or pitch (required with files)")
+    p.add_argument("--embedded", metavar="AXIS", help="use the embedded chirp campaign of AXIS instead of files")
+    p.add_argument("--seed", type=int, default=0, help="seed of the embedded campaign (default 0)")
+    p.add_argument("--format", default="auto", choices=["auto", "ulog", "dataflash", "csv"],
+                   help="file format (default: from the extension)")
+    p.add_argument("--t0", type=float, help="segment start (s, log time)")
+    p.add_argument("--t1", type=float, help="segment end (s, log time)")
+    p.add_argument("--out", help="directory for model.json, fits.csv and identify.png")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
+    return p
+
+
+def run(args) -> int:
+    import numpy as np
+
+    from quadhinf._validate import as_axis
+    from quadhinf.cli._common import Progress, out_dir, read_experiment
+    from quadhinf.report.stages import need
+
+    prog = Progress(args.quiet)
+    if args.embedded and args.files:
+        raise ValueError("give either files or --embedded AXIS, not both")
+    if not args.embedded and not args.files:
+        raise ValueError("no flight records: give one or more files (with --axis) or --embedded AXIS")
+    if args.embedded:
+        axis = as_axis(args.embedded)
+        datasets = need("datasets", "paper_flights")
+        with prog.step(f"embedded {axis} campaign"):
+            flights = list(datasets.paper_flights(axis, seed=args.seed))
+    else:
+        if args.axis is None:
+            raise ValueError("--axis roll|pitch is required with files")
+        axis = as_axis(args.axis)
+        flights = []
+        for f in args.files:
+            with prog.step(f"read {f}"):
+                flights.append(read_experiment(f, axis, fmt=args.format, t0=args.t0, t1=args.t1))
+    ident = need("ident", "estimate_frf", "fit_tf", "select_nominal")
+    with prog.step(f"frequency responses of {len(flights)} record(s)"):
+        frfs = [ident.estimate_frf(e) for e in flights]
+    with prog.step(f"fits ({len(flights)} x 15 structures)"):
+        table = ident.fit_tf(flights)
+    best = list(table.best())
+    if not best:
+        raise RuntimeError("no acceptable model: every fit was unstable or had right-half-plane zeros")
+    by_id = {id(r.model): r for r in table.rows}
+    print(f"{'record':<28} {'poles':>5} {'zeros':>5} {'fit %':>7}  model")
+    for e, m in zip(flights, best, strict=False):
+        r = by_id.get(id(m))
+        fitp = f"{r.fit_percent:7.2f}" if r is not None else "      ?"
+        npz = (f"{r.n_poles:>5} {r.n_zeros:>5}" if r is not None else "    ?     ?")
+        print(f"{(e.name or '-')[:28]:<28} {npz} {fitp}  {_tf_str(m)}")
+    idx, nominal = ident.select_nominal(best)
+    print(f"nominal (record {idx + 1}): {_tf_str(nominal)}")
+    models = {f"best_{i + 1}": m for i, m in enumerate(best)}
+    models["nominal"] = nominal
+    W = None
+    if len(best) >= 2:
+        unc = need("uncertainty", "cover")
+        with prog.step("uncertainty cover"):
+            W = unc.cover(best, nominal, order=2, omega=np.logspace(-1, 3, 300))
+        models["W"] = W
+        print(f"uncertainty weight W: {_tf_str(W)}")
+    if args.out:
+        from quadhinf.report.figures import fig_identification, render_png
+        from quadhinf.report.serialize import write_models
+
+        out = out_dir(args.out)
+        write_models(out / "model.json", models, axis=axis, nominal_index=int(idx),
+                     records=[e.name for e in flights])
+        _write_fits_csv(out / "fits.csv", table, flights)
+        with prog.step("figure"):
+            (out / "identify.png").write_bytes(render_png(fig_identification(flights, best, frfs, nominal=nominal)))
+        print(f"wrote {out / 'model.json'}, {out / 'fits.csv'}, {out / 'identify.png'}")
+    return 0
+
+
+def _tf_str(G) -> str:
+    import numpy as np
+
+    num, den = np.atleast_1d(G.num[0][0]), np.atleast_1d(G.den[0][0])
+    lead = den[0]
+
+    def poly(c):
+        n = len(c) - 1
+        terms = []
+        for k, v in enumerate(c):
+            p = n - k
+            if abs(v) < 1e-14:
+                continue
+            s = "" if p == 0 else ("s" if p == 1 else f"s^{p}")
+            terms.append(f"{v / lead:.4g}{' ' + s if s else ''}")
+        return " + ".join(terms) or "0"
+
+    return f"({poly(num)}) / ({poly(den)})"
+
+
+def _write_fits_csv(path, table, flights) -> None:
+    import csv
+
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["record", "n_poles", "n_zeros", "fit_percent", "frf_error", "stable", "rhp_zeros", "poles"])
+        for r in table.rows:
+            import control as ct
+
+            name = flights[int(r.index)].name if int(r.index) < len(flights) else str(r.index)
+            frf_err = getattr(r, "frf_error", float("nan"))
+            w.writerow([name, r.n_poles, r.n_zeros, f"{r.fit_percent:.3f}", f"{frf_err:.4g}",
+                        getattr(r, "stable", ""), getattr(r, "rhp_zeros", ""),
+                        " ".join(f"{p:.4g}" for p in ct.poles(r.model))])

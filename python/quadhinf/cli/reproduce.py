@@ -1,0 +1,74 @@
+"""``quadhinf reproduce``: the paper end to end on the embedded flights, with an HTML report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+EPILOG = """examples:
+  quadhinf reproduce                         # both axes, report in ./quadhinf-report/index.html
+  quadhinf reproduce --axis pitch --out rep  # one axis, into ./rep
+  quadhinf reproduce --seed 3 --mc-runs 5000 # another campaign draw, a larger Monte-Carlo
+
+writes: index.html (figures embedded), results.json (every number), table.csv (against the paper),
+        figures/*.png, controllers/*.json, c/*.{h,c}, fmu/*.fmu
+exit status: 0 when every stage ran; 1 when a stage failed (the report is still written and says which);
+             3 when stages were not available in this build (--strict only)"""
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "reproduce",
+        help="run the paper end to end on the embedded flights and write a report",
+        description="Embedded chirp flights -> identification -> uncertainty -> H-inf design (tune_a, 6th order, "
+        "1 kHz) -> PID and mu comparators -> Monte-Carlo -> controllers (JSON, C) and FMUs, with an HTML report "
+        "comparing every number with the paper.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--axis", default="both", help="roll, pitch or both (default: both)")
+    p.add_argument("--out", default="quadhinf-report", help="output directory (default: ./quadhinf-report)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the embedded campaign and the Monte-Carlo (default 0)")
+    p.add_argument("--mc-runs", type=int, default=1000, help="uncertain plants per controller (default 1000)")
+    p.add_argument("--nl-flights", type=int, default=20, help="nonlinear Monte-Carlo flights (default 20)")
+    p.add_argument("--no-fmu", action="store_true", help="skip the FMU export")
+    p.add_argument("--no-musyn", action="store_true", help="skip the mu-synthesis comparator")
+    p.add_argument("--strict", action="store_true", help="exit 3 when a stage is not available in this build")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
+    return p
+
+
+def run(args) -> int:
+    # validate before the heavy imports, so a typo fails at once
+    if args.axis.strip().lower() not in ("roll", "pitch", "both"):
+        raise ValueError(f"axis must be 'roll', 'pitch' or 'both', got {args.axis!r}")
+    from quadhinf.report import reproduce, write_report
+    from quadhinf.report.pipeline import make_config
+
+    make_config(args.axis, seed=args.seed, out=args.out, mc_runs=args.mc_runs, nl_flights=args.nl_flights)
+    t0 = time.perf_counter()
+    results = reproduce(args.axis, seed=args.seed, out=args.out, mc_runs=args.mc_runs, nl_flights=args.nl_flights,
+                        fmu=not args.no_fmu, musyn=not args.no_musyn, verbose=not args.quiet)
+
+    def log(message: str) -> None:
+        print(f"[{time.perf_counter() - t0:6.1f} s] {message}", file=sys.stderr, flush=True)
+
+    files = write_report(results, args.out, progress=None if args.quiet else log)
+    total = time.perf_counter() - t0
+    statuses = [r.status for r in results.stages]
+    print(f"report: {files['html']}  ({statuses.count('ok')}/{len(statuses)} stages ok, "
+          f"pipeline {results.seconds:.1f} s + report {results.seconds_report:.1f} s = {total:.1f} s)")
+    failed = results.failed()
+    if failed:
+        names = ", ".join(f"{r.axis + ' ' if r.axis else ''}{r.key}" for r in failed)
+        print(f"quadhinf reproduce: error: {len(failed)} stage(s) failed ({names}): {failed[0].note}",
+              file=sys.stderr)
+        return 1
+    unavailable = [r for r in results.stages if r.status == "unavailable"]
+    if unavailable:
+        print(f"quadhinf reproduce: warning: {len(unavailable)} stage(s) not available in this build "
+              f"({', '.join(sorted({r.key for r in unavailable}))})", file=sys.stderr)
+        if args.strict:
+            return 3
+    return 0

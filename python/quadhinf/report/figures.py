@@ -1,0 +1,487 @@
+"""The paper's figures, re-drawn from our own results: one function per figure, each returning a matplotlib Figure.
+
+Every function takes a :class:`~quadhinf.report.pipeline.Results` and draws one panel column per axis (pitch, roll,
+like the paper's sub-figures (a)/(b)). A panel whose data was not computed says so inside the panel, naming the stage,
+instead of being left blank or filled with anything else. Matplotlib's Agg backend: no display needed.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import control as ct  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from quadhinf import paper  # noqa: E402
+from quadhinf.report import loops  # noqa: E402
+
+RAD2DEG = 180.0 / np.pi
+COLORS = {"hinf": "tab:blue", "hinf6": "tab:cyan", "hinf_1khz": "tab:purple", "pid": "tab:red", "mu": "tab:green",
+          "nominal": "tab:red", "paper": "k"}
+LABELS = {"hinf": "H-inf (full order)", "hinf6": "H-inf reduced (6th)", "hinf_1khz": "H-inf 1 kHz discrete",
+          "pid": "PID (paper's gains)", "mu": "mu-synthesis"}
+
+plt.rcParams.update({"font.size": 10, "axes.titlesize": 11, "axes.labelsize": 10, "legend.fontsize": 8.5,
+                     "axes.grid": True, "grid.alpha": 0.3, "figure.dpi": 100})
+
+
+def _width(n_axes: int) -> float:
+    """Figure width (in): one column per axis, wide enough for the title when there is a single axis."""
+    return max(9.0, 5.6 * n_axes + 0.6)
+
+
+def _axes_of(results) -> list[str]:
+    return list(results.axes)
+
+
+def _grid(results, nrows: int = 1, *, height: float = 3.6, sharex: bool = False):
+    axes = _axes_of(results)
+    fig, ax = plt.subplots(nrows, len(axes), figsize=(_width(len(axes)), height * nrows + 0.6), squeeze=False,
+                           sharex=sharex)
+    return fig, ax, axes
+
+
+def _missing(ax, results, axis: str, stages: tuple[str, ...], track: str | None = None, what: str = "") -> None:
+    """Mark a panel whose data is missing with the stage that did not produce it."""
+    reason = "not computed"
+    for key in stages:
+        rec = results.stage(key, axis, track) or results.stage(key, axis)
+        if rec is None:
+            reason = f"stage '{key}' was not run"
+            break
+        if rec.status != "ok":
+            reason = f"stage '{key}' {rec.status}:\n{_wrap(rec.note)}"
+            break
+    ax.text(0.5, 0.5, f"{what or 'data'} not available\n{reason}", ha="center", va="center", transform=ax.transAxes,
+            fontsize=9, color="0.35", wrap=True)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.grid(False)
+
+
+def _wrap(text: str, width: int = 60) -> str:
+    words, lines, cur = text.split(), [], ""
+    for w in words:
+        if len(cur) + len(w) + 1 > width:
+            lines.append(cur)
+            cur = w
+        else:
+            cur = f"{cur} {w}".strip()
+    lines.append(cur)
+    return "\n".join(lines[:4])
+
+
+def _mag_db(sys, omega) -> np.ndarray:
+    return 20 * np.log10(np.maximum(loops.magnitude(sys, omega), 1e-300))
+
+
+def _finish(fig: Figure, title: str) -> Figure:
+    fig.suptitle(title, fontsize=12, fontweight="bold")
+    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    return fig
+
+
+# ---------------------------------------------------------------------------------------------------------------
+
+
+def fig_coupling(results) -> Figure:
+    """Fig. 2.3: the excited axis' reference and angle, and the other axis' angle, in one flight."""
+    fig, ax, axes = _grid(results)
+    for j, a in enumerate(axes):
+        ar = results.axes[a]
+        other = "roll" if a == "pitch" else "pitch"
+        e = ar.flights[0] if ar.flights else None
+        off = _off_axis(e) if e is not None else None
+        if e is None:
+            _missing(ax[0, j], results, a, ("flights",), what="flights")
+            continue
+        ax[0, j].plot(e.t, e.reference * RAD2DEG, color="0.5", ls="--", lw=1.0, label=f"{a} reference")
+        ax[0, j].plot(e.t, e.output * RAD2DEG, color="tab:blue", lw=1.0, label=f"{a} angle")
+        if off is not None:
+            ax[0, j].plot(e.t, off * RAD2DEG, color="tab:red", lw=1.0, label=f"{other} angle (not excited)")
+        else:
+            ax[0, j].text(0.02, 0.04, f"{other} angle not recorded in this flight", transform=ax[0, j].transAxes,
+                          fontsize=8, color="0.4")
+        ax[0, j].set_xlabel("time (s)")
+        ax[0, j].set_ylabel("angle (deg)")
+        ax[0, j].set_title(f"{a.capitalize()} excited: effect on {other} ({e.name or 'flight 1'})")
+        ax[0, j].legend(loc="upper right")
+    return _finish(fig, "Coupling between the axes (paper Fig. 2.3)")
+
+
+def _off_axis(e) -> np.ndarray | None:
+    """The non-excited axis' angle, where the flight record carries it (``meta``)."""
+    meta = getattr(e, "meta", {}) or {}
+    other = "roll" if e.axis == "pitch" else "pitch"
+    for key in ("off_axis", "off_axis_output", "other_output", "cross_output", other):
+        v = meta.get(key)
+        if v is not None:
+            v = np.asarray(v, dtype=float)
+            if v.shape == e.t.shape:
+                return v
+    return None
+
+
+def fig_pole_histograms(results) -> Figure:
+    """Fig. 2.6: distribution of the real parts of the poles of every 3-pole / no-zero fit."""
+    from quadhinf.report.pipeline import pole_real_parts
+
+    fig, ax, axes = _grid(results)
+    for j, a in enumerate(axes):
+        ar = results.axes[a]
+        if ar.fits is None:
+            _missing(ax[0, j], results, a, ("fits",), what="fits")
+            continue
+        re = pole_real_parts(ar.fits)
+        if not re.size:
+            _missing(ax[0, j], results, a, ("fits",), what="3-pole fits")
+            continue
+        lo = min(-12.0, float(np.floor(re.min())))
+        bins = np.arange(lo, 0.5, 0.5)
+        ax[0, j].hist(re, bins=bins, color="tab:blue", edgecolor="white", label=f"our fits ({re.size} poles)")
+        for k, (b0, b1) in enumerate(((-7, -3), (-10, -8))):
+            ax[0, j].axvspan(b0, b1, color="tab:orange", alpha=0.15, label="paper's ranges" if k == 0 else None)
+        gp = np.real(ct.poles(paper.nominal_model(a)))
+        for k, p in enumerate(gp):
+            ax[0, j].axvline(p, color="k", ls=":", lw=1, label="paper's nominal poles" if k == 0 else None)
+        ax[0, j].set_xlabel("real part of pole (rad/s)")
+        ax[0, j].set_ylabel("count")
+        ax[0, j].set_title(f"{a.capitalize()}: poles of 3-pole / 0-zero fits")
+        ax[0, j].legend(loc="upper left")
+    return _finish(fig, "Distribution of poles (paper Fig. 2.6)")
+
+
+def fig_bode_fits(results) -> Figure:
+    """Fig. 2.7: Bode diagrams of the best model of every flight, the nominal, the FRF data and the paper's model."""
+    fig, ax, axes = _grid(results, 2, height=3.2, sharex=True)
+    omega = np.logspace(-1, 2.5, 300)
+    for j, a in enumerate(axes):
+        ar = results.axes[a]
+        if not ar.best:
+            _missing(ax[0, j], results, a, ("fits",), what="fits")
+            _missing(ax[1, j], results, a, ("fits",), what="fits")
+            continue
+        if ar.frfs:
+            f = ar.frfs[ar.nominal_index or 0]
+            w = np.asarray(f.omega)
+            sel = (w >= omega[0]) & (w <= omega[-1])
+            h = np.asarray(f.response)[sel]
+            ax[0, j].semilogx(w[sel], 20 * np.log10(np.abs(h)), ".", ms=2.5, color="0.6",
+                              label="FRF estimate (nominal's flight)")
+            ax[1, j].semilogx(w[sel], np.unwrap(np.angle(h)) * RAD2DEG, ".", ms=2.5, color="0.6")
+        for k, G in enumerate(ar.best):
+            resp = np.asarray(ct.frequency_response(G, omega).complex).ravel()
+            kw = dict(color="tab:blue", lw=0.8, alpha=0.6, label="best fit per flight" if k == 0 else None)
+            ax[0, j].semilogx(omega, 20 * np.log10(np.abs(resp)), **kw)
+            ax[1, j].semilogx(omega, np.unwrap(np.angle(resp)) * RAD2DEG, **kw)
+        for G, kw in ((ar.nominal, dict(color="tab:red", lw=2.0, label="our nominal")),
+                      (paper.nominal_model(a), dict(color="k", lw=1.5, ls="--", label="paper's nominal"))):
+            resp = np.asarray(ct.frequency_response(G, omega).complex).ravel()
+            ax[0, j].semilogx(omega, 20 * np.log10(np.abs(resp)), **kw)
+            ax[1, j].semilogx(omega, np.unwrap(np.angle(resp)) * RAD2DEG, **kw)
+        ax[0, j].set_ylabel("magnitude (dB)")
+        ax[1, j].set_ylabel("phase (deg)")
+        ax[1, j].set_xlabel("frequency (rad/s)")
+        ax[0, j].set_title(f"{a.capitalize()}: reference angle -> angle")
+        ax[0, j].legend(loc="lower left")
+        ax[0, j].set_ylim(bottom=max(ax[0, j].get_ylim()[0], -60))
+    return _finish(fig, "Bode diagrams of the selected transfer functions (paper Fig. 2.7)")
+
+
+def fig_fit_vs_data(results) -> Figure:
+    """Fig. 2.8: the nominal model's response to a flight's reference (solid) against the measured angle (dashed)."""
+    axes = _axes_of(results)
+    fig, ax = plt.subplots(2, len(axes), figsize=(_width(len(axes)), 6.4), squeeze=False)
+    for j, a in enumerate(axes):
+        ar = results.axes[a]
+        if not ar.flights or ar.nominal is None:
+            for i in range(2):
+                _missing(ax[i, j], results, a, ("flights", "fits"), what="nominal model")
+            continue
+        picks = [0, len(ar.flights) - 1] if len(ar.flights) > 1 else [0]
+        for i, k in enumerate(picks):
+            e = ar.flights[k]
+            yhat = ct.forced_response(ar.nominal, T=e.t, U=e.reference).outputs
+            fitp = _fit_percent(e.output, yhat)
+            ax[i, j].plot(e.t, e.output * RAD2DEG, "--", color="0.3", lw=1.0, label="measured")
+            ax[i, j].plot(e.t, np.ravel(yhat) * RAD2DEG, color="tab:red", lw=1.0,
+                          label=f"nominal model ({fitp:.1f} % fit)")
+            ax[i, j].set_xlabel("time (s)")
+            ax[i, j].set_ylabel(f"{a} angle (deg)")
+            ax[i, j].set_title(f"{a.capitalize()}, {e.name or f'flight {k + 1}'}")
+            ax[i, j].legend(loc="upper right")
+    return _finish(fig, "Nominal model against flight data, same input (paper Fig. 2.8)")
+
+
+def _fit_percent(y, yhat) -> float:
+    y, yhat = np.ravel(y), np.ravel(yhat)
+    return float(100 * (1 - np.linalg.norm(y - yhat) / np.linalg.norm(y - y.mean())))
+
+
+def fig_uncertainty(results) -> Figure:
+    """Fig. 2.9: multiplicative uncertainty profiles |G_i/G0 - 1|, our cover W and the paper's W."""
+    fig, ax, axes = _grid(results)
+    for j, a in enumerate(axes):
+        ar = results.axes[a]
+        W = ar.identified.W if ar.identified else None
+        if ar.profiles is None or W is None:
+            _missing(ax[0, j], results, a, ("uncertainty",), what="uncertainty")
+            continue
+        om = ar.omega
+        for k, p in enumerate(ar.profiles):
+            ax[0, j].semilogx(om, 20 * np.log10(np.maximum(p, 1e-12)), color="0.55", lw=0.8,
+                              label="profiles |G_i/G_0 - 1|" if k == 0 else None)
+        ax[0, j].semilogx(om, _mag_db(W, om), color="tab:blue", lw=2.0, label="our cover W (2nd order)")
+        ax[0, j].semilogx(om, _mag_db(paper.uncertainty_weight(a), om), color="k", ls="--", lw=1.5,
+                          label="paper's W")
+        ax[0, j].set_xlabel("frequency (rad/s)")
+        ax[0, j].set_ylabel("magnitude (dB)")
+        ax[0, j].set_title(f"{a.capitalize()}: multiplicative uncertainty")
+        ax[0, j].set_ylim(bottom=-60)
+        ax[0, j].legend(loc="upper left")
+    return _finish(fig, "Multiplicative uncertainty profiles and their cover (paper Fig. 2.9)")
+
+
+def fig_weighted_loops(results) -> Figure:
+    """Figs. 3.2/3.4: closed-loop max singular value and |WsS|, |WuU|, |WT| (rows: identified and printed tracks)."""
+    axes = _axes_of(results)
+    tracks = ["identified"] + (["printed"] if results.config.printed_track else [])
+    fig, ax = plt.subplots(len(tracks), len(axes), figsize=(_width(len(axes)), 3.6 * len(tracks) + 0.6),
+                           squeeze=False)
+    omega = np.logspace(-2, 4, 500)
+    for i, tname in enumerate(tracks):
+        for j, a in enumerate(axes):
+            tr = getattr(results.axes[a], tname)
+            if tr is None or tr.K is None or tr.Ws is None:
+                _missing(ax[i, j], results, a, ("weights", "synthesis"), tname, what="H-inf design")
+                continue
+            lw = loops.weighted(tr.G, tr.K, Ws=tr.Ws, Wu=0.05, W=tr.W)
+            mags = {k: loops.magnitude(v, omega) for k, v in lw.items()}
+            sigma = np.sqrt(sum(m**2 for m in mags.values()))  # one input: the max singular value is the 2-norm
+            ax[i, j].semilogx(omega, 20 * np.log10(sigma), color="tab:blue", lw=2.2, label="max singular value")
+            for k, c, ls in (("WsS", "tab:red", "-"), ("WuU", "tab:green", "-"), ("WT", "tab:orange", ":")):
+                ax[i, j].semilogx(omega, 20 * np.log10(mags[k]), color=c, ls=ls, lw=1.5,
+                                  label=f"|{k}| (peak {mags[k].max():.3g})")
+            ax[i, j].axhline(0, color="k", lw=0.8)
+            ax[i, j].set_ylim(-80, 10)
+            ax[i, j].set_xlabel("frequency (rad/s)")
+            ax[i, j].set_ylabel("magnitude (dB)")
+            gam = tr.numbers.get("gamma_opt")
+            ax[i, j].set_title(f"{a.capitalize()}, {tname} model: a = {tr.a:.3g}, gamma_opt = {gam:.4g}")
+            ax[i, j].legend(loc="lower left")
+    return _finish(fig, "Closed-loop singular values and WsS, WuU, WT (paper Figs. 3.2, 3.4)")
+
+
+def fig_step_uncertain(results) -> Figure:
+    """Figs. 3.3/3.5: unit-step response and control effort, nominal (red) and uncertain plants (grey)."""
+    fig, ax, axes = _grid(results, 2, height=3.3)
+    for j, a in enumerate(axes):
+        tr = results.axes[a].identified
+        nom = tr.loops.get("hinf_1khz") if tr else None
+        if nom is None:
+            for i in range(2):
+                _missing(ax[i, j], results, a, ("synthesis", "reduce", "step"), "identified", what="1 kHz loop")
+            continue
+        for k, trace in enumerate(tr.uncertain):
+            lab = f"uncertain plants ({len(tr.uncertain)})" if k == 0 else None
+            kw = dict(color="0.6", lw=0.7, alpha=0.8, label=lab)
+            ax[0, j].plot(trace["t"], trace["y"], **kw)
+            ax[1, j].plot(trace["t"], trace["u"], **kw)
+        if not tr.uncertain:
+            ax[0, j].text(0.5, 0.3, "uncertain plants not available (sim.monte_carlo)", transform=ax[0, j].transAxes,
+                          ha="center", fontsize=8, color="0.4")
+        ax[0, j].plot(nom["t"], nom["y"], color="tab:red", lw=1.8, label="nominal")
+        ax[1, j].plot(nom["t"], nom["u"], color="tab:red", lw=1.8, label="nominal")
+        ax[0, j].axhline(1.0, color="k", lw=0.6, ls="--")
+        m = nom["metrics"]
+        ax[0, j].set_title(f"{a.capitalize()}: step response (overshoot {m.get('overshoot', np.nan):.2g} %, "
+                           f"settling {m.get('settling_time', np.nan):.3g} s)")
+        ax[1, j].set_title(f"{a.capitalize()}: control effort")
+        ax[0, j].set_ylabel("angle (rad), unit-step reference")
+        ax[1, j].set_ylabel("command u (rad)")
+        for i in range(2):
+            ax[i, j].set_xlabel("time (s)")
+            ax[i, j].legend(loc="lower right" if i == 0 else "upper right")
+    return _finish(fig, "Nominal and uncertain closed loops, 1 kHz H-inf controller (paper Figs. 3.3, 3.5)")
+
+
+def fig_disturbance(results) -> Figure:
+    """Fig. 4.2: H-inf, PID and mu on one uncertain plant with a step disturbance (0.1) and sensor noise (0.02)."""
+    fig, ax, axes = _grid(results, height=3.8)
+    for j, a in enumerate(axes):
+        tr = results.axes[a].identified
+        if tr is None or not tr.disturbance:
+            _missing(ax[0, j], results, a, ("synthesis", "reduce", "disturbance"), "identified", what="simulation")
+            continue
+        first = None
+        for name, trace in tr.disturbance.items():
+            first = first or trace
+            ov = tr.numbers.get(f"dist_{name}_overshoot", np.nan)
+            ax[0, j].plot(trace["t"], trace["y"], color=COLORS.get(name), lw=1.1,
+                          label=f"{LABELS.get(name, name)} (overshoot {ov:.2g} %)")
+        ax[0, j].plot(first["t"], first.get("r", np.ones_like(first["t"])), color="k", ls="--", lw=0.8,
+                      label="reference")
+        ax[0, j].set_xlabel("time (s)")
+        ax[0, j].set_ylabel("angle (rad)")
+        ax[0, j].set_title(f"{a.capitalize()}: step, disturbance 0.1, noise up to 0.02")
+        ax[0, j].legend(loc="lower right")
+    return _finish(fig, "H-inf, PID and mu-synthesis under disturbance and sensor noise (paper Fig. 4.2)")
+
+
+def _fig_mu(results, key: str, title: str, what: str) -> Figure:
+    fig, ax, axes = _grid(results)
+    for j, a in enumerate(axes):
+        tr = results.axes[a].identified
+        if tr is None or not tr.mu_curves:
+            _missing(ax[0, j], results, a, ("synthesis", "mu"), "identified", what="mu analysis")
+            continue
+        for name, c in tr.mu_curves.items():
+            ax[0, j].semilogx(c["omega"], c[key], color=COLORS.get(name), lw=1.6,
+                              label=f"{LABELS.get(name, name)} (peak {np.max(c[key]):.3g})")
+        ax[0, j].axhline(1.0, color="k", lw=0.8, ls="--")
+        ax[0, j].set_xlabel("frequency (rad/s)")
+        ax[0, j].set_ylabel("mu (upper bound)")
+        ax[0, j].set_title(f"{a.capitalize()}: {what}")
+        ax[0, j].legend(loc="upper left")
+    return _finish(fig, title)
+
+
+def fig_mu_rs(results) -> Figure:
+    """Fig. 4.3: robust-stability mu of the H-inf, PID and mu controllers."""
+    return _fig_mu(results, "rs", "Robust stability, structured singular value (paper Fig. 4.3)", "robust stability")
+
+
+def fig_mu_rp(results) -> Figure:
+    """Fig. 4.4: robust-performance mu of the H-inf, PID and mu controllers."""
+    return _fig_mu(results, "rp", "Robust performance, structured singular value (paper Fig. 4.4)",
+                   "robust performance")
+
+
+def fig_monte_carlo(results) -> Figure:
+    """Monte-Carlo distributions of overshoot and settling time over uncertain plants, per controller."""
+    fig, ax, axes = _grid(results, 2, height=3.2)
+    for j, a in enumerate(axes):
+        tr = results.axes[a].identified
+        if tr is None or not tr.mc:
+            for i in range(2):
+                _missing(ax[i, j], results, a, ("synthesis", "reduce", "monte_carlo"), "identified",
+                         what="Monte-Carlo")
+            continue
+        for i, (field, unit, lab) in enumerate((("overshoot", "%", "overshoot"),
+                                                ("settling_time", "s", "2 % settling time"))):
+            data = {n: np.asarray(getattr(r, field), float)[np.asarray(r.stable, bool)] for n, r in tr.mc.items()}
+            data = {n: d[np.isfinite(d)] for n, d in data.items()}
+            allv = np.concatenate([d for d in data.values() if d.size]) if any(d.size for d in data.values()) else None
+            if allv is None:
+                continue
+            bins = np.linspace(0, np.percentile(allv, 99.5) * 1.05 + 1e-9, 50)
+            for n, d in data.items():
+                ax[i, j].hist(np.clip(d, bins[0], bins[-1]), bins=bins, histtype="stepfilled", alpha=0.35,
+                              color=COLORS.get(n), edgecolor=COLORS.get(n),
+                              label=f"{LABELS.get(n, n)}: median {np.median(d):.3g} {unit}" if d.size else None)
+            ax[i, j].set_xlabel(f"{lab} ({unit})")
+            ax[i, j].set_ylabel("runs")
+            n_runs = next(iter(tr.mc.values())).overshoot.size if tr.mc else 0
+            ax[i, j].set_title(f"{a.capitalize()}: {lab}, {n_runs} uncertain plants")
+            ax[i, j].legend(loc="upper right")
+    return _finish(fig, "Monte-Carlo over uncertain plants, disturbance 0.1 and noise 0.02")
+
+
+@dataclass(frozen=True)
+class FigureSpec:
+    key: str
+    title: str
+    paper_ref: str
+    draw: Callable
+    caption: str
+
+
+FIGURES: list[FigureSpec] = [
+    FigureSpec("coupling", "Coupling between axes", "Fig. 2.3", fig_coupling,
+               "One flight per axis: the excited axis' reference and angle, and the other axis' angle."),
+    FigureSpec("poles", "Pole distribution", "Fig. 2.6", fig_pole_histograms,
+               "Real parts of the poles of every 3-pole / no-zero fit; shaded: the paper's ranges."),
+    FigureSpec("bode", "Bode diagrams of the fits", "Fig. 2.7", fig_bode_fits,
+               "Best model of each flight, our nominal, the FRF estimate and the paper's printed nominal model."),
+    FigureSpec("fit", "Model against data", "Fig. 2.8", fig_fit_vs_data,
+               "The nominal model driven by the flight's own reference, against the measured angle."),
+    FigureSpec("uncertainty", "Uncertainty profiles and cover", "Fig. 2.9", fig_uncertainty,
+               "Profiles |G_i/G_0 - 1| of every flight's best model, our 2nd-order cover W and the paper's W."),
+    FigureSpec("weighted", "Singular values and weighted loops", "Figs. 3.2, 3.4", fig_weighted_loops,
+               "Max singular value of [WsS; WuU; WT] and each channel, on our model and on the paper's model."),
+    FigureSpec("step", "Step responses and control effort", "Figs. 3.3, 3.5", fig_step_uncertain,
+               "The 1 kHz reduced controller on the nominal model (red) and on uncertain plants (grey)."),
+    FigureSpec("disturbance", "Comparison under disturbance and noise", "Fig. 4.2", fig_disturbance,
+               "Same uncertain plant for all three controllers; step disturbance 0.1 and uniform noise up to 0.02."),
+    FigureSpec("mu_rs", "Robust stability", "Fig. 4.3", fig_mu_rs,
+               "mu for the uncertainty block alone (equals |W T| for this one-block problem); < 1: robustly stable."),
+    FigureSpec("mu_rp", "Robust performance", "Fig. 4.4", fig_mu_rp,
+               "mu for the uncertainty and performance blocks; < 1: robust performance."),
+    FigureSpec("monte_carlo", "Monte-Carlo distributions", "(beyond the paper)", fig_monte_carlo,
+               "Overshoot and settling time over uncertain plants, each controller at 1 kHz."),
+]
+
+
+def render_png(fig: Figure, dpi: int = 100) -> bytes:
+    """The figure as PNG bytes; the figure is closed afterwards."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def draw_all(results, *, progress: Callable[[str], None] | None = None) -> dict[str, bytes | Exception]:
+    """PNG bytes of every figure in :data:`FIGURES`, or the exception that stopped one (reported, not hidden)."""
+    import time
+
+    out: dict[str, bytes | Exception] = {}
+    for spec in FIGURES:
+        t0 = time.perf_counter()
+        try:
+            out[spec.key] = render_png(spec.draw(results))
+        except Exception as exc:  # one broken figure must not lose the report; the page shows the error
+            plt.close("all")
+            out[spec.key] = exc
+        if progress:
+            status = "ok" if isinstance(out[spec.key], bytes) else f"FAILED: {out[spec.key]}"
+            progress(f"figure {spec.key:<32} {status} ({time.perf_counter() - t0:.2f} s)")
+    return out
+
+
+def fig_identification(experiments: list, models: list, frfs: list | None = None, *, nominal=None) -> Figure:
+    """Bode magnitude of each record's FRF with its best model, and the best model against up to three records."""
+    n_time = min(3, len(experiments))
+    fig, ax = plt.subplots(1 + n_time, 1, figsize=(9.5, 3.0 * (1 + n_time) + 0.5), squeeze=False)
+    omega = np.logspace(-1, 2.5, 300)
+    for k, G in enumerate(models):
+        c = plt.cm.tab10(k % 10)
+        if frfs:
+            f = frfs[k]
+            ax[0, 0].semilogx(f.omega, 20 * np.log10(np.abs(f.response)), ".", ms=2, color=c, alpha=0.5)
+        ax[0, 0].semilogx(omega, _mag_db(G, omega), color=c, lw=1.2, label=experiments[k].name or f"record {k + 1}")
+    if nominal is not None:
+        ax[0, 0].semilogx(omega, _mag_db(nominal, omega), color="k", lw=2.0, ls="--", label="nominal")
+    ax[0, 0].set_xlabel("frequency (rad/s)")
+    ax[0, 0].set_ylabel("magnitude (dB)")
+    ax[0, 0].set_title("Frequency response (dots) and best model per record (lines)")
+    ax[0, 0].legend(loc="lower left", ncol=2)
+    for i in range(n_time):
+        e, G = experiments[i], models[i]
+        yhat = np.ravel(ct.forced_response(G, T=e.t, U=e.reference).outputs)
+        a = ax[1 + i, 0]
+        a.plot(e.t, e.reference * RAD2DEG, color="0.6", lw=0.8, label="reference")
+        a.plot(e.t, e.output * RAD2DEG, "--", color="0.2", lw=1.0, label="measured")
+        a.plot(e.t, yhat * RAD2DEG, color="tab:red", lw=1.0, label=f"model ({_fit_percent(e.output, yhat):.1f} % fit)")
+        a.set_xlabel("time (s)")
+        a.set_ylabel(f"{e.axis} angle (deg)")
+        a.set_title(e.name or f"record {i + 1}")
+        a.legend(loc="upper right")
+    return _finish(fig, "Identification")

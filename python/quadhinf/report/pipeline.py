@@ -1,0 +1,711 @@
+"""The paper end to end, as one function: :func:`reproduce` returns a :class:`Results` object.
+
+Per axis: embedded chirp flights -> delay and coupling check -> FRFs -> 15 fits per flight -> best model per flight
+-> nominal model -> multiplicative uncertainty cover W -> weights Ws, Wu -> ``tune_a`` and H-inf synthesis ->
+reduction to 6th order -> 1 kHz discretisation -> PID and mu-synthesis comparators (mu curves, disturbance and
+noise test) -> Monte-Carlo on uncertain plants and on nonlinear flights -> controllers as JSON and C, and FMUs.
+
+Beside this "identified" track, a "printed" track runs the same design on the paper's printed nominal model and
+uncertainty weight, and evaluates the paper's published controllers, so every number of ``REFERENCE.md`` has a
+counterpart computed here. Stages whose module is not in this build are reported as not available (see
+:mod:`quadhinf.report.stages`); no stage ever substitutes a made-up result.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import platform
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import control as ct
+import numpy as np
+
+from quadhinf import paper
+from quadhinf.report import loops
+from quadhinf.report.serialize import dumps, model_to_dict
+from quadhinf.report.stages import StageRecord, StageRunner, Unavailable, need
+
+#: Design specification of the paper (inputs of the method): settling time (s), overshoot (fraction), effort weight.
+TS = 0.3
+OVERSHOOT = 1e-6
+WU = 0.05
+#: Controller sample time (s): the paper's 1 kHz loop.
+DT = 1e-3
+#: Order the H-inf controller is reduced to (the paper: 8 -> 6).
+REDUCED_ORDER = 6
+#: Simulation test of the paper's section 4.2: step disturbance amplitude and uniform sensor-noise bound (rad).
+DISTURBANCE = 0.1
+NOISE = 0.02
+
+AXES = ("pitch", "roll")
+
+
+@dataclass
+class Config:
+    """What to run. ``mc_runs`` uncertain linear plants per controller, ``nl_flights`` nonlinear flights."""
+
+    axes: tuple[str, ...] = AXES
+    seed: int = 0
+    out: pathlib.Path | None = None
+    mc_runs: int = 1000
+    nl_flights: int = 20
+    horizon: float = 2.0
+    uncertain_samples: int = 20
+    omega: np.ndarray = field(default_factory=lambda: np.logspace(-1, 3, 300))
+    fmu: bool = True
+    printed_track: bool = True
+    musyn: bool = True
+
+    def as_dict(self) -> dict:
+        return {
+            "axes": list(self.axes), "seed": self.seed, "out": str(self.out) if self.out else None,
+            "mc_runs": self.mc_runs, "nl_flights": self.nl_flights, "horizon_s": self.horizon,
+            "uncertain_samples": self.uncertain_samples,
+            "omega_rad_s": [float(self.omega[0]), float(self.omega[-1]), int(self.omega.size)],
+            "fmu": self.fmu, "printed_track": self.printed_track, "musyn": self.musyn,
+            "spec": {"ts_s": TS, "overshoot": OVERSHOOT, "Wu": WU, "dt_s": DT, "reduced_order": REDUCED_ORDER,
+                     "disturbance": DISTURBANCE, "noise": NOISE},
+        }
+
+
+@dataclass
+class Track:
+    """One design track of one axis: a plant ``G`` with its uncertainty weight ``W``, and everything designed on it.
+
+    ``name`` is "identified" (from our flights) or "printed" (the paper's printed G and W). Controllers are
+    python-control objects: ``K`` full order, ``K6`` reduced, ``Kd`` discrete at 1 kHz; ``loops`` holds nominal
+    step responses by controller name (arrays t, y, u and their ``metrics``); ``numbers`` the scalars for the table.
+    """
+
+    name: str
+    axis: str
+    G: Any = None
+    W: Any = None
+    Ws: Any = None
+    Ws_unit: Any = None
+    a: float | None = None
+    design: Any = None
+    K: Any = None
+    K6: Any = None
+    Kd: Any = None
+    pid: Any = None
+    pid_d: Any = None
+    mu_design: Any = None
+    Kmu: Any = None
+    Kmu_d: Any = None
+    loops: dict = field(default_factory=dict)
+    uncertain: list = field(default_factory=list)
+    mu_curves: dict = field(default_factory=dict)
+    disturbance: dict = field(default_factory=dict)
+    mc: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
+    numbers: dict = field(default_factory=dict)
+
+
+@dataclass
+class AxisResult:
+    """Identification results of one axis and its two design tracks."""
+
+    axis: str
+    flights: list | None = None
+    checks: dict | None = None
+    frfs: list | None = None
+    fits: Any = None
+    best: list | None = None
+    best_rows: list | None = None
+    nominal_index: int | None = None
+    nominal: Any = None
+    omega: np.ndarray | None = None
+    profiles: np.ndarray | None = None
+    identified: Track | None = None
+    printed: Track | None = None
+    nonlinear: Any = None
+    artifacts: dict = field(default_factory=dict)
+    numbers: dict = field(default_factory=dict)
+
+
+@dataclass
+class Results:
+    """Everything :func:`reproduce` computed: per-axis results, the stage log, the run time (s)."""
+
+    config: Config
+    axes: dict[str, AxisResult]
+    stages: list[StageRecord]
+    seconds: float = 0.0
+    files: dict = field(default_factory=dict)
+    seconds_report: float = 0.0
+
+    def stage(self, key: str, axis: str | None = None, track: str | None = None) -> StageRecord | None:
+        for r in self.stages:
+            if r.key == key and (axis is None or r.axis == axis) and (track is None or r.track == track):
+                return r
+        return None
+
+    def failed(self) -> list[StageRecord]:
+        return [r for r in self.stages if r.status == "failed"]
+
+    def to_dict(self) -> dict:
+        """Every number as plain JSON-able data (no arrays of time series; those are in the figures)."""
+        from quadhinf.report.table import build_table
+
+        axes = {}
+        for name, ar in self.axes.items():
+            axes[name] = {
+                "identification": ar.numbers,
+                "tracks": {t.name: t.numbers for t in (ar.identified, ar.printed) if t is not None},
+                "models": _models_dict(ar),
+                "artifacts": {k: str(v) for k, v in ar.artifacts.items()},
+            }
+        return {
+            "config": self.config.as_dict(),
+            "seconds": round(self.seconds, 3),
+            "seconds_report": round(self.seconds_report, 3),
+            "environment": _environment(),
+            "stages": [r.as_dict() for r in self.stages],
+            "axes": axes,
+            "table": [row.as_dict() for row in build_table(self)],
+            "files": {k: str(v) for k, v in self.files.items()},
+        }
+
+    def write_json(self, path) -> pathlib.Path:
+        path = pathlib.Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(dumps(self.to_dict()))
+        return path
+
+
+def _environment() -> dict:
+    import quadhinf
+
+    return {"quadhinf": quadhinf.__version__, "python": platform.python_version(), "control": ct.__version__,
+            "numpy": np.__version__, "machine": platform.machine()}
+
+
+def _models_dict(ar: AxisResult) -> dict:
+    out: dict = {}
+    if ar.nominal is not None:
+        out["nominal"] = model_to_dict(ar.nominal, flight_index=ar.nominal_index)
+    for tr in (ar.identified, ar.printed):
+        if tr is None:
+            continue
+        d = {}
+        for key in ("G", "W", "Ws", "K", "K6", "Kd", "pid", "Kmu"):
+            m = getattr(tr, key)
+            if m is not None:
+                d[key] = model_to_dict(m)
+        out[tr.name] = d
+    return out
+
+
+# --------------------------------------------------------------------------------------------------------------
+# identification stages
+
+
+def _flights(axis: str, seed: int) -> list:
+    datasets = need("datasets", "paper_flights")
+    flights = datasets.paper_flights(axis, seed=seed)
+    if not flights:
+        raise RuntimeError(f"paper_flights({axis!r}) returned no flights")
+    return list(flights)
+
+
+def _checks(flights: list) -> dict:
+    """Delay by correlation and cross-axis coupling per flight (the paper's checks before identification)."""
+    ident = need("ident", "estimate_delay", "coupling_ratio")
+    delays = [float(ident.estimate_delay(e)) for e in flights]
+    coupling = [float(ident.coupling_ratio(e)) for e in flights]
+    return {"delay_s": delays, "coupling": coupling}
+
+
+def _frfs(flights: list) -> list:
+    ident = need("ident", "estimate_frf")
+    return [ident.estimate_frf(e) for e in flights]
+
+
+def _fits(ar: AxisResult):
+    ident = need("ident", "fit_tf", "select_nominal")
+    t0 = time.perf_counter()
+    table = ident.fit_tf(ar.flights)
+    ar.numbers["fit_seconds_per_fit"] = (time.perf_counter() - t0) / max(len(table.rows), 1)
+    best = list(table.best())
+    if not best:
+        raise RuntimeError("no acceptable (stable, minimum-phase) model among the fits")
+    rows_by_model = {id(r.model): r for r in table.rows}
+    best_rows = [rows_by_model.get(id(m)) for m in best]
+    idx, nominal = ident.select_nominal(best)
+    return table, best, best_rows, int(idx), nominal
+
+
+def _identification_numbers(ar: AxisResult) -> dict:
+    n: dict = {}
+    if ar.flights is not None:
+        n["n_flights"] = len(ar.flights)
+        amp = [float(np.max(np.abs(e.reference)) * 180 / np.pi) for e in ar.flights]
+        n["amplitude_deg_min"], n["amplitude_deg_max"] = min(amp), max(amp)
+        band = [_reference_band_hz(e) for e in ar.flights]
+        n["band_hz_low"] = float(np.median([b[0] for b in band]))
+        n["band_hz_high"] = float(np.median([b[1] for b in band]))
+    if ar.checks:
+        n["delay_s_max"] = float(np.max(np.abs(ar.checks["delay_s"])))
+        n["coupling_max"] = float(np.max(ar.checks["coupling"]))
+    if ar.fits is not None:
+        rows = list(ar.fits.rows)
+        per = Counter(int(r.index) for r in rows)
+        n["fits_per_flight"] = int(max(per.values()))
+        n["fits_total"] = len(rows)
+        n["fits_rhp_zero"] = int(sum(1 for r in rows if getattr(r, "rhp_zeros", 0)))
+        n["fits_unstable"] = int(sum(1 for r in rows if not getattr(r, "stable", True)))
+        structures = Counter((int(r.n_poles), int(r.n_zeros)) for r in ar.best_rows or [] if r is not None)
+        if structures:
+            (p, z), count = structures.most_common(1)[0]
+            n["best_structure"] = f"{p} poles / {z} zeros"
+            n["best_structure_share"] = count / sum(structures.values())
+            n["best_structures"] = {f"{p}p{z}z": c for (p, z), c in sorted(structures.items())}
+        fitp = [float(r.fit_percent) for r in ar.best_rows or [] if r is not None]
+        if fitp:
+            n["best_fit_percent_mean"], n["best_fit_percent_min"] = float(np.mean(fitp)), float(np.min(fitp))
+        re = pole_real_parts(ar.fits)
+        if re.size:
+            in_bands = ((re >= -7) & (re <= -3)) | ((re >= -10) & (re <= -8))
+            n["poles_3p0z_share_in_paper_bands"] = float(np.mean(in_bands))
+            n["poles_3p0z_real_min"], n["poles_3p0z_real_max"] = float(re.min()), float(re.max())
+    if ar.nominal is not None:
+        n.update(describe_third_order(ar.nominal, prefix="nominal_"))
+        n["nominal_index"] = ar.nominal_index
+    return n
+
+
+def _reference_band_hz(e) -> tuple[float, float]:
+    """Frequencies (Hz) below which 1 % and 99 % of the reference's spectral energy lie (mean removed)."""
+    r = np.asarray(e.reference) - np.mean(e.reference)
+    spec = np.abs(np.fft.rfft(r)) ** 2
+    f = np.fft.rfftfreq(r.size, d=e.dt)
+    c = np.cumsum(spec[1:]) / np.sum(spec[1:])
+    return float(f[1:][np.searchsorted(c, 0.01)]), float(f[1:][np.searchsorted(c, 0.99)])
+
+
+def pole_real_parts(fits, n_poles: int = 3, n_zeros: int = 0) -> np.ndarray:
+    """Real parts (rad/s) of the poles of every stable fit with the given structure (the paper's Fig. 2.6)."""
+    out = []
+    for r in fits.rows:
+        if int(r.n_poles) == n_poles and int(r.n_zeros) == n_zeros and getattr(r, "stable", True):
+            out.extend(np.real(ct.poles(r.model)).tolist())
+    return np.asarray(out, dtype=float)
+
+
+def describe_third_order(G, *, prefix: str = "") -> dict:
+    """DC gain, real pole and complex pair (natural frequency rad/s, damping) of a model, as the paper prints it."""
+    p = ct.poles(G)
+    out = {f"{prefix}dc_gain": float(np.real(ct.dcgain(G))), f"{prefix}order": int(p.size),
+           f"{prefix}n_zeros": int(ct.zeros(G).size)}
+    real = np.sort(p[np.abs(p.imag) < 1e-9].real)
+    cplx = p[p.imag > 1e-9]
+    if real.size:
+        out[f"{prefix}real_pole"] = float(-real[-1])  # the slowest real pole, as s + 5.373
+    if cplx.size:
+        c = cplx[np.argmin(np.abs(cplx))]
+        out[f"{prefix}wn"] = float(np.abs(c))
+        out[f"{prefix}zeta"] = float(-c.real / np.abs(c))
+    return out
+
+
+def _uncertainty(ar: AxisResult, omega: np.ndarray):
+    unc = need("uncertainty", "profiles", "cover")
+    prof = np.asarray(unc.profiles(ar.best, ar.nominal, omega), dtype=float)
+    W = unc.cover(ar.best, ar.nominal, order=2, omega=omega)
+    return prof, W
+
+
+def weight_numbers(W, omega: np.ndarray, profiles: np.ndarray | None = None, *, prefix: str = "W_") -> dict:
+    mag = loops.magnitude(W, omega)
+    out = {f"{prefix}dc": float(np.abs(ct.dcgain(W))), f"{prefix}at_10": float(loops.magnitude(W, [10.0])[0]),
+           f"{prefix}at_100": float(loops.magnitude(W, [100.0])[0])}
+    out[f"{prefix}crossover"] = _crossing(omega, mag, 1.0)
+    if profiles is not None and profiles.size:
+        env = profiles.max(axis=0)
+        out[f"{prefix}min_margin"] = float(np.min(mag - env))  # >= 0 when W covers every profile
+        out[f"{prefix}tightness_db"] = float(np.median(20 * np.log10(mag / np.maximum(env, 1e-300))))
+    return out
+
+
+def _crossing(omega, mag, level) -> float | None:
+    above = mag >= level
+    idx = np.flatnonzero(above[1:] != above[:-1])
+    return float(omega[idx[0] + 1]) if idx.size else None
+
+
+# --------------------------------------------------------------------------------------------------------------
+# design stages (shared by both tracks)
+
+
+def _weights(tr: Track) -> None:
+    design = need("design", "sensitivity_weight")
+    tr.Ws_unit = design.sensitivity_weight(ts=TS, overshoot=OVERSHOOT, a=1.0)
+    z = ct.zeros(tr.Ws_unit)
+    z = z[np.argsort(np.abs(z))][:2]  # the ideal loop's pair, s^2 + 2 zeta wn s + wn^2
+    wn2, two_zeta_wn = float(np.real(np.prod(z))), float(-np.real(np.sum(z)))
+    tr.numbers.update({"T_id_wn2": wn2, "T_id_2zeta_wn": two_zeta_wn, "T_id_wn": np.sqrt(wn2),
+                       "T_id_zeta": two_zeta_wn / (2 * np.sqrt(wn2)),
+                       "Ws_unit_dc": float(np.abs(ct.dcgain(tr.Ws_unit)))})
+
+
+def _design_numbers(tr: Track, d, prefix: str = "") -> None:
+    tr.numbers[f"{prefix}gamma"] = float(d.gamma)
+    tr.numbers[f"{prefix}gamma_opt"] = float(d.gamma_opt)
+    tr.numbers[f"{prefix}K_order"] = int(ct.ss(d.controller).nstates)
+    for k, v in dict(getattr(d, "peaks", {}) or {}).items():
+        tr.numbers[f"{prefix}peak_{k}"] = float(v)
+
+
+def fastest_uncancelled_pole(K) -> float:
+    from quadhinf.report.table import fastest_uncancelled_pole as f
+
+    return f(K)
+
+
+def _synthesis(tr: Track) -> None:
+    design = need("design", "tune_a", "sensitivity_weight", "mixsyn")
+    a, d = design.tune_a(tr.G, W=tr.W, Wu=WU, ts=TS, overshoot=OVERSHOOT, gamma_max=1.0)
+    tr.numbers["a_tuned"] = float(a)
+    _design_numbers(tr, d, prefix="tuned_")
+    if tr.name == "printed":
+        # the paper's own choice of a, to compare gamma and the controller's roots with the printed ones
+        a = paper.A_GAIN[tr.axis]
+        Ws = design.sensitivity_weight(ts=TS, overshoot=OVERSHOOT, a=a)
+        t0 = time.perf_counter()
+        d = design.mixsyn(tr.G, Ws=Ws, Wu=WU, W=tr.W)
+        tr.numbers["mixsyn_seconds"] = time.perf_counter() - t0
+    tr.a = float(a)
+    tr.Ws = design.sensitivity_weight(ts=TS, overshoot=OVERSHOOT, a=tr.a)
+    tr.design = d
+    tr.K = ct.ss(d.controller)
+    tr.numbers["a"] = tr.a
+    _design_numbers(tr, d)
+    tr.numbers["K_poles"] = [[float(p.real), float(p.imag)] for p in ct.poles(tr.K)]
+    tr.numbers["K_zeros"] = [[float(p.real), float(p.imag)] for p in ct.zeros(tr.K)]
+    tr.numbers["K_fastest_pole"] = fastest_uncancelled_pole(tr.K)
+    tr.numbers["closed_loop_stable"] = loops.stable(tr.G, tr.K)
+
+
+def _printed_ws(tr: Track) -> None:
+    """Eq. 3.18 exactly as printed (low-frequency gain lost): its gamma and what the controller does."""
+    design = need("design", "mixsyn")
+    Ws = paper.sensitivity_weight_printed(paper.A_GAIN[tr.axis])
+    d = design.mixsyn(tr.G, Ws=Ws, Wu=WU, W=tr.W)
+    tr.extra["printed_ws_design"] = d
+    tr.numbers["printed_ws_gamma_opt"] = float(d.gamma_opt)
+    tr.numbers["printed_ws_W0T0"] = float(np.abs(ct.dcgain(tr.W)) * np.abs(ct.dcgain(loops.closed_loop(
+        tr.G, ct.ss(d.controller))[0])))
+    resp = loops.step(tr.G, ct.ss(d.controller), horizon=8.0)
+    m = loops.metrics(resp)
+    tr.numbers["printed_ws_steady_state_error"] = float(abs(1 - resp["y"][-1]))
+    tr.numbers["printed_ws_settling_time"] = m.get("settling_time")
+
+
+def _published(tr: Track, omega: np.ndarray) -> None:
+    """The paper's published 8th- and 6th-order controllers and its PID on the printed nominal model."""
+    Ws = paper.sensitivity_weight_corrected(paper.A_GAIN[tr.axis])
+    for key, K in (("published8", paper.hinf_controller(tr.axis)), ("published6", paper.reduced_controller(tr.axis))):
+        K = ct.ss(K)
+        resp = loops.step(tr.G, K)
+        m = resp["metrics"] = loops.metrics(resp)
+        tr.extra[f"{key}_loop"] = resp
+        pk = loops.weighted_peaks(tr.G, K, Ws=Ws, Wu=WU, W=tr.W, omega=omega)
+        for mk, mv in m.items():
+            tr.numbers[f"{key}_{mk}"] = mv
+        tr.numbers[f"{key}_norm"] = pk["stacked"]
+        tr.numbers[f"{key}_max_WT"] = pk["WT"]
+
+
+def _reduce(tr: Track) -> None:
+    design = need("design", "reduce", "discretize")
+    tr.K6 = ct.ss(design.reduce(tr.K, REDUCED_ORDER))
+    tr.Kd = design.discretize(tr.K6, dt=DT)
+    tr.numbers["K6_order"] = int(tr.K6.nstates)
+    tr.numbers["Kd_dt"] = float(tr.Kd.dt)
+    tr.numbers["K6_poles"] = [[float(p.real), float(p.imag)] for p in ct.poles(tr.K6)]
+    tr.numbers["K6_zeros"] = [[float(p.real), float(p.imag)] for p in ct.zeros(tr.K6)]
+    tr.numbers["Kd_stable_loop"] = loops.stable(tr.G, tr.Kd)
+
+
+def _runtime_speed(tr: Track, n: int = 200_000) -> None:
+    """Time of one step of the compiled 1 kHz controller, from a whole-array ``run`` (s per step)."""
+    runtime = need("runtime", "Controller")
+    ctrl = runtime.Controller(tr.Kd)
+    r = np.ones(n)
+    y = np.zeros(n)
+    ctrl.run(r[:1000], y[:1000])  # warm-up
+    ctrl.reset()
+    t0 = time.perf_counter()
+    ctrl.run(r, y)
+    tr.numbers["runtime_step_s"] = (time.perf_counter() - t0) / n
+
+
+def _pid(tr: Track) -> None:
+    design = need("design", "pid", "discretize")
+    kp, ki, kd = paper.PID_GAINS[tr.axis]  # the paper's comparison PID (section 4.2): an input of the comparison
+    tr.pid = design.pid(kp, ki, kd, n=100.0)
+    tr.pid_d = design.discretize(tr.pid, dt=DT)
+
+
+def _step_responses(tr: Track, horizon: float, omega: np.ndarray) -> None:
+    """Nominal step responses and weighted-loop peaks of every controller that exists on this track."""
+    candidates = {"hinf": tr.K, "hinf6": tr.K6, "hinf_1khz": tr.Kd, "pid": tr.pid, "mu": tr.Kmu}
+    for name, K in candidates.items():
+        if K is None:
+            continue
+        resp = loops.step(tr.G, K, horizon=horizon)
+        resp["metrics"] = loops.metrics(resp)
+        tr.loops[name] = resp
+        for mk, mv in resp["metrics"].items():
+            tr.numbers[f"{name}_{mk}"] = mv
+        if not loops.is_discrete(K) and tr.Ws is not None:
+            pk = loops.weighted_peaks(tr.G, K, Ws=tr.Ws, Wu=WU, W=tr.W, omega=omega)
+            for pkk, pkv in pk.items():
+                tr.numbers[f"{name}_peak_{pkk}"] = pkv
+
+
+def _musyn(tr: Track) -> None:
+    design = need("design", "musyn", "discretize")
+    d = design.musyn(tr.G, Ws=tr.Ws, Wu=WU, W=tr.W)
+    tr.mu_design = d
+    tr.Kmu = ct.ss(d.controller)
+    tr.Kmu_d = design.discretize(tr.Kmu, dt=DT)
+    tr.numbers["mu_K_order"] = int(tr.Kmu.nstates)
+    hist = getattr(d, "history", None)
+    if hist is not None:
+        tr.numbers["mu_iterations"] = len(hist)
+
+
+def _mu_curves(tr: Track, omega: np.ndarray) -> None:
+    analysis = need("analysis", "mu")
+    for name, K in (("hinf", tr.K), ("pid", tr.pid), ("mu", tr.Kmu)):
+        if K is None:
+            continue
+        r = analysis.mu(tr.G, tr.W, K, Ws=tr.Ws, Wu=WU, omega=omega)
+        rs, rp = np.asarray(r["robust_stability"], float), np.asarray(r["robust_performance"], float)
+        tr.mu_curves[name] = {"omega": omega, "rs": rs, "rp": rp}
+        tr.numbers[f"{name}_rs_peak"] = float(rs.max())
+        tr.numbers[f"{name}_rs_peak_omega"] = float(omega[int(np.argmax(rs))])
+        tr.numbers[f"{name}_rp_peak"] = float(rp.max())
+
+
+def _discrete_controllers(tr: Track) -> dict:
+    return {k: v for k, v in (("hinf", tr.Kd), ("pid", tr.pid_d), ("mu", tr.Kmu_d)) if v is not None}
+
+
+def _disturbance_test(tr: Track, seed: int, horizon: float) -> None:
+    """Fig. 4.2: one uncertain plant (same Delta for every controller), step disturbance and sensor noise."""
+    sim = need("sim", "monte_carlo")
+    for name, Kd in _discrete_controllers(tr).items():
+        r = sim.monte_carlo(tr.G, tr.W, Kd, n=1, horizon=horizon, dt=DT, disturbance=DISTURBANCE, noise=NOISE,
+                            seed=seed, keep=1)
+        trace = dict(r.traces[0])
+        tr.disturbance[name] = trace
+        tr.numbers[f"dist_{name}_overshoot"] = float(np.asarray(r.overshoot)[0])
+        tr.numbers[f"dist_{name}_settling_time"] = float(np.asarray(r.settling_time)[0])
+
+
+def _uncertain_samples(tr: Track, n: int, seed: int, horizon: float) -> None:
+    """Figs. 3.3/3.5: step responses and control effort of uncertain plants, no disturbance or noise."""
+    sim = need("sim", "monte_carlo")
+    r = sim.monte_carlo(tr.G, tr.W, tr.Kd, n=n, horizon=horizon, dt=DT, disturbance=0.0, noise=0.0, seed=seed,
+                        keep=n)
+    tr.uncertain = [dict(x) for x in r.traces]
+    tr.numbers["uncertain_samples_all_stable"] = bool(np.all(np.asarray(r.stable)))
+
+
+def _monte_carlo(tr: Track, n: int, seed: int, horizon: float) -> None:
+    sim = need("sim", "monte_carlo")
+    for name, Kd in _discrete_controllers(tr).items():
+        t0 = time.perf_counter()
+        r = sim.monte_carlo(tr.G, tr.W, Kd, n=n, horizon=horizon, dt=DT, disturbance=DISTURBANCE, noise=NOISE,
+                            seed=seed)
+        secs = time.perf_counter() - t0
+        tr.mc[name] = r
+        st = np.asarray(r.stable, dtype=bool)
+        ov, ts = np.asarray(r.overshoot, float)[st], np.asarray(r.settling_time, float)[st]
+        tr.numbers[f"mc_{name}_n"] = int(st.size)
+        tr.numbers[f"mc_{name}_stable_share"] = float(st.mean())
+        if ov.size:
+            tr.numbers[f"mc_{name}_overshoot_median"] = float(np.median(ov))
+            tr.numbers[f"mc_{name}_overshoot_p95"] = float(np.percentile(ov, 95))
+            tr.numbers[f"mc_{name}_settling_median"] = float(np.median(ts))
+            tr.numbers[f"mc_{name}_settling_p95"] = float(np.percentile(ts, 95))
+        tr.numbers[f"mc_{name}_runs_per_s"] = n / secs if secs > 0 else None
+
+
+def _nonlinear(tr: Track, n: int, seed: int) -> Any:
+    """The controller in cascade with the nonlinear attitude simulator, randomised airframes."""
+    sim = need("sim", "monte_carlo_nonlinear")
+    r = sim.monte_carlo_nonlinear(tr.Kd, axis=tr.axis, n=n, seed=seed)
+    st = np.asarray(r.stable, dtype=bool)
+    tr.numbers["nl_n"] = int(st.size)
+    tr.numbers["nl_stable_share"] = float(st.mean())
+    if st.any():
+        tr.numbers["nl_overshoot_median"] = float(np.median(np.asarray(r.overshoot, float)[st]))
+        tr.numbers["nl_settling_median"] = float(np.median(np.asarray(r.settling_time, float)[st]))
+    return r
+
+
+# --------------------------------------------------------------------------------------------------------------
+# artifacts
+
+
+def _export_controllers(ar: AxisResult, tr: Track, out: pathlib.Path) -> dict:
+    from quadhinf.report.serialize import write_models
+
+    files = {}
+    models = {k: v for k, v in (("full", tr.K), ("reduced", tr.K6), ("discrete", tr.Kd), ("G", tr.G), ("W", tr.W),
+                                ("Ws", tr.Ws), ("pid", tr.pid), ("mu", tr.Kmu)) if v is not None}
+    path = out / "controllers" / f"{ar.axis}_{tr.name}_hinf.json"
+    write_models(path, models, axis=ar.axis, track=tr.name, a=tr.a, gamma=tr.numbers.get("gamma"),
+                 gamma_opt=tr.numbers.get("gamma_opt"), wu=WU, dt=DT,
+                 note="u = K (r - y); 'discrete' is the 1 kHz controller; G, W are the plant and its uncertainty")
+    files[f"{tr.name}_controller_json"] = path
+    return files
+
+
+def _export_c(ar: AxisResult, tr: Track, out: pathlib.Path) -> dict:
+    runtime = need("runtime", "Controller")
+    ctrl = runtime.Controller(tr.Kd)
+    if not hasattr(ctrl, "to_c"):
+        raise Unavailable("quadhinf.runtime.Controller has no to_c in this build")
+    base = out / "c" / f"{ar.axis}_{tr.name}_hinf"
+    base.parent.mkdir(parents=True, exist_ok=True)
+    written = ctrl.to_c(base, precision="f32")
+    if isinstance(written, (list, tuple)):
+        return {f"{tr.name}_c_{i}": pathlib.Path(p) for i, p in enumerate(written)}
+    return {f"{tr.name}_c": pathlib.Path(written) if written is not None else base}
+
+
+def _export_fmus(ar: AxisResult, tr: Track, out: pathlib.Path) -> dict:
+    fmu = need("fmu", "export_controller", "export_plant")
+    d = out / "fmu"
+    d.mkdir(parents=True, exist_ok=True)
+    kc = fmu.export_controller(tr.Kd, d / f"{ar.axis}_hinf_controller.fmu", name=f"{ar.axis}_hinf")
+    gp = fmu.export_plant(tr.G, d / f"{ar.axis}_plant.fmu", dt=DT, name=f"{ar.axis}_plant")
+    return {"controller_fmu": pathlib.Path(kc), "plant_fmu": pathlib.Path(gp)}
+
+
+# --------------------------------------------------------------------------------------------------------------
+
+
+def _run_track(run: StageRunner, ar: AxisResult, tr: Track, cfg: Config) -> None:
+    ax, nm = ar.axis, tr.name
+    kw = {"axis": ax, "track": nm}
+    om = cfg.omega
+    run.run("weights", lambda: _weights(tr), **kw)
+    run.run("synthesis", lambda: _synthesis(tr), requires={"plant": tr.G, "uncertainty weight": tr.W}, **kw)
+    if nm == "printed":
+        run.run("printed_ws", lambda: _printed_ws(tr), **kw)
+        run.run("published", lambda: _published(tr, om), **kw)
+    run.run("reduce", lambda: _reduce(tr), requires={"H-inf controller": tr.K}, **kw)
+    if nm == "identified":
+        run.run("runtime_speed", lambda: _runtime_speed(tr), requires={"1 kHz controller": tr.Kd}, **kw)
+    run.run("pid", lambda: _pid(tr), **kw)
+    if cfg.musyn:
+        run.run("musyn", lambda: _musyn(tr), requires={"plant": tr.G, "W": tr.W, "Ws": tr.Ws}, **kw)
+    run.run("step", lambda: _step_responses(tr, cfg.horizon, om), requires={"plant": tr.G}, **kw)
+    run.run("mu", lambda: _mu_curves(tr, om), requires={"H-inf controller": tr.K, "Ws": tr.Ws}, **kw)
+    run.run("disturbance", lambda: _disturbance_test(tr, cfg.seed, cfg.horizon),
+            requires={"1 kHz controller": tr.Kd}, **kw)
+    run.run("uncertain", lambda: _uncertain_samples(tr, cfg.uncertain_samples, cfg.seed, cfg.horizon),
+            requires={"1 kHz controller": tr.Kd}, **kw)
+    if cfg.mc_runs > 0:
+        run.run("monte_carlo", lambda: _monte_carlo(tr, cfg.mc_runs, cfg.seed, cfg.horizon),
+                requires={"1 kHz controller": tr.Kd}, **kw)
+
+
+def reproduce(
+    axis: str = "both",
+    *,
+    seed: int = 0,
+    out=None,
+    mc_runs: int = 1000,
+    nl_flights: int = 20,
+    fmu: bool = True,
+    printed_track: bool = True,
+    musyn: bool = True,
+    verbose: bool = True,
+    stream=None,
+) -> Results:
+    """Run the paper's pipeline on the embedded flights of ``axis`` ("roll", "pitch" or "both").
+
+    ``out`` (a directory) receives the controllers (JSON, C) and FMUs; without it nothing is written.
+    ``mc_runs`` uncertain plants per controller in the linear Monte-Carlo, ``nl_flights`` nonlinear flights.
+    Progress lines with timings go to ``stream`` (stderr) when ``verbose``.
+    """
+    cfg = make_config(axis, seed=seed, out=out, mc_runs=mc_runs, nl_flights=nl_flights, fmu=fmu,
+                      printed_track=printed_track, musyn=musyn)
+    run = StageRunner(verbose=verbose, stream=stream)
+    results = Results(config=cfg, axes={}, stages=run.records)
+    for ax in cfg.axes:
+        ar = AxisResult(axis=ax, omega=cfg.omega)
+        results.axes[ax] = ar
+        kw = {"axis": ax, "track": "identified"}
+        ar.flights = run.run("flights", lambda ax=ax: _flights(ax, cfg.seed), axis=ax)
+        ar.checks = run.run("checks", lambda ar=ar: _checks(ar.flights), axis=ax, requires={"flights": ar.flights})
+        ar.frfs = run.run("frf", lambda ar=ar: _frfs(ar.flights), axis=ax, requires={"flights": ar.flights})
+        fit = run.run("fits", lambda ar=ar: _fits(ar), axis=ax, requires={"flights": ar.flights})
+        if fit is not None:
+            ar.fits, ar.best, ar.best_rows, ar.nominal_index, ar.nominal = fit
+        unc = run.run("uncertainty", lambda ar=ar: _uncertainty(ar, cfg.omega), axis=ax,
+                      requires={"nominal model": ar.nominal})
+        ar.identified = Track("identified", ax, G=ar.nominal)
+        if unc is not None:
+            ar.profiles, ar.identified.W = unc
+            ar.numbers.update(weight_numbers(ar.identified.W, cfg.omega, ar.profiles))
+        ar.numbers.update(_identification_numbers(ar))
+        _run_track(run, ar, ar.identified, cfg)
+        tr = ar.identified
+        if cfg.nl_flights > 0:
+            ar.nonlinear = run.run("nonlinear", lambda tr=tr: _nonlinear(tr, cfg.nl_flights, cfg.seed),
+                                   requires={"1 kHz controller": tr.Kd}, **kw)
+        if cfg.printed_track:
+            ar.printed = Track("printed", ax, G=paper.nominal_model(ax), W=paper.uncertainty_weight(ax))
+            ar.printed.numbers.update(describe_third_order(ar.printed.G, prefix="nominal_"))
+            ar.printed.numbers.update(weight_numbers(ar.printed.W, cfg.omega))
+            _run_track(run, ar, ar.printed, cfg)
+        if cfg.out is not None:
+            for t in (ar.identified, ar.printed):
+                if t is None:
+                    continue
+                files = run.run("export_json", lambda t=t, ar=ar: _export_controllers(ar, t, cfg.out), axis=ax,
+                                track=t.name, requires={"H-inf controller": t.K})
+                ar.artifacts.update(files or {})
+            files = run.run("export_c", lambda ar=ar: _export_c(ar, ar.identified, cfg.out), axis=ax,
+                            track="identified", requires={"1 kHz controller": ar.identified.Kd})
+            ar.artifacts.update(files or {})
+            if cfg.fmu:
+                files = run.run("export_fmu", lambda ar=ar: _export_fmus(ar, ar.identified, cfg.out), axis=ax,
+                                track="identified", requires={"1 kHz controller": ar.identified.Kd})
+                ar.artifacts.update(files or {})
+    results.seconds = run.total_seconds()
+    return results
+
+
+def make_config(axis: str = "both", **kw) -> Config:
+    """Validate the user-facing options into a :class:`Config` (``ValueError``/``TypeError`` naming the option)."""
+    if not isinstance(axis, str):
+        raise TypeError(f"axis must be 'roll', 'pitch' or 'both', got {type(axis).__name__}")
+    a = axis.strip().lower()
+    if a not in ("roll", "pitch", "both"):
+        raise ValueError(f"axis must be 'roll', 'pitch' or 'both', got {axis!r}")
+    axes = AXES if a == "both" else (a,)
+    seed = kw.pop("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    for name in ("mc_runs", "nl_flights"):
+        v = kw.get(name)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0):
+            raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+    out = kw.pop("out", None)
+    if out is not None:
+        out = pathlib.Path(out)
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"out must be a directory, but {out} is a file")
+    return Config(axes=axes, seed=int(seed), out=out, **kw)
