@@ -1,0 +1,407 @@
+"""mu-synthesis by D-K iteration for the SISO loop with multiplicative uncertainty (paper section 4.2).
+
+Robust performance of ``u = K (r - y)`` around ``G (1 + W Delta)`` with the performance channels
+``[Ws S; Wu K S]`` is mu < 1 for the structure ``diag(Delta (1x1), Delta_perf (1x2))``. D-K iteration
+alternates
+
+* K-step: the H-inf controller minimising ``||D M D^-1||inf`` for the current ``d(s)`` (posed as an equivalent
+  one-input mixed-sensitivity problem, see :func:`dk_plant`), by slycot ``sb10ad`` at gammas chosen by our
+  own bisection, built a small margin above the optimum;
+* D-step: the per-frequency optimal scalings ``d(w)`` of the mu upper bound of the new loop (compiled core);
+* D-fit: a stable, minimum-phase, biproper ``d(s)`` of the chosen order matching ``|d(jw)|`` in log magnitude,
+  weighted toward the frequencies where mu is near its peak (where the fit matters);
+
+until the robust-performance peak stops improving. With ``d = 1`` the K-step is the mixed-sensitivity problem
+``[Ws S; Wu K S; W T]`` scaled by sqrt 2, so iteration 0 is the H-inf design.
+"""
+
+from __future__ import annotations
+
+import numbers
+from dataclasses import dataclass, field
+
+import control as ct
+import numpy as np
+
+from quadhinf._validate import as_1d_finite
+from quadhinf.analysis.mu import mu, siso_ss
+
+__all__ = ["MuDesign", "musyn", "fit_dscale"]
+
+try:  # the H-inf design result; musyn's result extends it
+    from quadhinf.design.hinf import Design as _Design
+except ImportError:  # pragma: no cover - only while the H-inf design module is not installed
+    @dataclass(frozen=True, repr=False)
+    class _Design:
+        controller: ct.StateSpace
+        gamma: float
+        gamma_opt: float | None
+        peaks: dict
+        plant: ct.StateSpace
+        Ws: ct.StateSpace
+        Wu: ct.StateSpace
+        W: ct.StateSpace
+        gamma_margin: float
+
+        @property
+        def order(self) -> int:
+            return int(self.controller.nstates)
+
+
+@dataclass(frozen=True, repr=False)
+class MuDesign(_Design):
+    """A mu-synthesis design: a :class:`Design` plus the D-K history and the final mu analysis.
+
+    ``history`` holds one dict per iteration: ``iteration``, ``gamma`` (scaled H-inf level the controller was
+    built at), ``gamma_opt``, ``mu_peak`` (RP mu upper bound peak), ``mu_peak_omega`` (rad/s), ``rs_peak``,
+    ``d_order`` (order of the D scaling used in that K-step), ``controller_order``. ``controller`` is the
+    controller of the iteration with the lowest RP peak; ``mu`` its :func:`quadhinf.analysis.mu` result.
+    ``d_scale`` is the fitted D scaling that controller was designed with.
+    """
+
+    history: tuple = ()
+    mu: dict = field(default_factory=dict)
+    d_scale: ct.TransferFunction | None = None
+
+    def __repr__(self) -> str:
+        best = min(self.history, key=lambda h: h["mu_peak"]) if self.history else {}
+        return (f"MuDesign(order={self.order}, iterations={len(self.history)}, "
+                f"rp_mu_peak={best.get('mu_peak', float('nan')):.4g}, gamma={self.gamma:.4g})")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# state-space assembly
+
+
+class _Assembly:
+    """Builds one state-space model from SISO blocks: each block's input is a linear signal of the stacked
+    states and the external inputs, so no block order matters and nothing is inverted."""
+
+    def __init__(self, blocks: dict[str, tuple], n_in: int):
+        self.blocks = blocks
+        self.off, n = {}, 0
+        for name, (a, *_rest) in blocks.items():
+            self.off[name] = n
+            n += a.shape[0]
+        self.n, self.n_in = n, n_in
+        self.A = np.zeros((n, n))
+        self.B = np.zeros((n, n_in))
+
+    def input(self, j: int) -> tuple[np.ndarray, np.ndarray]:
+        dv = np.zeros(self.n_in)
+        dv[j] = 1.0
+        return np.zeros(self.n), dv
+
+    def feed(self, name: str, sig: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """Drive block ``name`` by ``sig``; return its output signal."""
+        a, b, c, d = self.blocks[name]
+        o, k = self.off[name], a.shape[0]
+        self.A[o:o + k, o:o + k] += a
+        self.A[o:o + k, :] += np.outer(b, sig[0])
+        self.B[o:o + k, :] += np.outer(b, sig[1])
+        cx = d * sig[0]
+        cx[o:o + k] += c
+        return cx, d * sig[1]
+
+
+def _add(*terms):
+    return sum(k * t[0] for k, t in terms), sum(k * t[1] for k, t in terms)
+
+
+def _mirror(p: np.ndarray) -> np.ndarray:
+    """Coefficients of p(-s) (highest power first)."""
+    n = len(p) - 1
+    return p * (-1.0) ** (n - np.arange(n + 1))
+
+
+def _spectral_factor(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    """Stable f with f(s) f(-s) = num(s) num(-s) + den(s) den(-s) (positive on the jw axis, so f exists)."""
+    p = np.polyadd(np.polymul(num, _mirror(num)), np.polymul(den, _mirror(den)))
+    p = np.trim_zeros(p, "f")
+    deg = len(p) - 1
+    if deg == 0:
+        return np.array([np.sqrt(abs(p[0]))])
+    # p is even in s: solve in x = s^2 and keep the left-half-plane root of each +-sqrt(x) pair.
+    q = p[::2] if deg % 2 == 0 else p[1::2]
+    roots = -np.sqrt(np.roots(q).astype(complex))
+    f = np.poly(roots).real * np.sqrt(abs(p[0]))
+    return f
+
+
+def dk_plant(G, W, Ws, Wu, d=None) -> ct.StateSpace:
+    """Generalised plant of the D-scaled robust-performance K-step, inputs ``[r, u]``, outputs
+    ``[z_Delta', z_s', z_u', e]`` with ``e = r - G u``.
+
+    For this SISO loop the matrix M = m [-1, 1] has rank one (``m = [W T; Ws S; Wu K S]``), so
+    ``sigma_max(diag(d,1,1) M diag(1/d,1)) = |[d W T; Ws S; Wu K S]| sqrt(1 + 1/|d|^2)``. With ``d = N/D`` and
+    the spectral factor ``f f~ = N N~ + D D~``, ``sqrt(1 + 1/|d|^2) = |f/N|``, hence
+    ``||D M D^-1||inf = ||[(f/D) W T; (f/N) Ws S; (f/N) Wu K S]||inf``: a one-input mixed-sensitivity problem
+    with exactly the D-scaled objective. (Posing the two collinear inputs ``[w_Delta, r]`` to slycot ``sb10ad``
+    directly fails: its gamma search stalls at a spurious level, about 67 on the pitch problem.)
+    ``d`` must be stable, minimum phase and biproper (default 1).
+    """
+    dtf = ct.tf([1.0], [1.0]) if d is None else ct.tf(d)
+    num = np.atleast_1d(np.asarray(dtf.num[0][0], dtype=float))
+    den = np.atleast_1d(np.asarray(dtf.den[0][0], dtype=float))
+    f = _spectral_factor(num, den)
+    blocks = {}
+    for name, sys in (("G", G), ("W", W), ("Ws", Ws), ("Wu", Wu)):
+        blocks[name] = siso_ss(name, sys)[0]
+    blocks["Fw"] = siso_ss("f/D", ct.tf(f, den))[0]
+    blocks["Fs"] = siso_ss("f/N", ct.tf(f, num))[0]
+    blocks["Fu"] = blocks["Fs"]
+    asm = _Assembly(blocks, 2)
+    r, u = asm.input(0), asm.input(1)
+    yg = asm.feed("G", u)
+    e = _add((1.0, r), (-1.0, yg))
+    zd = asm.feed("Fw", asm.feed("W", yg))
+    zs = asm.feed("Fs", asm.feed("Ws", e))
+    zu = asm.feed("Fu", asm.feed("Wu", u))
+    outs = [zd, zs, zu, e]
+    C = np.array([o[0] for o in outs]).reshape(4, asm.n)
+    D = np.array([o[1] for o in outs]).reshape(4, 2)
+    return ct.ss(asm.A, asm.B, C, D)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# K-step
+
+
+def _central(P: ct.StateSpace, gamma: float):
+    """sb10ad's central controller at ``gamma`` as (Ak, Bk, Ck, Dk), or None when none stabilises at it."""
+    from slycot import sb10ad
+    from slycot.exceptions import SlycotArithmeticError
+
+    n, m = P.B.shape
+    p = P.C.shape[0]
+    try:
+        out = sb10ad(n, m, p, 1, 1, gamma, P.A, P.B, P.C, P.D, job=4)
+    except (SlycotArithmeticError, ValueError):
+        return None
+    ak, bk, ck, dk, ac = out[1], out[2], out[3], out[4], out[5]
+    if not all(np.all(np.isfinite(x)) for x in (ak, bk, ck, dk, ac)):
+        return None
+    if ac.size and np.max(np.linalg.eigvals(ac).real) >= 0:
+        return None
+    return ak, bk, ck, dk
+
+
+def kstep(P: ct.StateSpace, *, gamma_hi: float = 1.0, tol: float = 1e-3, margin: float = 1e-3):
+    """Sub-optimal H-inf controller of ``P`` (last input: control, last output: measurement).
+
+    Bisection on the existence of a stabilising central controller between ``sigma_max(D11)`` (no controller
+    does better) and ``gamma_hi`` (doubled until feasible), to relative accuracy ``tol``; the controller is built
+    at ``gamma_opt (1 + margin)``, clear of the optimum where the Riccati solutions blow up.
+    Returns ``(K, gamma, gamma_opt)``.
+    """
+    d11 = np.asarray(P.D)[:-1, :-1]
+    lo = float(np.linalg.svd(d11, compute_uv=False)[0]) if d11.size else 0.0
+    hi = max(gamma_hi, lo * 1.01, 1e-6)
+    best = _central(P, hi)
+    while best is None:
+        hi *= 2.0
+        if hi > 1e8:
+            raise ValueError("musyn: no stabilising H-inf controller exists for the scaled plant (gamma > 1e8); "
+                             "check that G is stabilisable and the weights are stable and proper")
+        best = _central(P, hi)
+    # Walk down in steps of 1.25 while still feasible: the start is usually within a few percent of the optimum,
+    # and each sb10ad call costs more than the bookkeeping.
+    while hi / 1.25 > lo:
+        k = _central(P, hi / 1.25)
+        if k is None:
+            lo = hi / 1.25
+            break
+        hi, best = hi / 1.25, k
+    while hi - lo > tol * hi:
+        mid = 0.5 * (lo + hi)
+        k = _central(P, mid)
+        if k is None:
+            lo = mid
+        else:
+            hi, best = mid, k
+    gamma = hi * (1.0 + margin)
+    k = _central(P, gamma)
+    if k is None:  # the margin crossed a numerical edge: keep the bisection's last stabilising controller
+        gamma, k = hi, best
+    # The plant's e = r - y is the controller input: u = K e.
+    return ct.ss(*k), gamma, hi
+
+
+# ----------------------------------------------------------------------------------------------------------
+# D-fit
+
+
+def _logmag(params: np.ndarray, w2: np.ndarray, order: int) -> np.ndarray:
+    lk, lz, lp = params[0], params[1:1 + order], params[1 + order:]
+    z2, p2 = np.exp(2 * lz), np.exp(2 * lp)
+    return lk + 0.5 * (np.log(w2[:, None] + z2[None, :]).sum(1) - np.log(w2[:, None] + p2[None, :]).sum(1))
+
+
+def fit_dscale(omega, d, *, order: int = 2, weight=None) -> ct.TransferFunction:
+    """Stable, minimum-phase, biproper ``d(s) = k prod(s + z_i) / prod(s + p_i)`` (real ``z_i, p_i > 0``)
+    fitting ``|d(j omega)|`` in log magnitude (weighted least squares).
+
+    ``omega`` in rad/s, ``d`` positive magnitudes, ``weight`` non-negative per-frequency weights (default 1).
+    ``order`` 0 gives a constant. Poles and zeros are kept within two decades beyond the grid.
+    """
+    from scipy.optimize import least_squares
+
+    om = np.asarray(omega, dtype=float)
+    dm = np.asarray(d, dtype=float)
+    wt = np.ones_like(om) if weight is None else np.asarray(weight, dtype=float)
+    if om.shape != dm.shape or wt.shape != om.shape or om.ndim != 1:
+        raise ValueError("omega, d and weight must be 1-D arrays of one length")
+    if not (np.all(np.isfinite(dm)) and np.all(dm > 0)):
+        raise ValueError("d must be positive and finite (D-scaling magnitudes)")
+    if not (np.all(np.isfinite(om)) and np.all(om > 0)):
+        raise ValueError("omega must be positive and finite (rad/s)")
+    if not (np.all(np.isfinite(wt)) and np.all(wt >= 0) and wt.sum() > 0):
+        raise ValueError("weight must be non-negative, finite and not all zero")
+    y = np.log(dm)
+    if not isinstance(order, numbers.Integral) or order < 0:
+        raise ValueError(f"order must be a non-negative integer, got {order!r}")
+    sw = np.sqrt(wt / wt.sum())
+    lk0 = float(np.sum(wt * y) / wt.sum())
+    if order == 0:
+        return ct.tf([np.exp(lk0)], [1.0])
+    w2 = om**2
+    bounds_lo = np.log(om.min() / 100.0)
+    bounds_hi = np.log(om.max() * 100.0)
+    lo = np.r_[-np.inf, np.full(2 * order, bounds_lo)]
+    hi = np.r_[np.inf, np.full(2 * order, bounds_hi)]
+
+    def resid(p):
+        return sw * (_logmag(p, w2, order) - y)
+
+    def jac(p):
+        z2, p2 = np.exp(2 * p[1:1 + order]), np.exp(2 * p[1 + order:])
+        jz = z2[None, :] / (w2[:, None] + z2[None, :])
+        jp = -p2[None, :] / (w2[:, None] + p2[None, :])
+        return sw[:, None] * np.hstack([np.ones((om.size, 1)), jz, jp])
+
+    # Start from corner frequencies spread over the weighted band, zeros above / at / below the poles; the
+    # fit is non-convex, a few starts cost little.
+    band = om[wt > 0.05 * wt.max()]
+    centres = np.log(np.geomspace(band.min(), band.max(), order + 2)[1:-1])
+    best = None
+    for shift in (-1.0, 0.0, 1.0):
+        p0 = np.r_[lk0, np.clip(centres + shift, bounds_lo, bounds_hi), np.clip(centres, bounds_lo, bounds_hi)]
+        sol = least_squares(resid, p0, jac=jac, bounds=(lo, hi), x_scale=1.0, max_nfev=400)
+        if best is None or sol.cost < best.cost:
+            best = sol
+    lk, lz, lp = best.x[0], best.x[1:1 + order], best.x[1 + order:]
+    num = np.poly(-np.exp(lz)).real * np.exp(lk)
+    den = np.poly(-np.exp(lp)).real
+    return ct.tf(num, den)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# D-K iteration
+
+
+def _scaled_peak(res: dict, dmag: np.ndarray) -> float:
+    """Grid peak of sigma_max(D M D^-1) for the rank-one loop matrix with |d| = dmag (a gamma estimate)."""
+    rs, npf = res["robust_stability"], res["nominal_performance"]
+    return float(np.max(np.hypot(dmag * rs, npf) * np.hypot(1.0 / dmag, 1.0)))
+
+
+def musyn(
+    G,
+    *,
+    Ws,
+    Wu,
+    W,
+    d_order: int = 2,
+    max_iter: int = 6,
+    omega=None,
+    tol: float = 1e-3,
+    gamma_margin: float = 1e-3,
+    fit_power: float = 4.0,
+) -> MuDesign:
+    """mu-synthesis by D-K iteration: a controller minimising the robust-performance mu of the loop
+    ``u = K (r - y)`` around ``G (1 + W Delta)`` with performance ``[Ws S; Wu K S]``.
+
+    Parameters
+    ----------
+    G, W, Ws, Wu:
+        Continuous SISO nominal plant, multiplicative uncertainty weight, sensitivity and control weights
+        (TransferFunction / StateSpace / number for Wu); weights stable and proper.
+    d_order:
+        Order of the fitted D scaling (0: constant). The controller order is that of the plant and weights
+        plus ``2 d_order`` (``d`` and ``1/d`` both enter the scaled plant).
+    max_iter:
+        Maximum number of K-steps (iteration 0, with ``d = 1``, is the H-inf mixed-sensitivity design).
+    omega:
+        Frequency grid (rad/s) of the D-step and of the mu analysis (default 300 points on 1e-3..1e4).
+    tol:
+        Stop when the RP peak improves by less than this relative amount; also the gamma bisection accuracy.
+    gamma_margin:
+        Relative margin above the bisection optimum at which each controller is built.
+    fit_power:
+        D-fit weights are (mu / mu_peak) ** fit_power: the fit matters where mu is near its peak.
+
+    Returns
+    -------
+    MuDesign with ``controller`` (StateSpace, u = K e), ``order``, ``gamma``, ``gamma_opt``, ``peaks`` (grid
+    peaks of WsS, WuU, WT, and the RS / RP mu), ``history`` (one dict per iteration) and ``mu``.
+    """
+    for name, sys in (("G", G), ("W", W), ("Ws", Ws), ("Wu", Wu)):
+        _, dt = siso_ss(name, sys)
+        if dt:
+            raise ValueError(f"musyn designs in continuous time; {name} is discrete (dt={dt}). "
+                             "Design in continuous time, then discretise the controller")
+    if not isinstance(d_order, numbers.Integral) or isinstance(d_order, bool) or not 0 <= d_order <= 8:
+        raise ValueError(f"d_order must be an integer in 0..8, got {d_order!r}")
+    if not isinstance(max_iter, numbers.Integral) or isinstance(max_iter, bool) or max_iter < 1:
+        raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
+    for name, v in (("tol", tol), ("gamma_margin", gamma_margin)):
+        if not isinstance(v, numbers.Real) or not 0 < v < 0.1:
+            raise ValueError(f"{name} must be in (0, 0.1), got {v!r}")
+    for name, sys in (("W", W), ("Ws", Ws), ("Wu", Wu)):
+        a = siso_ss(name, sys)[0][0]
+        if a.size and np.max(np.linalg.eigvals(a).real) >= 0:
+            p = np.linalg.eigvals(a)
+            raise ValueError(f"{name} must be stable: it has a pole at {p[np.argmax(p.real)]:.6g}")
+    om = np.logspace(-3, 4, 300) if omega is None else as_1d_finite("omega", omega, min_len=2)
+    if np.any(om <= 0):
+        raise ValueError(f"omega must be positive (rad/s), got {om[np.argmax(om <= 0)]}")
+
+    history, best = [], None
+    d_tf, d_used_order, gamma_hi = None, 0, 1.0
+    for it in range(max_iter):
+        P = dk_plant(G, W, Ws, Wu, d_tf)
+        K, gamma, gamma_opt = kstep(P, gamma_hi=gamma_hi, tol=tol, margin=gamma_margin)
+        res = mu(G, W, K, Ws=Ws, Wu=Wu, omega=om)
+        history.append({
+            "iteration": it, "gamma": gamma, "gamma_opt": gamma_opt, "mu_peak": res["rp_peak"],
+            "mu_peak_omega": res["rp_peak_omega"], "rs_peak": res["rs_peak"], "d_order": d_used_order,
+            "controller_order": int(K.nstates),
+        })
+        improved = best is None or res["rp_peak"] < best[1]["rp_peak"] * (1.0 - tol)
+        if best is None or res["rp_peak"] < best[1]["rp_peak"]:
+            best = (K, res, gamma, gamma_opt, d_tf)
+        if not improved and it > 1:
+            break  # the peak stopped improving (one non-improving step is allowed after the first D-fit)
+        # D-step and D-fit from this controller's optimal scalings.
+        weight = (res["robust_performance"] / res["rp_peak"]) ** fit_power
+        d_tf = fit_dscale(om, res["d_scale"], order=d_order, weight=weight)
+        d_used_order = d_order
+        dmag = np.abs(np.asarray(d_tf(1j * np.asarray(res["omega"])), dtype=complex).reshape(-1))
+        gamma_hi = 1.05 * _scaled_peak(res, dmag)
+
+    K, res, gamma, gamma_opt, d_best = best
+    om_arr = res["omega"]
+    g, k, w, ws = (np.asarray(x(1j * om_arr), dtype=complex).reshape(-1) if not isinstance(x, numbers.Real)
+                   else np.full(om_arr.size, float(x), complex) for x in (G, K, W, Ws))
+    wu = (np.full(om_arr.size, float(Wu), complex) if isinstance(Wu, numbers.Real)
+          else np.asarray(Wu(1j * om_arr), dtype=complex).reshape(-1))
+    S = 1.0 / (1.0 + g * k)
+    peaks = {"WsS": float(np.max(np.abs(ws * S))), "WuU": float(np.max(np.abs(wu * k * S))),
+             "WT": float(np.max(np.abs(w * g * k * S))), "rs_mu": res["rs_peak"], "rp_mu": res["rp_peak"]}
+    as_ss = {name: ct.ss(x) if not isinstance(x, numbers.Real) else ct.ss([], [], [], [[float(x)]])
+             for name, x in (("G", G), ("Ws", Ws), ("Wu", Wu), ("W", W))}
+    return MuDesign(
+        controller=K, gamma=gamma, gamma_opt=gamma_opt, peaks=peaks, plant=as_ss["G"], Ws=as_ss["Ws"],
+        Wu=as_ss["Wu"], W=as_ss["W"], gamma_margin=gamma_margin, history=tuple(history), mu=res,
+        d_scale=d_best,
+    )
