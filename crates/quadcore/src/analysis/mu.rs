@@ -47,8 +47,8 @@ impl TimeBase {
     }
 
     fn is_stable_pole(self, p: C64, scale: f64) -> bool {
-        // Eigenvalues carry an error of about eps * ||A||; demand a margin beyond it.
-        let tol = 1e-10 * (1.0 + scale);
+        // A well-conditioned eigenvalue carries an error of about eps * ||A||: demand a margin beyond it.
+        let tol = 1e-14 * (1.0 + scale);
         match self {
             TimeBase::Continuous => p.re < -tol,
             TimeBase::Discrete(_) => p.norm() < 1.0 - 1e-10,
