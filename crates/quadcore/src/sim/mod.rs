@@ -1,3 +1,10 @@
-//! See the crate docs.
+//! Nonlinear attitude simulation (`airframe`, `flight`) and its seeded random numbers (`rng`); LTI plants (`lti`).
 
+pub mod airframe;
+pub mod flight;
 pub mod lti;
+pub mod rng;
+
+pub use airframe::{Airframe, Axis, AxisGains};
+pub use flight::{linear_frf, simulate, Flight, FlightSim};
+pub use rng::Rng;
