@@ -13,6 +13,7 @@ _COMMANDS: dict[str, str] = {
     "design": "design",
     "simulate": "simulate",
     "export-fmu": "export_fmu",
+    "flights": "flights",
 }
 
 
