@@ -1,0 +1,135 @@
+"""``export_controller`` and ``export_plant``: the public FMU writers."""
+
+from __future__ import annotations
+
+import math
+import pathlib
+
+from quadhinf.fmu._lti import as_float, controller_model, plant_model
+from quadhinf.fmu._model_description import Variable, model_description
+from quadhinf.fmu._package import (
+    check_identifier,
+    documentation,
+    make_guid,
+    model_text,
+    output_path,
+    write_fmu,
+)
+
+
+def export_controller(
+    K,
+    path,
+    *,
+    u_min: float = -math.inf,
+    u_max: float = math.inf,
+    name: str | None = None,
+    stop_time: float = 2.0,
+) -> pathlib.Path:
+    """Write an FMI 2.0 co-simulation FMU of the discrete controller ``K``.
+
+    The FMU has inputs ``reference`` and ``measurement`` (rad) and output ``command`` = K (reference -
+    measurement), clamped to [u_min, u_max], exactly as ``quadhinf.runtime.Controller``. It ticks at K's sample
+    time (1 ms for the 1 kHz controllers) inside ``fmi2DoStep``, which accepts any communication step that is a
+    whole number of ticks.
+
+    Parameters
+    ----------
+    K : control.StateSpace or control.TransferFunction
+        SISO discrete controller (``K.dt`` > 0, in s).
+    path : str or pathlib.Path
+        Target ``.fmu`` file, or an existing directory to write ``<name>.fmu`` into.
+    u_min, u_max : float
+        Command limits (rad).
+    name : str, optional
+        modelIdentifier (a C identifier); default ``"QuadhinfController"``.
+    stop_time : float
+        stopTime of the FMU's default experiment (s).
+
+    Returns
+    -------
+    pathlib.Path of the written FMU.
+    """
+    model = controller_model(K)
+    u_min, u_max = as_float("u_min", u_min), as_float("u_max", u_max)
+    if u_min > u_max:
+        raise ValueError(f"u_min ({u_min}) must not exceed u_max ({u_max})")
+    ident = check_identifier("QuadhinfController" if name is None else name)
+    stop_time = _stop_time(stop_time)
+    out = output_path(path, ident)
+    body = model_text("controller", model, "{}", u_min=u_min, u_max=u_max)
+    guid = make_guid(ident, body)
+    variables = [
+        Variable("reference", "input", "discrete", "rad", "Reference angle r"),
+        Variable("measurement", "input", "discrete", "rad", "Measured angle y"),
+        Variable("command", "output", "discrete", "rad", "Command u = K (r - y), limited to [u_min, u_max]"),
+    ]
+    summary = (f"Discrete H-infinity attitude controller of order {model.n} ticking every {model.dt!r} s; "
+               f"u = K (r - y) limited to [{u_min}, {u_max}].")
+    xml = model_description(
+        model_identifier=ident, model_name=ident, guid=guid, description=summary, variables=variables,
+        output_depends_on_inputs=bool(model.d[0] != 0.0),
+        dt=model.dt, stop_time=stop_time,
+    )
+    doc = documentation(f"{ident}: discrete controller FMU", summary, variables, model,
+                        {"command limits": f"[{u_min}, {u_max}] rad", "direct feedthrough D": repr(float(model.d[0]))})
+    return write_fmu(out, model_identifier=ident, xml=xml,
+                     model_txt=model_text("controller", model, guid, u_min=u_min, u_max=u_max), doc_html=doc)
+
+
+def export_plant(
+    G,
+    path,
+    *,
+    dt: float = 1e-3,
+    name: str | None = None,
+    disturbance: str = "input",
+    stop_time: float = 2.0,
+) -> pathlib.Path:
+    """Write an FMI 2.0 co-simulation FMU of the plant ``G`` discretised exactly (zero-order hold) at ``dt``.
+
+    Inputs ``command`` and ``disturbance`` (rad), output ``angle`` (rad). With ``disturbance="input"`` (default)
+    the disturbance adds to the command at the plant input, with ``"output"`` to the angle.
+
+    Parameters
+    ----------
+    G : control.StateSpace or control.TransferFunction
+        SISO plant, continuous (discretised here) or discrete with sample time ``dt``.
+    path : str or pathlib.Path
+        Target ``.fmu`` file, or an existing directory to write ``<name>.fmu`` into.
+    dt : float
+        Internal tick (s); each ``fmi2DoStep`` must be a whole number of ticks.
+    name : str, optional
+        modelIdentifier (a C identifier); default ``"QuadhinfPlant"``.
+    stop_time : float
+        stopTime of the FMU's default experiment (s).
+
+    Returns
+    -------
+    pathlib.Path of the written FMU.
+    """
+    model = plant_model(G, dt, disturbance)
+    ident = check_identifier("QuadhinfPlant" if name is None else name)
+    stop_time = _stop_time(stop_time)
+    out = output_path(path, ident)
+    guid = make_guid(ident, model_text("plant", model, "{}"))
+    variables = [
+        Variable("command", "input", "continuous", "rad", "Command u (the inner loop's reference angle)"),
+        Variable("disturbance", "input", "continuous", "rad", f"Disturbance added at the plant {disturbance}"),
+        Variable("angle", "output", "continuous", "rad", "Attitude angle y"),
+    ]
+    summary = (f"Linear attitude plant of order {model.n}, discretised exactly (zero-order hold) at {model.dt!r} s; "
+               f"disturbance at the plant {disturbance}.")
+    xml = model_description(
+        model_identifier=ident, model_name=ident, guid=guid, description=summary, variables=variables,
+        output_depends_on_inputs=bool((model.d != 0.0).any()), dt=model.dt, stop_time=stop_time,
+    )
+    doc = documentation(f"{ident}: plant FMU", summary, variables, model, {"disturbance entry": disturbance})
+    return write_fmu(out, model_identifier=ident, xml=xml, model_txt=model_text("plant", model, guid), doc_html=doc)
+
+
+def _stop_time(value) -> float:
+    v = as_float("stop_time", value)
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"stop_time must be positive and finite (s), got {v}")
+    return v

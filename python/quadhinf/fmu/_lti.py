@@ -1,0 +1,104 @@
+"""Turn python-control models into the discrete matrices the FMU library steps."""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DiscreteModel:
+    """x+ = a x + b u, y = c x + d u, stepping every ``dt`` seconds (single output)."""
+
+    a: np.ndarray  # (n, n)
+    b: np.ndarray  # (n, m)
+    c: np.ndarray  # (n,)
+    d: np.ndarray  # (m,)
+    dt: float
+
+    @property
+    def n(self) -> int:
+        return self.a.shape[0]
+
+
+def _as_siso_ss(name: str, sys) -> ct.StateSpace:
+    if not isinstance(sys, (ct.StateSpace, ct.TransferFunction)):
+        raise TypeError(f"{name} must be a control.StateSpace or control.TransferFunction, got {type(sys).__name__}")
+    if sys.ninputs != 1 or sys.noutputs != 1:
+        raise ValueError(f"{name} must be SISO, got {sys.noutputs} output(s) x {sys.ninputs} input(s)")
+    ss = sys if isinstance(sys, ct.StateSpace) else ct.ss(sys)
+    for part, m in (("A", ss.A), ("B", ss.B), ("C", ss.C), ("D", ss.D)):
+        if not np.all(np.isfinite(m)):
+            raise ValueError(f"{name} has a non-finite entry in its {part} matrix")
+    return ss
+
+
+def _sample_time(name: str, sys) -> float | None:
+    """The sample time of a discrete model, None for a continuous one."""
+    dt = sys.dt
+    if dt is None or dt is False or (not isinstance(dt, bool) and dt == 0):
+        return None
+    if dt is True:
+        raise ValueError(f"{name} is discrete with an unspecified sample time (dt=True); give it a sample time in s")
+    return float(dt)
+
+
+def as_float(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
+    v = float(value)
+    if math.isnan(v):
+        raise ValueError(f"{name} must not be NaN")
+    return v
+
+
+def controller_model(K) -> DiscreteModel:
+    """The controller's discrete realisation: input the error r - y, output the command."""
+    ss = _as_siso_ss("K", K)
+    dt = _sample_time("K", K)
+    if dt is None:
+        raise ValueError(
+            "K must be a discrete controller (K.dt > 0, e.g. the 1 kHz controller from "
+            "control.sample_system(K, 1e-3, 'tustin')); got a continuous one"
+        )
+    return DiscreteModel(
+        a=np.array(ss.A, dtype=float).reshape(ss.nstates, ss.nstates),
+        b=np.array(ss.B, dtype=float).reshape(ss.nstates, 1),
+        c=np.array(ss.C, dtype=float).reshape(ss.nstates),
+        d=np.array(ss.D, dtype=float).reshape(1),
+        dt=dt,
+    )
+
+
+def plant_model(G, dt: float, disturbance: str) -> DiscreteModel:
+    """The plant discretised exactly at ``dt`` (zero-order hold) with inputs (command, disturbance).
+
+    ``disturbance="input"`` adds the disturbance to the command at the plant input, ``"output"`` to the angle.
+    """
+    ss = _as_siso_ss("G", G)
+    dt = as_float("dt", dt)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be positive and finite (s), got {dt}")
+    if disturbance not in ("input", "output"):
+        raise ValueError(f"disturbance must be 'input' or 'output', got {disturbance!r}")
+    g_dt = _sample_time("G", G)
+    if g_dt is None:
+        ss = ct.sample_system(ss, dt, "zoh")
+    elif not math.isclose(g_dt, dt, rel_tol=1e-12):
+        raise ValueError(f"G is discrete with dt={g_dt} s but dt={dt} s was asked; pass a continuous G or dt={g_dt}")
+    n = ss.nstates
+    a = np.array(ss.A, dtype=float).reshape(n, n)
+    b = np.array(ss.B, dtype=float).reshape(n, 1)
+    c = np.array(ss.C, dtype=float).reshape(n)
+    d = float(np.asarray(ss.D, dtype=float).reshape(()))
+    if disturbance == "input":
+        b2, d2 = np.hstack([b, b]), np.array([d, d])
+    else:
+        b2, d2 = np.hstack([b, np.zeros((n, 1))]), np.array([d, 1.0])
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b2))):
+        raise ValueError("G could not be discretised (non-finite matrices)")
+    return DiscreteModel(a=a, b=b2, c=c, d=d2, dt=dt)
