@@ -3,11 +3,15 @@
 use pyo3::prelude::*;
 
 mod errors;
+mod flight;
 mod fmu;
+mod mu;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    flight::register(m)?;
     fmu::register(m)?;
+    mu::register(m)?;
     Ok(())
 }
