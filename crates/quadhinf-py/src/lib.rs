@@ -4,6 +4,7 @@ use pyo3::prelude::*;
 
 mod errors;
 mod flight;
+mod fmu;
 mod mu;
 mod runtime;
 
@@ -11,6 +12,7 @@ mod runtime;
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     flight::register(m)?;
+    fmu::register(m)?;
     mu::register(m)?;
     runtime::register(m)?;
     Ok(())
