@@ -5,6 +5,7 @@ use pyo3::prelude::*;
 mod errors;
 mod flight;
 mod fmu;
+mod monte_carlo;
 mod mu;
 mod runtime;
 
@@ -13,6 +14,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     flight::register(m)?;
     fmu::register(m)?;
+    monte_carlo::register(m)?;
     mu::register(m)?;
     runtime::register(m)?;
     Ok(())

@@ -27,6 +27,13 @@ fn slice<'a>(name: &str, a: &'a PyReadonlyArray1<'_, f64>) -> PyResult<&'a [f64]
         .map_err(|_| PyValueError::new_err(format!("{name} must be a contiguous float64 array")))
 }
 
+impl PyController {
+    /// The f64 controller (the Monte-Carlo runs use it).
+    pub fn base(&self) -> &Controller {
+        &self.base
+    }
+}
+
 #[pymethods]
 impl PyController {
     /// From discrete state-space matrices: a (row-major n*n), b, c (n), d, sample time dt (s), output limits.

@@ -2,5 +2,9 @@
 
 from quadhinf._core import FlightSim
 from quadhinf.sim.flight import Airframe, Wind, coupling, linear_frf, simulate_flight
+from quadhinf.sim.monte_carlo import MonteCarloResult, monte_carlo, monte_carlo_nonlinear
 
-__all__ = ["Airframe", "FlightSim", "Wind", "coupling", "linear_frf", "simulate_flight"]
+__all__ = [
+    "Airframe", "FlightSim", "MonteCarloResult", "Wind", "coupling", "linear_frf", "monte_carlo",
+    "monte_carlo_nonlinear", "simulate_flight",
+]

@@ -341,6 +341,15 @@ impl<F: Real> ControllerT<F> {
         (self.u_min.to_f64(), self.u_max.to_f64())
     }
 
+    /// Replaces the output limits (NaN or u_min > u_max rejected).
+    pub fn set_limits(&mut self, u_min: f64, u_max: f64) -> Result<()> {
+        check_common(self.dt, u_min, u_max)?;
+        self.u_min = F::from_f64(u_min);
+        self.u_max = F::from_f64(u_max);
+        self.limited = u_min > f64::NEG_INFINITY || u_max < f64::INFINITY;
+        Ok(())
+    }
+
     /// Input gain in the run-time type (as f64).
     pub fn gain(&self) -> f64 {
         self.gain.to_f64()

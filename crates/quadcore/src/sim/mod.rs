@@ -3,7 +3,9 @@
 pub mod airframe;
 pub mod flight;
 pub mod lti;
+pub mod monte_carlo;
 pub mod rng;
+pub mod uncertainty_sampling;
 
 pub use airframe::{Airframe, Axis, AxisGains};
 pub use flight::{linear_frf, simulate, Flight, FlightSim};

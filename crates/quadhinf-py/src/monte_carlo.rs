@@ -1,0 +1,299 @@
+//! Binding of the Monte-Carlo runs (`quadcore::sim::monte_carlo`): runs in parallel with the GIL released,
+//! checks Ctrl-C and reports progress between batches, returns per-run numpy columns and the kept traces.
+
+use numpy::{IntoPyArray, PyReadonlyArray1};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use quadcore::sim::monte_carlo::{
+    drive, AirframeSampler, ContinuousSiso, LinearMc, NonlinearMc, RunMetrics, Scenario, Trace,
+};
+use quadcore::sim::uncertainty_sampling::DeltaSampler;
+use quadcore::sim::Axis;
+use quadcore::QuadError;
+
+use crate::errors::to_py;
+use crate::flight::airframe_from_dict;
+use crate::runtime::PyController;
+
+type SsArgs<'py> = (
+    PyReadonlyArray1<'py, f64>,
+    PyReadonlyArray1<'py, f64>,
+    PyReadonlyArray1<'py, f64>,
+    f64,
+);
+
+fn siso(name: &str, m: &SsArgs<'_>) -> PyResult<ContinuousSiso> {
+    let s = |a: &PyReadonlyArray1<'_, f64>| -> PyResult<Vec<f64>> { Ok(a.as_array().to_vec()) };
+    ContinuousSiso::new(name, &s(&m.0)?, &s(&m.1)?, &s(&m.2)?, m.3).map_err(to_py)
+}
+
+/// Per-run result columns, filled batch by batch (no n x steps arrays).
+struct Columns {
+    overshoot: Vec<f64>,
+    settling: Vec<f64>,
+    iae: Vec<f64>,
+    u_peak: Vec<f64>,
+    d_peak: Vec<f64>,
+    stable: Vec<bool>,
+    kind: Vec<u8>,
+    gain: Vec<f64>,
+    corner: Vec<f64>,
+}
+
+impl Columns {
+    fn new(n: usize) -> Self {
+        Self {
+            overshoot: Vec::with_capacity(n),
+            settling: Vec::with_capacity(n),
+            iae: Vec::with_capacity(n),
+            u_peak: Vec::with_capacity(n),
+            d_peak: Vec::with_capacity(n),
+            stable: Vec::with_capacity(n),
+            kind: Vec::with_capacity(n),
+            gain: Vec::with_capacity(n),
+            corner: Vec::with_capacity(n),
+        }
+    }
+
+    fn push(&mut self, rs: &[RunMetrics]) {
+        for m in rs {
+            self.overshoot.push(m.overshoot);
+            self.settling.push(m.settling_time);
+            self.iae.push(m.iae);
+            self.u_peak.push(m.u_peak);
+            self.d_peak.push(m.disturbance_peak);
+            self.stable.push(m.stable);
+            self.kind.push(m.delta.kind as u8);
+            self.gain.push(m.delta.gain);
+            self.corner.push(m.delta.corner);
+        }
+    }
+
+    fn into_dict<'py>(
+        self,
+        py: Python<'py>,
+        traces: Vec<(usize, Trace)>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        d.set_item("overshoot", self.overshoot.into_pyarray(py))?;
+        d.set_item("settling_time", self.settling.into_pyarray(py))?;
+        d.set_item("iae", self.iae.into_pyarray(py))?;
+        d.set_item("u_peak", self.u_peak.into_pyarray(py))?;
+        d.set_item("disturbance_peak", self.d_peak.into_pyarray(py))?;
+        d.set_item("stable", self.stable.into_pyarray(py))?;
+        d.set_item("delta_kind", self.kind.into_pyarray(py))?;
+        d.set_item("delta_gain", self.gain.into_pyarray(py))?;
+        d.set_item("delta_corner", self.corner.into_pyarray(py))?;
+        let list = PyList::empty(py);
+        for (i, t) in traces {
+            let td = PyDict::new(py);
+            td.set_item("index", i)?;
+            td.set_item("r", t.r.into_pyarray(py))?;
+            td.set_item("y", t.y.into_pyarray(py))?;
+            td.set_item("u", t.u.into_pyarray(py))?;
+            list.append(td)?;
+        }
+        d.set_item("traces", list)?;
+        Ok(d)
+    }
+}
+
+/// Runs `start .. start + n` through `run_batch` with the GIL released, batch by batch; between batches,
+/// re-takes the GIL to check Ctrl-C and call `progress(done, n)`.
+fn execute(
+    py: Python<'_>,
+    n: usize,
+    batch: usize,
+    start: usize,
+    progress: Option<PyObject>,
+    run_batch: &(dyn Fn(usize, &mut [RunMetrics]) + Sync),
+) -> PyResult<Columns> {
+    let mut cols = Columns::new(n);
+    let mut py_err: Option<PyErr> = None;
+    let res = py.allow_threads(|| {
+        drive(
+            n,
+            batch,
+            |s, out| run_batch(start + s, out),
+            |s, rs| {
+                cols.push(rs);
+                Python::with_gil(|py| -> quadcore::Result<()> {
+                    let r = py.check_signals().and_then(|_| match &progress {
+                        Some(cb) => cb.call1(py, (s + rs.len(), n)).map(|_| ()),
+                        None => Ok(()),
+                    });
+                    r.map_err(|e| {
+                        py_err = Some(e);
+                        QuadError::Interrupted
+                    })
+                })
+            },
+        )
+    });
+    if let Some(e) = py_err {
+        return Err(e);
+    }
+    res.map_err(to_py)?;
+    Ok(cols)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn scenario(
+    horizon: f64,
+    dt: f64,
+    step: f64,
+    disturbance: f64,
+    disturbance_time: Option<f64>,
+    noise: f64,
+    seed: u64,
+    u_limits: Option<(f64, f64)>,
+) -> Scenario {
+    Scenario {
+        horizon,
+        dt,
+        step,
+        disturbance,
+        disturbance_time,
+        noise,
+        seed,
+        u_limits,
+        ..Default::default()
+    }
+}
+
+fn check_n(n: i64, start: i64, keep: i64) -> PyResult<(usize, usize, usize)> {
+    if n <= 0 {
+        return Err(PyValueError::new_err(format!(
+            "n must be a positive number of runs, got {n}"
+        )));
+    }
+    if start < 0 || keep < 0 {
+        return Err(PyValueError::new_err("start and keep must be non-negative"));
+    }
+    Ok((n as usize, start as usize, keep as usize))
+}
+
+/// Linear Monte-Carlo of G (1 + W Delta) under the controller `k`; runs start .. start + n of `seed`.
+#[pyfunction]
+#[pyo3(signature = (g, w, k, *, n, horizon, dt, disturbance, noise, seed, u_limits, keep, nominal,
+                    start = 0, corner = (1.0, 1000.0), progress = None, batch = 8192, disturbance_time = None))]
+#[allow(clippy::too_many_arguments)]
+fn monte_carlo_linear<'py>(
+    py: Python<'py>,
+    g: SsArgs<'py>,
+    w: SsArgs<'py>,
+    k: &PyController,
+    n: i64,
+    horizon: f64,
+    dt: f64,
+    disturbance: f64,
+    noise: f64,
+    seed: u64,
+    u_limits: Option<(f64, f64)>,
+    keep: i64,
+    nominal: bool,
+    start: i64,
+    corner: (f64, f64),
+    progress: Option<PyObject>,
+    batch: usize,
+    disturbance_time: Option<f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (n, start, keep) = check_n(n, start, keep)?;
+    let sc = scenario(
+        horizon,
+        dt,
+        1.0,
+        disturbance,
+        disturbance_time,
+        noise,
+        seed,
+        u_limits,
+    );
+    let sampler = DeltaSampler::new(corner.0, corner.1).map_err(to_py)?;
+    let mc = LinearMc::new(
+        siso("G", &g)?,
+        siso("W", &w)?,
+        k.base(),
+        sc,
+        sampler,
+        nominal,
+    )
+    .map_err(to_py)?;
+    let cols = execute(py, n, batch, start, progress, &|s, out| {
+        mc.run_batch(s, out)
+    })?;
+    let traces = py.allow_threads(|| {
+        (start..(start + n).min(keep))
+            .map(|i| {
+                let mut t = Trace::default();
+                mc.run(i, Some(&mut t));
+                (i, t)
+            })
+            .collect::<Vec<_>>()
+    });
+    cols.into_dict(py, traces)
+}
+
+/// Nonlinear Monte-Carlo: `k` drives the `axis` reference of the attitude simulator, airframes randomised.
+#[pyfunction]
+#[pyo3(signature = (k, *, axis, n, airframe = None, spread = 0.1, cog = 0.0, step = 0.1, horizon = 2.0,
+                    dt = 1e-3, disturbance = 0.0, noise = 0.0, seed = 0, u_limits = None, keep = 0, start = 0,
+                    progress = None, batch = 256, disturbance_time = None))]
+#[allow(clippy::too_many_arguments)]
+fn monte_carlo_nonlinear<'py>(
+    py: Python<'py>,
+    k: &PyController,
+    axis: &str,
+    n: i64,
+    airframe: Option<&Bound<'py, PyDict>>,
+    spread: f64,
+    cog: f64,
+    step: f64,
+    horizon: f64,
+    dt: f64,
+    disturbance: f64,
+    noise: f64,
+    seed: u64,
+    u_limits: Option<(f64, f64)>,
+    keep: i64,
+    start: i64,
+    progress: Option<PyObject>,
+    batch: usize,
+    disturbance_time: Option<f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (n, start, keep) = check_n(n, start, keep)?;
+    let axis = Axis::parse(axis).map_err(to_py)?;
+    let base = airframe_from_dict(airframe)?;
+    let sc = scenario(
+        horizon,
+        dt,
+        step,
+        disturbance,
+        disturbance_time,
+        noise,
+        seed,
+        u_limits,
+    );
+    let mc = NonlinearMc::new(k.base(), axis, AirframeSampler { base, spread, cog }, sc)
+        .map_err(to_py)?;
+    let cols = execute(py, n, batch, start, progress, &|s, out| {
+        mc.run_batch(s, out)
+    })?;
+    let traces = py.allow_threads(|| {
+        (start..(start + n).min(keep))
+            .map(|i| {
+                let mut t = Trace::default();
+                mc.run(i, Some(&mut t));
+                (i, t)
+            })
+            .collect::<Vec<_>>()
+    });
+    cols.into_dict(py, traces)
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(monte_carlo_linear, m)?)?;
+    m.add_function(wrap_pyfunction!(monte_carlo_nonlinear, m)?)?;
+    Ok(())
+}

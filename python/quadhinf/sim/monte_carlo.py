@@ -1,0 +1,331 @@
+"""Monte-Carlo runs of the closed loop in the compiled core: the discrete controller against the uncertain linear
+plant G (1 + W Delta), or against the nonlinear attitude simulator with randomised airframes.
+
+Scenario of every run (see ``quadcore::sim::monte_carlo``): unit-step reference at t = 0; an output disturbance
+step of amplitude ``disturbance`` added to the plant output from t = ``disturbance_time`` (default horizon / 2;
+step metrics are taken on [0, disturbance_time), or on the whole horizon without disturbance); uniform sensor
+noise in [-noise, noise] on the measurement the controller sees; optional actuator limits ``u_limits`` (the
+controller's anti-windup sees them). The plant is discretised exactly (zero-order hold through the matrix
+exponential) at the controller's sample time.
+
+Delta (``nominal=False``): per run, with equal probability a static gain g, a first-order all-pass
+g (a - s)/(a + s) or a first-order low-pass g a/(s + a), g uniform in [-1, 1], corner a log-uniform in ``corner``
+(rad/s): stable with ||Delta||inf = |g| <= 1. Each run draws from its own random sub-stream of (seed, run index),
+so results are identical for a seed whatever the thread count or the Dask sharding.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+import sys
+
+import control as ct
+import numpy as np
+
+from quadhinf import _core
+from quadhinf.runtime import Controller, as_discrete_siso, ss_arrays
+
+__all__ = ["DELTA_KINDS", "MonteCarloResult", "monte_carlo", "monte_carlo_nonlinear"]
+
+#: Names of ``MonteCarloResult.delta_kind`` codes.
+DELTA_KINDS = ("static", "allpass", "lowpass")
+_METRICS = ("overshoot", "settling_time", "iae", "u_peak", "disturbance_peak")
+
+
+@dataclasses.dataclass(repr=False)
+class MonteCarloResult:
+    """Per-run metrics of a Monte-Carlo campaign (arrays of length n, run order).
+
+    ``overshoot`` (percent of the step), ``settling_time`` (s, 2 % band; inf when not settled in the window),
+    ``iae`` (integral of |r - y| dt), ``u_peak`` (max |u|), ``disturbance_peak`` (max |y - r| after the
+    disturbance), ``stable`` (bool; NaN metrics when False), the Delta draws (``delta_kind`` codes into
+    ``DELTA_KINDS``, ``delta_gain``, ``delta_corner`` in rad/s; zero/ignored for nonlinear runs) and ``traces``:
+    the first ``keep`` runs, each a dict of arrays ``t``, ``r``, ``y``, ``u`` (and its run ``index``).
+    """
+
+    overshoot: np.ndarray
+    settling_time: np.ndarray
+    iae: np.ndarray
+    u_peak: np.ndarray
+    disturbance_peak: np.ndarray
+    stable: np.ndarray
+    delta_kind: np.ndarray
+    delta_gain: np.ndarray
+    delta_corner: np.ndarray
+    traces: list
+    dt: float
+    seed: int
+    label: str = ""
+
+    @property
+    def n(self) -> int:
+        return int(self.stable.size)
+
+    def summary(self) -> dict:
+        """Counts and, per metric, median / 95th percentile / max over the stable runs (NaN-free)."""
+        ok = self.stable
+        out: dict = {"n": self.n, "n_stable": int(ok.sum()), "n_unstable": int((~ok).sum()),
+                     "stable_fraction": float(ok.mean()) if self.n else 0.0}
+        for name in _METRICS:
+            v = getattr(self, name)[ok]
+            if v.size == 0:
+                out[name] = {"median": None, "p95": None, "max": None}
+            else:
+                # "nearest": no interpolation, so a not-settled (inf) run never turns into inf - inf = NaN.
+                out[name] = {"median": float(np.percentile(v, 50, method="nearest")),
+                             "p95": float(np.percentile(v, 95, method="nearest")), "max": float(np.max(v))}
+        return out
+
+    def plot(self, *, axes=None, label: str | None = None):
+        """Histograms of overshoot and settling time (stable runs) and the kept step responses; returns the axes."""
+        import matplotlib.pyplot as plt
+
+        if axes is None:
+            _, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+        lab = label if label is not None else (self.label or None)
+        ok = self.stable
+        axes[0].hist(self.overshoot[ok], bins=40, alpha=0.6, label=lab)
+        axes[0].set_xlabel("overshoot (%)")
+        st = self.settling_time[ok]
+        axes[1].hist(st[np.isfinite(st)], bins=40, alpha=0.6, label=lab)
+        axes[1].set_xlabel("2 % settling time (s)")
+        for tr in self.traces:
+            axes[2].plot(tr["t"], tr["y"], lw=0.7)
+        axes[2].set_xlabel("t (s)")
+        axes[2].set_ylabel("y")
+        if lab:
+            axes[0].legend()
+        return axes
+
+    @classmethod
+    def _from_parts(cls, parts: list[dict], dt: float, seed: int, label: str) -> MonteCarloResult:
+        cols = {k: np.concatenate([p[k] for p in parts]) for k in (*_METRICS, "stable", "delta_kind",
+                                                                   "delta_gain", "delta_corner")}
+        traces = []
+        for p in parts:
+            for tr in p["traces"]:
+                tr = dict(tr)
+                tr["t"] = np.arange(tr["y"].size) * dt
+                traces.append(tr)
+        return cls(**cols, traces=traces, dt=dt, seed=seed, label=label)
+
+    def __repr__(self) -> str:
+        s = self.summary()
+
+        def fmt(name):
+            m = s[name]
+            return "n/a" if m["median"] is None else f"{m['median']:.3g} / {m['p95']:.3g}"
+
+        return (f"MonteCarloResult(n={s['n']}, stable={s['n_stable']}, overshoot % median/p95 {fmt('overshoot')}, "
+                f"settling s {fmt('settling_time')}, u_peak {fmt('u_peak')})")
+
+
+# ---------------------------------------------------------------------------------------------------- validation
+
+def _int(name: str, v, *, minimum: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+        raise TypeError(f"{name} must be an integer, got {type(v).__name__}")
+    if v < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {v}")
+    return int(v)
+
+
+def _real(name: str, v, *, positive: bool = False, non_negative: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(v).__name__}")
+    x = float(v)
+    if not math.isfinite(x):
+        raise ValueError(f"{name} must be finite, got {x}")
+    if positive and x <= 0:
+        raise ValueError(f"{name} must be positive, got {x}")
+    if non_negative and x < 0:
+        raise ValueError(f"{name} must be non-negative, got {x}")
+    return x
+
+
+def _limits(u_limits) -> tuple[float, float] | None:
+    if u_limits is None:
+        return None
+    try:
+        lo, hi = u_limits
+    except (TypeError, ValueError):
+        raise TypeError("u_limits must be None or a pair (u_min, u_max)") from None
+    lo, hi = _real("u_limits[0]", lo), _real("u_limits[1]", hi)
+    if lo >= hi:
+        raise ValueError(f"u_limits must satisfy u_min < u_max, got ({lo}, {hi})")
+    return lo, hi
+
+
+def _continuous(name: str, sys_) -> tuple:
+    if not isinstance(sys_, (ct.TransferFunction, ct.StateSpace)):
+        raise TypeError(f"{name} must be a control.TransferFunction or control.StateSpace, got {type(sys_).__name__}")
+    if sys_.ninputs != 1 or sys_.noutputs != 1:
+        raise ValueError(f"{name} must be SISO")
+    if sys_.dt not in (0, None):
+        raise ValueError(f"{name} must be continuous-time (dt = 0), got dt={sys_.dt!r}")
+    ss = ct.ss(sys_)
+    return ss_arrays(ss, name)
+
+
+def _controller_arrays(K) -> tuple:
+    """(a, b, c, d, dt) of the controller (a Controller or a discrete python-control system)."""
+    if isinstance(K, Controller):
+        K = K.K
+    sys_ = as_discrete_siso(K)
+    a, b, c, d = ss_arrays(sys_)
+    return a, b, c, d, float(sys_.dt)
+
+
+def _progress(progress):
+    if progress is True:
+        def show(done, total):
+            sys.stderr.write(f"\rmonte_carlo: {done}/{total} runs")
+            if done >= total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+        return show
+    if progress is False or progress is None:
+        return None
+    if not callable(progress):
+        raise TypeError("progress must be a bool or a callable(done, total)")
+    return progress
+
+
+# ---------------------------------------------------------------------------------------------------- shard runners
+
+def _linear_shard(g, w, karr, params: dict, start: int, count: int, progress=None) -> dict:
+    a, b, c, d, kdt = karr
+    k = _core.RuntimeController(a, b, c, d, kdt, -math.inf, math.inf)
+    return _core.monte_carlo_linear(g, w, k, n=count, start=start, progress=progress, **params)
+
+
+def _nonlinear_shard(karr, params: dict, start: int, count: int, progress=None) -> dict:
+    a, b, c, d, kdt = karr
+    k = _core.RuntimeController(a, b, c, d, kdt, -math.inf, math.inf)
+    return _core.monte_carlo_nonlinear(k, n=count, start=start, progress=progress, **params)
+
+
+def _dispatch(fn, args: tuple, n: int, backend: str, client, n_shards, progress) -> list[dict]:
+    if backend == "local":
+        return [fn(*args, 0, n, progress)]
+    if backend != "dask":
+        raise ValueError(f"backend must be 'local' or 'dask', got {backend!r}")
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError("backend='dask' needs dask.distributed: pip install 'quadhinf[distributed]'") from exc
+    own = client is None
+    cluster = None
+    if own:
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+    try:
+        workers = max(1, len(client.scheduler_info().get("workers", {})))
+        shards = _int("n_shards", n_shards, minimum=1) if n_shards is not None else min(n, 4 * workers)
+        edges = np.linspace(0, n, shards + 1).round().astype(int)
+        futures = [client.submit(fn, *args, int(s), int(e - s), pure=False)
+                   for s, e in zip(edges[:-1], edges[1:], strict=True) if e > s]
+        return client.gather(futures)
+    finally:
+        if own:
+            client.close()
+            cluster.close()
+
+
+# ---------------------------------------------------------------------------------------------------- public API
+
+def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, disturbance: float = 0.1,
+                noise: float = 0.02, seed: int = 0, u_limits=None, keep: int = 0, nominal: bool = False,
+                corner: tuple[float, float] = (1.0, 1000.0), backend: str = "local", client=None,
+                n_shards: int | None = None, progress=False, label: str = "",
+                disturbance_time: float | None = None) -> MonteCarloResult:
+    """n closed-loop unit-step runs of G (1 + W Delta) under the discrete controller K (see the module doc).
+
+    Parameters
+    ----------
+    G, W : continuous SISO python-control systems (nominal plant, strictly proper; multiplicative weight, stable).
+    K : discrete controller (python-control system with ``dt``, or a ``quadhinf.runtime.Controller``).
+    n : number of runs (> 0). horizon, dt : s (dt must equal K.dt). disturbance : output step from
+    ``disturbance_time`` (s, default horizon/2).
+    noise : half-width of the uniform sensor noise. seed : int >= 0. u_limits : (u_min, u_max) or None.
+    keep : number of runs whose traces are kept. nominal : Delta = 0 on every run.
+    corner : (min, max) corner frequency of the dynamic Delta draws (rad/s).
+    backend : "local" (rayon threads) or "dask" (shards over ``client``, or a 2-worker LocalCluster).
+    progress : True (stderr), False, or a callable(done, total) called between batches (local backend).
+    """
+    n = _int("n", n, minimum=1)
+    seed = _int("seed", seed, minimum=0)
+    keep = _int("keep", keep, minimum=0)
+    params = {
+        "horizon": _real("horizon", horizon, positive=True),
+        "dt": _real("dt", dt, positive=True),
+        "disturbance": _real("disturbance", disturbance),
+        "disturbance_time": None if disturbance_time is None else _real("disturbance_time", disturbance_time),
+        "noise": _real("noise", noise, non_negative=True),
+        "seed": seed,
+        "u_limits": _limits(u_limits),
+        "keep": keep,
+        "nominal": bool(nominal),
+        "corner": (_real("corner[0]", corner[0], positive=True), _real("corner[1]", corner[1], positive=True)),
+    }
+    g = _continuous("G", G)
+    w = _continuous("W", W)
+    if np.any(np.real(ct.poles(W)) >= 0):
+        raise ValueError("W must be stable (all poles in the open left half-plane)")
+    karr = _controller_arrays(K)
+    if abs(karr[4] - params["dt"]) > 1e-9 * params["dt"]:
+        raise ValueError(f"dt ({params['dt']}) does not match the controller's sample time K.dt ({karr[4]})")
+    parts = _dispatch(_linear_shard, (g, w, karr, params), n, backend, client, n_shards, _progress(progress))
+    return MonteCarloResult._from_parts(parts, params["dt"], seed, label)
+
+
+def monte_carlo_nonlinear(K, *, axis: str = "pitch", n: int, airframe=None, spread: float = 0.1, cog: float = 0.0,
+                          step: float = 0.1, horizon: float = 2.0, dt: float = 1e-3, disturbance: float = 0.01,
+                          noise: float = 0.002, seed: int = 0, u_limits=None, keep: int = 0, backend: str = "local",
+                          client=None, n_shards: int | None = None, progress=False,
+                          label: str = "", disturbance_time: float | None = None) -> MonteCarloResult:
+    """n runs of K in cascade with the nonlinear attitude simulator (K's output is the inner loop's angle
+    reference on ``axis``), each on an airframe whose mass, inertias, arm length, rotor poles and maximum thrust are
+    scaled by (1 + spread U[-1, 1]) and whose centre of gravity is offset by up to ``cog`` m.
+
+    ``step`` is the reference step (rad); ``disturbance`` (rad) is added to the angle from horizon/2;
+    ``noise`` (rad) is uniform noise added to the simulator's own IMU estimate. Defaults scale the paper's
+    scenario (disturbance 0.1, noise 0.02 of a unit step) to a 0.1 rad step. Metrics are relative to ``step``.
+    """
+    from quadhinf._validate import as_axis
+
+    n = _int("n", n, minimum=1)
+    seed = _int("seed", seed, minimum=0)
+    keep = _int("keep", keep, minimum=0)
+    if airframe is None:
+        frame = None
+    elif isinstance(airframe, dict):
+        frame = dict(airframe)
+    elif hasattr(airframe, "to_dict"):
+        frame = airframe.to_dict()
+    else:
+        raise TypeError(f"airframe must be None, a dict or a quadhinf.sim.Airframe, got {type(airframe).__name__}")
+    params = {
+        "axis": as_axis(axis),
+        "airframe": frame,
+        "spread": _real("spread", spread, non_negative=True),
+        "cog": _real("cog", cog, non_negative=True),
+        "step": _real("step", step),
+        "horizon": _real("horizon", horizon, positive=True),
+        "dt": _real("dt", dt, positive=True),
+        "disturbance": _real("disturbance", disturbance),
+        "disturbance_time": None if disturbance_time is None else _real("disturbance_time", disturbance_time),
+        "noise": _real("noise", noise, non_negative=True),
+        "seed": seed,
+        "u_limits": _limits(u_limits),
+        "keep": keep,
+    }
+    if params["spread"] >= 1:
+        raise ValueError(f"spread must be < 1, got {params['spread']}")
+    karr = _controller_arrays(K)
+    if abs(karr[4] - params["dt"]) > 1e-9 * params["dt"]:
+        raise ValueError(f"dt ({params['dt']}) does not match the controller's sample time K.dt ({karr[4]})")
+    parts = _dispatch(_nonlinear_shard, (karr, params), n, backend, client, n_shards, _progress(progress))
+    return MonteCarloResult._from_parts(parts, params["dt"], seed, label)
