@@ -1,1 +1,16 @@
-//! See the crate docs.
+//! Identification: frequency-response estimation (`frf`), stable continuous transfer-function fitting
+//! (`fitting`), time-domain simulation and fit percent (`simulate`), delay by correlation analysis (`delay`),
+//! and the parallel campaign call (`batch`).
+
+pub mod batch;
+pub mod delay;
+mod fft;
+pub mod fitting;
+pub mod frf;
+pub mod simulate;
+
+pub use batch::{fit_batch, identify, structures, FitItem, FitRow, Record};
+pub use delay::{estimate_delay, DelayEstimate};
+pub use fitting::{fit_frequency_response, FitOptions, TfFit};
+pub use frf::{estimate_frf, Averaging, Frf, FrfOptions};
+pub use simulate::{discretize, fit_percent, simulate_tf, Hold, SimOptions};

@@ -1,0 +1,840 @@
+//! Continuous-time transfer-function fitting to frequency-response data.
+//!
+//! Two stages, both in the scaled variable `s' = s / omega0` (omega0 = geometric mean of the band edges) so that
+//! every coefficient is of order one:
+//! 1. relaxed vector fitting (Gustavsen 2006): Sanathanan-Koerner iterations in the partial-fraction basis of the
+//!    current poles, a well-conditioned basis, with unstable poles reflected into the left half-plane; then the
+//!    numerator of the requested degree by linear least squares with the poles fixed;
+//! 2. Levenberg-Marquardt on the weighted error `w_k (G(j w_k) - H_k)` in a parametrisation that is stable by
+//!    construction: the denominator is a product of quadratics `s^2 + e^a s + e^b` (and one `s + e^c` for odd
+//!    orders), so every iterate is stable; the numerator coefficients are free.
+
+use crate::error::{check_finite, invalid, QuadError, Result};
+use nalgebra::{Complex, DMatrix, DVector};
+
+type C = Complex<f64>;
+
+/// Options of [`fit_frequency_response`].
+#[derive(Debug, Clone)]
+pub struct FitOptions {
+    /// Maximum vector-fitting (pole relocation) iterations.
+    pub vf_iterations: usize,
+    /// Maximum Levenberg-Marquardt iterations.
+    pub lm_iterations: usize,
+    /// Relative tolerance on the cost decrease and on the step (LM), and on the pole movement (VF).
+    pub tolerance: f64,
+    /// Input-output delay (s) to model as `exp(-s delay)` times the rational part.
+    pub delay: f64,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            vf_iterations: 30,
+            lm_iterations: 200,
+            tolerance: 1e-9,
+            delay: 0.0,
+        }
+    }
+}
+
+/// A fitted transfer function `G(s) = num(s) / den(s) * exp(-s delay)` and how the fit went.
+#[derive(Debug, Clone)]
+pub struct TfFit {
+    /// Numerator coefficients, descending powers of s.
+    pub num: Vec<f64>,
+    /// Denominator coefficients, descending powers of s, monic.
+    pub den: Vec<f64>,
+    /// Poles (rad/s); all in the open left half-plane.
+    pub poles: Vec<C>,
+    /// Zeros (rad/s).
+    pub zeros: Vec<C>,
+    pub n_poles: usize,
+    pub n_zeros: usize,
+    /// Modelled delay (s).
+    pub delay: f64,
+    /// Final weighted cost, sum over k of w_k^2 |G(j w_k) - H_k|^2.
+    pub cost: f64,
+    pub vf_iterations: usize,
+    pub lm_iterations: usize,
+    /// Whether Levenberg-Marquardt met its tolerance (otherwise `reason` says why it stopped).
+    pub converged: bool,
+    pub reason: String,
+}
+
+impl TfFit {
+    /// The model's frequency response at `omega` (rad/s), delay included.
+    pub fn response(&self, omega: &[f64]) -> Vec<C> {
+        omega
+            .iter()
+            .map(|&w| {
+                let s = C::new(0.0, w);
+                polyval_desc(&self.num, s) / polyval_desc(&self.den, s)
+                    * C::from_polar(1.0, -w * self.delay)
+            })
+            .collect()
+    }
+
+    /// DC gain num(0) / den(0).
+    pub fn dc_gain(&self) -> f64 {
+        self.num.last().copied().unwrap_or(0.0) / self.den.last().copied().unwrap_or(1.0)
+    }
+}
+
+fn polyval_desc(p: &[f64], s: C) -> C {
+    p.iter().fold(C::new(0.0, 0.0), |acc, &c| acc * s + c)
+}
+
+/// Weighted linear least squares via column-scaled normal equations (Cholesky), SVD when that fails.
+fn lstsq(a: &DMatrix<f64>, b: &DVector<f64>) -> Option<DVector<f64>> {
+    let m = a.ncols();
+    let scale: Vec<f64> = (0..m)
+        .map(|j| {
+            let n = a.column(j).norm();
+            if n > 0.0 {
+                1.0 / n
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let mut a_s = a.clone();
+    for (j, s) in scale.iter().enumerate() {
+        a_s.column_mut(j).scale_mut(*s);
+    }
+    let ata = a_s.tr_mul(&a_s);
+    let atb = a_s.tr_mul(b);
+    let x = match ata.clone().cholesky() {
+        Some(ch) => {
+            let x = ch.solve(&atb);
+            // Normal equations square the condition number: fall back when it is too large.
+            let d = ata.diagonal();
+            let (mx, mn) = d
+                .iter()
+                .fold((0.0f64, f64::INFINITY), |(a, b), &v| (a.max(v), b.min(v)));
+            if x.iter().all(|v| v.is_finite()) && mn > 1e-14 * mx {
+                Some(x)
+            } else {
+                None
+            }
+        }
+        None => None,
+    };
+    let x = match x {
+        Some(x) => x,
+        None => a_s.svd(true, true).solve(b, 1e-13).ok()?,
+    };
+    Some(DVector::from_iterator(
+        m,
+        x.iter().zip(&scale).map(|(v, s)| v * s),
+    ))
+}
+
+/// Poles kept as real values and complex pairs (a with a.im > 0 stands for a and conj(a)).
+#[derive(Debug, Clone)]
+struct PoleSet {
+    real: Vec<f64>,
+    pairs: Vec<C>,
+}
+
+impl PoleSet {
+    fn count(&self) -> usize {
+        self.real.len() + 2 * self.pairs.len()
+    }
+
+    fn all(&self) -> Vec<C> {
+        let mut v: Vec<C> = self.real.iter().map(|&r| C::new(r, 0.0)).collect();
+        for p in &self.pairs {
+            v.push(*p);
+            v.push(p.conj());
+        }
+        v
+    }
+
+    /// Starting poles: lightly damped pairs log-spaced over the band (and one real pole for odd orders).
+    fn initial(n: usize, xmin: f64, xmax: f64) -> Self {
+        let np = n / 2;
+        let mut pairs = Vec::with_capacity(np);
+        for i in 0..np {
+            let t = if np > 1 {
+                i as f64 / (np - 1) as f64
+            } else {
+                0.5
+            };
+            let b = xmin * (xmax / xmin).powf(t);
+            pairs.push(C::new(-b / 100.0, b));
+        }
+        let real = if n % 2 == 1 {
+            vec![-(xmin * xmax).sqrt()]
+        } else {
+            vec![]
+        };
+        PoleSet { real, pairs }
+    }
+
+    /// From eigenvalues of a real matrix, reflecting unstable ones; None when the pairs do not match up.
+    fn from_eigs(eigs: &[C], n: usize) -> Option<Self> {
+        let mut real = Vec::new();
+        let mut pairs = Vec::new();
+        for e in eigs {
+            let tol = 1e-9 * e.norm().max(1e-12);
+            let re = if e.re > 0.0 { -e.re } else { e.re };
+            // Poles exactly on the axis would make the constrained parametrisation singular.
+            let re = if re > -1e-10 { -1e-10 } else { re };
+            if e.im.abs() <= tol {
+                real.push(re);
+            } else if e.im > 0.0 {
+                pairs.push(C::new(re, e.im));
+            }
+        }
+        let set = PoleSet { real, pairs };
+        (set.count() == n && eigs.iter().all(|e| e.re.is_finite() && e.im.is_finite()))
+            .then_some(set)
+    }
+}
+
+/// Relative movement between two pole sets (largest nearest-neighbour distance over pole magnitude).
+fn pole_change(a: &[C], b: &[C]) -> f64 {
+    a.iter()
+        .map(|p| {
+            let d = b
+                .iter()
+                .map(|q| (p - q).norm())
+                .fold(f64::INFINITY, f64::min);
+            d / p.norm().max(1e-12)
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Relaxed vector fitting: relocates `n` poles; `proper` adds the constant term d.
+fn vector_fit(
+    s: &[C],
+    f: &[C],
+    w: &[f64],
+    n: usize,
+    proper: bool,
+    max_iter: usize,
+    tol: f64,
+) -> Result<(PoleSet, usize)> {
+    let k = s.len();
+    let xmin = s.iter().map(|v| v.im).fold(f64::INFINITY, f64::min);
+    let xmax = s.iter().map(|v| v.im).fold(0.0, f64::max);
+    let mut poles = PoleSet::initial(n, xmin, xmax);
+    let nd = usize::from(proper);
+    let ncol = n + nd + n + 1;
+    let wf_norm = s
+        .iter()
+        .zip(f)
+        .zip(w)
+        .map(|((_, fk), wk)| (wk * fk.norm()).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let relax_w = wf_norm / k as f64;
+    let mut iterations = 0;
+    for it in 0..max_iter {
+        iterations = it + 1;
+        // Basis functions at each frequency.
+        let mut a = DMatrix::<f64>::zeros(2 * k + 1, ncol);
+        let mut b = DVector::<f64>::zeros(2 * k + 1);
+        for (row, ((sk, fk), &wk)) in s.iter().zip(f).zip(w).enumerate() {
+            let mut phi = Vec::with_capacity(n);
+            for &r in &poles.real {
+                phi.push(C::new(1.0, 0.0) / (sk - r));
+            }
+            for &p in &poles.pairs {
+                let g1 = C::new(1.0, 0.0) / (sk - p);
+                let g2 = C::new(1.0, 0.0) / (sk - p.conj());
+                phi.push(g1 + g2);
+                phi.push(C::new(0.0, 1.0) * (g1 - g2));
+            }
+            for (j, ph) in phi.iter().enumerate() {
+                let v = ph * wk;
+                a[(2 * row, j)] = v.re;
+                a[(2 * row + 1, j)] = v.im;
+                let v2 = -(ph * fk) * wk;
+                a[(2 * row, n + nd + j)] = v2.re;
+                a[(2 * row + 1, n + nd + j)] = v2.im;
+                a[(2 * k, n + nd + j)] += relax_w * ph.re / k as f64;
+            }
+            if proper {
+                a[(2 * row, n)] = wk;
+            }
+            let v3 = -fk * wk;
+            a[(2 * row, ncol - 1)] = v3.re;
+            a[(2 * row + 1, ncol - 1)] = v3.im;
+        }
+        a[(2 * k, ncol - 1)] = relax_w;
+        b[2 * k] = relax_w;
+        let x = lstsq(&a, &b)
+            .ok_or_else(|| QuadError::Numerical("vector fitting: singular least squares".into()))?;
+        let mut dt = x[ncol - 1];
+        if dt.abs() < 1e-8 {
+            dt = 1e-8f64.copysign(dt);
+        }
+        // New poles: zeros of sigma = eigenvalues of A - b c~^T / d~.
+        let mut m = DMatrix::<f64>::zeros(n, n);
+        let mut bv = DVector::<f64>::zeros(n);
+        let mut i = 0;
+        for &r in &poles.real {
+            m[(i, i)] = r;
+            bv[i] = 1.0;
+            i += 1;
+        }
+        for &p in &poles.pairs {
+            m[(i, i)] = p.re;
+            m[(i, i + 1)] = p.im;
+            m[(i + 1, i)] = -p.im;
+            m[(i + 1, i + 1)] = p.re;
+            bv[i] = 2.0;
+            i += 2;
+        }
+        let ct = x.rows(n + nd, n).transpose() / dt;
+        let m = m - &bv * ct;
+        let eigs: Vec<C> = m.complex_eigenvalues().iter().cloned().collect();
+        let new = PoleSet::from_eigs(&eigs, n).ok_or_else(|| {
+            QuadError::Numerical("vector fitting: pole relocation produced non-finite poles".into())
+        })?;
+        let change = pole_change(&new.all(), &poles.all());
+        poles = new;
+        if change < tol.max(1e-6) {
+            break;
+        }
+    }
+    Ok((poles, iterations))
+}
+
+/// Stable-by-construction parameters in the scaled variable.
+#[derive(Debug, Clone)]
+struct Params {
+    /// (ln c1, ln c0) of each factor s^2 + c1 s + c0.
+    quads: Vec<(f64, f64)>,
+    /// ln p of the factor s + p (odd orders).
+    real: Option<f64>,
+    /// Numerator coefficients, ascending powers of the scaled s.
+    b: Vec<f64>,
+}
+
+const LOG_FLOOR: f64 = -40.0;
+
+fn safe_ln(v: f64) -> f64 {
+    if v > 0.0 {
+        v.ln().max(LOG_FLOOR)
+    } else {
+        LOG_FLOOR
+    }
+}
+
+impl Params {
+    fn from_poles(p: &PoleSet, nz: usize) -> Self {
+        let mut quads: Vec<(f64, f64)> = p
+            .pairs
+            .iter()
+            .map(|q| (safe_ln(-2.0 * q.re), safe_ln(q.norm_sqr())))
+            .collect();
+        let mut reals: Vec<f64> = p.real.iter().map(|r| -r).collect();
+        reals.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+        let real = if reals.len() % 2 == 1 {
+            Some(safe_ln(reals.remove(0)))
+        } else {
+            None
+        };
+        for ch in reals.chunks(2) {
+            quads.push((safe_ln(ch[0] + ch[1]), safe_ln(ch[0] * ch[1])));
+        }
+        Params {
+            quads,
+            real,
+            b: vec![0.0; nz + 1],
+        }
+    }
+
+    fn n_den(&self) -> usize {
+        2 * self.quads.len() + usize::from(self.real.is_some())
+    }
+
+    fn to_vec(&self) -> Vec<f64> {
+        let mut v = Vec::new();
+        for &(a, b) in &self.quads {
+            v.push(a);
+            v.push(b);
+        }
+        if let Some(r) = self.real {
+            v.push(r);
+        }
+        v.extend_from_slice(&self.b);
+        v
+    }
+
+    fn set_from(&mut self, v: &[f64]) {
+        let mut i = 0;
+        for q in self.quads.iter_mut() {
+            *q = (v[i], v[i + 1]);
+            i += 2;
+        }
+        if self.real.is_some() {
+            self.real = Some(v[i]);
+            i += 1;
+        }
+        self.b.copy_from_slice(&v[i..]);
+    }
+
+    /// Denominator value at `s`.
+    fn den(&self, s: C) -> C {
+        let mut d = C::new(1.0, 0.0);
+        for &(a, b) in &self.quads {
+            d *= s * s + s * a.exp() + b.exp();
+        }
+        if let Some(r) = self.real {
+            d *= s + r.exp();
+        }
+        d
+    }
+
+    /// Ascending coefficients of the denominator in the scaled variable.
+    fn den_poly(&self) -> Vec<f64> {
+        let mut p = vec![1.0];
+        let mul = |p: &Vec<f64>, q: &[f64]| {
+            let mut r = vec![0.0; p.len() + q.len() - 1];
+            for (i, a) in p.iter().enumerate() {
+                for (j, b) in q.iter().enumerate() {
+                    r[i + j] += a * b;
+                }
+            }
+            r
+        };
+        for &(a, b) in &self.quads {
+            p = mul(&p, &[b.exp(), a.exp(), 1.0]);
+        }
+        if let Some(r) = self.real {
+            p = mul(&p, &[r.exp(), 1.0]);
+        }
+        p
+    }
+
+    fn poles(&self) -> Vec<C> {
+        let mut v = Vec::new();
+        for &(a, b) in &self.quads {
+            let (c1, c0) = (a.exp(), b.exp());
+            let disc = c1 * c1 - 4.0 * c0;
+            if disc < 0.0 {
+                let im = (-disc).sqrt() / 2.0;
+                v.push(C::new(-c1 / 2.0, im));
+                v.push(C::new(-c1 / 2.0, -im));
+            } else {
+                // Stable formula: the larger root first, the smaller from the product.
+                let big = -(c1 + disc.sqrt()) / 2.0;
+                v.push(C::new(big, 0.0));
+                v.push(C::new(c0 / big, 0.0));
+            }
+        }
+        if let Some(r) = self.real {
+            v.push(C::new(-r.exp(), 0.0));
+        }
+        v
+    }
+}
+
+/// Roots of a polynomial with ascending coefficients (companion-matrix eigenvalues).
+pub fn roots_ascending(c: &[f64]) -> Vec<C> {
+    let mut c: Vec<f64> = c.to_vec();
+    while c.len() > 1 && c.last().map(|v| v.abs() <= 1e-300).unwrap_or(false) {
+        c.pop();
+    }
+    let n = c.len().saturating_sub(1);
+    if n == 0 {
+        return vec![];
+    }
+    let lead = c[n];
+    let mut m = DMatrix::<f64>::zeros(n, n);
+    for i in 1..n {
+        m[(i, i - 1)] = 1.0;
+    }
+    for i in 0..n {
+        m[(i, n - 1)] = -c[i] / lead;
+    }
+    m.complex_eigenvalues().iter().cloned().collect()
+}
+
+struct Problem<'a> {
+    s: &'a [C],
+    f: &'a [C],
+    w: &'a [f64],
+}
+
+impl Problem<'_> {
+    /// Stacked real/imaginary residuals and optionally the Jacobian (2K x P).
+    fn eval(&self, p: &Params, jac: Option<&mut DMatrix<f64>>) -> Vec<f64> {
+        let k = self.s.len();
+        let nq = p.quads.len();
+        let nb = p.b.len();
+        let mut r = vec![0.0; 2 * k];
+        let mut jac = jac;
+        let qc: Vec<(f64, f64)> = p.quads.iter().map(|&(a, b)| (a.exp(), b.exp())).collect();
+        let rc = p.real.map(f64::exp);
+        for (i, ((&s, &f), &w)) in self.s.iter().zip(self.f).zip(self.w).enumerate() {
+            let mut fq = [C::new(0.0, 0.0); 8];
+            let mut d = C::new(1.0, 0.0);
+            for (q, &(c1, c0)) in qc.iter().enumerate() {
+                fq[q] = s * s + s * c1 + c0;
+                d *= fq[q];
+            }
+            let fr = rc.map(|c| s + c);
+            if let Some(v) = fr {
+                d *= v;
+            }
+            let mut num = C::new(0.0, 0.0);
+            for &c in p.b.iter().rev() {
+                num = num * s + c;
+            }
+            let g = num / d;
+            let e = (g - f) * w;
+            r[2 * i] = e.re;
+            r[2 * i + 1] = e.im;
+            if let Some(j) = jac.as_deref_mut() {
+                let gw = g * w;
+                let mut col = 0;
+                let mut put = |col: usize, v: C| {
+                    j[(2 * i, col)] = v.re;
+                    j[(2 * i + 1, col)] = v.im;
+                };
+                for (q, &(c1, c0)) in qc.iter().enumerate() {
+                    put(col, -gw * s * c1 / fq[q]);
+                    put(col + 1, -gw * c0 / fq[q]);
+                    col += 2;
+                }
+                if let (Some(c), Some(v)) = (rc, fr) {
+                    put(col, -gw * c / v);
+                    col += 1;
+                }
+                let mut sp = C::new(w, 0.0) / d;
+                for _ in 0..nb {
+                    put(col, sp);
+                    sp *= s;
+                    col += 1;
+                }
+                debug_assert_eq!(col, 2 * nq + usize::from(rc.is_some()) + nb);
+            }
+        }
+        r
+    }
+
+    /// Numerator by linear least squares with the denominator of `p` fixed.
+    fn solve_numerator(&self, p: &mut Params) -> Result<()> {
+        let k = self.s.len();
+        let nb = p.b.len();
+        let mut a = DMatrix::<f64>::zeros(2 * k, nb);
+        let mut rhs = DVector::<f64>::zeros(2 * k);
+        for (i, ((&s, &f), &w)) in self.s.iter().zip(self.f).zip(self.w).enumerate() {
+            let mut v = C::new(w, 0.0) / p.den(s);
+            for j in 0..nb {
+                a[(2 * i, j)] = v.re;
+                a[(2 * i + 1, j)] = v.im;
+                v *= s;
+            }
+            rhs[2 * i] = (f * w).re;
+            rhs[2 * i + 1] = (f * w).im;
+        }
+        let x = lstsq(&a, &rhs)
+            .ok_or_else(|| QuadError::Numerical("numerator least squares is singular".into()))?;
+        p.b.copy_from_slice(x.as_slice());
+        Ok(())
+    }
+}
+
+fn half_sq(r: &[f64]) -> f64 {
+    0.5 * r.iter().map(|v| v * v).sum::<f64>()
+}
+
+/// Levenberg-Marquardt (Nielsen's damping update, Marquardt scaling). Returns (iterations, converged, reason).
+fn levenberg_marquardt(
+    pr: &Problem,
+    p: &mut Params,
+    max_iter: usize,
+    tol: f64,
+) -> (usize, bool, String) {
+    let np = p.to_vec().len();
+    let m = 2 * pr.s.len();
+    let mut jac = DMatrix::<f64>::zeros(m, np);
+    let mut r = pr.eval(p, Some(&mut jac));
+    let mut cost = half_sq(&r);
+    let mut a = jac.tr_mul(&jac);
+    let mut g = jac.tr_mul(&DVector::from_column_slice(&r));
+    let dmax = a.diagonal().max();
+    let mut mu = 1e-3;
+    let mut nu = 2.0;
+    let mut theta = p.to_vec();
+    if cost == 0.0 {
+        return (0, true, "exact fit".into());
+    }
+    for it in 1..=max_iter {
+        if g.amax() <= 1e-14 * cost.max(1e-300).sqrt() * dmax.sqrt() {
+            return (it - 1, true, "gradient below tolerance".into());
+        }
+        let mut lhs = a.clone();
+        for i in 0..np {
+            lhs[(i, i)] += mu * a[(i, i)].max(1e-12 * dmax);
+        }
+        let h = match lhs.cholesky() {
+            Some(ch) => ch.solve(&(-&g)),
+            None => {
+                mu *= nu;
+                nu *= 2.0;
+                continue;
+            }
+        };
+        let tn: f64 = theta.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if h.norm() <= tol * (tn + tol) {
+            return (it, true, "step below tolerance".into());
+        }
+        let cand: Vec<f64> = theta.iter().zip(h.iter()).map(|(t, d)| t + d).collect();
+        let mut trial = p.clone();
+        trial.set_from(&cand);
+        let rn = pr.eval(&trial, None);
+        let cn = half_sq(&rn);
+        let mut dscaled = h.clone();
+        for i in 0..np {
+            dscaled[i] *= mu * a[(i, i)].max(1e-12 * dmax);
+        }
+        let pred = 0.5 * h.dot(&(dscaled - &g));
+        let rho = if pred > 0.0 { (cost - cn) / pred } else { -1.0 };
+        if cn.is_finite() && rho > 0.0 {
+            let decrease = cost - cn;
+            theta = cand;
+            *p = trial;
+            r = pr.eval(p, Some(&mut jac));
+            cost = half_sq(&r);
+            a = jac.tr_mul(&jac);
+            g = jac.tr_mul(&DVector::from_column_slice(&r));
+            mu *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
+            nu = 2.0;
+            if decrease <= tol * cost {
+                return (it, true, "cost decrease below tolerance".into());
+            }
+        } else {
+            mu *= nu;
+            nu *= 2.0;
+            if mu > 1e16 {
+                return (
+                    it,
+                    true,
+                    "no further decrease possible (local minimum)".into(),
+                );
+            }
+        }
+    }
+    (
+        max_iter,
+        false,
+        format!("not converged: {max_iter} Levenberg-Marquardt iterations reached"),
+    )
+}
+
+/// Fits `n_poles` poles and `n_zeros` zeros to the response samples `response` at `omega` (rad/s), minimising
+/// sum_k weights_k^2 |G(j omega_k) - response_k|^2 over stable G (see the module docs). Weights must be
+/// non-negative; pass 1/|H| for a relative error. Fails with `InvalidInput` on bad arguments or too few points
+/// for the order, `Numerical` when the fit breaks down; a fit that stops short of its tolerance is returned with
+/// `converged = false` and the reason.
+pub fn fit_frequency_response(
+    omega: &[f64],
+    response: &[C],
+    weights: &[f64],
+    n_poles: usize,
+    n_zeros: usize,
+    opts: &FitOptions,
+) -> Result<TfFit> {
+    let k = omega.len();
+    if response.len() != k || weights.len() != k {
+        return invalid(format!(
+            "omega, response and weights must have equal lengths (got {}, {}, {})",
+            k,
+            response.len(),
+            weights.len()
+        ));
+    }
+    check_finite("omega", omega)?;
+    check_finite("weights", weights)?;
+    if response
+        .iter()
+        .any(|h| !(h.re.is_finite() && h.im.is_finite()))
+    {
+        return invalid("response has a non-finite value");
+    }
+    if omega.iter().any(|&w| w <= 0.0) {
+        return invalid("omega must be positive (rad/s)");
+    }
+    if weights.iter().any(|&w| w < 0.0) {
+        return invalid("weights must be non-negative");
+    }
+    if n_poles == 0 || n_poles > 12 {
+        return invalid(format!("n_poles must be in 1..=12, got {n_poles}"));
+    }
+    if n_zeros > n_poles {
+        return invalid(format!(
+            "n_zeros ({n_zeros}) must not exceed n_poles ({n_poles})"
+        ));
+    }
+    if !(opts.delay.is_finite() && opts.delay >= 0.0) {
+        return invalid(format!(
+            "delay must be non-negative and finite, got {}",
+            opts.delay
+        ));
+    }
+    let used: Vec<usize> = (0..k).filter(|&i| weights[i] > 0.0).collect();
+    let n_par = n_poles + n_zeros + 1;
+    if used.len() < n_par + 1 {
+        return invalid(format!(
+            "too little data for the order: {} weighted frequency points for {} poles and {} zeros \
+             (need at least {})",
+            used.len(),
+            n_poles,
+            n_zeros,
+            n_par + 1
+        ));
+    }
+    let (wmin, wmax) = used.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &i| {
+        (a.min(omega[i]), b.max(omega[i]))
+    });
+    let omega0 = (wmin * wmax).sqrt();
+    let s: Vec<C> = used
+        .iter()
+        .map(|&i| C::new(0.0, omega[i] / omega0))
+        .collect();
+    // The delay is taken out of the data: fitting H exp(j w tau) by a rational function.
+    let f: Vec<C> = used
+        .iter()
+        .map(|&i| response[i] * C::from_polar(1.0, omega[i] * opts.delay))
+        .collect();
+    let w: Vec<f64> = used.iter().map(|&i| weights[i]).collect();
+    let (poles, vf_it) = vector_fit(
+        &s,
+        &f,
+        &w,
+        n_poles,
+        n_zeros == n_poles,
+        opts.vf_iterations,
+        opts.tolerance,
+    )?;
+    let pr = Problem {
+        s: &s,
+        f: &f,
+        w: &w,
+    };
+    let mut params = Params::from_poles(&poles, n_zeros);
+    debug_assert_eq!(params.n_den(), n_poles);
+    pr.solve_numerator(&mut params)?;
+    let (lm_it, converged, reason) =
+        levenberg_marquardt(&pr, &mut params, opts.lm_iterations, opts.tolerance);
+    let cost = 2.0 * half_sq(&pr.eval(&params, None));
+    if !cost.is_finite() {
+        return Err(QuadError::Numerical(
+            "fit produced a non-finite cost".into(),
+        ));
+    }
+    // Back to the physical variable s = omega0 s', denominator monic.
+    let dp = params.den_poly();
+    let den: Vec<f64> = (0..=n_poles)
+        .rev()
+        .map(|i| dp[i] * omega0.powi((n_poles - i) as i32))
+        .collect();
+    let num: Vec<f64> = (0..=n_zeros)
+        .rev()
+        .map(|j| params.b[j] * omega0.powi(n_poles as i32 - j as i32))
+        .collect();
+    let poles: Vec<C> = params.poles().iter().map(|p| p * omega0).collect();
+    let zeros: Vec<C> = roots_ascending(&params.b)
+        .iter()
+        .map(|z| z * omega0)
+        .collect();
+    Ok(TfFit {
+        num,
+        den,
+        poles,
+        zeros,
+        n_poles,
+        n_zeros,
+        delay: opts.delay,
+        cost,
+        vf_iterations: vf_it,
+        lm_iterations: lm_it,
+        converged,
+        reason,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tf_resp(num: &[f64], den: &[f64], w: &[f64]) -> Vec<C> {
+        w.iter()
+            .map(|&w| polyval_desc(num, C::new(0.0, w)) / polyval_desc(den, C::new(0.0, w)))
+            .collect()
+    }
+
+    fn logspace(a: f64, b: f64, n: usize) -> Vec<f64> {
+        (0..n)
+            .map(|i| 10f64.powf(a + (b - a) * i as f64 / (n - 1) as f64))
+            .collect()
+    }
+
+    #[test]
+    fn recovers_the_printed_pitch_model_exactly() {
+        // 1547.4 / ((s + 5.373)(s^2 + 10.12 s + 390.4))
+        let den = [1.0, 15.493, 444.7756, 2097.6192];
+        let num = [1547.4];
+        let w = logspace(-0.5, 1.5, 200);
+        let h = tf_resp(&num, &den, &w);
+        let wt: Vec<f64> = h.iter().map(|v| 1.0 / v.norm()).collect();
+        let fit = fit_frequency_response(&w, &h, &wt, 3, 0, &FitOptions::default()).unwrap();
+        assert!(fit.converged, "{}", fit.reason);
+        for (a, b) in fit.den.iter().zip(&den) {
+            assert!((a - b).abs() < 1e-6 * b.abs(), "{:?}", fit.den);
+        }
+        assert!((fit.num[0] - 1547.4).abs() < 1e-4);
+        assert!(fit.poles.iter().all(|p| p.re < 0.0));
+    }
+
+    #[test]
+    fn fits_zeros_and_reports_them() {
+        // 40 (s + 2) / ((s + 4)(s + 10)(s^2 + 6 s + 225))
+        let den = [1.0, 20.0, 349.0, 3600.0, 9000.0];
+        let num = [40.0, 80.0];
+        let w = logspace(-0.5, 1.6, 300);
+        let h = tf_resp(&num, &den, &w);
+        let wt: Vec<f64> = h.iter().map(|v| 1.0 / v.norm()).collect();
+        let fit = fit_frequency_response(&w, &h, &wt, 4, 1, &FitOptions::default()).unwrap();
+        assert_eq!(fit.zeros.len(), 1);
+        assert!((fit.zeros[0].re + 2.0).abs() < 1e-5, "{:?}", fit.zeros);
+        let g = fit.response(&w);
+        let err = g
+            .iter()
+            .zip(&h)
+            .map(|(a, b)| ((a - b) / b).norm())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-6, "{err}");
+    }
+
+    #[test]
+    fn unstable_data_still_gives_a_stable_model() {
+        // 10 / ((s - 1)(s + 5)): the best stable fit is returned, never an unstable one.
+        let den = [1.0, 4.0, -5.0];
+        let w = logspace(-1.0, 1.5, 100);
+        let h = tf_resp(&[10.0], &den, &w);
+        let wt = vec![1.0; w.len()];
+        let fit = fit_frequency_response(&w, &h, &wt, 2, 0, &FitOptions::default()).unwrap();
+        assert!(fit.poles.iter().all(|p| p.re < 0.0), "{:?}", fit.poles);
+    }
+
+    #[test]
+    fn rejects_bad_input() {
+        let w = logspace(0.0, 1.0, 5);
+        let h = vec![C::new(1.0, 0.0); 5];
+        let wt = vec![1.0; 5];
+        let e = fit_frequency_response(&w, &h, &wt, 5, 3, &FitOptions::default()).unwrap_err();
+        assert!(e.to_string().contains("too little data"));
+        assert!(fit_frequency_response(&w, &h, &wt, 2, 3, &FitOptions::default()).is_err());
+        let mut hn = h.clone();
+        hn[2] = C::new(f64::NAN, 0.0);
+        assert!(fit_frequency_response(&w, &hn, &wt, 2, 0, &FitOptions::default()).is_err());
+    }
+}

@@ -1,0 +1,483 @@
+//! Frequency-response estimation from one flight: H1 = S_uy / S_uu with averaging over chirp periods (when the
+//! reference is periodic) or Welch segments, the coherence, and the band where the excitation has energy.
+
+use super::fft::Fft;
+use crate::error::{check_finite, invalid, Result};
+use nalgebra::Complex;
+use std::f64::consts::PI;
+
+type C = Complex<f64>;
+
+/// How the spectra were averaged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Averaging {
+    /// Whole periods of a periodic reference, rectangular window (no leakage).
+    Periods,
+    /// Hann-windowed, linearly detrended, 50 % overlapping segments.
+    Welch,
+}
+
+/// Options of [`estimate_frf`].
+#[derive(Debug, Clone)]
+pub struct FrfOptions {
+    /// Lower band edge (Hz); `None` chooses it from the reference spectrum and the coherence.
+    pub fmin_hz: Option<f64>,
+    /// Upper band edge (Hz); `None` chooses it automatically.
+    pub fmax_hz: Option<f64>,
+    /// Welch segment length (samples); `None`: a quarter of the record (or 4 / fmin when given).
+    pub segment: Option<usize>,
+    /// Use period averaging when the reference is detected periodic (autocorrelation >= 0.95 at the period).
+    pub detect_period: bool,
+    /// Squared coherence a bin needs to count as coherent (automatic band).
+    pub coherence_min: f64,
+    /// Reference power a bin needs, relative to the strongest bin, to count as excited (automatic band).
+    pub excitation_rel: f64,
+}
+
+impl Default for FrfOptions {
+    fn default() -> Self {
+        FrfOptions {
+            fmin_hz: None,
+            fmax_hz: None,
+            segment: None,
+            detect_period: true,
+            coherence_min: 0.5,
+            excitation_rel: 1e-3,
+        }
+    }
+}
+
+/// An estimated frequency response restricted to its band.
+#[derive(Debug, Clone)]
+pub struct Frf {
+    /// Frequencies (rad/s), increasing.
+    pub omega: Vec<f64>,
+    /// H1 estimate at `omega`.
+    pub response: Vec<C>,
+    /// Squared coherence at `omega`, in [0, 1].
+    pub coherence: Vec<f64>,
+    /// Reference auto-spectrum at `omega` (rad^2 s, one-sided, averaged).
+    pub ref_power: Vec<f64>,
+    /// Band edges (Hz) the estimate was restricted to.
+    pub band_hz: (f64, f64),
+    pub averaging: Averaging,
+    /// Number of averaged periods or segments.
+    pub n_averages: usize,
+    /// Period or segment length (samples).
+    pub segment: usize,
+}
+
+impl Frf {
+    /// Residual weights for the fitter: inverse standard deviation of the H1 estimate relative to |H|,
+    /// sqrt(gamma^2 / (1 - gamma^2)) / |H| (coherence clipped to 0.999 so perfect bins do not dominate).
+    pub fn fit_weights(&self) -> Vec<f64> {
+        coherence_weights(&self.response, &self.coherence)
+    }
+}
+
+/// See [`Frf::fit_weights`].
+pub fn coherence_weights(response: &[C], coherence: &[f64]) -> Vec<f64> {
+    response
+        .iter()
+        .zip(coherence)
+        .map(|(h, &g)| {
+            let g = g.clamp(0.0, 0.999);
+            let mag = h.norm();
+            if mag > 0.0 && mag.is_finite() {
+                (g / (1.0 - g)).sqrt() / mag
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
+fn mean(x: &[f64]) -> f64 {
+    x.iter().sum::<f64>() / x.len() as f64
+}
+
+/// Removes the least-squares line from `x`.
+fn detrend_linear(x: &[f64]) -> Vec<f64> {
+    let n = x.len() as f64;
+    let tm = (n - 1.0) / 2.0;
+    let xm = mean(x);
+    let (mut sxt, mut stt) = (0.0, 0.0);
+    for (i, &v) in x.iter().enumerate() {
+        let t = i as f64 - tm;
+        sxt += t * (v - xm);
+        stt += t * t;
+    }
+    let slope = if stt > 0.0 { sxt / stt } else { 0.0 };
+    x.iter()
+        .enumerate()
+        .map(|(i, &v)| v - xm - slope * (i as f64 - tm))
+        .collect()
+}
+
+/// The period (samples) of `u` when its autocorrelation shows at least two repetitions at >= 0.95.
+pub fn detect_period(u: &[f64]) -> Option<usize> {
+    let n = u.len();
+    if n < 256 {
+        return None;
+    }
+    let x = detrend_linear(u);
+    let m = (2 * n).next_power_of_two();
+    let fft = Fft::new(m);
+    let mut buf: Vec<C> = x.iter().map(|&v| C::new(v, 0.0)).collect();
+    buf.resize(m, C::new(0.0, 0.0));
+    fft.forward(&mut buf);
+    for v in buf.iter_mut() {
+        *v = C::new(v.norm_sqr(), 0.0);
+    }
+    fft.forward(&mut buf); // real symmetric spectrum: forward = m * inverse
+    let r0 = buf[0].re;
+    if r0 <= 0.0 {
+        return None;
+    }
+    // Unbiased normalised autocorrelation: lag overlap correction n / (n - lag).
+    let rho = |lag: usize| buf[lag].re / r0 * n as f64 / (n - lag) as f64;
+    let lo = (n / 20).max(64);
+    let hi = n / 2;
+    let mut lag = lo;
+    // Skip the main lobe around zero lag.
+    while lag < hi && rho(lag) > 0.5 {
+        lag += 1;
+    }
+    while lag < hi {
+        let r = rho(lag);
+        if r >= 0.95 && r >= rho(lag - 1) && r >= rho(lag + 1) {
+            return Some(lag);
+        }
+        lag += 1;
+    }
+    None
+}
+
+/// A run of qualifying bins: (first, last, count).
+type Run = (usize, usize, usize);
+
+struct Spectra {
+    suu: Vec<f64>,
+    syy: Vec<f64>,
+    suy: Vec<C>,
+    df_hz: f64,
+    count: usize,
+    segment: usize,
+    averaging: Averaging,
+}
+
+fn accumulate(
+    blocks: &[(Vec<f64>, Vec<f64>)],
+    seg: usize,
+    dt: f64,
+    averaging: Averaging,
+) -> Spectra {
+    let fft = Fft::new(seg);
+    let nb = seg / 2 + 1;
+    let mut s = Spectra {
+        suu: vec![0.0; nb],
+        syy: vec![0.0; nb],
+        suy: vec![C::new(0.0, 0.0); nb],
+        df_hz: 1.0 / (seg as f64 * dt),
+        count: blocks.len(),
+        segment: seg,
+        averaging,
+    };
+    for (ub, yb) in blocks {
+        let uf = fft.real_forward(ub);
+        let yf = fft.real_forward(yb);
+        for k in 0..nb {
+            s.suu[k] += uf[k].norm_sqr();
+            s.syy[k] += yf[k].norm_sqr();
+            s.suy[k] += uf[k].conj() * yf[k];
+        }
+    }
+    s
+}
+
+fn period_spectra(u: &[f64], y: &[f64], period: usize, dt: f64) -> Option<Spectra> {
+    let m = u.len() / period;
+    if m < 2 {
+        return None;
+    }
+    // Keep whole periods at the end of the record (transients sit at the start); drop the first when >= 3.
+    let used = if m >= 3 { m - 1 } else { m };
+    let start = u.len() - used * period;
+    let um = mean(&u[start..]);
+    let ym = mean(&y[start..]);
+    let blocks: Vec<(Vec<f64>, Vec<f64>)> = (0..used)
+        .map(|p| {
+            let a = start + p * period;
+            (
+                u[a..a + period].iter().map(|v| v - um).collect(),
+                y[a..a + period].iter().map(|v| v - ym).collect(),
+            )
+        })
+        .collect();
+    Some(accumulate(&blocks, period, dt, Averaging::Periods))
+}
+
+fn welch_spectra(u: &[f64], y: &[f64], seg: usize, dt: f64) -> Spectra {
+    let n = u.len();
+    let seg = seg.clamp(8, n);
+    let hop = (seg / 2).max(1);
+    let window: Vec<f64> = (0..seg)
+        .map(|i| 0.5 - 0.5 * (2.0 * PI * i as f64 / seg as f64).cos())
+        .collect();
+    let mut blocks = Vec::new();
+    let mut a = 0;
+    while a + seg <= n {
+        let ub = detrend_linear(&u[a..a + seg]);
+        let yb = detrend_linear(&y[a..a + seg]);
+        blocks.push((
+            ub.iter().zip(&window).map(|(v, w)| v * w).collect(),
+            yb.iter().zip(&window).map(|(v, w)| v * w).collect(),
+        ));
+        a += hop;
+    }
+    accumulate(&blocks, seg, dt, Averaging::Welch)
+}
+
+/// Estimates the frequency response from reference `u` to output `y` sampled every `dt` seconds.
+pub fn estimate_frf(u: &[f64], y: &[f64], dt: f64, opts: &FrfOptions) -> Result<Frf> {
+    check_finite("reference", u)?;
+    check_finite("output", y)?;
+    if u.len() != y.len() {
+        return invalid(format!(
+            "reference and output lengths differ ({} vs {})",
+            u.len(),
+            y.len()
+        ));
+    }
+    if u.len() < 64 {
+        return invalid(format!("need at least 64 samples, got {}", u.len()));
+    }
+    if !(dt.is_finite() && dt > 0.0) {
+        return invalid(format!("dt must be positive and finite, got {dt}"));
+    }
+    let nyq = 0.5 / dt;
+    for (name, v) in [("fmin_hz", opts.fmin_hz), ("fmax_hz", opts.fmax_hz)] {
+        if let Some(f) = v {
+            if !(f.is_finite() && f > 0.0) {
+                return invalid(format!("{name} must be positive and finite, got {f}"));
+            }
+            if f > nyq {
+                return invalid(format!(
+                    "{name} = {f} Hz is above the Nyquist frequency {nyq} Hz"
+                ));
+            }
+        }
+    }
+    if let (Some(a), Some(b)) = (opts.fmin_hz, opts.fmax_hz) {
+        if a >= b {
+            return invalid(format!("fmin_hz ({a}) must be less than fmax_hz ({b})"));
+        }
+    }
+    let ud = detrend_linear(u);
+    let uvar = ud.iter().map(|v| v * v).sum::<f64>() / ud.len() as f64;
+    let scale = u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if uvar.sqrt() <= 1e-9 * (scale + 1e-12) || uvar == 0.0 {
+        return invalid("reference is flat: it carries no excitation to identify from");
+    }
+
+    let periodic = if opts.detect_period && opts.segment.is_none() {
+        detect_period(u)
+    } else {
+        None
+    };
+    let spectra = match periodic.and_then(|p| period_spectra(u, y, p, dt)) {
+        Some(s) => s,
+        None => {
+            let seg = match (opts.segment, opts.fmin_hz) {
+                (Some(s), _) => s,
+                (None, Some(f)) => ((4.0 / (f * dt)).ceil() as usize).min(u.len()),
+                (None, None) => u.len() / 4,
+            };
+            if seg < 8 {
+                return invalid(format!("segment must be at least 8 samples, got {seg}"));
+            }
+            welch_spectra(u, y, seg, dt)
+        }
+    };
+
+    let nb = spectra.suu.len();
+    let coh: Vec<f64> = (0..nb)
+        .map(|k| {
+            let d = spectra.suu[k] * spectra.syy[k];
+            if d > 0.0 {
+                (spectra.suy[k].norm_sqr() / d).clamp(0.0, 1.0)
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let freq = |k: usize| k as f64 * spectra.df_hz;
+    let pmax = spectra.suu[1..].iter().cloned().fold(0.0, f64::max);
+    let lo_req = opts.fmin_hz.unwrap_or(0.0);
+    let hi_req = opts.fmax_hz.unwrap_or(f64::INFINITY);
+    // Coherence from a single average is identically one: it says nothing, so only excitation counts then.
+    let coherence_informative = spectra.count >= 2;
+    let qualifies = |k: usize| {
+        let f = freq(k);
+        f >= lo_req * (1.0 - 1e-9)
+            && f <= hi_req * (1.0 + 1e-9)
+            && spectra.suu[k] >= opts.excitation_rel * pmax
+            && (!coherence_informative || coh[k] >= opts.coherence_min)
+    };
+    // Largest run of qualifying bins, bridging gaps of up to 3 bins (isolated dips of coherence).
+    let mut best: Run = (0, 0, 0);
+    let mut cur: Option<Run> = None;
+    let mut gap = 0;
+    for k in 1..nb {
+        if qualifies(k) {
+            cur = Some(match cur {
+                Some((a, _, c)) => (a, k, c + 1),
+                None => (k, k, 1),
+            });
+            gap = 0;
+        } else if let Some(c) = cur {
+            gap += 1;
+            if gap > 3 {
+                if c.2 > best.2 {
+                    best = c;
+                }
+                cur = None;
+                gap = 0;
+            }
+        }
+    }
+    if let Some(c) = cur {
+        if c.2 > best.2 {
+            best = c;
+        }
+    }
+    if best.2 < 3 {
+        return invalid(format!(
+            "no coherent band: fewer than 3 frequency bins between {:.4} and {:.4} Hz have both excitation \
+             (reference power >= {:.0e} of its peak) and squared coherence >= {} (bin spacing {:.4} Hz, \
+             {} averages)",
+            lo_req.max(spectra.df_hz),
+            hi_req.min(nyq),
+            opts.excitation_rel,
+            opts.coherence_min,
+            spectra.df_hz,
+            spectra.count
+        ));
+    }
+    let (k0, k1) = if opts.fmin_hz.is_some() && opts.fmax_hz.is_some() {
+        // Explicit band: keep every bin in it (the weights take care of the weak ones).
+        let k0 = ((lo_req / spectra.df_hz).ceil() as usize).max(1);
+        let k1 = ((hi_req / spectra.df_hz).floor() as usize).min(nb - 1);
+        (k0, k1)
+    } else {
+        let k0 = match opts.fmin_hz {
+            Some(f) => ((f / spectra.df_hz).ceil() as usize).max(1),
+            None => best.0,
+        };
+        let k1 = match opts.fmax_hz {
+            Some(f) => ((f / spectra.df_hz).floor() as usize).min(nb - 1),
+            None => best.1,
+        };
+        (k0, k1)
+    };
+    let norm = 2.0 * dt / (spectra.count as f64 * spectra.segment as f64);
+    let idx: Vec<usize> = (k0..=k1).collect();
+    Ok(Frf {
+        omega: idx.iter().map(|&k| 2.0 * PI * freq(k)).collect(),
+        response: idx
+            .iter()
+            .map(|&k| {
+                if spectra.suu[k] > 0.0 {
+                    spectra.suy[k] / spectra.suu[k]
+                } else {
+                    C::new(0.0, 0.0)
+                }
+            })
+            .collect(),
+        coherence: idx.iter().map(|&k| coh[k]).collect(),
+        ref_power: idx.iter().map(|&k| spectra.suu[k] * norm).collect(),
+        band_hz: (freq(k0), freq(k1)),
+        averaging: spectra.averaging,
+        n_averages: spectra.count,
+        segment: spectra.segment,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// First-order lag 1/(tau s + 1) by exact discretisation, for a quick known response.
+    fn lag(u: &[f64], dt: f64, tau: f64) -> Vec<f64> {
+        let a = (-dt / tau).exp();
+        let mut x = 0.0;
+        u.iter()
+            .map(|&v| {
+                let y = x;
+                x = a * x + (1.0 - a) * v;
+                y
+            })
+            .collect()
+    }
+
+    fn periodic_chirp(n_periods: usize, period_s: f64, dt: f64) -> Vec<f64> {
+        let np = (period_s / dt).round() as usize;
+        let (f0, f1) = (0.05f64, 5.0f64);
+        let k = (f1 / f0).ln() / period_s;
+        (0..n_periods * np)
+            .map(|i| {
+                let t = (i % np) as f64 * dt;
+                (2.0 * PI * f0 * ((k * t).exp() - 1.0) / k).sin()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn periodic_chirp_gives_period_averaging_and_the_true_response() {
+        let dt = 0.002;
+        let u = periodic_chirp(3, 40.0, dt);
+        let y = lag(&u, dt, 0.1);
+        let frf = estimate_frf(&u, &y, dt, &FrfOptions::default()).unwrap();
+        assert_eq!(frf.averaging, Averaging::Periods);
+        assert_eq!(frf.segment, 20000);
+        assert!(
+            frf.band_hz.0 <= 0.06 && frf.band_hz.1 >= 4.5,
+            "{:?}",
+            frf.band_hz
+        );
+        for (w, h) in frf.omega.iter().zip(&frf.response) {
+            // Exact response of the discretised lag with one-sample delay.
+            let z = C::from_polar(1.0, w * dt);
+            let a = (-dt / 0.1f64).exp();
+            let want = C::new(1.0 - a, 0.0) / (z - a);
+            assert!(
+                (h - want).norm() < 1e-3 * want.norm(),
+                "w={w} got {h} want {want}"
+            );
+        }
+    }
+
+    #[test]
+    fn welch_is_used_for_aperiodic_references_and_flat_reference_is_rejected() {
+        let dt = 0.01;
+        let mut state = 12345u64;
+        let u: Vec<f64> = (0..8000)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            })
+            .collect();
+        let y = lag(&u, dt, 0.05);
+        let frf = estimate_frf(&u, &y, dt, &FrfOptions::default()).unwrap();
+        assert_eq!(frf.averaging, Averaging::Welch);
+        assert!(frf.coherence.iter().all(|&g| g > 0.9));
+        let flat = vec![1.0; 1000];
+        let e = estimate_frf(&flat, &flat, dt, &FrfOptions::default()).unwrap_err();
+        assert!(e.to_string().contains("flat"));
+        let mut bad = u.clone();
+        bad[5] = f64::NAN;
+        assert!(estimate_frf(&bad, &y, dt, &FrfOptions::default()).is_err());
+    }
+}

@@ -1,0 +1,384 @@
+//! Time-domain simulation of a continuous transfer function on a sampled input, by exact discretisation
+//! (zero- or first-order hold, matrix exponential), and the NRMSE fit percent of MATLAB's `compare`.
+
+// Index loops mirror the matrix formulas (and unroll for the fixed sizes).
+#![allow(clippy::needless_range_loop)]
+
+use crate::error::{check_finite, invalid, Result};
+use nalgebra::{DMatrix, DVector};
+
+/// Inter-sample behaviour of the input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Hold {
+    /// Piecewise constant (MATLAB's default `InterSample = 'zoh'`).
+    Zoh,
+    /// Piecewise linear: exact for a smooth reference sampled fast (chirps, interpolated setpoints).
+    Foh,
+}
+
+/// Options of [`fit_percent`].
+#[derive(Debug, Clone, Copy)]
+pub struct SimOptions {
+    pub hold: Hold,
+    /// Estimate the initial state by least squares (as `compare` does by default) instead of starting at rest.
+    pub estimate_initial: bool,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        SimOptions {
+            hold: Hold::Foh,
+            estimate_initial: true,
+        }
+    }
+}
+
+/// A discretised SISO state-space model: x+ = phi x + ga u_k + gb u_{k+1}, y = c x + d u.
+#[derive(Debug, Clone)]
+pub struct Discrete {
+    pub n: usize,
+    /// Row-major n x n.
+    pub phi: Vec<f64>,
+    pub ga: Vec<f64>,
+    pub gb: Vec<f64>,
+    pub c: Vec<f64>,
+    pub d: f64,
+}
+
+/// Discretises num/den (descending powers of s, proper) with sample time `dt` (s).
+pub fn discretize(num: &[f64], den: &[f64], dt: f64, hold: Hold) -> Result<Discrete> {
+    check_finite("num", num)?;
+    check_finite("den", den)?;
+    if !(dt.is_finite() && dt > 0.0) {
+        return invalid(format!("dt must be positive and finite, got {dt}"));
+    }
+    let first = den.iter().position(|v| *v != 0.0);
+    let den = match first {
+        Some(i) => &den[i..],
+        None => return invalid("den is identically zero"),
+    };
+    let nfirst = num
+        .iter()
+        .position(|v| *v != 0.0)
+        .unwrap_or(num.len().saturating_sub(1));
+    let num = if num.is_empty() {
+        &[0.0][..]
+    } else {
+        &num[nfirst..]
+    };
+    let n = den.len() - 1;
+    if num.len() > den.len() {
+        return invalid(format!(
+            "transfer function is improper (numerator degree {} > denominator degree {n})",
+            num.len() - 1
+        ));
+    }
+    let lead = den[0];
+    // Ascending monic denominator a_0..a_{n-1} and padded numerator b_0..b_n.
+    let a: Vec<f64> = (0..n).map(|i| den[n - i] / lead).collect();
+    let mut b = vec![0.0; n + 1];
+    for (j, v) in num.iter().rev().enumerate() {
+        b[j] = v / lead;
+    }
+    let d = b[n];
+    if n == 0 {
+        return Ok(Discrete {
+            n: 0,
+            phi: vec![],
+            ga: vec![],
+            gb: vec![],
+            c: vec![],
+            d,
+        });
+    }
+    // Time scaling by the largest root bound keeps the companion matrix balanced.
+    let omega = (0..n)
+        .map(|i| a[i].abs().powf(1.0 / (n - i) as f64))
+        .fold(0.0f64, f64::max)
+        .max(1e-6);
+    let asc: Vec<f64> = (0..n).map(|i| a[i] / omega.powi((n - i) as i32)).collect();
+    let c: Vec<f64> = (0..n)
+        .map(|i| (b[i] - d * a[i]) * omega.powi(i as i32 - n as i32))
+        .collect();
+    let m = n + 2;
+    let mut big = DMatrix::<f64>::zeros(m, m);
+    for i in 0..n - 1 {
+        big[(i, i + 1)] = omega * dt;
+    }
+    for j in 0..n {
+        big[(n - 1, j)] = -asc[j] * omega * dt;
+    }
+    big[(n - 1, n)] = omega * dt;
+    big[(n, n + 1)] = 1.0;
+    let e = big.exp();
+    if e.iter().any(|v| !v.is_finite()) {
+        return Err(crate::error::QuadError::Numerical(
+            "matrix exponential overflowed (model too fast for dt?)".into(),
+        ));
+    }
+    let mut phi = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..n {
+            phi[i * n + j] = e[(i, j)];
+        }
+    }
+    let g1: Vec<f64> = (0..n).map(|i| e[(i, n)]).collect();
+    let g2: Vec<f64> = (0..n).map(|i| e[(i, n + 1)]).collect();
+    let (ga, gb) = match hold {
+        Hold::Zoh => (g1, vec![0.0; n]),
+        Hold::Foh => (g1.iter().zip(&g2).map(|(a, b)| a - b).collect(), g2),
+    };
+    Ok(Discrete {
+        n,
+        phi,
+        ga,
+        gb,
+        c,
+        d,
+    })
+}
+
+fn run_fixed<const N: usize>(m: &Discrete, u: &[f64], out: &mut [f64]) {
+    let mut phi = [[0.0; N]; N];
+    let (mut ga, mut gb, mut c) = ([0.0; N], [0.0; N], [0.0; N]);
+    for i in 0..N {
+        for j in 0..N {
+            phi[i][j] = m.phi[i * N + j];
+        }
+        ga[i] = m.ga[i];
+        gb[i] = m.gb[i];
+        c[i] = m.c[i];
+    }
+    let mut x = [0.0; N];
+    let len = u.len();
+    for k in 0..len {
+        let mut y = m.d * u[k];
+        for i in 0..N {
+            y += c[i] * x[i];
+        }
+        out[k] = y;
+        let un = if k + 1 < len { u[k + 1] } else { u[k] };
+        let mut xn = [0.0; N];
+        for i in 0..N {
+            let mut v = ga[i] * u[k] + gb[i] * un;
+            for j in 0..N {
+                v += phi[i][j] * x[j];
+            }
+            xn[i] = v;
+        }
+        x = xn;
+    }
+}
+
+fn run_dyn(m: &Discrete, u: &[f64], out: &mut [f64]) {
+    let n = m.n;
+    let mut x = vec![0.0; n];
+    let mut xn = vec![0.0; n];
+    let len = u.len();
+    for k in 0..len {
+        out[k] = m.d * u[k] + m.c.iter().zip(&x).map(|(a, b)| a * b).sum::<f64>();
+        let un = if k + 1 < len { u[k + 1] } else { u[k] };
+        for i in 0..n {
+            let row = &m.phi[i * n..(i + 1) * n];
+            xn[i] =
+                m.ga[i] * u[k] + m.gb[i] * un + row.iter().zip(&x).map(|(a, b)| a * b).sum::<f64>();
+        }
+        std::mem::swap(&mut x, &mut xn);
+    }
+}
+
+impl Discrete {
+    /// Response to `u` from rest.
+    pub fn run(&self, u: &[f64]) -> Vec<f64> {
+        let mut out = vec![0.0; u.len()];
+        match self.n {
+            0 => out.iter_mut().zip(u).for_each(|(o, v)| *o = self.d * v),
+            1 => run_fixed::<1>(self, u, &mut out),
+            2 => run_fixed::<2>(self, u, &mut out),
+            3 => run_fixed::<3>(self, u, &mut out),
+            4 => run_fixed::<4>(self, u, &mut out),
+            5 => run_fixed::<5>(self, u, &mut out),
+            6 => run_fixed::<6>(self, u, &mut out),
+            _ => run_dyn(self, u, &mut out),
+        }
+        out
+    }
+}
+
+/// `u` delayed by `delay` seconds (linear interpolation; held at `u[0]` before the record starts).
+pub fn delayed(u: &[f64], dt: f64, delay: f64) -> Vec<f64> {
+    if delay <= 0.0 {
+        return u.to_vec();
+    }
+    let shift = delay / dt;
+    let whole = shift.floor() as usize;
+    let frac = shift - whole as f64;
+    (0..u.len())
+        .map(|k| {
+            if k < whole + 1 {
+                if k < whole {
+                    u[0]
+                } else {
+                    u[0] * frac + u[k - whole] * (1.0 - frac)
+                }
+            } else {
+                u[k - whole] * (1.0 - frac) + u[k - whole - 1] * frac
+            }
+        })
+        .collect()
+}
+
+/// Simulates num/den (descending powers of s) with an input delay (s) on `u` sampled every `dt` s, from rest.
+pub fn simulate_tf(
+    num: &[f64],
+    den: &[f64],
+    delay: f64,
+    u: &[f64],
+    dt: f64,
+    hold: Hold,
+) -> Result<Vec<f64>> {
+    check_finite("u", u)?;
+    if !(delay.is_finite() && delay >= 0.0) {
+        return invalid(format!(
+            "delay must be non-negative and finite, got {delay}"
+        ));
+    }
+    let m = discretize(num, den, dt, hold)?;
+    Ok(m.run(&delayed(u, dt, delay)))
+}
+
+/// The fit percent 100 (1 - |y - y_hat| / |y - mean(y)|) of the model simulated on `u` against `y`, with the
+/// initial state estimated by least squares when `opts.estimate_initial` (MATLAB `compare`'s default).
+pub fn fit_percent(
+    num: &[f64],
+    den: &[f64],
+    delay: f64,
+    u: &[f64],
+    y: &[f64],
+    dt: f64,
+    opts: &SimOptions,
+) -> Result<f64> {
+    check_finite("y", y)?;
+    if u.len() != y.len() {
+        return invalid(format!(
+            "u and y lengths differ ({} vs {})",
+            u.len(),
+            y.len()
+        ));
+    }
+    if u.len() < 2 {
+        return invalid("need at least 2 samples");
+    }
+    let m = discretize(num, den, dt, opts.hold)?;
+    let yf = m.run(&delayed(u, dt, delay));
+    let ym = y.iter().sum::<f64>() / y.len() as f64;
+    let den_norm: f64 = y.iter().map(|v| (v - ym).powi(2)).sum();
+    if den_norm <= 0.0 {
+        return invalid("y is constant: the fit percent is undefined");
+    }
+    let e: Vec<f64> = y.iter().zip(&yf).map(|(a, b)| a - b).collect();
+    let mut err2: f64 = e.iter().map(|v| v * v).sum();
+    let n = m.n;
+    if opts.estimate_initial && n > 0 {
+        // Free response rows o_k = C phi^k, accumulated until they have decayed.
+        let mut ata = DMatrix::<f64>::zeros(n, n);
+        let mut atb = DVector::<f64>::zeros(n);
+        let mut o = m.c.clone();
+        let o0 = o.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-300);
+        let mut on = vec![0.0; n];
+        for ek in &e {
+            for i in 0..n {
+                atb[i] += o[i] * ek;
+                for j in 0..n {
+                    ata[(i, j)] += o[i] * o[j];
+                }
+            }
+            for j in 0..n {
+                on[j] = (0..n).map(|i| o[i] * m.phi[i * n + j]).sum();
+            }
+            std::mem::swap(&mut o, &mut on);
+            if o.iter().map(|v| v * v).sum::<f64>().sqrt() < 1e-10 * o0 {
+                break;
+            }
+        }
+        if let Ok(x0) = ata
+            .clone()
+            .svd(true, true)
+            .solve(&atb, 1e-12 * ata.amax().max(1e-300))
+        {
+            let gain = 2.0 * x0.dot(&atb) - x0.dot(&(&ata * &x0));
+            if gain.is_finite() && gain > 0.0 {
+                err2 -= gain;
+            }
+        }
+    }
+    Ok(100.0 * (1.0 - err2.max(0.0).sqrt() / den_norm.sqrt()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn first_order_step_is_exact_with_both_holds() {
+        let dt = 0.01;
+        let u = vec![1.0; 200];
+        for hold in [Hold::Zoh, Hold::Foh] {
+            let y = simulate_tf(&[2.0], &[0.5, 1.0], 0.0, &u, dt, hold).unwrap();
+            for (k, v) in y.iter().enumerate() {
+                let want = 2.0 * (1.0 - (-(k as f64) * dt / 0.5).exp());
+                assert!((v - want).abs() < 1e-12, "{hold:?} k={k}");
+            }
+        }
+    }
+
+    #[test]
+    fn foh_is_exact_on_a_ramp_and_delay_shifts() {
+        // G = 1/s^2 on u = t gives y = t^3 / 6 exactly under FOH.
+        let dt = 0.05;
+        let u: Vec<f64> = (0..100).map(|k| k as f64 * dt).collect();
+        let y = simulate_tf(&[1.0], &[1.0, 0.0, 0.0], 0.0, &u, dt, Hold::Foh).unwrap();
+        for (k, v) in y.iter().enumerate() {
+            let t = k as f64 * dt;
+            assert!((v - t.powi(3) / 6.0).abs() < 1e-9, "k={k}");
+        }
+        let yd = simulate_tf(&[1.0], &[1.0, 0.0, 0.0], 0.5, &u, dt, Hold::Foh).unwrap();
+        assert!((yd[99] - (99.0 * dt - 0.5f64).powi(3) / 6.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn fit_percent_is_100_for_the_true_model_even_from_a_nonzero_initial_state() {
+        let dt = 0.002;
+        let num = [1547.4];
+        let den = [1.0, 15.493, 444.7756, 2097.6192];
+        let u: Vec<f64> = (0..5000).map(|k| (k as f64 * dt * 3.0).sin()).collect();
+        let m = discretize(&num, &den, dt, Hold::Foh).unwrap();
+        let y0 = m.run(&u);
+        // Add a free response from an arbitrary initial state.
+        let mut x = vec![0.3, -0.2, 0.1];
+        let mut y = y0.clone();
+        for yk in y.iter_mut() {
+            *yk += m.c.iter().zip(&x).map(|(a, b)| a * b).sum::<f64>();
+            x = (0..3)
+                .map(|i| (0..3).map(|j| m.phi[i * 3 + j] * x[j]).sum())
+                .collect();
+        }
+        let opts = SimOptions::default();
+        let f = fit_percent(&num, &den, 0.0, &u, &y, dt, &opts).unwrap();
+        assert!(f > 99.999, "{f}");
+        let f0 = fit_percent(
+            &num,
+            &den,
+            0.0,
+            &u,
+            &y,
+            dt,
+            &SimOptions {
+                estimate_initial: false,
+                ..opts
+            },
+        )
+        .unwrap();
+        assert!(f0 < f);
+    }
+}

@@ -1,0 +1,424 @@
+//! Identification bindings: FRF estimation, transfer-function fitting (single and batch), simulation,
+//! fit percent, delay. Heavy work runs with the GIL released.
+
+use crate::errors::to_py;
+use numpy::{Complex64, PyArray1, PyReadonlyArray1};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use quadcore::ident::{
+    self, Averaging, FitItem, FitOptions, FitRow, Frf, FrfOptions, Hold, Record, SimOptions, TfFit,
+};
+
+fn vec1(a: &PyReadonlyArray1<f64>) -> Vec<f64> {
+    a.as_array().iter().cloned().collect()
+}
+
+fn hold_of(hold: &str) -> PyResult<Hold> {
+    match hold {
+        "zoh" => Ok(Hold::Zoh),
+        "foh" => Ok(Hold::Foh),
+        other => Err(PyValueError::new_err(format!(
+            "hold must be 'zoh' or 'foh', got {other:?}"
+        ))),
+    }
+}
+
+fn complex_vec(re: &PyReadonlyArray1<f64>, im: &PyReadonlyArray1<f64>) -> PyResult<Vec<Complex64>> {
+    let (re, im) = (re.as_array(), im.as_array());
+    if re.len() != im.len() {
+        return Err(PyValueError::new_err(format!(
+            "response real and imaginary parts differ in length ({} vs {})",
+            re.len(),
+            im.len()
+        )));
+    }
+    Ok(re
+        .iter()
+        .zip(im.iter())
+        .map(|(a, b)| Complex64::new(*a, *b))
+        .collect())
+}
+
+fn frf_dict<'py>(py: Python<'py>, f: &Frf) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("omega", PyArray1::from_slice(py, &f.omega))?;
+    d.set_item("response", PyArray1::from_slice(py, &f.response))?;
+    d.set_item("coherence", PyArray1::from_slice(py, &f.coherence))?;
+    d.set_item("ref_power", PyArray1::from_slice(py, &f.ref_power))?;
+    d.set_item("band_hz", f.band_hz)?;
+    d.set_item(
+        "averaging",
+        match f.averaging {
+            Averaging::Periods => "periods",
+            Averaging::Welch => "welch",
+        },
+    )?;
+    d.set_item("n_averages", f.n_averages)?;
+    d.set_item("segment", f.segment)?;
+    Ok(d)
+}
+
+fn fit_dict<'py>(py: Python<'py>, f: &TfFit, d: &Bound<'py, PyDict>) -> PyResult<()> {
+    d.set_item("num", PyArray1::from_slice(py, &f.num))?;
+    d.set_item("den", PyArray1::from_slice(py, &f.den))?;
+    d.set_item("poles", PyArray1::from_slice(py, &f.poles))?;
+    d.set_item("zeros", PyArray1::from_slice(py, &f.zeros))?;
+    d.set_item("delay", f.delay)?;
+    d.set_item("cost", f.cost)?;
+    d.set_item("vf_iterations", f.vf_iterations)?;
+    d.set_item("lm_iterations", f.lm_iterations)?;
+    d.set_item("converged", f.converged)?;
+    d.set_item("reason", &f.reason)?;
+    Ok(())
+}
+
+fn row_dict<'py>(py: Python<'py>, r: &FitRow) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("index", r.item)?;
+    d.set_item("n_poles", r.n_poles)?;
+    d.set_item("n_zeros", r.n_zeros)?;
+    match &r.fit {
+        Ok(f) => {
+            fit_dict(py, f, &d)?;
+            d.set_item("error", py.None())?;
+        }
+        Err(e) => d.set_item("error", e.to_string())?,
+    }
+    match &r.fit_percent {
+        Some(Ok(v)) => {
+            d.set_item("fit_percent", *v)?;
+            d.set_item("fit_percent_error", py.None())?;
+        }
+        Some(Err(e)) => {
+            d.set_item("fit_percent", f64::NAN)?;
+            d.set_item("fit_percent_error", e.to_string())?;
+        }
+        None => {
+            d.set_item("fit_percent", f64::NAN)?;
+            d.set_item("fit_percent_error", py.None())?;
+        }
+    }
+    d.set_item("frf_error", r.frf_error)?;
+    Ok(d)
+}
+
+fn fit_options(
+    vf_iterations: usize,
+    lm_iterations: usize,
+    tolerance: f64,
+    delay: f64,
+) -> PyResult<FitOptions> {
+    if !(tolerance.is_finite() && tolerance > 0.0) {
+        return Err(PyValueError::new_err(format!(
+            "tolerance must be positive, got {tolerance}"
+        )));
+    }
+    Ok(FitOptions {
+        vf_iterations,
+        lm_iterations,
+        tolerance,
+        delay,
+    })
+}
+
+/// H1 frequency-response estimate of reference `u` -> output `y` (sample time `dt`, s).
+#[pyfunction]
+#[pyo3(name = "ident_estimate_frf")]
+#[pyo3(signature = (u, y, dt, *, fmin_hz=None, fmax_hz=None, segment=None, detect_period=true,
+                    coherence_min=0.5, excitation_rel=1e-3))]
+#[allow(clippy::too_many_arguments)]
+fn estimate_frf<'py>(
+    py: Python<'py>,
+    u: PyReadonlyArray1<f64>,
+    y: PyReadonlyArray1<f64>,
+    dt: f64,
+    fmin_hz: Option<f64>,
+    fmax_hz: Option<f64>,
+    segment: Option<usize>,
+    detect_period: bool,
+    coherence_min: f64,
+    excitation_rel: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (u, y) = (vec1(&u), vec1(&y));
+    let opts = FrfOptions {
+        fmin_hz,
+        fmax_hz,
+        segment,
+        detect_period,
+        coherence_min,
+        excitation_rel,
+    };
+    let f = py
+        .allow_threads(|| ident::estimate_frf(&u, &y, dt, &opts))
+        .map_err(to_py)?;
+    frf_dict(py, &f)
+}
+
+/// One stable transfer-function fit to frequency data (`re` + j `im` at `omega` rad/s, residual `weights`).
+#[pyfunction]
+#[pyo3(name = "ident_fit_frequency_response")]
+#[pyo3(signature = (omega, re, im, weights, n_poles, n_zeros, *, delay=0.0, vf_iterations=30,
+                    lm_iterations=200, tolerance=1e-9))]
+#[allow(clippy::too_many_arguments)]
+fn fit_frequency_response<'py>(
+    py: Python<'py>,
+    omega: PyReadonlyArray1<f64>,
+    re: PyReadonlyArray1<f64>,
+    im: PyReadonlyArray1<f64>,
+    weights: PyReadonlyArray1<f64>,
+    n_poles: usize,
+    n_zeros: usize,
+    delay: f64,
+    vf_iterations: usize,
+    lm_iterations: usize,
+    tolerance: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let h = complex_vec(&re, &im)?;
+    let (w, wt) = (vec1(&omega), vec1(&weights));
+    let opts = fit_options(vf_iterations, lm_iterations, tolerance, delay)?;
+    let f = py
+        .allow_threads(|| ident::fit_frequency_response(&w, &h, &wt, n_poles, n_zeros, &opts))
+        .map_err(to_py)?;
+    let d = PyDict::new(py);
+    fit_dict(py, &f, &d)?;
+    Ok(d)
+}
+
+type RecordArg<'py> = (PyReadonlyArray1<'py, f64>, PyReadonlyArray1<'py, f64>, f64);
+
+fn records_of(records: &[RecordArg]) -> Vec<Record> {
+    records
+        .iter()
+        .map(|(u, y, dt)| Record {
+            u: vec1(u),
+            y: vec1(y),
+            dt: *dt,
+        })
+        .collect()
+}
+
+fn structures_checked(structures: &[(usize, usize)]) -> PyResult<Vec<(usize, usize)>> {
+    if structures.is_empty() {
+        return Err(PyValueError::new_err("structures is empty"));
+    }
+    for &(p, z) in structures {
+        if z > p || p == 0 {
+            return Err(PyValueError::new_err(format!(
+                "structure ({p} poles, {z} zeros) is invalid: need 1 <= n_poles and n_zeros <= n_poles"
+            )));
+        }
+    }
+    Ok(structures.to_vec())
+}
+
+/// The campaign call: FRF per record (`u`, `y`, `dt`), then every structure fitted to every FRF and its fit
+/// percent on the record, all in parallel. `frf_options` is one dict per record (keys as `estimate_frf`).
+#[pyfunction]
+#[pyo3(name = "ident_identify")]
+#[pyo3(signature = (records, structures, *, frf_options=None, delays=None, hold="foh", estimate_initial=true,
+                    vf_iterations=30, lm_iterations=200, tolerance=1e-9))]
+#[allow(clippy::too_many_arguments)]
+fn identify<'py>(
+    py: Python<'py>,
+    records: Vec<RecordArg<'py>>,
+    structures: Vec<(usize, usize)>,
+    frf_options: Option<Vec<Bound<'py, PyDict>>>,
+    delays: Option<Vec<f64>>,
+    hold: &str,
+    estimate_initial: bool,
+    vf_iterations: usize,
+    lm_iterations: usize,
+    tolerance: f64,
+) -> PyResult<(Bound<'py, PyList>, Bound<'py, PyList>)> {
+    let recs = records_of(&records);
+    let structs = structures_checked(&structures)?;
+    let n = recs.len();
+    let mut fopts = Vec::with_capacity(n);
+    match frf_options {
+        None => fopts.resize(n, FrfOptions::default()),
+        Some(list) => {
+            if list.len() != n {
+                return Err(PyValueError::new_err(format!(
+                    "frf_options has {} entries for {n} records",
+                    list.len()
+                )));
+            }
+            for d in list {
+                let mut o = FrfOptions::default();
+                for (k, v) in d.iter() {
+                    let key: String = k.extract()?;
+                    match key.as_str() {
+                        "fmin_hz" => o.fmin_hz = v.extract()?,
+                        "fmax_hz" => o.fmax_hz = v.extract()?,
+                        "segment" => o.segment = v.extract()?,
+                        "detect_period" => o.detect_period = v.extract()?,
+                        "coherence_min" => o.coherence_min = v.extract()?,
+                        "excitation_rel" => o.excitation_rel = v.extract()?,
+                        other => {
+                            return Err(PyValueError::new_err(format!(
+                                "unknown FRF option {other:?}"
+                            )))
+                        }
+                    }
+                }
+                fopts.push(o);
+            }
+        }
+    }
+    let delays = delays.unwrap_or_else(|| vec![0.0; n]);
+    let fit = fit_options(vf_iterations, lm_iterations, tolerance, 0.0)?;
+    let sim = SimOptions {
+        hold: hold_of(hold)?,
+        estimate_initial,
+    };
+    let (frfs, rows) = py
+        .allow_threads(|| ident::identify(&recs, &fopts, &delays, &structs, &fit, &sim))
+        .map_err(to_py)?;
+    let fl = PyList::empty(py);
+    for f in &frfs {
+        fl.append(frf_dict(py, f)?)?;
+    }
+    let rl = PyList::empty(py);
+    for r in &rows {
+        rl.append(row_dict(py, r)?)?;
+    }
+    Ok((fl, rl))
+}
+
+type ItemArg<'py> = (
+    PyReadonlyArray1<'py, f64>,
+    PyReadonlyArray1<'py, f64>,
+    PyReadonlyArray1<'py, f64>,
+    PyReadonlyArray1<'py, f64>,
+    Option<RecordArg<'py>>,
+    f64,
+);
+
+/// Batch fit of frequency data items `(omega, re, im, weights, record_or_None, delay)`.
+#[pyfunction]
+#[pyo3(name = "ident_fit_batch")]
+#[pyo3(signature = (items, structures, *, hold="foh", estimate_initial=true, vf_iterations=30,
+                    lm_iterations=200, tolerance=1e-9))]
+#[allow(clippy::too_many_arguments)]
+fn fit_batch<'py>(
+    py: Python<'py>,
+    items: Vec<ItemArg<'py>>,
+    structures: Vec<(usize, usize)>,
+    hold: &str,
+    estimate_initial: bool,
+    vf_iterations: usize,
+    lm_iterations: usize,
+    tolerance: f64,
+) -> PyResult<Bound<'py, PyList>> {
+    let structs = structures_checked(&structures)?;
+    let mut its = Vec::with_capacity(items.len());
+    for (omega, re, im, w, rec, delay) in &items {
+        its.push(FitItem {
+            omega: vec1(omega),
+            response: complex_vec(re, im)?,
+            weights: vec1(w),
+            record: rec.as_ref().map(|(u, y, dt)| Record {
+                u: vec1(u),
+                y: vec1(y),
+                dt: *dt,
+            }),
+            delay: *delay,
+        });
+    }
+    let fit = fit_options(vf_iterations, lm_iterations, tolerance, 0.0)?;
+    let sim = SimOptions {
+        hold: hold_of(hold)?,
+        estimate_initial,
+    };
+    let rows = py.allow_threads(|| ident::fit_batch(&its, &structs, &fit, &sim));
+    let rl = PyList::empty(py);
+    for r in &rows {
+        rl.append(row_dict(py, r)?)?;
+    }
+    Ok(rl)
+}
+
+/// Simulates num/den (descending powers of s) with input delay on `u` sampled every `dt` s, from rest.
+#[pyfunction]
+#[pyo3(name = "ident_simulate_tf")]
+#[pyo3(signature = (num, den, u, dt, *, delay=0.0, hold="foh"))]
+fn simulate_tf<'py>(
+    py: Python<'py>,
+    num: PyReadonlyArray1<f64>,
+    den: PyReadonlyArray1<f64>,
+    u: PyReadonlyArray1<f64>,
+    dt: f64,
+    delay: f64,
+    hold: &str,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let (num, den, u) = (vec1(&num), vec1(&den), vec1(&u));
+    let h = hold_of(hold)?;
+    let y = py
+        .allow_threads(|| ident::simulate_tf(&num, &den, delay, &u, dt, h))
+        .map_err(to_py)?;
+    Ok(PyArray1::from_vec(py, y))
+}
+
+/// NRMSE fit percent of num/den simulated on `u` against `y` (MATLAB `compare`).
+#[pyfunction]
+#[pyo3(name = "ident_fit_percent")]
+#[pyo3(signature = (num, den, u, y, dt, *, delay=0.0, hold="foh", estimate_initial=true))]
+#[allow(clippy::too_many_arguments)]
+fn fit_percent(
+    py: Python<'_>,
+    num: PyReadonlyArray1<f64>,
+    den: PyReadonlyArray1<f64>,
+    u: PyReadonlyArray1<f64>,
+    y: PyReadonlyArray1<f64>,
+    dt: f64,
+    delay: f64,
+    hold: &str,
+    estimate_initial: bool,
+) -> PyResult<f64> {
+    let (num, den, u, y) = (vec1(&num), vec1(&den), vec1(&u), vec1(&y));
+    let sim = SimOptions {
+        hold: hold_of(hold)?,
+        estimate_initial,
+    };
+    py.allow_threads(|| ident::fit_percent(&num, &den, delay, &u, &y, dt, &sim))
+        .map_err(to_py)
+}
+
+/// Correlation-analysis delay estimate.
+#[pyfunction]
+#[pyo3(name = "ident_estimate_delay")]
+#[pyo3(signature = (u, y, dt, *, decimate=1, max_lag=50, ar_order=10))]
+#[allow(clippy::too_many_arguments)]
+fn estimate_delay<'py>(
+    py: Python<'py>,
+    u: PyReadonlyArray1<f64>,
+    y: PyReadonlyArray1<f64>,
+    dt: f64,
+    decimate: usize,
+    max_lag: usize,
+    ar_order: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (u, y) = (vec1(&u), vec1(&y));
+    let e = py
+        .allow_threads(|| ident::estimate_delay(&u, &y, dt, decimate, max_lag, ar_order))
+        .map_err(to_py)?;
+    let d = PyDict::new(py);
+    d.set_item("delay", e.delay)?;
+    d.set_item("lag", e.lag)?;
+    d.set_item("dt", e.dt)?;
+    d.set_item("impulse", PyArray1::from_vec(py, e.impulse))?;
+    d.set_item("threshold", e.threshold)?;
+    Ok(d)
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(estimate_frf, m)?)?;
+    m.add_function(wrap_pyfunction!(fit_frequency_response, m)?)?;
+    m.add_function(wrap_pyfunction!(identify, m)?)?;
+    m.add_function(wrap_pyfunction!(fit_batch, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate_tf, m)?)?;
+    m.add_function(wrap_pyfunction!(fit_percent, m)?)?;
+    m.add_function(wrap_pyfunction!(estimate_delay, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,23 @@
+"""Identification: frequency-response estimation, batch transfer-function fitting, model selection, checks.
+
+``estimate_frf`` (H1 with period/Welch averaging, coherence, automatic band), ``fit_tf`` (every structure for
+every flight in one parallel Rust call; a :class:`FitTable`), ``select_nominal`` (the model nearest the median
+response), ``estimate_delay``/``coupling_ratio`` (the paper's pre-identification checks).
+"""
+
+from quadhinf.ident.checks import DelayEstimate, coupling_ratio, estimate_delay
+from quadhinf.ident.fitting import FIT_TIE_POINTS, FitTable, fit_frequency_response, fit_tf
+from quadhinf.ident.frf import FRF, estimate_frf
+from quadhinf.ident.selection import (
+    cancellation_report,
+    median_response,
+    near_cancellations,
+    pole_distribution,
+    select_nominal,
+)
+
+__all__ = [
+    "FIT_TIE_POINTS", "FRF", "DelayEstimate", "FitTable", "cancellation_report", "coupling_ratio",
+    "estimate_delay", "estimate_frf", "fit_frequency_response", "fit_tf", "median_response",
+    "near_cancellations", "pole_distribution", "select_nominal",
+]

@@ -1,0 +1,279 @@
+"""Batch transfer-function fitting: every structure for every flight in one parallel call into the Rust core."""
+
+from __future__ import annotations
+
+import numbers
+import warnings
+from collections.abc import Iterable, Sequence
+
+import control as ct
+import numpy as np
+
+from quadhinf import _core
+from quadhinf.experiment import Experiment
+from quadhinf.ident.frf import FRF, _from_core, _options
+
+#: Fits within this many fit-percent points of the best are "practically equal": the simpler structure wins.
+FIT_TIE_POINTS = 0.5
+
+
+def _int_range(name: str, value) -> list[int]:
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        value = [value]
+    try:
+        vals = [int(v) for v in value]
+    except TypeError:
+        raise TypeError(f"{name} must be an int or an iterable of ints, got {type(value).__name__}") from None
+    if not vals:
+        raise ValueError(f"{name} is empty")
+    if any(v < 0 for v in vals) or any(v != float(x) for v, x in zip(vals, value, strict=True)):
+        raise ValueError(f"{name} must hold non-negative integers, got {list(value)}")
+    return sorted(set(vals))
+
+
+def _status(row: dict) -> str:
+    if row.get("error"):
+        return f"failed: {row['error']}"
+    if row.get("fit_percent_error"):
+        return f"simulation failed: {row['fit_percent_error']}"
+    if not row["converged"]:
+        return row["reason"]
+    return "converged"
+
+
+def _row(raw: dict) -> dict:
+    row = {"index": raw["index"], "n_poles": raw["n_poles"], "n_zeros": raw["n_zeros"]}
+    if raw.get("error"):
+        row.update(model=None, fit_percent=float("nan"), frf_error=float("nan"), stable=False, rhp_zeros=0,
+                   poles=np.array([], complex), zeros=np.array([], complex), delay=0.0, converged=False,
+                   iterations=0, status=_status(raw))
+        return row
+    poles = np.asarray(raw["poles"], complex)
+    zeros = np.asarray(raw["zeros"], complex)
+    row.update(
+        model=ct.tf(np.asarray(raw["num"], float), np.asarray(raw["den"], float)),
+        fit_percent=float(raw["fit_percent"]),
+        frf_error=float(raw["frf_error"]),
+        stable=bool(poles.size == 0 or np.all(poles.real < 0)),
+        rhp_zeros=int(np.sum(zeros.real > 0)),
+        poles=poles,
+        zeros=zeros,
+        delay=float(raw["delay"]),
+        converged=bool(raw["converged"]),
+        iterations=int(raw["lm_iterations"]),
+        status=_status(raw),
+    )
+    return row
+
+
+def _why_rejected(r: dict) -> str:
+    if r["model"] is None:
+        return r["status"]
+    return "unstable" if not r["stable"] else "right-half-plane zeros"
+
+
+class FitTable:
+    """All fits of a campaign: ``rows`` holds one dict per (data item, n_poles, n_zeros) with ``index``,
+    ``n_poles``, ``n_zeros``, ``model`` (control.TransferFunction, rational part; None when the fit failed),
+    ``fit_percent`` (time-domain NRMSE fit on the item's experiment, NaN without one), ``frf_error`` (coherence-
+    weighted RMS error relative to the FRF), ``stable``, ``rhp_zeros``, ``poles``, ``zeros``, ``delay`` (s,
+    modelled as exp(-s delay)), ``converged``, ``iterations`` and ``status`` ("converged", or the reason it did not).
+    ``frfs`` are the frequency responses the fits were made to, one per data item.
+    """
+
+    def __init__(self, rows: list[dict], frfs: list[FRF]):
+        self.rows = rows
+        self.frfs = frfs
+
+    @property
+    def n_items(self) -> int:
+        return len(self.frfs)
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def item_rows(self, index: int) -> list[dict]:
+        """The rows of data item ``index``."""
+        if not 0 <= index < self.n_items:
+            raise ValueError(f"index must be in 0..{self.n_items - 1}, got {index}")
+        return [r for r in self.rows if r["index"] == index]
+
+    @staticmethod
+    def _eligible(r: dict) -> bool:
+        return r["model"] is not None and r["stable"] and r["rhp_zeros"] == 0 and r["status"] == "converged"
+
+    def best_rows(self, *, tie: float = FIT_TIE_POINTS) -> list[dict]:
+        """The selected row of every data item.
+
+        Rule: drop failed, unstable and right-half-plane-zero models (the quadrotor shows no non-minimum-phase
+        behaviour), and models whose fit did not converge (used only, with a warning, when nothing else is
+        left). Among the rest, every model within ``tie`` fit-percent points of the best fit is practically
+        equal; of those the simplest wins (fewest n_poles + n_zeros, then fewest poles), then the higher fit.
+        Items without time-domain data rank by ``frf_error`` instead, ``tie`` then being a relative margin of
+        ``tie`` percent. Raises ValueError naming the item when no stable minimum-phase model exists.
+        """
+        out = []
+        for i in range(self.n_items):
+            rows = self.item_rows(i)
+            cand = [r for r in rows if self._eligible(r)]
+            if not cand:
+                cand = [r for r in rows if r["model"] is not None and r["stable"] and r["rhp_zeros"] == 0]
+                if cand:
+                    warnings.warn(f"data item {i}: no fit converged; selecting among non-converged fits",
+                                  RuntimeWarning, stacklevel=3)
+            if not cand:
+                reasons = "; ".join(f"({r['n_poles']},{r['n_zeros']}): {_why_rejected(r)}" for r in rows)
+                raise ValueError(f"data item {i}: no stable minimum-phase model among the fits ({reasons})")
+            if all(np.isfinite(r["fit_percent"]) for r in cand):
+                top = max(r["fit_percent"] for r in cand)
+                close = [r for r in cand if r["fit_percent"] >= top - tie]
+
+                def key(r):
+                    return (r["n_poles"] + r["n_zeros"], r["n_poles"], -r["fit_percent"])
+            else:
+                top = min(r["frf_error"] for r in cand)
+                close = [r for r in cand if r["frf_error"] <= top * (1 + tie / 100)]
+
+                def key(r):
+                    return (r["n_poles"] + r["n_zeros"], r["n_poles"], r["frf_error"])
+            out.append(min(close, key=key))
+        return out
+
+    def best(self, *, tie: float = FIT_TIE_POINTS) -> list[ct.TransferFunction]:
+        """One model per data item, chosen by :meth:`best_rows`'s rule."""
+        return [r["model"] for r in self.best_rows(tie=tie)]
+
+    def to_frame(self):
+        """The rows as a pandas DataFrame (pandas is optional; ImportError without it)."""
+        import pandas as pd
+
+        cols = ["index", "n_poles", "n_zeros", "fit_percent", "frf_error", "stable", "rhp_zeros", "delay",
+                "converged", "iterations", "status", "model"]
+        return pd.DataFrame([{c: r[c] for c in cols} for r in self.rows], columns=cols)
+
+    def __repr__(self) -> str:
+        try:
+            chosen = {id(r) for r in self.best_rows()}
+        except ValueError:
+            chosen = set()
+        lines = [f"FitTable: {self.n_items} data item(s) x {len(self.rows) // max(self.n_items, 1)} structures "
+                 f"(* = best; ties within {FIT_TIE_POINTS} fit points go to the simpler structure)",
+                 f"{'item':>4} {'poles':>5} {'zeros':>5} {'fit %':>8} {'frf err':>8} {'stable':>6} {'rhp z':>5}"
+                 "  status"]
+        for r in self.rows:
+            mark = "*" if id(r) in chosen else " "
+            lines.append(f"{r['index']:>4} {r['n_poles']:>5} {r['n_zeros']:>5} {r['fit_percent']:>8.2f} "
+                         f"{r['frf_error']:>8.4f} {('yes' if r['stable'] else 'no'):>6} {r['rhp_zeros']:>5} "
+                         f"{mark} {r['status']}")
+        return "\n".join(lines)
+
+
+def _items(data) -> list:
+    if isinstance(data, (Experiment, FRF)):
+        return [data]
+    if isinstance(data, (str, bytes)) or not isinstance(data, Iterable):
+        raise TypeError(f"data must be an Experiment, an FRF or a list of them, got {type(data).__name__}")
+    items = list(data)
+    if not items:
+        raise ValueError("data is empty")
+    for i, d in enumerate(items):
+        if not isinstance(d, (Experiment, FRF)):
+            raise TypeError(f"data[{i}] must be an Experiment or an FRF, got {type(d).__name__}")
+    return items
+
+
+def _delay_for(item, delay) -> float:
+    if delay == "auto":
+        if isinstance(item, FRF):
+            if item.experiment is None:
+                return 0.0
+            item = item.experiment
+        from quadhinf.ident.checks import estimate_delay
+
+        est = estimate_delay(item)
+        return est.delay if est.significant else 0.0
+    if isinstance(delay, bool) or not isinstance(delay, numbers.Real) or not np.isfinite(delay) or delay < 0:
+        raise ValueError(f"delay must be a non-negative number (s) or 'auto', got {delay!r}")
+    return float(delay)
+
+
+def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[int] | int = range(0, 4),
+           delay: float | str = 0.0, fmin_hz: float | None = None, fmax_hz: float | None = None,
+           hold: str = "foh") -> FitTable:
+    """Fit every structure (n_poles in ``poles``, n_zeros in ``zeros``, n_zeros <= n_poles) to every item of
+    ``data`` (an Experiment, an FRF, or a list of either) in one parallel call into the Rust core.
+
+    Experiments get their FRF by :func:`estimate_frf` (``fmin_hz``/``fmax_hz`` override the automatic band).
+    Each fit minimises the coherence-weighted relative error over the band with a stable-by-construction
+    parametrisation (vector fitting, then Levenberg-Marquardt); the fit percent is the model simulated on the
+    experiment's reference (exact discretisation, ``hold`` "foh" or "zoh", initial state estimated) against its
+    output. ``delay`` (s) is modelled as exp(-s delay); "auto" uses the correlation-analysis estimate of
+    :func:`quadhinf.ident.estimate_delay` where it is significant.
+    """
+    items = _items(data)
+    p_list = _int_range("poles", poles)
+    z_list = _int_range("zeros", zeros)
+    if 0 in p_list:
+        raise ValueError("poles must be >= 1")
+    structs = [(p, z) for p in p_list for z in z_list if z <= p]
+    if not structs:
+        raise ValueError(f"no structure with n_zeros <= n_poles from poles={p_list}, zeros={z_list}")
+    if hold not in ("foh", "zoh"):
+        raise ValueError(f"hold must be 'foh' or 'zoh', got {hold!r}")
+    if delay != "auto" and isinstance(delay, str):
+        raise ValueError(f"delay must be a non-negative number (s) or 'auto', got {delay!r}")
+    delays = [_delay_for(it, delay) for it in items]
+    if all(isinstance(it, Experiment) for it in items):
+        records = [(np.asarray(e.reference), np.asarray(e.output), e.dt) for e in items]
+        fopts = [_options(fmin_hz, fmax_hz, None, e.dt) for e in items]
+        try:
+            raw_frfs, raw_rows = _core.ident_identify(records, structs, frf_options=fopts, delays=delays, hold=hold)
+        except ValueError as exc:
+            raise ValueError(f"data: {exc}") from None
+        frfs = [_from_core(d, e) for d, e in zip(raw_frfs, items, strict=True)]
+    else:
+        from quadhinf.ident.frf import estimate_frf
+
+        frfs = []
+        for i, it in enumerate(items):
+            if isinstance(it, Experiment):
+                try:
+                    it = estimate_frf(it, fmin_hz=fmin_hz, fmax_hz=fmax_hz)
+                except ValueError as exc:
+                    raise ValueError(f"data item {i}: {exc}") from None
+            frfs.append(it)
+        raw_rows = _core.ident_fit_batch(
+            [(f.omega, f.response.real.copy(), f.response.imag.copy(), f.weights(),
+              None if f.experiment is None else (np.asarray(f.experiment.reference),
+                                                 np.asarray(f.experiment.output), f.experiment.dt), d)
+             for f, d in zip(frfs, delays, strict=True)],
+            structs, hold=hold)
+    _check_enough(frfs, structs)
+    return FitTable([_row(r) for r in raw_rows], frfs)
+
+
+def _check_enough(frfs: Sequence[FRF], structs) -> None:
+    """Too little data for the largest order asked is a usage error, not a per-fit failure."""
+    need = max(p + z + 2 for p, z in structs)
+    for i, f in enumerate(frfs):
+        n = int(np.sum(f.weights() > 0))
+        if n < need:
+            big = max(structs, key=lambda s: s[0] + s[1])
+            raise ValueError(f"data item {i}: too little data for the order: {n} usable frequency points for "
+                             f"{big[0]} poles and {big[1]} zeros (need at least {need})")
+
+
+def fit_frequency_response(omega, response, *, n_poles: int, n_zeros: int = 0, weights=None,
+                           delay: float = 0.0) -> tuple[ct.TransferFunction, dict]:
+    """One stable fit of ``n_poles``/``n_zeros`` to complex ``response`` at ``omega`` (rad/s), minimising
+    sum |weights (G - response)|^2 (default weights 1/|response|: relative error). Returns the model and the
+    core's report (``converged``, ``reason``, ``cost``, ``poles``, ``zeros``, iterations)."""
+    omega = np.asarray(omega, float)
+    response = np.asarray(response, complex)
+    if weights is None:
+        with np.errstate(divide="ignore"):
+            weights = np.where(np.abs(response) > 0, 1.0 / np.abs(response), 0.0)
+    weights = np.asarray(weights, float)
+    d = _core.ident_fit_frequency_response(omega, response.real.copy(), response.imag.copy(), weights,
+                                           int(n_poles), int(n_zeros), delay=float(delay))
+    return ct.tf(np.asarray(d["num"]), np.asarray(d["den"])), d

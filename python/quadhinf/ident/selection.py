@@ -1,0 +1,117 @@
+"""Choosing the campaign's nominal model and reading the fitted poles and zeros (the paper's Fig. 2.6)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import control as ct
+import numpy as np
+
+
+def _as_tf_list(models) -> list[ct.TransferFunction]:
+    if isinstance(models, ct.TransferFunction):
+        raise TypeError("models must be a sequence of TransferFunction, not a single one")
+    models = list(models)
+    if not models:
+        raise ValueError("models is empty")
+    for i, m in enumerate(models):
+        if not isinstance(m, (ct.TransferFunction, ct.StateSpace)):
+            raise TypeError(f"models[{i}] must be a control.TransferFunction, got {type(m).__name__}")
+        if m.ninputs != 1 or m.noutputs != 1:
+            raise ValueError(f"models[{i}] must be SISO")
+        if m.isdtime(strict=True):
+            raise ValueError(f"models[{i}] must be continuous-time")
+    return models
+
+
+def default_grid(models: Sequence, n: int = 300) -> np.ndarray:
+    """A log grid (rad/s) a decade beyond the models' slowest and fastest poles/zeros."""
+    mags = []
+    for m in models:
+        pz = np.concatenate([np.atleast_1d(m.poles()), np.atleast_1d(m.zeros())])
+        pz = np.abs(pz[np.isfinite(pz)])
+        mags.extend(pz[pz > 0])
+    if not mags:
+        return np.logspace(-1, 2, n)
+    return np.logspace(np.log10(min(mags)) - 1, np.log10(max(mags)) + 1, n)
+
+
+def _responses(models, omega) -> np.ndarray:
+    return np.array([np.asarray(m(1j * omega), dtype=complex).ravel() for m in models])
+
+
+def median_response(models, omega) -> np.ndarray:
+    """Frequency-wise median of the models' responses at ``omega`` (rad/s): median log-magnitude and median
+    unwrapped phase (a complex median has no order; magnitude and phase do)."""
+    r = _responses(_as_tf_list(models), np.asarray(omega, float))
+    logmag = np.median(np.log(np.abs(r)), axis=0)
+    ph = np.unwrap(np.angle(r), axis=1)
+    # Align every phase curve to the same branch at the first frequency before taking the median.
+    ph -= 2 * np.pi * np.round((ph[:, :1] - ph[0, 0]) / (2 * np.pi))
+    return np.exp(logmag + 1j * np.median(ph, axis=0))
+
+
+def select_nominal(models, *, omega=None) -> tuple[int, ct.TransferFunction]:
+    """The model nearest the median frequency response: the index and model minimising the RMS over ``omega``
+    (rad/s; default a log grid spanning the models' dynamics) of |G_i(jw) / G_med(jw) - 1|."""
+    models = _as_tf_list(models)
+    omega = default_grid(models) if omega is None else np.asarray(omega, float)
+    if omega.ndim != 1 or omega.size == 0 or np.any(~np.isfinite(omega)) or np.any(omega <= 0):
+        raise ValueError("omega must be a non-empty 1-D array of positive frequencies (rad/s)")
+    med = median_response(models, omega)
+    d = np.sqrt(np.mean(np.abs(_responses(models, omega) / med - 1.0) ** 2, axis=1))
+    i = int(np.argmin(d))
+    return i, models[i]
+
+
+def near_cancellations(model: ct.TransferFunction, *, rtol: float = 0.2, atol: float = 0.2) -> list[dict]:
+    """Zero-pole pairs of ``model`` that nearly cancel: each zero whose nearest pole lies within
+    atol + rtol |pole| (rad/s). Entries: ``zero``, ``pole``, ``distance``, ``dc_effect`` (how much the pair
+    changes the DC gain: |p / z|)."""
+    poles = np.atleast_1d(model.poles())
+    out = []
+    for z in np.atleast_1d(model.zeros()):
+        if poles.size == 0 or not np.isfinite(z):
+            continue
+        j = int(np.argmin(np.abs(poles - z)))
+        p = poles[j]
+        dist = float(abs(p - z))
+        if dist <= atol + rtol * abs(p):
+            out.append({"zero": complex(z), "pole": complex(p), "distance": dist,
+                        "dc_effect": float(abs(p / z)) if z != 0 else float("inf")})
+    return out
+
+
+def cancellation_report(table, *, zero_range=(-1.0, 1.0), rtol: float = 0.2, atol: float = 0.2) -> list[dict]:
+    """The paper's check on a FitTable: every fitted model with a zero whose real part is in ``zero_range``
+    and that nearly cancels a pole. Entries: ``index``, ``n_poles``, ``n_zeros`` and the pair fields of
+    :func:`near_cancellations`."""
+    lo, hi = zero_range
+    out = []
+    for r in table.rows:
+        if r["model"] is None:
+            continue
+        for c in near_cancellations(r["model"], rtol=rtol, atol=atol):
+            if lo <= c["zero"].real <= hi:
+                out.append({"index": r["index"], "n_poles": r["n_poles"], "n_zeros": r["n_zeros"], **c})
+    return out
+
+
+def pole_distribution(source, *, n_poles: int | None = 3, n_zeros: int | None = 0, bins=20) -> dict:
+    """Real parts of the poles (rad/s) of the fitted models, and their histogram (the paper's Fig. 2.6).
+
+    ``source`` is a FitTable (its rows with the given ``n_poles``/``n_zeros``; None for all structures) or a
+    sequence of models. Returns ``real_parts`` (1-D), ``counts`` and ``edges`` (numpy.histogram with ``bins``).
+    """
+    from quadhinf.ident.fitting import FitTable
+
+    if isinstance(source, FitTable):
+        models = [r["model"] for r in source.rows if r["model"] is not None
+                  and (n_poles is None or r["n_poles"] == n_poles) and (n_zeros is None or r["n_zeros"] == n_zeros)]
+    else:
+        models = _as_tf_list(source)
+    if not models:
+        raise ValueError(f"no fitted model with n_poles={n_poles}, n_zeros={n_zeros}")
+    re = np.concatenate([np.atleast_1d(m.poles()).real for m in models])
+    counts, edges = np.histogram(re, bins=bins)
+    return {"real_parts": re, "counts": counts, "edges": edges}

@@ -1,0 +1,108 @@
+"""Batch fitting and selection on synthetic chirp flights from known models (2 % output noise, 500 Hz)."""
+
+import control as ct
+import numpy as np
+import pytest
+from ident_synth import TRUTHS, chirp_flight
+
+from quadhinf.ident import (
+    FRF,
+    cancellation_report,
+    estimate_frf,
+    fit_frequency_response,
+    fit_tf,
+    pole_distribution,
+    select_nominal,
+)
+
+
+@pytest.fixture(scope="module")
+def table():
+    flights = [chirp_flight(TRUTHS[k], seed=i) for i, k in enumerate(("3p", "4p1z", "2p"))]
+    return fit_tf(flights)
+
+
+def _band(frf):
+    return frf.omega[(frf.omega >= 2 * np.pi * 0.05) & (frf.omega <= 2 * np.pi * 5.0)]
+
+
+@pytest.mark.parametrize("i,key", [(0, "3p"), (1, "4p1z"), (2, "2p")])
+def test_selected_model_matches_the_truth(table, i, key):
+    best = table.best_rows()[i]
+    truth = TRUTHS[key]
+    w = _band(table.frfs[i])
+    g = np.asarray(best["model"](1j * w)).ravel()
+    g0 = np.asarray(truth(1j * w)).ravel()
+    assert np.max(np.abs(g / g0 - 1)) < 0.05
+    assert abs(ct.dcgain(best["model"]) / ct.dcgain(truth) - 1) < 0.02
+    assert best["stable"] and best["rhp_zeros"] == 0 and best["status"] == "converged"
+    assert best["fit_percent"] > 95.0
+
+
+def test_three_pole_truth_poles_within_3_percent(table):
+    best = table.best_rows()[0]
+    assert (best["n_poles"], best["n_zeros"]) == (3, 0)
+    for p0 in TRUTHS["3p"].poles():
+        assert np.min(np.abs(best["poles"] - p0)) < 0.03 * abs(p0)
+
+
+def test_table_shape_rows_and_repr(table):
+    assert len(table.rows) == 3 * 15
+    structs = {(r["n_poles"], r["n_zeros"]) for r in table.rows}
+    assert structs == {(p, z) for p in range(2, 6) for z in range(4) if z <= p}
+    for r in table.rows:
+        assert set(r) >= {"index", "n_poles", "n_zeros", "model", "fit_percent", "frf_error", "stable",
+                          "rhp_zeros", "status"}
+        if r["model"] is not None:
+            assert r["stable"]
+    text = repr(table)
+    assert "*" in text and "fit %" in text
+    assert len(table.best()) == 3
+
+
+def test_best_prefers_the_simpler_structure_on_practical_ties(table):
+    rows = table.item_rows(0)
+    best = table.best_rows()[0]
+    eligible = [r for r in rows if r["model"] is not None and r["stable"] and r["rhp_zeros"] == 0]
+    top = max(r["fit_percent"] for r in eligible)
+    assert best["fit_percent"] >= top - 0.5
+    assert all(r["n_poles"] + r["n_zeros"] >= best["n_poles"] + best["n_zeros"]
+               for r in eligible if r["fit_percent"] >= top - 0.5)
+
+
+def test_nominal_and_pole_distribution(table):
+    models = table.best()
+    i, m = select_nominal(models + [models[0]])
+    assert 0 <= i <= 3
+    d = pole_distribution(table)
+    assert d["real_parts"].size == 3 * 3 and d["counts"].sum() == 9
+    assert isinstance(cancellation_report(table), list)
+
+
+def test_fit_on_frf_data_and_single_fit():
+    e = chirp_flight(TRUTHS["2p"], seed=7)
+    frf = estimate_frf(e)
+    tab = fit_tf(frf, poles=[2, 3], zeros=[0])
+    assert len(tab.rows) == 2 and np.isfinite(tab.rows[0]["fit_percent"])
+    bare = FRF(frf.omega, frf.response, frf.coherence)
+    tab2 = fit_tf([bare], poles=2, zeros=0)
+    assert np.isnan(tab2.rows[0]["fit_percent"]) and tab2.best()[0] is not None
+    m, rep = fit_frequency_response(frf.omega, frf.response, n_poles=2)
+    assert rep["converged"]
+    assert abs(ct.dcgain(m) / ct.dcgain(TRUTHS["2p"]) - 1) < 0.02
+
+
+def test_bad_input_is_a_value_error():
+    e = chirp_flight(TRUTHS["2p"], seed=2)
+    with pytest.raises(ValueError, match="too little data"):
+        fit_tf(e, fmin_hz=1.0, fmax_hz=1.1, poles=[5], zeros=[3])
+    with pytest.raises(TypeError, match="data"):
+        fit_tf("flight.csv")
+    with pytest.raises(ValueError, match="empty"):
+        fit_tf([])
+    with pytest.raises(ValueError, match="poles"):
+        fit_tf(e, poles=[0])
+    with pytest.raises(ValueError, match="delay"):
+        fit_tf(e, delay=-1.0)
+    with pytest.raises(ValueError, match="non-finite"):
+        fit_frequency_response([1.0, 2.0, 3.0, 4.0, 5.0], [1, 1, np.nan, 1, 1], n_poles=1)
