@@ -3,11 +3,15 @@
 use pyo3::prelude::*;
 
 mod errors;
+mod flight;
 mod ident;
+mod mu;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    flight::register(m)?;
     ident::register(m)?;
+    mu::register(m)?;
     Ok(())
 }

@@ -41,8 +41,18 @@ def _status(row: dict) -> str:
     return "converged"
 
 
-def _row(raw: dict) -> dict:
-    row = {"index": raw["index"], "n_poles": raw["n_poles"], "n_zeros": raw["n_zeros"]}
+class FitRow(dict):
+    """One fit's record: a dict whose keys also read as attributes (``row["fit_percent"]`` or ``row.fit_percent``)."""
+
+    def __getattr__(self, name):
+        try:
+            return self[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+
+def _row(raw: dict) -> FitRow:
+    row = FitRow(index=raw["index"], n_poles=raw["n_poles"], n_zeros=raw["n_zeros"])
     if raw.get("error"):
         row.update(model=None, fit_percent=float("nan"), frf_error=float("nan"), stable=False, rhp_zeros=0,
                    poles=np.array([], complex), zeros=np.array([], complex), delay=0.0, converged=False,
