@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import control as ct
 import numpy as np
-
 from quadhinf import Experiment
 
 s = ct.tf("s")

@@ -4,7 +4,6 @@ import control as ct
 import numpy as np
 import pytest
 from ident_synth import TRUTHS, chirp_flight
-
 from quadhinf.ident import (
     FRF,
     cancellation_report,

@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 from ident_synth import TRUTHS, chirp_flight
-
 from quadhinf import Experiment
 from quadhinf.ident import FRF, estimate_frf
 
