@@ -52,8 +52,8 @@ def test_table_shape_rows_and_repr(table):
     for r in table.rows:
         assert set(r) >= {"index", "n_poles", "n_zeros", "model", "fit_percent", "frf_error", "stable",
                           "rhp_zeros", "status"}
-        if r["model"] is not None:
-            assert r["stable"]
+        if r["model"] is not None:  # stable by construction (marginal poles are flagged, never returned RHP)
+            assert np.all(r["poles"].real < 0)
     text = repr(table)
     assert "*" in text and "fit %" in text
     assert len(table.best()) == 3

@@ -5,7 +5,7 @@ every flight in one parallel Rust call; a :class:`FitTable`), ``select_nominal``
 response), ``estimate_delay``/``coupling_ratio`` (the paper's pre-identification checks).
 """
 
-from quadhinf.ident.checks import DelayEstimate, coupling_ratio, estimate_delay
+from quadhinf.ident.checks import Coupling, DelayEstimate, coupling_ratio, estimate_delay
 from quadhinf.ident.fitting import FIT_TIE_POINTS, FitTable, fit_frequency_response, fit_tf
 from quadhinf.ident.frf import FRF, estimate_frf
 from quadhinf.ident.selection import (
@@ -17,7 +17,7 @@ from quadhinf.ident.selection import (
 )
 
 __all__ = [
-    "FIT_TIE_POINTS", "FRF", "DelayEstimate", "FitTable", "cancellation_report", "coupling_ratio",
+    "FIT_TIE_POINTS", "FRF", "Coupling", "DelayEstimate", "FitTable", "cancellation_report", "coupling_ratio",
     "estimate_delay", "estimate_frf", "fit_frequency_response", "fit_tf", "median_response",
     "near_cancellations", "pole_distribution", "select_nominal",
 ]

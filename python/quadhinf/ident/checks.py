@@ -28,6 +28,9 @@ class DelayEstimate:
     dt: float
     omega_max: float
 
+    def __float__(self) -> float:
+        return float(self.delay)
+
 
 def estimate_delay(experiment: Experiment, *, fmax_hz: float | None = None, max_delay: float = 0.25,
                    ar_order: int = 10) -> DelayEstimate:
@@ -56,20 +59,36 @@ def estimate_delay(experiment: Experiment, *, fmax_hz: float | None = None, max_
                          impulse=d["impulse"], threshold=d["threshold"], dt=d["dt"], omega_max=wmax)
 
 
-def coupling_ratio(experiment: Experiment, cross_output, *, fmin_hz: float | None = None,
-                   fmax_hz: float | None = None) -> dict:
-    """How much the excited axis leaks into the other one: ``cross_output`` is the other axis's angle (rad)
-    recorded during ``experiment``.
+@dataclass(frozen=True)
+class Coupling:
+    """Cross-axis coupling of one flight: ``rms_ratio`` (RMS of the detrended other-axis angle over that of the
+    excited axis; ``float()`` of the result), ``gain_ratio`` (median over the excited band of
+    |H_cross| / |H_on|), ``max_gain_ratio`` and ``cross_coherence`` (median squared coherence reference ->
+    other axis: low means the leak is not even linear in the reference)."""
 
-    Returns ``rms_ratio`` (RMS of the detrended cross-axis angle over that of the excited axis),
-    ``gain_ratio`` (median over the excited band of |H_cross| / |H_on|), ``max_gain_ratio`` and
-    ``cross_coherence`` (median squared coherence reference -> cross axis; low means the leak is not even
-    linear in the reference). The paper treats the coupling as negligible, i.e. as unmodelled uncertainty.
+    rms_ratio: float
+    gain_ratio: float
+    max_gain_ratio: float
+    cross_coherence: float
+
+    def __float__(self) -> float:
+        return float(self.rms_ratio)
+
+
+def coupling_ratio(experiment: Experiment, cross_output=None, *, fmin_hz: float | None = None,
+                   fmax_hz: float | None = None) -> Coupling:
+    """How much the excited axis leaks into the other one (the paper's Fig. 2.3 check); ``cross_output`` is the
+    other axis's angle (rad) recorded during ``experiment`` (default ``experiment.meta["other_output"]``, as the
+    simulator records it). The paper finds it negligible and leaves it to the uncertainty.
     """
     from quadhinf.ident.frf import estimate_frf
 
     if not isinstance(experiment, Experiment):
         raise TypeError(f"experiment must be a quadhinf.Experiment, got {type(experiment).__name__}")
+    if cross_output is None:
+        cross_output = experiment.meta.get("other_output")
+        if cross_output is None:
+            raise ValueError("cross_output is needed: the experiment's meta has no 'other_output' record")
     cross = as_1d_finite("cross_output", cross_output, min_len=64)
     if cross.size != len(experiment):
         raise ValueError(f"cross_output has {cross.size} samples but the experiment has {len(experiment)}")
@@ -85,5 +104,5 @@ def coupling_ratio(experiment: Experiment, cross_output, *, fmin_hz: float | Non
         t = np.arange(x.size)
         return float(np.std(x - np.polyval(np.polyfit(t, x, 1), t)))
 
-    return {"rms_ratio": rms(cross) / rms(experiment.output), "gain_ratio": float(np.median(ratio)),
-            "max_gain_ratio": float(np.max(ratio)), "cross_coherence": float(np.median(d["coherence"]))}
+    return Coupling(rms_ratio=rms(cross) / rms(experiment.output), gain_ratio=float(np.median(ratio)),
+                    max_gain_ratio=float(np.max(ratio)), cross_coherence=float(np.median(d["coherence"])))

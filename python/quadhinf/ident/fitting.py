@@ -51,6 +51,15 @@ class FitRow(dict):
             raise AttributeError(name) from None
 
 
+#: A pole counts as stable when Re p < -STABILITY_MARGIN * max(|p|, 1 rad/s): the constrained fit keeps every
+#: pole in the open left half-plane, but one pushed against it (an integrator in disguise) is not accepted.
+STABILITY_MARGIN = 1e-6
+
+
+def _stable(poles: np.ndarray) -> bool:
+    return bool(poles.size == 0 or np.all(poles.real < -STABILITY_MARGIN * np.maximum(np.abs(poles), 1.0)))
+
+
 def _row(raw: dict) -> FitRow:
     row = FitRow(index=raw["index"], n_poles=raw["n_poles"], n_zeros=raw["n_zeros"])
     if raw.get("error"):
@@ -64,7 +73,7 @@ def _row(raw: dict) -> FitRow:
         model=ct.tf(np.asarray(raw["num"], float), np.asarray(raw["den"], float)),
         fit_percent=float(raw["fit_percent"]),
         frf_error=float(raw["frf_error"]),
-        stable=bool(poles.size == 0 or np.all(poles.real < 0)),
+        stable=_stable(poles),
         rhp_zeros=int(np.sum(zeros.real > 0)),
         poles=poles,
         zeros=zeros,
