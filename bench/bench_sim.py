@@ -1,6 +1,7 @@
 """Benchmark: a 60 s flight of the compiled nonlinear simulator against the same model in numpy / scipy.
 
-Run by hand: ``python bench/bench_sim.py``. Prints the Rust time for 60 s of flight (target: well under 50 ms),
+Run by hand: ``python bench/bench_sim.py``. On a shared machine the CPU time (process time, single thread) is
+the steadier figure; the ratios use wall time of both sides measured in the same run. Prints the Rust time for 60 s of flight (target: well under 50 ms),
 and the time per simulated second of (a) the same fixed-step RK4 scheme written in numpy and (b) scipy's
 ``solve_ivp`` (RK45, restarted at every 500 Hz controller tick because of the zero-order hold), both measured
 here on shorter flights and scaled per simulated second, plus how closely they agree with the Rust result.
@@ -95,13 +96,14 @@ def main() -> None:
     ref = np.radians(10) * np.sin(2 * np.pi * (0.05 * t + (5 - 0.05) / 120 * t**2))
 
     simulate_flight(ref[:1000], params=p)  # warm-up
-    best = np.inf
-    for _ in range(5):
-        t0 = time.perf_counter()
+    best = best_cpu = np.inf
+    for _ in range(7):
+        t0, c0 = time.perf_counter(), time.process_time()
         e = simulate_flight(ref, params=p)
         best = min(best, time.perf_counter() - t0)
-    print(f"quadhinf (Rust RK4 at {p.internal_rate:.0f} Hz): 60 s flight in {best * 1e3:.1f} ms "
-          f"({60 / best:.0f}x real time; target well under 50 ms)")
+        best_cpu = min(best_cpu, time.process_time() - c0)
+    print(f"quadhinf (Rust RK4 at {p.internal_rate:.0f} Hz): 60 s flight in {best * 1e3:.1f} ms wall, "
+          f"{best_cpu * 1e3:.1f} ms CPU ({60 / best:.0f}x real time; target well under 50 ms)")
 
     n_np = int(3 * fs)
     t0 = time.perf_counter()

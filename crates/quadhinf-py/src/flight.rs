@@ -238,6 +238,17 @@ impl PyFlightSim {
         self.inner.motor_commands()
     }
 
+    /// Inner-loop axis commands (roll, pitch, yaw) of the last tick.
+    fn axis_commands(&self) -> [f64; 3] {
+        self.inner.axis_commands()
+    }
+
+    /// Rotor speeds W1..W4 (rad/s).
+    fn rotor_speeds(&self) -> [f64; 4] {
+        self.inner.rotor_speeds()
+    }
+
+    /// Back to t = 0 at hover with the original seed.
     fn reset(&mut self) {
         self.inner.reset()
     }
@@ -250,6 +261,20 @@ impl PyFlightSim {
     #[getter]
     fn internal_step(&self) -> f64 {
         self.inner.internal_step()
+    }
+
+    #[getter]
+    fn control_period(&self) -> f64 {
+        self.inner.control_period()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "FlightSim(t={:.4} s, step={} s, loop={} Hz)",
+            self.inner.time(),
+            self.inner.internal_step(),
+            1.0 / self.inner.control_period()
+        )
     }
 }
 

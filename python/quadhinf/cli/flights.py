@@ -29,6 +29,21 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def _envelope(t, y, buckets: int = 2000):
+    """Min/max per time bucket, interleaved: looks the same as the full trace at figure resolution."""
+    import numpy as np
+
+    k = -(-t.size // buckets)  # samples per bucket, rounded up; the last bucket is padded with its edge
+    if k < 4:
+        return t, y
+    pad = k * buckets - t.size
+    tb = np.pad(t, (0, pad), mode="edge").reshape(buckets, k)
+    yb = np.pad(y, (0, pad), mode="edge").reshape(buckets, k)
+    tt = np.column_stack([tb[:, 0], tb[:, -1]]).ravel()
+    yy = np.column_stack([yb.min(axis=1), yb.max(axis=1)]).ravel()
+    return tt, yy
+
+
 def plot_flights(flights, path: pathlib.Path) -> pathlib.Path:
     """One PNG: a panel per flight with the reference and the measured response (deg) against time (s)."""
     import matplotlib
@@ -38,10 +53,10 @@ def plot_flights(flights, path: pathlib.Path) -> pathlib.Path:
     import numpy as np
 
     n = len(flights)
-    fig, axes = plt.subplots(n, 1, figsize=(11, 1.9 * n + 0.8), squeeze=False, sharex=False)
+    fig, axes = plt.subplots(n, 1, figsize=(11, 1.9 * n + 0.8), squeeze=False, layout="constrained")
     for ax, e in zip(axes[:, 0], flights, strict=True):
-        ax.plot(e.t, np.degrees(e.reference), color="0.55", lw=0.6, label="reference")
-        ax.plot(e.t, np.degrees(e.output), color="C0", lw=0.6, label="response (measured)")
+        ax.plot(*_envelope(e.t, np.degrees(e.reference)), color="0.55", lw=0.6, label="reference")
+        ax.plot(*_envelope(e.t, np.degrees(e.output)), color="C0", lw=0.6, label="response (measured)")
         v = e.meta.get("variation", {})
         ax.set_title(
             f"{e.name}: {e.meta.get('amplitude_deg', np.degrees(np.abs(e.reference).max())):.2f} deg, "
@@ -52,10 +67,9 @@ def plot_flights(flights, path: pathlib.Path) -> pathlib.Path:
         ax.set_ylabel(f"{e.axis} (deg)")
         ax.set_xlim(e.t[0], e.t[-1])
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(loc="upper right", fontsize=8, ncol=2)
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside upper right", fontsize=8, ncol=2)
     axes[-1, 0].set_xlabel("time (s)")
     fig.suptitle(f"Simulated {flights[0].axis} chirp flights (reference -> measured angle)", fontsize=11)
-    fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path

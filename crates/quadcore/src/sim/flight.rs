@@ -45,6 +45,7 @@ pub struct FlightSim {
     v: [f64; 3],
 }
 
+#[inline(always)]
 fn deriv(p: &Airframe, x: &State, hold: &Held) -> State {
     let [ixx, iyy, izz] = p.inertia;
     let w = [x[6], x[7], x[8], x[9]];
@@ -73,6 +74,7 @@ fn deriv(p: &Airframe, x: &State, hold: &Held) -> State {
     d
 }
 
+#[inline(always)]
 fn axpy(x: &State, k: &State, a: f64) -> State {
     let mut y = *x;
     for i in 0..10 {
@@ -205,13 +207,14 @@ impl FlightSim {
             self.rk4_step();
             self.step += 1;
             if self.step.is_multiple_of(self.steps_per_tick) {
+                // Once per tick is enough to catch a blow-up before it reaches the controller.
+                if !self.x.iter().all(|v| v.is_finite()) {
+                    return Err(crate::QuadError::Numerical(format!(
+                        "simulation diverged at t = {:.4} s",
+                        self.time()
+                    )));
+                }
                 self.sample_imu();
-            }
-            if !self.x.iter().all(|v| v.is_finite()) {
-                return Err(crate::QuadError::Numerical(format!(
-                    "simulation diverged at t = {:.4} s",
-                    self.time()
-                )));
             }
         }
         Ok(())
