@@ -1,10 +1,11 @@
 """Benchmark: a 60 s flight of the compiled nonlinear simulator against the same model in numpy / scipy.
 
-Run by hand: ``python bench/bench_sim.py``. On a shared machine the CPU time (process time, single thread) is
-the steadier figure; the ratios use wall time of both sides measured in the same run. Prints the Rust time for 60 s of flight (target: well under 50 ms),
-and the time per simulated second of (a) the same fixed-step RK4 scheme written in numpy and (b) scipy's
+Run by hand: ``python bench/bench_sim.py``. Prints the Rust time for 60 s of flight (target: well under
+50 ms) and the time per simulated second of (a) the same fixed-step RK4 scheme written in numpy and (b) scipy's
 ``solve_ivp`` (RK45, restarted at every 500 Hz controller tick because of the zero-order hold), both measured
 here on shorter flights and scaled per simulated second, plus how closely they agree with the Rust result.
+On a shared machine the CPU time (process time, single thread) is the steadier figure; the ratios use wall
+time of both sides measured in the same run.
 """
 
 from __future__ import annotations
