@@ -1,7 +1,8 @@
-//! Nonlinear attitude simulation (`airframe`, `flight`) and its seeded random numbers (`rng`).
+//! Nonlinear attitude simulation (`airframe`, `flight`) and its seeded random numbers (`rng`); LTI plants (`lti`).
 
 pub mod airframe;
 pub mod flight;
+pub mod lti;
 pub mod rng;
 
 pub use airframe::{Airframe, Axis, AxisGains};
