@@ -87,6 +87,14 @@ def test_csv_units_converted(tmp_path):
         ("t [fortnights],reference [rad],output [rad]\n" + "0,1,1\n" * 70, "unit"),
         ("t [s],reference [rad],output [rad]\n" + "0,abc,1\n" * 70, "malformed"),
         ("t [s],reference [rad],output [rad]\n" + "".join(f"{i * 0.01},0,1\n" for i in range(70)), "axis"),
+        ("# axis: roll\nt [s],reference [rad],output [rad]\n" + "".join(f"{i * 0.01},nan,1\n" for i in range(70)),
+         "reference has a non-finite"),
+        ("# axis: roll\nt [s],reference [rad],output [rad]\n" + "".join(f"{(i % 35) * 0.01},0,1\n" for i in range(70)),
+         "increasing"),
+        ("# axis: roll\nt [s],reference [rad],output [rad]\n" + "".join(f"{i * i * 1e-4},0,1\n" for i in range(70)),
+         "uniform"),
+        ("# axis: yaw\nt [s],reference [rad],output [rad]\n" + "".join(f"{i * 0.01},0,1\n" for i in range(70)),
+         "axis"),
     ],
 )
 def test_csv_bad_input(tmp_path, content, match):

@@ -69,8 +69,8 @@ def _flight_airframe(rng: np.random.Generator, duration: float, axis: str, pid: 
     base = Airframe()
     charge = rng.uniform(0.96, 1.02)  # thrust at take-off relative to nominal
     sag = rng.uniform(0.02, 0.08)  # fraction of thrust factor lost by the end of the flight
-    inertia = tuple(i * rng.uniform(0.8, 1.2) for i in base.inertia)
-    motor_wear = rng.uniform(0.8, 1.2)
+    inertia = tuple(i * rng.uniform(0.75, 1.25) for i in base.inertia)
+    motor_wear = rng.uniform(0.75, 1.25)
     rotor_pole = tuple(p * motor_wear * rng.uniform(0.96, 1.04) for p in base.rotor_pole)
     cog = tuple(rng.uniform(-0.5e-3, 0.5e-3, size=2))
     wind_mean = tuple(rng.uniform(-1e-3, 1e-3, size=2))
@@ -79,7 +79,7 @@ def _flight_airframe(rng: np.random.Generator, duration: float, axis: str, pid: 
     # PID flights: integral zero at -ki / (kp kr) in 0.3..1 rad/s, a slow pole-zero pair (the paper's zeros in
     # [-1, 1] next to poles) that lifts the low-frequency gain towards 1.
     kp, kr = getattr(base, f"{axis}_kp"), getattr(base, f"{axis}_kr")
-    integral_zero = float(rng.uniform(0.3, 1.0)) if pid else 0.0
+    integral_zero = float(rng.uniform(0.5, 1.0)) if pid else 0.0
     p = base.replace(
         **{f"{axis}_ki": integral_zero * kp * kr},
         max_total_thrust=base.max_total_thrust * charge,
