@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import pytest
 from fmu_support import discrete_controller, plant, run_child
-
 from quadhinf.fmu import export_controller, export_plant
 
 ERROR = 3

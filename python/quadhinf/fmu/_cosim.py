@@ -1,0 +1,140 @@
+"""A fixed-step co-simulation master (fmpy ``FMU2Slave``) closing the loop of a plant FMU and a controller FMU."""
+
+from __future__ import annotations
+
+import math
+import pathlib
+import shutil
+import tempfile
+
+import numpy as np
+
+
+def _signal(name: str, value, n: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must be a scalar or an array of {n} samples (one per step), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} has a non-finite value at index {int(np.argmax(~np.isfinite(arr)))}")
+    return arr
+
+
+class _Slave:
+    def __init__(self, path, role: str, names: tuple[str, ...], workdir: pathlib.Path):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        if not isinstance(path, (str, pathlib.PurePath)):
+            raise TypeError(f"{role}_fmu must be a path, got {type(path).__name__}")
+        if not pathlib.Path(path).is_file():
+            raise ValueError(f"{role}_fmu {str(path)!r} is not a file")
+        self.md = read_model_description(str(path))
+        if self.md.coSimulation is None:
+            raise ValueError(f"{role}_fmu has no co-simulation interface")
+        variables = {v.name: v for v in self.md.modelVariables}
+        missing = [n for n in names if n not in variables]
+        if missing:
+            raise ValueError(f"{role}_fmu lacks variable(s) {missing}: is it a quadhinf {role} FMU?")
+        self.vr = {n: variables[n].valueReference for n in names}
+        self.feedthrough = any(u.dependencies for u in self.md.outputs)
+        unzipped = extract(str(path), unzipdir=str(workdir / role))
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=unzipped,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=role)
+        self.alive = False
+
+    def start(self, stop_time: float) -> None:
+        self.fmu.instantiate()
+        self.alive = True
+        self.fmu.setupExperiment(startTime=0.0, stopTime=stop_time)
+        self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+
+    def close(self) -> None:
+        if self.alive:
+            self.alive = False
+            try:
+                self.fmu.terminate()
+            finally:
+                self.fmu.freeInstance()
+
+
+def cosimulate(
+    controller_fmu,
+    plant_fmu,
+    *,
+    horizon: float = 2.0,
+    step_size: float | None = None,
+    reference=1.0,
+    disturbance=0.0,
+) -> dict[str, np.ndarray]:
+    """Closed-loop co-simulation of a controller FMU and a plant FMU with a fixed communication step.
+
+    At each communication point t_k the master reads the plant's ``angle`` y_k, gives the controller
+    ``reference`` r_k and ``measurement`` y_k, reads its ``command`` u_k, gives the plant ``command`` u_k and
+    ``disturbance`` d_k, then steps both FMUs to t_k + h (inputs held over the step).
+
+    Parameters
+    ----------
+    controller_fmu, plant_fmu : str or pathlib.Path
+        FMUs written by ``export_controller`` and ``export_plant`` (or any with the same variable names).
+    horizon : float
+        Simulated time (s); ``round(horizon / h)`` steps.
+    step_size : float, optional
+        Communication step h (s); default the controller's DefaultExperiment stepSize (its tick).
+    reference, disturbance : float or array
+        Reference angle and disturbance (rad), a constant or one value per step.
+
+    Returns
+    -------
+    dict of arrays ``t`` (s), ``r``, ``y``, ``u``, ``d`` with one entry per step (t_0 = 0 ... t_{n-1}).
+    """
+    workdir = pathlib.Path(tempfile.mkdtemp(prefix="quadhinf-cosim-"))
+    ctrl = plant = None
+    try:
+        ctrl = _Slave(controller_fmu, "controller", ("reference", "measurement", "command"), workdir)
+        plant = _Slave(plant_fmu, "plant", ("command", "disturbance", "angle"), workdir)
+        if ctrl.feedthrough and plant.feedthrough:
+            raise ValueError("both FMUs have direct feedthrough: the loop is algebraic and this master cannot "
+                             "solve it")
+        if step_size is None:
+            exp = ctrl.md.defaultExperiment
+            step_size = exp.stepSize if exp is not None and exp.stepSize is not None else 1e-3
+        h = float(step_size)
+        if not (math.isfinite(h) and h > 0):
+            raise ValueError(f"step_size must be positive and finite (s), got {step_size}")
+        horizon = float(horizon)
+        if not (math.isfinite(horizon) and horizon >= h):
+            raise ValueError(f"horizon must be finite and at least one step ({h} s), got {horizon}")
+        n = int(round(horizon / h))
+        r = _signal("reference", reference, n)
+        d = _signal("disturbance", disturbance, n)
+        y = np.empty(n)
+        u = np.empty(n)
+        ctrl.start(n * h)
+        plant.start(n * h)
+        c, p = ctrl.fmu, plant.fmu
+        c_in, c_out = [ctrl.vr["reference"], ctrl.vr["measurement"]], [ctrl.vr["command"]]
+        p_in, p_out = [plant.vr["command"], plant.vr["disturbance"]], [plant.vr["angle"]]
+        # With feedthrough in the controller, the plant's output must be read first (it is strictly proper).
+        for k in range(n):
+            t = k * h
+            if plant.feedthrough:
+                u[k] = c.getReal(c_out)[0]
+                p.setReal(p_in, [u[k], d[k]])
+                y[k] = p.getReal(p_out)[0]
+                c.setReal(c_in, [r[k], y[k]])
+            else:
+                y[k] = p.getReal(p_out)[0]
+                c.setReal(c_in, [r[k], y[k]])
+                u[k] = c.getReal(c_out)[0]
+                p.setReal(p_in, [u[k], d[k]])
+            c.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+            p.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        return {"t": np.arange(n) * h, "r": r, "y": y, "u": u, "d": d}
+    finally:
+        for s in (ctrl, plant):
+            if s is not None:
+                s.close()
+        shutil.rmtree(workdir, ignore_errors=True)
