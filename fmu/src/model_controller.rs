@@ -1,9 +1,11 @@
 //! The controller FMU: inputs `reference` and `measurement`, output `command`, stepping the runtime's discrete
-//! controller (u = K (reference - measurement), clamped to [u_min, u_max]) once per internal tick.
+//! controller `quadcore::runtime::Controller` (u = K (reference - measurement), clamped to [u_min, u_max] with
+//! conditional-integration anti-windup) once per internal tick, so it computes exactly what
+//! `quadhinf.runtime.Controller` computes from the same matrices.
 
 use crate::model::Model;
 use crate::resources::ModelSpec;
-use local::Controller;
+use quadcore::runtime::Controller;
 
 pub struct ControllerModel {
     ctrl: Controller,
@@ -60,12 +62,9 @@ impl Model for ControllerModel {
         if let Some(u) = self.cached {
             return u;
         }
-        // `step` both returns u_k and advances the state; undo the advance so reading has no side effect and the
-        // value is exactly what the next `tick` will apply.
-        let saved = self.ctrl.state().to_vec();
-        let u = self.ctrl.step(self.r, self.y);
-        // Restoring a state of the right length cannot fail.
-        let _ = self.ctrl.set_state(&saved);
+        // `step` both returns u_k and advances the state: step a copy, so reading has no side effect and gives
+        // exactly what the next `tick` will apply (anti-windup included).
+        let u = self.ctrl.clone().step(self.r, self.y);
         self.cached = Some(u);
         u
     }
@@ -83,7 +82,7 @@ impl Model for ControllerModel {
     }
 
     fn state(&self) -> Vec<f64> {
-        self.ctrl.state().to_vec()
+        self.ctrl.state()
     }
 
     fn set_state(&mut self, state: &[f64]) -> Result<(), String> {
@@ -92,99 +91,7 @@ impl Model for ControllerModel {
     }
 
     fn state_len(&self) -> usize {
-        self.ctrl.state().len()
-    }
-}
-
-/// A discrete state-space controller with the runtime's interface, used until `quadcore::runtime::Controller`
-/// is available: x+ = A x + B e, u = sat(C x + D e), e = r - y.
-mod local {
-    pub struct Controller {
-        n: usize,
-        a: Vec<f64>,
-        b: Vec<f64>,
-        c: Vec<f64>,
-        d: f64,
-        u_min: f64,
-        u_max: f64,
-        x: Vec<f64>,
-        x_next: Vec<f64>,
-    }
-
-    impl Controller {
-        pub fn from_state_space(
-            a: &[f64],
-            b: &[f64],
-            c: &[f64],
-            d: f64,
-            dt: f64,
-            u_min: f64,
-            u_max: f64,
-        ) -> Result<Controller, String> {
-            let n = b.len();
-            if a.len() != n * n || c.len() != n {
-                return Err(format!(
-                    "inconsistent sizes: a {}, b {}, c {}",
-                    a.len(),
-                    b.len(),
-                    c.len()
-                ));
-            }
-            if !(dt.is_finite() && dt > 0.0) {
-                return Err(format!("dt must be positive, got {dt}"));
-            }
-            if u_min.is_nan() || u_max.is_nan() || u_min > u_max {
-                return Err(format!("need u_min <= u_max, got {u_min}, {u_max}"));
-            }
-            Ok(Controller {
-                n,
-                a: a.to_vec(),
-                b: b.to_vec(),
-                c: c.to_vec(),
-                d,
-                u_min,
-                u_max,
-                x: vec![0.0; n],
-                x_next: vec![0.0; n],
-            })
-        }
-
-        pub fn step(&mut self, r: f64, y: f64) -> f64 {
-            let e = r - y;
-            let cx: f64 = self.c.iter().zip(&self.x).map(|(c, x)| c * x).sum();
-            let u = (cx + self.d * e).clamp(self.u_min, self.u_max);
-            let n = self.n;
-            for i in 0..n {
-                let ax: f64 = self.a[i * n..(i + 1) * n]
-                    .iter()
-                    .zip(&self.x)
-                    .map(|(a, x)| a * x)
-                    .sum();
-                self.x_next[i] = ax + self.b[i] * e;
-            }
-            std::mem::swap(&mut self.x, &mut self.x_next);
-            u
-        }
-
-        pub fn reset(&mut self) {
-            self.x.iter_mut().for_each(|v| *v = 0.0);
-        }
-
-        pub fn state(&self) -> &[f64] {
-            &self.x
-        }
-
-        pub fn set_state(&mut self, x: &[f64]) -> Result<(), String> {
-            if x.len() != self.n {
-                return Err(format!(
-                    "controller state has {} entries, got {}",
-                    self.n,
-                    x.len()
-                ));
-            }
-            self.x.copy_from_slice(x);
-            Ok(())
-        }
+        self.ctrl.order()
     }
 }
 
@@ -212,7 +119,13 @@ mod tests {
         m.tick(); // x = 0.75
         assert_eq!(m.output(), 2.0 * 0.75 + 0.375);
         m.tick(); // x = 0.375 + 0.75
-        assert_eq!(m.state(), vec![1.125]);
+        assert!((m.output() - (2.0 * 1.125 + 0.375)).abs() < 1e-12);
+        let s = m.state();
+        m.tick();
+        let after = m.output();
+        m.set_state(&s).unwrap();
+        m.tick();
+        assert_eq!(m.output(), after);
     }
 
     #[test]
