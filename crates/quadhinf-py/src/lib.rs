@@ -6,6 +6,7 @@ mod errors;
 mod flight;
 mod fmu;
 mod mu;
+mod runtime;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -13,5 +14,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     flight::register(m)?;
     fmu::register(m)?;
     mu::register(m)?;
+    runtime::register(m)?;
     Ok(())
 }
