@@ -67,7 +67,7 @@ def test_linearised_dynamics_match_printed_models(axis):
 
 
 def test_flightsim_steps_at_1khz_and_repeats():
-    sim = FlightSim(Airframe(angle_noise=0.0, gyro_noise=0.0).to_dict(), 1)
+    sim = FlightSim(Airframe(angle_noise=0.0, gyro_noise=0.0), seed=1)
     for _ in range(1000):
         sim.advance(0.001, 0.0, 0.05)
     assert sim.time == pytest.approx(1.0)
@@ -76,6 +76,11 @@ def test_flightsim_steps_at_1khz_and_repeats():
     assert sim.time == 0.0 and sim.true_angles() == (0.0, 0.0)
     with pytest.raises(ValueError, match="multiple"):
         sim.advance(0.0003, 0.0, 0.0)
+    with pytest.raises(ValueError, match="finite"):
+        sim.advance(0.001, float("nan"), 0.0)
+    assert sim.motor_commands().shape == (4,) and "FlightSim" in repr(sim)
+    with pytest.raises(ValueError, match="seed"):
+        FlightSim(seed=-3)
 
 
 def test_deterministic_per_seed():

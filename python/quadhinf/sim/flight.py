@@ -280,6 +280,61 @@ def coupling(on_axis, off_axis) -> float:
     return float(np.sqrt(np.mean((b - b.mean()) ** 2)) / ra)
 
 
+class FlightSim:
+    """Steppable simulator (compiled core) for closed loops built in Python, e.g. an outer controller at 1 kHz.
+
+    ``advance(dt, ref_roll, ref_pitch)`` integrates ``dt`` seconds (a multiple of the internal RK4 step, 0.5 ms
+    by default) holding the references (rad); the 500 Hz inner loop samples them at its own ticks.
+    ``angles()`` is the latest IMU attitude estimate (rad, with noise), ``true_angles()`` the true one,
+    ``motor_commands()`` the four normalised commands, ``reset()`` returns to hover at t = 0 with the same seed.
+    """
+
+    def __init__(self, params: Airframe | dict | None = None, seed: int = 0):
+        if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        self.params = _params(params)
+        self._sim = _core.FlightSim(self.params.to_dict(), int(seed))
+
+    def advance(self, dt: float, ref_roll: float = 0.0, ref_pitch: float = 0.0) -> None:
+        self._sim.advance(float(dt), float(ref_roll), float(ref_pitch))
+
+    def angles(self) -> tuple[float, float]:
+        return self._sim.angles()
+
+    def true_angles(self) -> tuple[float, float]:
+        return self._sim.true_angles()
+
+    def motor_commands(self) -> np.ndarray:
+        return np.array(self._sim.motor_commands())
+
+    def axis_commands(self) -> np.ndarray:
+        return np.array(self._sim.axis_commands())
+
+    def rotor_speeds(self) -> np.ndarray:
+        return np.array(self._sim.rotor_speeds())
+
+    def reset(self) -> None:
+        self._sim.reset()
+
+    @property
+    def time(self) -> float:
+        """Simulated time (s)."""
+        return self._sim.time
+
+    @property
+    def internal_step(self) -> float:
+        """RK4 step (s)."""
+        return self._sim.internal_step
+
+    @property
+    def control_period(self) -> float:
+        """Inner-loop period (s)."""
+        return self._sim.control_period
+
+    def __repr__(self) -> str:
+        return repr(self._sim)
+
+
 def _coupling_or_nan(on_axis, off_axis) -> float:
     try:
         return coupling(on_axis, off_axis)

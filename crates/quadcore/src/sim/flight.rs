@@ -537,6 +537,29 @@ mod tests {
     }
 
     #[test]
+    fn gyroscopic_terms_are_the_coupling() {
+        // Roll chirp: pitch moves only through the propeller and body gyroscopic terms of eq. (2).
+        let n = 2500;
+        let r: Vec<f64> = (0..n)
+            .map(|k| {
+                let t = k as f64 / 500.0;
+                0.15 * (2.0 * std::f64::consts::PI * (0.2 * t + 0.4 * t * t)).sin()
+            })
+            .collect();
+        let with = simulate(&quiet(), 5.0, &r, &[], 0).unwrap();
+        let peak = |f: &Flight| f.true_pitch.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(peak(&with) > 1e-7, "no coupling at all: {}", peak(&with));
+        assert!(peak(&with) < 0.01 * 0.15);
+        let no_gyro = Airframe {
+            rotor_inertia: 0.0,
+            inertia: [2e-3, 2.2e-3, 2e-3],
+            ..quiet()
+        };
+        let without = simulate(&no_gyro, 5.0, &r, &[], 0).unwrap();
+        assert_eq!(peak(&without), 0.0);
+    }
+
+    #[test]
     fn simulate_checks_lengths() {
         let p = quiet();
         assert!(simulate(&p, 1.0, &[0.0; 10], &[], 0).is_err());
