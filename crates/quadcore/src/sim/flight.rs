@@ -45,6 +45,7 @@ pub struct FlightSim {
     v: [f64; 3],
 }
 
+#[inline(always)]
 fn deriv(p: &Airframe, x: &State, hold: &Held) -> State {
     let [ixx, iyy, izz] = p.inertia;
     let w = [x[6], x[7], x[8], x[9]];
@@ -73,6 +74,7 @@ fn deriv(p: &Airframe, x: &State, hold: &Held) -> State {
     d
 }
 
+#[inline(always)]
 fn axpy(x: &State, k: &State, a: f64) -> State {
     let mut y = *x;
     for i in 0..10 {
@@ -205,13 +207,14 @@ impl FlightSim {
             self.rk4_step();
             self.step += 1;
             if self.step.is_multiple_of(self.steps_per_tick) {
+                // Once per tick is enough to catch a blow-up before it reaches the controller.
+                if !self.x.iter().all(|v| v.is_finite()) {
+                    return Err(crate::QuadError::Numerical(format!(
+                        "simulation diverged at t = {:.4} s",
+                        self.time()
+                    )));
+                }
                 self.sample_imu();
-            }
-            if !self.x.iter().all(|v| v.is_finite()) {
-                return Err(crate::QuadError::Numerical(format!(
-                    "simulation diverged at t = {:.4} s",
-                    self.time()
-                )));
             }
         }
         Ok(())
@@ -531,6 +534,29 @@ mod tests {
         let mut b = FlightSim::new(&p, 6).unwrap();
         b.advance(0.5, 0.05, 0.0).unwrap();
         assert_ne!(first, b.angles());
+    }
+
+    #[test]
+    fn gyroscopic_terms_are_the_coupling() {
+        // Roll chirp: pitch moves only through the propeller and body gyroscopic terms of eq. (2).
+        let n = 2500;
+        let r: Vec<f64> = (0..n)
+            .map(|k| {
+                let t = k as f64 / 500.0;
+                0.15 * (2.0 * std::f64::consts::PI * (0.2 * t + 0.4 * t * t)).sin()
+            })
+            .collect();
+        let with = simulate(&quiet(), 5.0, &r, &[], 0).unwrap();
+        let peak = |f: &Flight| f.true_pitch.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(peak(&with) > 1e-7, "no coupling at all: {}", peak(&with));
+        assert!(peak(&with) < 0.01 * 0.15);
+        let no_gyro = Airframe {
+            rotor_inertia: 0.0,
+            inertia: [2e-3, 2.2e-3, 2e-3],
+            ..quiet()
+        };
+        let without = simulate(&no_gyro, 5.0, &r, &[], 0).unwrap();
+        assert_eq!(peak(&without), 0.0);
     }
 
     #[test]
