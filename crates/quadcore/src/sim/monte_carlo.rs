@@ -152,7 +152,7 @@ impl Scenario {
             }
         }
         let n = (self.horizon / self.dt).round();
-        if n.is_nan() || n < 2.0 || n > 1e9 {
+        if !(2.0..=1e9).contains(&n) {
             return invalid(format!(
                 "horizon must span at least 2 samples, got {} s",
                 self.horizon
