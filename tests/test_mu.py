@@ -44,8 +44,12 @@ def test_rs_is_wt_and_rp_bounds_meet(axis, which):
     np.testing.assert_allclose(r["nominal_performance"], perf, rtol=1e-6)
     assert np.all(ub >= np.maximum(wt, perf) * (1 - 1e-12))
     i = int(np.argmax(ub))
-    assert r["rp_peak"] == pytest.approx(ub[i]) and r["rp_peak_omega"] == OMEGA[i]
-    assert r["rs_peak"] == pytest.approx(wt.max())
+    # Peaks are refined between grid points: never below the grid maximum, close to it on this grid.
+    assert ub[i] <= r["rp_peak"] <= ub[i] * 1.01
+    assert OMEGA[max(i - 1, 0)] <= r["rp_peak_omega"] <= OMEGA[min(i + 1, OMEGA.size - 1)]
+    assert wt.max() * (1 - 1e-9) <= r["rs_peak"] <= wt.max() * 1.01
+    plain = mu(G, W, K, Ws=Ws, Wu=paper.WU, omega=OMEGA, refine_peaks=False)
+    assert plain["rp_peak"] == ub[i] and plain["rp_peak_omega"] == OMEGA[i]
 
 
 def test_pid_pitch_rs_peak_near_20_rad_s():

@@ -65,12 +65,21 @@ def common_dt(dts: dict[str, float | None]) -> float | None:
     return dt if dt else None
 
 
-def _peak(omega: np.ndarray, values: np.ndarray) -> tuple[float, float]:
+def _peak(omega: np.ndarray, values: np.ndarray, refine=None) -> tuple[float, float]:
+    """Grid maximum; with ``refine(grid) -> values``, re-sampled finely between the neighbours of an interior
+    maximum (a peak between grid points is otherwise under-reported)."""
     i = int(np.argmax(values))
-    return float(values[i]), float(omega[i])
+    best, where = float(values[i]), float(omega[i])
+    if refine is not None and 0 < i < omega.size - 1 and omega[i - 1] < omega[i + 1]:
+        fine = np.geomspace(omega[i - 1], omega[i + 1], 41)
+        v = refine(fine)
+        j = int(np.argmax(v))
+        if v[j] > best:
+            best, where = float(v[j]), float(fine[j])
+    return best, where
 
 
-def mu(G, W, K, *, Ws, Wu, omega=None) -> dict:
+def mu(G, W, K, *, Ws, Wu, omega=None, refine_peaks: bool = True) -> dict:
     """Robust-stability and robust-performance mu of the loop ``u = K (r - y)`` around ``G (1 + W Delta)``.
 
     Parameters
@@ -90,7 +99,8 @@ def mu(G, W, K, *, Ws, Wu, omega=None) -> dict:
     upper bound) and ``robust_performance_lower`` (power-iteration lower bound); ``nominal_performance``
     (|[Ws S; Wu K S]|); ``d_scale`` (optimal D scaling per frequency); the peaks ``rs_peak``,
     ``rp_peak``, ``rp_lower_peak``, ``np_peak`` with their frequencies ``rs_peak_omega``, ``rp_peak_omega``,
-    ``np_peak_omega`` (rad/s); and ``closed_loop_poles``.
+    ``np_peak_omega`` (rad/s); and ``closed_loop_poles``. With ``refine_peaks`` an interior peak is re-sampled
+    on 41 points between its grid neighbours, so the peaks may exceed the arrays' maxima slightly.
     """
     if omega is None:
         omega = np.logspace(-2, 4, 2000)
@@ -113,8 +123,13 @@ def mu(G, W, K, *, Ws, Wu, omega=None) -> dict:
         "d_scale": r["d_scale"],
         "closed_loop_poles": _core.closed_loop_poles(mats["G"], mats["K"]),
     }
-    out["rs_peak"], out["rs_peak_omega"] = _peak(om, out["robust_stability"])
-    out["rp_peak"], out["rp_peak_omega"] = _peak(om, out["robust_performance"])
-    out["rp_lower_peak"], _ = _peak(om, out["robust_performance_lower"])
-    out["np_peak"], out["np_peak_omega"] = _peak(om, out["nominal_performance"])
+    def curve(key):
+        if not refine_peaks:
+            return None
+        return lambda grid: _core.mu_loop(mats["G"], mats["K"], mats["W"], mats["Ws"], mats["Wu"], grid, dt)[key]
+
+    out["rs_peak"], out["rs_peak_omega"] = _peak(om, out["robust_stability"], curve("robust_stability"))
+    out["rp_peak"], out["rp_peak_omega"] = _peak(om, out["robust_performance"], curve("rp_upper"))
+    out["rp_lower_peak"], _ = _peak(om, out["robust_performance_lower"], curve("rp_lower"))
+    out["np_peak"], out["np_peak_omega"] = _peak(om, out["nominal_performance"], curve("nominal_performance"))
     return out

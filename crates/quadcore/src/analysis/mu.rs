@@ -123,6 +123,56 @@ fn eigenvalues(name: &str, a: &DMatrix<f64>) -> Result<Vec<C64>> {
     Ok(schur.complex_eigenvalues().iter().copied().collect())
 }
 
+/// Diagonal similarity `D^-1 A D` (powers of 2, Parlett-Reinsch as in LAPACK `gebal` without permutations)
+/// making row and column norms comparable; returns `(D^-1 A D, D^-1 b, D c)`, the same transfer function.
+fn balance(
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    c: &DVector<f64>,
+) -> (DMatrix<f64>, DVector<f64>, DVector<f64>) {
+    const RADIX: f64 = 2.0;
+    let n = a.nrows();
+    let (mut a, mut b, mut c) = (a.clone(), b.clone(), c.clone());
+    for _sweep in 0..200 {
+        let mut done = true;
+        for i in 0..n {
+            let (mut col, mut row) = (0.0, 0.0);
+            for j in 0..n {
+                if j != i {
+                    col += a[(j, i)].abs();
+                    row += a[(i, j)].abs();
+                }
+            }
+            if col == 0.0 || row == 0.0 {
+                continue;
+            }
+            let total = col + row;
+            let mut f = 1.0;
+            while col < row / RADIX {
+                f *= RADIX;
+                col *= RADIX * RADIX;
+            }
+            while col > row * RADIX {
+                f /= RADIX;
+                col /= RADIX * RADIX;
+            }
+            if (col + row) / f < 0.95 * total {
+                done = false;
+                for j in 0..n {
+                    a[(i, j)] /= f;
+                    a[(j, i)] *= f;
+                }
+                b[i] /= f;
+                c[i] *= f;
+            }
+        }
+        if done {
+            break;
+        }
+    }
+    (a, b, c)
+}
+
 /// A model reduced once to upper-Hessenberg form, so that each frequency costs O(n^2).
 struct FreqEval {
     h: DMatrix<f64>,
@@ -142,11 +192,14 @@ impl FreqEval {
                 d: sys.d,
             };
         }
-        // A = Q H Q^T, so c^T (sI - A)^-1 b = (Q^T c)^T (sI - H)^-1 (Q^T b).
-        let (q, h) = sys.a.clone().hessenberg().unpack();
+        // Balance first (controllers from H-inf synthesis mix entries of 1e-3 and 1e7: without it the
+        // low-frequency response loses about 6 digits), then A = Q H Q^T, so
+        // c^T (sI - A)^-1 b = (Q^T c)^T (sI - H)^-1 (Q^T b).
+        let (a, b, c) = balance(&sys.a, &sys.b, &sys.c);
+        let (q, h) = a.hessenberg().unpack();
         FreqEval {
-            b: q.transpose() * &sys.b,
-            c: q.transpose() * &sys.c,
+            b: q.transpose() * &b,
+            c: q.transpose() * &c,
             h,
             d: sys.d,
         }
@@ -618,6 +671,28 @@ mod tests {
             let s = c(0.0, *w);
             let r = polyval(&num, s) / polyval(&den, s);
             assert!((hv - r).norm() <= 1e-10 * r.norm(), "w={w}: {hv} vs {r}");
+        }
+    }
+
+    #[test]
+    fn freqresp_survives_bad_scaling() {
+        // The same model under the similarity diag(1e-4, 1, 1e4): balancing must undo it.
+        let sys = tf(&[1547.4], &[1.0, 15.493, 444.7756, 2097.6]);
+        let t = [1e-4, 1.0, 1e4];
+        let mut a = vec![0.0; 9];
+        for i in 0..3 {
+            for j in 0..3 {
+                a[i * 3 + j] = sys.a[(i, j)] * t[j] / t[i];
+            }
+        }
+        let b: Vec<f64> = (0..3).map(|i| sys.b[i] / t[i]).collect();
+        let c: Vec<f64> = (0..3).map(|i| sys.c[i] * t[i]).collect();
+        let scaled = Siso::new("G", &a, &b, &c, sys.d).unwrap();
+        let om: Vec<f64> = (0..60).map(|i| 10f64.powf(-3.0 + 0.1 * i as f64)).collect();
+        let h0 = freqresp("G", &sys, &om, TimeBase::Continuous).unwrap();
+        let h1 = freqresp("G", &scaled, &om, TimeBase::Continuous).unwrap();
+        for (x, y) in h0.iter().zip(&h1) {
+            assert!((x - y).norm() <= 1e-12 * x.norm(), "{x} vs {y}");
         }
     }
 
