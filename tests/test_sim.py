@@ -131,3 +131,22 @@ def test_airframe_repr_and_validation():
         Airframe(rotor_pole=(10.0, 10.0))
     with pytest.raises(ValueError, match="internal_rate"):
         Airframe(internal_rate=1000.0)
+
+
+def test_mean_wind_torque_gives_the_linearised_offset():
+    p = Airframe()
+    tau = 2e-3  # N m about the pitch axis
+    e = simulate_flight(np.zeros(2000), axis="pitch", noise=False, wind=Wind(mean_pitch=tau))
+    # theta''' + T2 theta'' + A kd theta' + A kp theta = (s + T2) tau / I  ->  offset T2 tau / (I A kp)
+    den = p.linear_model("pitch").den[0][0]
+    expected = den[1] * tau / (p.inertia[1] * den[3])
+    assert e.meta["true_output"][-1] == pytest.approx(expected, rel=0.02)
+    assert abs(e.meta["true_other_output"][-1]) < 1e-3 * abs(expected)
+
+
+def test_imu_noise_level():
+    p = Airframe(angle_noise=np.radians(0.2))
+    e = simulate_flight(np.zeros(5000), axis="roll", params=p, seed=9)
+    err = e.output - e.meta["true_output"]
+    assert np.std(err) == pytest.approx(np.radians(0.2), rel=0.05)
+    assert abs(np.mean(err)) < 0.1 * np.radians(0.2)
