@@ -131,6 +131,11 @@ def test_actuator_limits_traces_and_progress():
     assert len(res.traces) == 3 and [t["index"] for t in res.traces] == [0, 1, 2]
     assert np.max(np.abs(res.traces[0]["u"])) <= 3.0
     assert seen[-1] == (30, 30)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    axes = res.plot(label="H-inf")
+    assert len(axes) == 3 and len(axes[2].lines) == 3
 
     def stop(done, total):
         raise KeyboardInterrupt

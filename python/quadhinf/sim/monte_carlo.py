@@ -101,8 +101,9 @@ class MonteCarloResult:
 
     @classmethod
     def _from_parts(cls, parts: list[dict], dt: float, seed: int, label: str) -> MonteCarloResult:
-        cols = {k: np.concatenate([p[k] for p in parts]) for k in (*_METRICS, "stable", "delta_kind",
-                                                                   "delta_gain", "delta_corner")}
+        names = (*_METRICS, "stable", "delta_kind", "delta_gain", "delta_corner")
+        # One part (local backend): keep the arrays as they come from the core, no copy (n = 1e6 -> ~60 MB).
+        cols = {k: parts[0][k] if len(parts) == 1 else np.concatenate([p[k] for p in parts]) for k in names}
         traces = []
         for p in parts:
             for tr in p["traces"]:

@@ -273,6 +273,18 @@ fn clip(u: f64, lim: Option<(f64, f64)>) -> f64 {
     }
 }
 
+/// Runs stepped together by the linear Monte-Carlo.
+const LANES: usize = 4;
+
+/// A run ready to step: its random stream (after the Delta draw), Delta and discrete plant.
+struct Prepared {
+    rng: Rng,
+    delta: Delta,
+    phi: Vec<f64>,
+    gam: Vec<f64>,
+    c: Vec<f64>,
+}
+
 /// Largest supported perturbed-plant order (G0 + W + Delta states).
 pub const MAX_PLANT_ORDER: usize = 24;
 
@@ -354,7 +366,10 @@ impl LinearMc {
             return (g.a.clone(), g.b.clone(), g.c.clone());
         }
         let (dx, dd) = delta.ss();
-        let nd = usize::from(dx.is_some());
+        // A static Delta keeps a decoupled dummy state (pole -1, no output) so that every perturbed plant has
+        // the same order and runs can be stepped in lock-step lanes.
+        let dx = Some(dx.unwrap_or((-1.0, 1.0, 0.0)));
+        let nd = 1;
         let (nw, ng) = (w.order(), g.order());
         let n = nd + nw + ng;
         let mut a = vec![0.0; n * n];
@@ -422,35 +437,177 @@ impl LinearMc {
             .fold(0.0, f64::max))
     }
 
-    /// One run; fills `trace` when given.
-    pub fn run(&self, index: usize, trace: Option<&mut Trace>) -> RunMetrics {
+    /// Draws run `index`'s Delta and discretises its plant; `Err` holds the metrics of a run that cannot be
+    /// stepped (closed loop unstable, or a numerical failure).
+    fn prepare(&self, index: usize) -> std::result::Result<Prepared, RunMetrics> {
         let mut rng = Rng::substream(self.sc.seed, index as u64);
         let delta = self.draw(&mut rng);
-        let (a, b, c) = self.perturbed(&delta);
-        let Ok((phi, gam)) = zoh(&a, &b, self.sc.dt) else {
-            return RunMetrics {
-                delta,
-                ..Default::default()
-            };
+        let fail = RunMetrics {
+            delta,
+            ..Default::default()
         };
+        let (a, b, c) = self.perturbed(&delta);
+        let (phi, gam) = zoh(&a, &b, self.sc.dt).map_err(|_| fail)?;
         match self.spectral_radius(&phi, &gam, &c) {
-            Ok(rho) if rho < 1.0 => {}
-            _ => {
-                return RunMetrics {
-                    delta,
-                    ..Default::default()
-                }
-            }
+            Ok(rho) if rho < 1.0 => Ok(Prepared {
+                rng,
+                delta,
+                phi,
+                gam,
+                c,
+            }),
+            _ => Err(fail),
         }
+    }
+
+    /// One run; fills `trace` when given.
+    pub fn run(&self, index: usize, trace: Option<&mut Trace>) -> RunMetrics {
+        match self.prepare(index) {
+            Ok(mut p) => self.simulate_prepared(&mut p, trace),
+            Err(m) => m,
+        }
+    }
+
+    fn simulate_prepared(&self, p: &mut Prepared, trace: Option<&mut Trace>) -> RunMetrics {
         macro_rules! dispatch {
             ($($n:literal)*) => {
-                match gam.len() {
-                    $($n => self.simulate::<$n>(&phi, &gam, &c, &mut rng, delta, trace),)*
-                    _ => RunMetrics { delta, ..Default::default() },
+                match p.gam.len() {
+                    $($n => self.simulate::<$n>(&p.phi, &p.gam, &p.c, &mut p.rng, p.delta, trace),)*
+                    _ => RunMetrics { delta: p.delta, ..Default::default() },
                 }
             };
         }
         dispatch!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24)
+    }
+
+    /// LANES runs stepped in lock-step (same plant order, no actuator limits): the same floating-point operations
+    /// in the same order as `simulate`, so the results are bit-identical, but the independent runs fill the
+    /// pipelines (and SIMD lanes) that the serial controller cascade of one run leaves idle.
+    fn simulate_lanes<const N: usize>(&self, p: &mut [Prepared]) -> [RunMetrics; LANES] {
+        const L: usize = LANES;
+        let mut pa = [[[0.0; L]; N]; N];
+        let mut pb = [[0.0; L]; N];
+        let mut pc = [[0.0; L]; N];
+        for (l, run) in p.iter().enumerate() {
+            for i in 0..N {
+                for j in 0..N {
+                    pa[i][j][l] = run.phi[i * N + j];
+                }
+                pb[i][l] = run.gam[i];
+                pc[i][l] = run.c[i];
+            }
+        }
+        let secs = self.k.coeffs();
+        let gain = self.k.gain();
+        let mut kx = vec![[[0.0f64; L]; 2]; secs.len()];
+        let mut x = [[0.0; L]; N];
+        let sc = &self.sc;
+        let n = self.n_steps;
+        let k_dist = sc.k_dist(n);
+        let mut accs: [Acc; L] = std::array::from_fn(|_| Acc::new(sc, k_dist));
+        let mut dead = [false; L];
+        for step in 0..n {
+            let mut y = [0.0; L];
+            for i in 0..N {
+                for l in 0..L {
+                    y[l] += pc[i][l] * x[i][l];
+                }
+            }
+            if step >= k_dist {
+                for yl in y.iter_mut() {
+                    *yl += sc.disturbance;
+                }
+            }
+            let mut s = [0.0; L];
+            for l in 0..L {
+                if y[l].is_nan() || y[l].abs() > sc.blowup {
+                    dead[l] = true;
+                }
+                let meas = if sc.noise > 0.0 {
+                    y[l] + sc.noise * (2.0 * p[l].rng.uniform() - 1.0)
+                } else {
+                    y[l]
+                };
+                s[l] = gain * (sc.step - meas);
+            }
+            for (c, xs) in secs.iter().zip(kx.iter_mut()) {
+                let mut out = [0.0; L];
+                for l in 0..L {
+                    let (x0, x1) = (xs[0][l], xs[1][l]);
+                    out[l] = c.h[0] * x0 + c.h[1] * x1 + c.d * s[l];
+                    xs[0][l] = x0 + (c.f[0] * x0 + c.f[1] * x1 + c.g[0] * s[l]);
+                    xs[1][l] = x1 + (c.f[2] * x0 + c.f[3] * x1 + c.g[1] * s[l]);
+                }
+                s = out;
+            }
+            let u = s;
+            let mut nx = [[0.0; L]; N];
+            for i in 0..N {
+                for l in 0..L {
+                    nx[i][l] = pb[i][l] * u[l];
+                }
+                for j in 0..N {
+                    for l in 0..L {
+                        nx[i][l] += pa[i][j][l] * x[j][l];
+                    }
+                }
+            }
+            x = nx;
+            for l in 0..L {
+                if !dead[l] {
+                    accs[l].push(step, y[l], u[l]);
+                }
+            }
+        }
+        std::array::from_fn(|l| {
+            if dead[l] {
+                RunMetrics {
+                    delta: p[l].delta,
+                    ..Default::default()
+                }
+            } else {
+                accs[l].finish(p[l].delta)
+            }
+        })
+    }
+
+    /// A chunk of runs: lock-step lanes when possible, one by one otherwise.
+    fn run_chunk(&self, start: usize, out: &mut [RunMetrics]) {
+        let prepared: Vec<_> = (0..out.len()).map(|i| self.prepare(start + i)).collect();
+        let order = prepared
+            .first()
+            .and_then(|p| p.as_ref().ok())
+            .map(|p| p.gam.len());
+        let uniform = out.len() == LANES
+            && self.sc.u_limits.is_none()
+            && prepared
+                .iter()
+                .all(|p| p.as_ref().ok().map(|p| p.gam.len()) == order);
+        if uniform {
+            let mut ps: Vec<Prepared> = prepared.into_iter().filter_map(|p| p.ok()).collect();
+            macro_rules! lanes {
+                ($($n:literal)*) => {
+                    match order {
+                        $(Some($n) => Some(self.simulate_lanes::<$n>(&mut ps)),)*
+                        _ => None,
+                    }
+                };
+            }
+            if let Some(res) = lanes!(1 2 3 4 5 6 7 8 9 10 11 12) {
+                out.copy_from_slice(&res);
+                return;
+            }
+            for (o, p) in out.iter_mut().zip(ps.iter_mut()) {
+                *o = self.simulate_prepared(p, None);
+            }
+            return;
+        }
+        for (o, p) in out.iter_mut().zip(prepared) {
+            *o = match p {
+                Ok(mut p) => self.simulate_prepared(&mut p, None),
+                Err(m) => m,
+            };
+        }
     }
 
     /// The time loop with the plant order known at compile time (unrolled mat-vec).
@@ -525,9 +682,9 @@ impl LinearMc {
 
     /// Runs `start .. start + out.len()` in parallel into `out`.
     pub fn run_batch(&self, start: usize, out: &mut [RunMetrics]) {
-        out.par_iter_mut()
+        out.par_chunks_mut(LANES)
             .enumerate()
-            .for_each(|(i, m)| *m = self.run(start + i, None));
+            .for_each(|(ci, chunk)| self.run_chunk(start + ci * LANES, chunk));
     }
 }
 
@@ -750,6 +907,10 @@ mod tests {
         mc.run_batch(0, a);
         mc.run_batch(13, b);
         assert_eq!(all, parts);
+        // Lock-step lanes and the one-run path give bit-identical results.
+        for (i, m) in all.iter().enumerate() {
+            assert_eq!(*m, mc.run(i, None));
+        }
         assert!(all.iter().all(|m| m.stable));
         assert!(all.iter().any(|m| m.delta.gain != 0.0));
     }
