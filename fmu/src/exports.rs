@@ -630,3 +630,44 @@ fn install_panic_hook() {
         ONCE.call_once(|| std::panic::set_hook(Box::new(|_| {})));
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::ffi::CString;
+
+    #[test]
+    fn a_panic_becomes_fmi2_error_and_the_error_state() {
+        let dir = std::env::temp_dir().join(format!("quadfmu-panic-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            dir.join("model.txt"),
+            "quadfmu 1\nkind plant\nguid g\ndt 0.001\nstates 0\ninputs 2\na\nb\nc\nd 1 0\n",
+        )
+        .unwrap();
+        let uri = CString::new(format!("file://{}", dir.display())).unwrap();
+        let (name, guid) = (CString::new("p").unwrap(), CString::new("g").unwrap());
+        let c = unsafe {
+            fmi2Instantiate(
+                name.as_ptr(),
+                FMI2_CO_SIMULATION,
+                guid.as_ptr(),
+                uri.as_ptr(),
+                ptr::null(),
+                0,
+                0,
+            )
+        };
+        assert!(!c.is_null());
+        let status = with_instance(
+            c,
+            "fmi2Test",
+            Call::Reset,
+            |_| -> Result<Fmi2Status, String> { panic!("boom") },
+        );
+        assert_eq!(status, Fmi2Status::Error);
+        assert_eq!(unsafe { instance(c) }.unwrap().state, State::Error);
+        assert_eq!(unsafe { fmi2Reset(c) }, Fmi2Status::Ok);
+        unsafe { fmi2FreeInstance(c) };
+    }
+}

@@ -1,0 +1,264 @@
+//! The exported FMI functions called the way an importer calls them (no logger: Rust cannot define the
+//! C-variadic callback; the Python tests check the messages).
+
+use quadfmu::exports::*;
+use quadfmu::fmi2_types::*;
+use std::ffi::CString;
+use std::path::PathBuf;
+use std::ptr;
+
+const GUID: &str = "{quadfmu-test}";
+// x+ = 0.5 x + e, u = 2 x + 0.5 e, limited to [-10, 10]
+const CONTROLLER: &str =
+    "quadfmu 1\nkind controller\nguid {quadfmu-test}\ndt 0.001\nstates 1\ninputs 1\n\
+    a 0.5\nb 1\nc 2\nd 0.5\nu_min -10\nu_max 10\n";
+const PLANT: &str = "quadfmu 1\nkind plant\nguid {quadfmu-test}\ndt 0.001\nstates 1\ninputs 2\n\
+    a 0.5\nb 1 1\nc 1\nd 0 0\n";
+
+/// A resources directory (with a space in its path) holding `model`, and its percent-encoded file URI.
+fn resources(tag: &str, model: &str) -> (PathBuf, CString) {
+    let dir = std::env::temp_dir()
+        .join(format!("quadfmu test {tag} {}", std::process::id()))
+        .join("resources");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("model.txt"), model).unwrap();
+    let uri = format!("file://{}", dir.display()).replace(' ', "%20");
+    (dir, CString::new(uri).unwrap())
+}
+
+fn instantiate(uri: &CString, guid: &str) -> Fmi2Component {
+    let name = CString::new("test").unwrap();
+    let guid = CString::new(guid).unwrap();
+    unsafe {
+        fmi2Instantiate(
+            name.as_ptr(),
+            FMI2_CO_SIMULATION,
+            guid.as_ptr(),
+            uri.as_ptr(),
+            ptr::null(),
+            0,
+            0,
+        )
+    }
+}
+
+fn init(c: Fmi2Component) {
+    unsafe {
+        assert_eq!(fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0), Fmi2Status::Ok);
+        assert_eq!(fmi2EnterInitializationMode(c), Fmi2Status::Ok);
+        assert_eq!(fmi2ExitInitializationMode(c), Fmi2Status::Ok);
+    }
+}
+
+fn set(c: Fmi2Component, vr: &[u32], v: &[f64]) -> Fmi2Status {
+    unsafe { fmi2SetReal(c, vr.as_ptr(), vr.len(), v.as_ptr()) }
+}
+
+fn get(c: Fmi2Component, vr: u32) -> f64 {
+    let mut out = f64::NAN;
+    assert_eq!(unsafe { fmi2GetReal(c, &vr, 1, &mut out) }, Fmi2Status::Ok);
+    out
+}
+
+#[test]
+fn controller_lifecycle_and_values() {
+    let (_d, uri) = resources("lifecycle", CONTROLLER);
+    let c = instantiate(&uri, GUID);
+    assert!(!c.is_null());
+    init(c);
+    assert_eq!(set(c, &[0, 1], &[1.0, 0.25]), Fmi2Status::Ok); // e = 0.75
+    assert_eq!(get(c, 2), 0.375);
+    unsafe {
+        assert_eq!(fmi2DoStep(c, 0.0, 1e-3, 1), Fmi2Status::Ok);
+        assert!((get(c, 2) - 1.875).abs() < 1e-15); // 2 * 0.75 + 0.375
+        let mut t = 0.0;
+        assert_eq!(
+            fmi2GetRealStatus(c, FMI2_LAST_SUCCESSFUL_TIME, &mut t),
+            Fmi2Status::Ok
+        );
+        assert_eq!(t, 1e-3);
+        let mut term = 1;
+        assert_eq!(
+            fmi2GetBooleanStatus(c, FMI2_TERMINATED, &mut term),
+            Fmi2Status::Ok
+        );
+        assert_eq!(term, FMI2_FALSE);
+        let mut st = Fmi2Status::Ok;
+        assert_eq!(
+            fmi2GetStatus(c, FMI2_DO_STEP_STATUS, &mut st),
+            Fmi2Status::Discard
+        );
+        assert_eq!(fmi2Terminate(c), Fmi2Status::Ok);
+        assert_eq!(fmi2Reset(c), Fmi2Status::Ok);
+        init(c);
+        assert_eq!(get(c, 0), 0.0); // inputs back at their start values
+        fmi2FreeInstance(c);
+    }
+}
+
+#[test]
+fn the_state_machine_refuses_out_of_order_calls() {
+    let (_d, uri) = resources("fsm", CONTROLLER);
+    let c = instantiate(&uri, GUID);
+    unsafe {
+        assert_eq!(fmi2DoStep(c, 0.0, 1e-3, 1), Fmi2Status::Error); // before initialisation
+        assert_eq!(fmi2ExitInitializationMode(c), Fmi2Status::Error); // now in the error state
+        assert_eq!(fmi2Reset(c), Fmi2Status::Ok);
+        init(c);
+        assert_eq!(
+            fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0),
+            Fmi2Status::Error
+        );
+        assert_eq!(fmi2Reset(c), Fmi2Status::Ok);
+        init(c);
+        assert_eq!(fmi2Terminate(c), Fmi2Status::Ok);
+        assert_eq!(set(c, &[0], &[1.0]), Fmi2Status::Error);
+        assert_eq!(fmi2CancelStep(c), Fmi2Status::Error);
+        fmi2FreeInstance(c);
+        fmi2FreeInstance(c); // already freed: ignored
+        fmi2FreeInstance(ptr::null_mut());
+        assert_eq!(fmi2Reset(c), Fmi2Status::Error); // stale handle refused
+    }
+}
+
+#[test]
+fn rejected_inputs_change_nothing() {
+    let (_d, uri) = resources("inputs", PLANT);
+    let c = instantiate(&uri, GUID);
+    init(c);
+    assert_eq!(set(c, &[0, 1], &[0.5, 0.25]), Fmi2Status::Ok);
+    assert_eq!(set(c, &[0, 1], &[1.0, f64::NAN]), Fmi2Status::Error);
+    assert_eq!((get(c, 0), get(c, 1)), (0.5, 0.25));
+    unsafe { fmi2Reset(c) };
+    init(c);
+    assert_eq!(set(c, &[2], &[1.0]), Fmi2Status::Error); // the output
+    unsafe { fmi2Reset(c) };
+    init(c);
+    assert_eq!(set(c, &[7], &[1.0]), Fmi2Status::Error);
+    unsafe { fmi2Reset(c) };
+    init(c);
+    let vr = 0u32;
+    let mut i = 0;
+    assert_eq!(
+        unsafe { fmi2GetInteger(c, &vr, 1, &mut i) },
+        Fmi2Status::Error
+    );
+    assert_eq!(unsafe { fmi2GetInteger(c, &vr, 0, &mut i) }, Fmi2Status::Ok);
+    unsafe { fmi2FreeInstance(c) };
+}
+
+#[test]
+fn steps_are_whole_ticks_and_multi_tick_steps_equal_single_ones() {
+    let (_d, uri) = resources("ticks", PLANT);
+    let (a, b) = (instantiate(&uri, GUID), instantiate(&uri, GUID));
+    init(a);
+    init(b);
+    set(a, &[0, 1], &[1.0, 0.5]);
+    set(b, &[0, 1], &[1.0, 0.5]);
+    unsafe {
+        assert_eq!(fmi2DoStep(a, 0.0, 0.0025, 1), Fmi2Status::Error);
+        fmi2Reset(a);
+        init(a);
+        set(a, &[0, 1], &[1.0, 0.5]);
+        // 0.1 - 0.097 is 3 ms up to rounding
+        assert_eq!(fmi2DoStep(a, 0.0, 0.1 - 0.097, 1), Fmi2Status::Ok);
+        for k in 0..3 {
+            assert_eq!(fmi2DoStep(b, k as f64 * 1e-3, 1e-3, 1), Fmi2Status::Ok);
+        }
+        assert_eq!(get(a, 2), get(b, 2));
+        assert_eq!(get(a, 2), 1.5 * (1.0 + 0.5 + 0.25)); // x3 = (u + d)(1 + 0.5 + 0.25)
+        assert_eq!(fmi2DoStep(a, 0.002, 1e-3, 1), Fmi2Status::Error); // wrong communication point
+        fmi2FreeInstance(a);
+        fmi2FreeInstance(b);
+    }
+}
+
+#[test]
+fn fmu_state_round_trips_through_serialisation() {
+    let (_d, uri) = resources("state", CONTROLLER);
+    let c = instantiate(&uri, GUID);
+    init(c);
+    set(c, &[0, 1], &[1.0, 0.0]);
+    unsafe {
+        fmi2DoStep(c, 0.0, 2e-3, 1);
+        let mut s: Fmi2FmuState = ptr::null_mut();
+        assert_eq!(fmi2GetFMUstate(c, &mut s), Fmi2Status::Ok);
+        let mut size = 0;
+        assert_eq!(fmi2SerializedFMUstateSize(c, s, &mut size), Fmi2Status::Ok);
+        let mut buf = vec![0 as Fmi2Byte; size];
+        assert_eq!(
+            fmi2SerializeFMUstate(c, s, buf.as_mut_ptr(), size - 1),
+            Fmi2Status::Error
+        );
+        fmi2Reset(c);
+        assert_eq!(
+            fmi2SerializeFMUstate(c, s, buf.as_mut_ptr(), size),
+            Fmi2Status::Ok
+        );
+        fmi2DoStep(c, 2e-3, 1e-3, 1); // refused: after Reset the instance is not initialised
+        fmi2Reset(c);
+        let u_saved = {
+            assert_eq!(fmi2SetFMUstate(c, s), Fmi2Status::Ok);
+            get(c, 2)
+        };
+        assert_eq!(fmi2DoStep(c, 2e-3, 1e-3, 1), Fmi2Status::Ok); // back at 2 ms, step complete
+        let u_next = get(c, 2);
+
+        let d = instantiate(&uri, GUID);
+        let mut s2: Fmi2FmuState = ptr::null_mut();
+        assert_eq!(
+            fmi2DeSerializeFMUstate(d, buf.as_ptr(), size, &mut s2),
+            Fmi2Status::Ok
+        );
+        assert_eq!(fmi2SetFMUstate(d, s2), Fmi2Status::Ok);
+        assert_eq!(get(d, 2), u_saved);
+        assert_eq!(fmi2DoStep(d, 2e-3, 1e-3, 1), Fmi2Status::Ok);
+        assert_eq!(get(d, 2), u_next);
+        // a state of instance c is not a state of instance d
+        assert_eq!(fmi2SetFMUstate(d, s), Fmi2Status::Error);
+        assert_eq!(fmi2FreeFMUstate(c, &mut s), Fmi2Status::Ok);
+        assert!(s.is_null());
+        fmi2FreeInstance(c);
+        fmi2FreeInstance(d); // frees s2, never freed by the "importer"
+    }
+}
+
+#[test]
+fn instantiation_checks_guid_type_and_resources() {
+    let (dir, uri) = resources("guid", CONTROLLER);
+    assert!(instantiate(&uri, "{other}").is_null());
+    let name = CString::new("x").unwrap();
+    let guid = CString::new(GUID).unwrap();
+    let me = unsafe {
+        fmi2Instantiate(
+            name.as_ptr(),
+            FMI2_MODEL_EXCHANGE,
+            guid.as_ptr(),
+            uri.as_ptr(),
+            ptr::null(),
+            0,
+            0,
+        )
+    };
+    assert!(me.is_null());
+    let bad = unsafe {
+        fmi2Instantiate(
+            name.as_ptr(),
+            7,
+            guid.as_ptr(),
+            uri.as_ptr(),
+            ptr::null(),
+            0,
+            0,
+        )
+    };
+    assert!(bad.is_null());
+    std::fs::write(
+        dir.join("model.txt"),
+        CONTROLLER.replace("states 1", "states 2"),
+    )
+    .unwrap();
+    assert!(instantiate(&uri, GUID).is_null());
+    std::fs::remove_file(dir.join("model.txt")).unwrap();
+    assert!(instantiate(&uri, GUID).is_null());
+}
