@@ -6,6 +6,7 @@ mod errors;
 mod flight;
 mod fmu;
 mod ident;
+mod monte_carlo;
 mod mu;
 mod runtime;
 
@@ -15,6 +16,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     flight::register(m)?;
     fmu::register(m)?;
     ident::register(m)?;
+    monte_carlo::register(m)?;
     mu::register(m)?;
     runtime::register(m)?;
     Ok(())
