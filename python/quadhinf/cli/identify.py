@@ -42,6 +42,8 @@ def run(args) -> int:
 
     from quadhinf._validate import as_axis
     from quadhinf.cli._common import Progress, out_dir, read_experiment
+    from quadhinf.report.pipeline import best_of
+    from quadhinf.report.pipeline import field_of as f
     from quadhinf.report.stages import need
 
     prog = Progress(args.quiet)
@@ -59,24 +61,19 @@ def run(args) -> int:
             raise ValueError("--axis roll|pitch is required with files")
         axis = as_axis(args.axis)
         flights = []
-        for f in args.files:
-            with prog.step(f"read {f}"):
-                flights.append(read_experiment(f, axis, fmt=args.format, t0=args.t0, t1=args.t1))
+        for name in args.files:
+            with prog.step(f"read {name}"):
+                flights.append(read_experiment(name, axis, fmt=args.format, t0=args.t0, t1=args.t1))
     ident = need("ident", "estimate_frf", "fit_tf", "select_nominal")
     with prog.step(f"frequency responses of {len(flights)} record(s)"):
         frfs = [ident.estimate_frf(e) for e in flights]
     with prog.step(f"fits ({len(flights)} x 15 structures)"):
         table = ident.fit_tf(flights)
-    best = list(table.best())
-    if not best:
-        raise RuntimeError("no acceptable model: every fit was unstable or had right-half-plane zeros")
-    by_id = {id(r.model): r for r in table.rows}
+    rows, best = best_of(table)
     print(f"{'record':<28} {'poles':>5} {'zeros':>5} {'fit %':>7}  model")
-    for e, m in zip(flights, best, strict=False):
-        r = by_id.get(id(m))
-        fitp = f"{r.fit_percent:7.2f}" if r is not None else "      ?"
-        npz = (f"{r.n_poles:>5} {r.n_zeros:>5}" if r is not None else "    ?     ?")
-        print(f"{(e.name or '-')[:28]:<28} {npz} {fitp}  {_tf_str(m)}")
+    for e, r in zip(flights, rows, strict=True):
+        print(f"{(e.name or '-')[:28]:<28} {f(r, 'n_poles'):>5} {f(r, 'n_zeros'):>5} {f(r, 'fit_percent'):7.2f}  "
+              f"{_tf_str(f(r, 'model'))}")
     idx, nominal = ident.select_nominal(best)
     print(f"nominal (record {idx + 1}): {_tf_str(nominal)}")
     models = {f"best_{i + 1}": m for i, m in enumerate(best)}
@@ -125,14 +122,18 @@ def _tf_str(G) -> str:
 def _write_fits_csv(path, table, flights) -> None:
     import csv
 
+    import control as ct
+
+    from quadhinf.report.pipeline import field_of as f
+
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["record", "n_poles", "n_zeros", "fit_percent", "frf_error", "stable", "rhp_zeros", "poles"])
+        w.writerow(["record", "n_poles", "n_zeros", "fit_percent", "frf_error", "stable", "rhp_zeros", "status",
+                    "poles"])
         for r in table.rows:
-            import control as ct
-
-            name = flights[int(r.index)].name if int(r.index) < len(flights) else str(r.index)
-            frf_err = getattr(r, "frf_error", float("nan"))
-            w.writerow([name, r.n_poles, r.n_zeros, f"{r.fit_percent:.3f}", f"{frf_err:.4g}",
-                        getattr(r, "stable", ""), getattr(r, "rhp_zeros", ""),
-                        " ".join(f"{p:.4g}" for p in ct.poles(r.model))])
+            i = int(f(r, "index"))
+            m = f(r, "model")
+            w.writerow([flights[i].name or f"record {i + 1}", f(r, "n_poles"), f(r, "n_zeros"),
+                        f"{f(r, 'fit_percent'):.3f}", f"{f(r, 'frf_error', float('nan')):.4g}", f(r, "stable", ""),
+                        f(r, "rhp_zeros", ""), f(r, "status", ""),
+                        "" if m is None else " ".join(f"{p:.4g}" for p in ct.poles(m))])

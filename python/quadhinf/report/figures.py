@@ -28,6 +28,9 @@ COLORS = {"hinf": "tab:blue", "hinf6": "tab:cyan", "hinf_1khz": "tab:purple", "p
           "nominal": "tab:red", "paper": "k"}
 LABELS = {"hinf": "H-inf (full order)", "hinf6": "H-inf reduced (6th)", "hinf_1khz": "H-inf 1 kHz discrete",
           "pid": "PID (paper's gains)", "mu": "mu-synthesis"}
+# the 1 kHz controllers of the simulations (Fig. 4.2, Monte-Carlo)
+LABELS_1KHZ = {"hinf": "H-inf, 6th order at 1 kHz", "pid": "PID (paper's gains) at 1 kHz",
+               "mu": "mu-synthesis at 1 kHz"}
 
 plt.rcParams.update({"font.size": 10, "axes.titlesize": 11, "axes.labelsize": 10, "legend.fontsize": 8.5,
                      "axes.grid": True, "grid.alpha": 0.3, "figure.dpi": 100})
@@ -326,7 +329,7 @@ def fig_disturbance(results) -> Figure:
             first = first or trace
             ov = tr.numbers.get(f"dist_{name}_overshoot", np.nan)
             ax[0, j].plot(trace["t"], trace["y"], color=COLORS.get(name), lw=1.1,
-                          label=f"{LABELS.get(name, name)} (overshoot {ov:.2g} %)")
+                          label=f"{LABELS_1KHZ.get(name, name)} (overshoot {ov:.2g} %)")
         ax[0, j].plot(first["t"], first.get("r", np.ones_like(first["t"])), color="k", ls="--", lw=0.8,
                       label="reference")
         ax[0, j].set_xlabel("time (s)")
@@ -345,7 +348,7 @@ def _fig_mu(results, key: str, title: str, what: str) -> Figure:
             continue
         for name, c in tr.mu_curves.items():
             ax[0, j].semilogx(c["omega"], c[key], color=COLORS.get(name), lw=1.6,
-                              label=f"{LABELS.get(name, name)} (peak {np.max(c[key]):.3g})")
+                              label=f"{LABELS_1KHZ.get(name, name)} (peak {np.max(c[key]):.3g})")
         ax[0, j].axhline(1.0, color="k", lw=0.8, ls="--")
         ax[0, j].set_xlabel("frequency (rad/s)")
         ax[0, j].set_ylabel("mu (upper bound)")
@@ -386,7 +389,7 @@ def fig_monte_carlo(results) -> Figure:
             for n, d in data.items():
                 ax[i, j].hist(np.clip(d, bins[0], bins[-1]), bins=bins, histtype="stepfilled", alpha=0.35,
                               color=COLORS.get(n), edgecolor=COLORS.get(n),
-                              label=f"{LABELS.get(n, n)}: median {np.median(d):.3g} {unit}" if d.size else None)
+                              label=f"{LABELS_1KHZ.get(n, n)}: median {np.median(d):.3g} {unit}" if d.size else None)
             ax[i, j].set_xlabel(f"{lab} ({unit})")
             ax[i, j].set_ylabel("runs")
             n_runs = next(iter(tr.mc.values())).overshoot.size if tr.mc else 0

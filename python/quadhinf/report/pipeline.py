@@ -212,12 +212,43 @@ def _flights(axis: str, seed: int) -> list:
     return list(flights)
 
 
+def field_of(row, key: str, default=None):
+    """A fit-table row's field, whether rows are dicts or objects."""
+    if isinstance(row, dict):
+        return row.get(key, default)
+    return getattr(row, key, default)
+
+
+def best_of(table) -> tuple[list, list]:
+    """(rows, models) of the selected fit of every data item (``FitTable.best_rows`` where it exists)."""
+    if hasattr(table, "best_rows"):
+        rows = list(table.best_rows())
+        return rows, [field_of(r, "model") for r in rows]
+    best = list(table.best())
+    by_model = {id(field_of(r, "model")): r for r in table.rows}
+    return [by_model.get(id(m)) for m in best], best
+
+
 def _checks(flights: list) -> dict:
-    """Delay by correlation and cross-axis coupling per flight (the paper's checks before identification)."""
+    """Delay by correlation and cross-axis coupling per flight (the paper's checks before identification).
+
+    The coupling needs the other axis' angle recorded during the flight (``meta["other_output"]``).
+    """
     ident = need("ident", "estimate_delay", "coupling_ratio")
-    delays = [float(ident.estimate_delay(e)) for e in flights]
-    coupling = [float(ident.coupling_ratio(e)) for e in flights]
-    return {"delay_s": delays, "coupling": coupling}
+    out: dict = {"delay_s": [], "delay_significant": [], "coupling": [], "coupling_gain": []}
+    for e in flights:
+        d = ident.estimate_delay(e)
+        out["delay_s"].append(float(getattr(d, "delay", d)))
+        out["delay_significant"].append(bool(getattr(d, "significant", False)))
+        cross = (e.meta or {}).get("other_output")
+        if cross is not None:
+            c = ident.coupling_ratio(e, cross)
+            out["coupling"].append(float(c["rms_ratio"]) if isinstance(c, dict) else float(c))
+            if isinstance(c, dict) and "gain_ratio" in c:
+                out["coupling_gain"].append(float(c["gain_ratio"]))
+    if not out["coupling"]:
+        out["coupling_note"] = "the flights carry no record of the other axis"
+    return out
 
 
 def _frfs(flights: list) -> list:
@@ -230,11 +261,9 @@ def _fits(ar: AxisResult):
     t0 = time.perf_counter()
     table = ident.fit_tf(ar.flights)
     ar.numbers["fit_seconds_per_fit"] = (time.perf_counter() - t0) / max(len(table.rows), 1)
-    best = list(table.best())
+    best_rows, best = best_of(table)
     if not best:
         raise RuntimeError("no acceptable (stable, minimum-phase) model among the fits")
-    rows_by_model = {id(r.model): r for r in table.rows}
-    best_rows = [rows_by_model.get(id(m)) for m in best]
     idx, nominal = ident.select_nominal(best)
     return table, best, best_rows, int(idx), nominal
 
@@ -250,21 +279,27 @@ def _identification_numbers(ar: AxisResult) -> dict:
         n["band_hz_high"] = float(np.median([b[1] for b in band]))
     if ar.checks:
         n["delay_s_max"] = float(np.max(np.abs(ar.checks["delay_s"])))
-        n["coupling_max"] = float(np.max(ar.checks["coupling"]))
+        n["delay_significant_flights"] = int(sum(ar.checks["delay_significant"]))
+        if ar.checks["coupling"]:
+            n["coupling_max"] = float(np.max(ar.checks["coupling"]))
+            n["coupling_median"] = float(np.median(ar.checks["coupling"]))
     if ar.fits is not None:
         rows = list(ar.fits.rows)
-        per = Counter(int(r.index) for r in rows)
+        per = Counter(int(field_of(r, "index")) for r in rows)
         n["fits_per_flight"] = int(max(per.values()))
         n["fits_total"] = len(rows)
-        n["fits_rhp_zero"] = int(sum(1 for r in rows if getattr(r, "rhp_zeros", 0)))
-        n["fits_unstable"] = int(sum(1 for r in rows if not getattr(r, "stable", True)))
-        structures = Counter((int(r.n_poles), int(r.n_zeros)) for r in ar.best_rows or [] if r is not None)
+        n["fits_failed"] = int(sum(1 for r in rows if field_of(r, "model") is None))
+        n["fits_rhp_zero"] = int(sum(1 for r in rows if field_of(r, "rhp_zeros", 0)))
+        n["fits_unstable"] = int(sum(1 for r in rows if field_of(r, "model") is not None
+                                     and not field_of(r, "stable", True)))
+        structures = Counter((int(field_of(r, "n_poles")), int(field_of(r, "n_zeros")))
+                             for r in ar.best_rows or [] if r is not None)
         if structures:
             (p, z), count = structures.most_common(1)[0]
             n["best_structure"] = f"{p} poles / {z} zeros"
             n["best_structure_share"] = count / sum(structures.values())
             n["best_structures"] = {f"{p}p{z}z": c for (p, z), c in sorted(structures.items())}
-        fitp = [float(r.fit_percent) for r in ar.best_rows or [] if r is not None]
+        fitp = [float(field_of(r, "fit_percent")) for r in ar.best_rows or [] if r is not None]
         if fitp:
             n["best_fit_percent_mean"], n["best_fit_percent_min"] = float(np.mean(fitp)), float(np.min(fitp))
         re = pole_real_parts(ar.fits)
@@ -278,21 +313,27 @@ def _identification_numbers(ar: AxisResult) -> dict:
     return n
 
 
-def _reference_band_hz(e) -> tuple[float, float]:
-    """Frequencies (Hz) below which 1 % and 99 % of the reference's spectral energy lie (mean removed)."""
+def _reference_band_hz(e, level_db: float = -30.0) -> tuple[float, float]:
+    """Lowest and highest frequency (Hz) where the reference's spectrum, smoothed over 0.02 Hz, is within
+    ``level_db`` of its peak: the band the chirp excites (a log chirp's spectrum falls as 1/f inside its band,
+    20 dB over 0.05..5 Hz, and much faster outside)."""
     r = np.asarray(e.reference) - np.mean(e.reference)
     spec = np.abs(np.fft.rfft(r)) ** 2
     f = np.fft.rfftfreq(r.size, d=e.dt)
-    c = np.cumsum(spec[1:]) / np.sum(spec[1:])
-    return float(f[1:][np.searchsorted(c, 0.01)]), float(f[1:][np.searchsorted(c, 0.99)])
+    width = max(1, int(round(0.02 / (f[1] - f[0]))))
+    smooth = np.convolve(spec, np.ones(width) / width, mode="same")
+    above = np.flatnonzero(smooth[1:] >= smooth[1:].max() * 10 ** (level_db / 10)) + 1
+    return float(f[above[0]]), float(f[above[-1]])
 
 
 def pole_real_parts(fits, n_poles: int = 3, n_zeros: int = 0) -> np.ndarray:
     """Real parts (rad/s) of the poles of every stable fit with the given structure (the paper's Fig. 2.6)."""
     out = []
     for r in fits.rows:
-        if int(r.n_poles) == n_poles and int(r.n_zeros) == n_zeros and getattr(r, "stable", True):
-            out.extend(np.real(ct.poles(r.model)).tolist())
+        m = field_of(r, "model")
+        if (m is not None and int(field_of(r, "n_poles")) == n_poles and int(field_of(r, "n_zeros")) == n_zeros
+                and field_of(r, "stable", True)):
+            out.extend(np.real(ct.poles(m)).tolist())
     return np.asarray(out, dtype=float)
 
 
@@ -354,8 +395,10 @@ def _weights(tr: Track) -> None:
 
 def _design_numbers(tr: Track, d, prefix: str = "") -> None:
     tr.numbers[f"{prefix}gamma"] = float(d.gamma)
-    tr.numbers[f"{prefix}gamma_opt"] = float(d.gamma_opt)
+    tr.numbers[f"{prefix}gamma_opt"] = None if d.gamma_opt is None else float(d.gamma_opt)
     tr.numbers[f"{prefix}K_order"] = int(ct.ss(d.controller).nstates)
+    if getattr(d, "gamma_margin", None) is not None:
+        tr.numbers[f"{prefix}gamma_margin"] = float(d.gamma_margin)
     for k, v in dict(getattr(d, "peaks", {}) or {}).items():
         tr.numbers[f"{prefix}peak_{k}"] = float(v)
 
@@ -418,6 +461,8 @@ def _published(tr: Track, omega: np.ndarray) -> None:
             tr.numbers[f"{key}_{mk}"] = mv
         tr.numbers[f"{key}_norm"] = pk["stacked"]
         tr.numbers[f"{key}_max_WT"] = pk["WT"]
+        tr.numbers[f"{key}_max_WsS"] = pk["WsS"]
+        tr.numbers[f"{key}_max_WuU"] = pk["WuU"]
 
 
 def _reduce(tr: Track) -> None:

@@ -24,6 +24,8 @@ RECOMPUTED = {
     "W0T0_printed_ws": {"pitch": 0.418},
     "printed_ws_sse": {"pitch": 0.25},
     "printed_ws_settling": {"pitch": 5.0},
+    # REFERENCE.md gives these as ||[WsS; WuU; WT]||inf; they are the peaks of |Wu U| alone (the stack peaks at
+    # 0.9929 / 0.9927 at low frequency, the paper's gamma_opt): the table shows both
     "published8_norm": {"pitch": 0.943, "roll": 0.988},
     "published8_overshoot": {"pitch": 1.7, "roll": 0.56},
     "published8_settling": {"pitch": 0.317, "roll": 0.322},
@@ -77,6 +79,12 @@ class Row:
     def difference(self) -> str:
         if self.ours is None or self.paper is None:
             return ""
+        claim = _claim(self.paper)
+        if claim is not None and not isinstance(self.ours, str):
+            op, bound = claim
+            ok = {"<": float(self.ours) < bound, "<=": float(self.ours) <= bound, ">": float(self.ours) > bound,
+                  ">=": float(self.ours) >= bound}[op]
+            return "holds" if ok else "does not hold"
         if self.compare == "text" or isinstance(self.paper, str) or isinstance(self.ours, str):
             return "same" if str(self.paper).strip().lower() == str(self.ours).strip().lower() else "differs"
         p, o = self.paper, self.ours
@@ -110,6 +118,16 @@ class Row:
         return {"section": self.section, "quantity": self.quantity, "axis": self.axis, "paper": enc(self.paper),
                 "ours": enc(self.ours), "unit": self.unit, "difference": self.difference, "note": self.note,
                 "source": self.source}
+
+
+def _claim(paper_value):
+    """('<', 1.0) for a paper value written as an inequality such as '< 1' or '>= 0 (negligible)', else None."""
+    if not isinstance(paper_value, str):
+        return None
+    import re
+
+    m = re.match(r"\s*(<=|>=|<|>)\s*([-+0-9.eE]+)", paper_value)
+    return (m.group(1), float(m.group(2))) if m else None
 
 
 def _fmt(v) -> str:
@@ -209,22 +227,27 @@ def build_table(results) -> list[Row]:
         S = "Set-up"
         add(S, "flights (chirp data packages)", ax, paper.N_FLIGHTS[ax], None, "n_flights", ("flights",))
         lo, hi = paper.chirp_band_hz()
-        add(S, "chirp band, low end (1 % energy)", ax, lo, None, "band_hz_low", ("flights",), "Hz")
-        add(S, "chirp band, high end (99 % energy)", ax, hi, None, "band_hz_high", ("flights",), "Hz")
+        add(S, "chirp band, low end (spectrum within 30 dB of its peak)", ax, lo, None, "band_hz_low", ("flights",),
+            "Hz")
+        add(S, "chirp band, high end (spectrum within 30 dB of its peak)", ax, hi, None, "band_hz_high",
+            ("flights",), "Hz")
         alo, ahi = paper.chirp_amplitude_deg()
         add(S, "chirp amplitude, smallest flight", ax, alo, None, "amplitude_deg_min", ("flights",), "deg")
         add(S, "chirp amplitude, largest flight", ax, ahi, None, "amplitude_deg_max", ("flights",), "deg")
 
         S = "Identification"
         add(S, "input-output delay (largest over flights)", ax, "negligible", None, "delay_s_max", ("checks",), "s")
-        add(S, "cross-axis coupling (largest ratio)", ax, "negligible", None, "coupling_max", ("checks",))
+        add(S, "flights with a significant delay (phase lag >= 0.1 rad in band)", ax, "< 1 (negligible)", None,
+            "delay_significant_flights", ("checks",))
+        add(S, "cross-axis coupling, RMS other axis / RMS excited axis (largest)", ax, "< 0.1 (negligible)", None,
+            "coupling_max", ("checks",))
         add(S, "transfer functions fitted per flight", ax, 15, None, "fits_per_flight", ("fits",))
         add(S, "best structure (most frequent)", ax, "3 poles / 0 zeros", None, "best_structure", ("fits",),
             compare="text")
-        add(S, "share of best models with that structure", ax, "most", None, "best_structure_share", ("fits",),
-            "%", transform=lambda v: 100 * v)
+        add(S, "share of best models with that structure", ax, "> 50 (most)", None, "best_structure_share",
+            ("fits",), "%", transform=lambda v: 100 * v)
         add(S, "fit percent of the best models (mean)", ax, None, None, "best_fit_percent_mean", ("fits",), "%")
-        add(S, "3-pole fits: real parts in [-7,-3] or [-10,-8]", ax, "mostly", None,
+        add(S, "3-pole fits: real parts in [-7,-3] or [-10,-8]", ax, "> 50 (mostly)", None,
             "poles_3p0z_share_in_paper_bands", ("fits",), "%", transform=lambda v: 100 * v)
         Gp = describe(paper.nominal_model(ax))
         for key, label, unit in (("dc_gain", "nominal model DC gain", ""), ("real_pole", "nominal real pole", "rad/s"),
@@ -319,8 +342,10 @@ def build_table(results) -> list[Row]:
             add(S, "our reduced H-inf: overshoot", ax, RECOMPUTED["published6_overshoot"][ax], "printed",
                 "hinf6_overshoot", ("step",), "%")
             S = "The paper's published controllers on its printed model (recomputed)"
-            add(S, "8th order: ||[WsS; WuU; WT]||inf", ax, RECOMPUTED["published8_norm"][ax], "printed",
+            add(S, "8th order: ||[WsS; WuU; WT]||inf (paper: its gamma_opt)", ax, paper.GAMMA_OPT[ax], "printed",
                 "published8_norm", ("published",))
+            add(S, "8th order: max |Wu U| (REFERENCE.md labels this value as the stacked norm)", ax,
+                RECOMPUTED["published8_norm"][ax], "printed", "published8_max_WuU", ("published",))
             add(S, "8th order: overshoot", ax, RECOMPUTED["published8_overshoot"][ax], "printed",
                 "published8_overshoot", ("published",), "%")
             add(S, "8th order: 2 % settling time", ax, RECOMPUTED["published8_settling"][ax], "printed",
