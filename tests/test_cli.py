@@ -1,6 +1,7 @@
 """The quadhinf command line, run as users run it: in a subprocess, checking exit status and messages."""
 
 import json
+import pathlib
 import subprocess
 import sys
 
@@ -170,3 +171,32 @@ def test_stage_runner_statuses():
     assert "thing" in run.records[3].note
     with pytest.raises(Unavailable, match="has no nothing_here"):
         need("paper", "nothing_here")
+
+
+LOGS = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "flightlogs"
+LOGS = LOGS if LOGS.is_dir() else pathlib.Path("/work/shared/flightlogs")
+
+
+@pytest.mark.parametrize("name, axis, t0, t1", [
+    ("px4_testflight1.ulg", "roll", 10.0, 50.0),
+    ("ardupilot_erle_brain3.BIN", "pitch", 180.0, 220.0),
+])
+def test_identify_real_log(tmp_path, run_main, name, axis, t0, t1):
+    path = LOGS / name
+    if not path.is_file():
+        pytest.skip(f"{path} not present")
+    from quadhinf.report.stages import Unavailable
+
+    try:
+        need("ident", "estimate_frf", "fit_tf", "select_nominal")
+        need("io", "read_ulog", "read_dataflash")
+    except Unavailable as exc:
+        pytest.skip(str(exc))
+    r = run_main("identify", str(path), "--axis", axis, "--t0", str(t0), "--t1", str(t1), "--out", str(tmp_path), "-q")
+    assert r.returncode == 0, r.stderr
+    assert "nominal" in r.stdout
+    models = read_models(tmp_path / "model.json")
+    assert "nominal" in models and "best_1" in models
+    assert (tmp_path / "identify.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the selected model tracks the setpoint: positive DC gain near 1 for an attitude loop
+    assert 0.3 < float(ct.dcgain(models["nominal"])) < 3.0

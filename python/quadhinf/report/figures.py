@@ -115,8 +115,10 @@ def fig_coupling(results) -> Figure:
                           fontsize=8, color="0.4")
         ax[0, j].set_xlabel("time (s)")
         ax[0, j].set_ylabel("angle (deg)")
-        ax[0, j].set_title(f"{a.capitalize()} excited: effect on {other} ({e.name or 'flight 1'})")
-        ax[0, j].legend(loc="upper right")
+        ratio = (ar.checks or {}).get("coupling") or []
+        extra = f", RMS ratio {ratio[0]:.3f}" if ratio else ""
+        ax[0, j].set_title(f"{a.capitalize()} excited: effect on {other} ({e.name or 'flight 1'}{extra})")
+        ax[0, j].legend(loc="lower right", framealpha=0.9)
     return _finish(fig, "Coupling between the axes (paper Fig. 2.3)")
 
 
