@@ -24,6 +24,8 @@ from quadhinf import paper  # noqa: E402
 from quadhinf.report import loops  # noqa: E402
 
 RAD2DEG = 180.0 / np.pi
+#: Length (s) of the window of Fig. 2.8: the chirp's first sweep, where the curves can still be told apart.
+FIT_WINDOW_S = 20.0
 COLORS = {"hinf": "tab:blue", "hinf6": "tab:cyan", "hinf_1khz": "tab:purple", "pid": "tab:red", "mu": "tab:green",
           "nominal": "tab:red", "paper": "k"}
 LABELS = {"hinf": "H-inf (full order)", "hinf6": "H-inf reduced (6th)", "hinf_1khz": "H-inf 1 kHz discrete",
@@ -82,13 +84,26 @@ def _wrap(text: str, width: int = 60) -> str:
     return "\n".join(lines[:4])
 
 
+def _thin(n: int, most: int = 8000) -> slice:
+    """Every k-th sample so a long record draws with at most ``most`` points (drawing, not analysis)."""
+    return slice(None, None, max(1, int(np.ceil(n / most))))
+
+
 def _mag_db(sys, omega) -> np.ndarray:
     return 20 * np.log10(np.maximum(loops.magnitude(sys, omega), 1e-300))
 
 
 def _finish(fig: Figure, title: str) -> Figure:
-    fig.suptitle(title, fontsize=12, fontweight="bold")
-    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    """Title and margins fixed in inches (tight_layout costs ~1 s a figure on log axes; this is the same look)."""
+    fig.suptitle(title, fontsize=12, fontweight="bold", y=1 - 0.12 / fig.get_figheight())
+    w, h = fig.get_size_inches()
+    axes = [a for a in fig.axes if a.get_subplotspec() is not None]
+    nrows, ncols = axes[0].get_subplotspec().get_gridspec().get_geometry() if axes else (1, 1)
+    top, bottom, left, right = 1 - 0.75 / h, 0.55 / h, 0.8 / w, 1 - 0.2 / w
+    row_h = (h * (top - bottom)) / nrows
+    col_w = (w * (right - left)) / ncols
+    fig.subplots_adjust(top=top, bottom=bottom, left=left, right=right, hspace=0.8 / max(row_h - 0.8, 0.5),
+                        wspace=0.85 / max(col_w - 0.85, 0.5))
     return fig
 
 
@@ -106,10 +121,11 @@ def fig_coupling(results) -> Figure:
         if e is None:
             _missing(ax[0, j], results, a, ("flights",), what="flights")
             continue
-        ax[0, j].plot(e.t, e.reference * RAD2DEG, color="0.5", ls="--", lw=1.0, label=f"{a} reference")
-        ax[0, j].plot(e.t, e.output * RAD2DEG, color="tab:blue", lw=1.0, label=f"{a} angle")
+        k = _thin(e.t.size)
+        ax[0, j].plot(e.t[k], e.reference[k] * RAD2DEG, color="0.5", ls="--", lw=1.0, label=f"{a} reference")
+        ax[0, j].plot(e.t[k], e.output[k] * RAD2DEG, color="tab:blue", lw=1.0, label=f"{a} angle")
         if off is not None:
-            ax[0, j].plot(e.t, off * RAD2DEG, color="tab:red", lw=1.0, label=f"{other} angle (not excited)")
+            ax[0, j].plot(e.t[k], off[k] * RAD2DEG, color="tab:red", lw=1.0, label=f"{other} angle (not excited)")
         else:
             ax[0, j].text(0.02, 0.04, f"{other} angle not recorded in this flight", transform=ax[0, j].transAxes,
                           fontsize=8, color="0.4")
@@ -214,14 +230,17 @@ def fig_fit_vs_data(results) -> Figure:
         picks = [0, len(ar.flights) - 1] if len(ar.flights) > 1 else [0]
         for i, k in enumerate(picks):
             e = ar.flights[k]
-            yhat = ct.forced_response(ar.nominal, T=e.t, U=e.reference).outputs
-            fitp = _fit_percent(e.output, yhat)
-            ax[i, j].plot(e.t, e.output * RAD2DEG, "--", color="0.3", lw=1.0, label="measured")
-            ax[i, j].plot(e.t, np.ravel(yhat) * RAD2DEG, color="tab:red", lw=1.0,
+            yhat = loops.simulate(ar.nominal, e.t, e.reference)
+            fitp = _fit_percent(e.output, yhat)  # over the whole flight
+            win = e.t <= e.t[0] + FIT_WINDOW_S  # a window, so the two curves can be told apart
+            th = np.flatnonzero(win)[_thin(int(win.sum()))]
+            ax[i, j].plot(e.t[th], e.output[th] * RAD2DEG, "--", color="0.3", lw=1.0, label="measured")
+            ax[i, j].plot(e.t[th], np.ravel(yhat)[th] * RAD2DEG, color="tab:red", lw=1.0,
                           label=f"nominal model ({fitp:.1f} % fit)")
             ax[i, j].set_xlabel("time (s)")
             ax[i, j].set_ylabel(f"{a} angle (deg)")
-            ax[i, j].set_title(f"{a.capitalize()}, {e.name or f'flight {k + 1}'}")
+            ax[i, j].set_title(f"{a.capitalize()}, {e.name or f'flight {k + 1}'}: first {FIT_WINDOW_S:g} s "
+                               "(fit % over the whole flight)")
             ax[i, j].legend(loc="upper right")
     return _finish(fig, "Nominal model against flight data, same input (paper Fig. 2.8)")
 
@@ -480,11 +499,13 @@ def fig_identification(experiments: list, models: list, frfs: list | None = None
     ax[0, 0].legend(loc="lower left", ncol=2)
     for i in range(n_time):
         e, G = experiments[i], models[i]
-        yhat = np.ravel(ct.forced_response(G, T=e.t, U=e.reference).outputs)
+        yhat = loops.simulate(G, e.t, e.reference)
         a = ax[1 + i, 0]
-        a.plot(e.t, e.reference * RAD2DEG, color="0.6", lw=0.8, label="reference")
-        a.plot(e.t, e.output * RAD2DEG, "--", color="0.2", lw=1.0, label="measured")
-        a.plot(e.t, yhat * RAD2DEG, color="tab:red", lw=1.0, label=f"model ({_fit_percent(e.output, yhat):.1f} % fit)")
+        th = _thin(e.t.size)
+        a.plot(e.t[th], e.reference[th] * RAD2DEG, color="0.6", lw=0.8, label="reference")
+        a.plot(e.t[th], e.output[th] * RAD2DEG, "--", color="0.2", lw=1.0, label="measured")
+        fitp = _fit_percent(e.output, yhat)
+        a.plot(e.t[th], yhat[th] * RAD2DEG, color="tab:red", lw=1.0, label=f"model ({fitp:.1f} % fit)")
         a.set_xlabel("time (s)")
         a.set_ylabel(f"{e.axis} angle (deg)")
         a.set_title(e.name or f"record {i + 1}")

@@ -229,23 +229,26 @@ def best_of(table) -> tuple[list, list]:
     return [by_model.get(id(m)) for m in best], best
 
 
-def _checks(flights: list) -> dict:
+def _checks(flights: list, frfs: list | None) -> dict:
     """Delay by correlation and cross-axis coupling per flight (the paper's checks before identification).
 
-    The coupling needs the other axis' angle recorded during the flight (``meta["other_output"]``).
+    The coupling needs the other axis' angle recorded during the flight (``meta["other_output"]``); the band
+    of each flight's FRF, when known, saves the checks from estimating it again.
     """
     ident = need("ident", "estimate_delay", "coupling_ratio")
     out: dict = {"delay_s": [], "delay_significant": [], "coupling": [], "coupling_gain": []}
-    for e in flights:
-        d = ident.estimate_delay(e)
+    for k, e in enumerate(flights):
+        band = getattr(frfs[k], "band_hz", None) if frfs else None
+        d = ident.estimate_delay(e, fmax_hz=band[1]) if band else ident.estimate_delay(e)
         out["delay_s"].append(float(getattr(d, "delay", d)))
         out["delay_significant"].append(bool(getattr(d, "significant", False)))
         cross = (e.meta or {}).get("other_output")
         if cross is not None:
-            c = ident.coupling_ratio(e, cross)
-            out["coupling"].append(float(c["rms_ratio"]) if isinstance(c, dict) else float(c))
-            if isinstance(c, dict) and "gain_ratio" in c:
-                out["coupling_gain"].append(float(c["gain_ratio"]))
+            kw = {"fmin_hz": band[0], "fmax_hz": band[1]} if band else {}
+            c = ident.coupling_ratio(e, cross, **kw)
+            out["coupling"].append(float(field_of(c, "rms_ratio")))
+            if field_of(c, "gain_ratio") is not None:
+                out["coupling_gain"].append(float(field_of(c, "gain_ratio")))
     if not out["coupling"]:
         out["coupling_note"] = "the flights carry no record of the other axis"
     return out
@@ -693,8 +696,9 @@ def reproduce(
         results.axes[ax] = ar
         kw = {"axis": ax, "track": "identified"}
         ar.flights = run.run("flights", lambda ax=ax: _flights(ax, cfg.seed), axis=ax)
-        ar.checks = run.run("checks", lambda ar=ar: _checks(ar.flights), axis=ax, requires={"flights": ar.flights})
         ar.frfs = run.run("frf", lambda ar=ar: _frfs(ar.flights), axis=ax, requires={"flights": ar.flights})
+        ar.checks = run.run("checks", lambda ar=ar: _checks(ar.flights, ar.frfs), axis=ax,
+                            requires={"flights": ar.flights})
         fit = run.run("fits", lambda ar=ar: _fits(ar), axis=ax, requires={"flights": ar.flights})
         if fit is not None:
             ar.fits, ar.best, ar.best_rows, ar.nominal_index, ar.nominal = fit
