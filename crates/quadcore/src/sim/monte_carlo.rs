@@ -368,7 +368,7 @@ impl LinearMc {
         let (dx, dd) = delta.ss();
         // A static Delta keeps a decoupled dummy state (pole -1, no output) so that every perturbed plant has
         // the same order and runs can be stepped in lock-step lanes.
-        let dx = Some(dx.unwrap_or((-1.0, 1.0, 0.0)));
+        let (ad, bd, cd) = dx.unwrap_or((-1.0, 1.0, 0.0));
         let nd = 1;
         let (nw, ng) = (w.order(), g.order());
         let n = nd + nw + ng;
@@ -377,18 +377,13 @@ impl LinearMc {
         let mut c = vec![0.0; n];
         let (od, ow, og) = (0, nd, nd + nw);
         // Delta output d1 = cd xd + dd u; W input d1; W output w = Cw xw + Dw d1; G input v = u + w.
-        let (ad, bd, cd) = dx.unwrap_or((0.0, 0.0, 0.0));
-        if nd == 1 {
-            a[0] = ad;
-            b[0] = bd;
-        }
+        a[0] = ad;
+        b[0] = bd;
         for i in 0..nw {
             for j in 0..nw {
                 a[(ow + i) * n + ow + j] = w.a[i * nw + j];
             }
-            if nd == 1 {
-                a[(ow + i) * n + od] = w.b[i] * cd;
-            }
+            a[(ow + i) * n + od] = w.b[i] * cd;
             b[ow + i] = w.b[i] * dd;
         }
         for i in 0..ng {
@@ -490,8 +485,8 @@ impl LinearMc {
         let mut pc = [[0.0; L]; N];
         for (l, run) in p.iter().enumerate() {
             for i in 0..N {
-                for j in 0..N {
-                    pa[i][j][l] = run.phi[i * N + j];
+                for (j, row) in pa[i].iter_mut().enumerate() {
+                    row[l] = run.phi[i * N + j];
                 }
                 pb[i][l] = run.gam[i];
                 pc[i][l] = run.c[i];
