@@ -3,9 +3,11 @@
 use pyo3::prelude::*;
 
 mod errors;
+mod hinfnorm;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    hinfnorm::register(m)?;
     Ok(())
 }

@@ -1,0 +1,12 @@
+"""Robust design: performance weights, H-inf mixed-sensitivity synthesis, PID baseline, reduction, discretisation."""
+
+from quadhinf.design.discretize import discretize
+from quadhinf.design.hinf import Design, SynthesisError, mixsyn, tune_a
+from quadhinf.design.pid import cascade, pid
+from quadhinf.design.reduce import reduce
+from quadhinf.design.weights import control_weight, ideal_loop, sensitivity_weight
+
+__all__ = [
+    "Design", "SynthesisError", "cascade", "control_weight", "discretize", "ideal_loop", "mixsyn", "pid",
+    "reduce", "sensitivity_weight", "tune_a",
+]
