@@ -87,7 +87,7 @@ def test_unstable_plants_are_designed_for():
     W = 2 * (s + 10) / (s + 1000)
     d = mixsyn(10 / s**2, Ws=Ws, Wu=0.01, W=W)  # the double integrator of eq. 2.5
     assert d.notes and "imaginary axis" in d.notes[0]
-    assert d.peaks["total"] < 0.6
+    assert d.peaks["total"] < 0.6 and d.peaks["total"] <= 1.01 * d.gamma  # the true loop, not the shifted one
     m = d.step_metrics(5.0)
     assert m["settling_time"] < 1.5 and abs(m["steady_state_error"]) < 1e-2
     d = mixsyn(10 / ((s - 2) * (s + 5)), Ws=Ws, Wu=0.01, W=W)

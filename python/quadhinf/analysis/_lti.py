@@ -54,12 +54,27 @@ def as_ss(name: str, sys, *, siso: bool = True) -> ct.StateSpace:
                 f"{name} is improper (numerator degree {len(num) - 1} > denominator degree {len(den) - 1}); "
                 "add fast poles to make it proper"
             )
-        return ct.ss(ct.tf(num, den, dt=sys.dt))
+        return balanced_realization(ct.ss(ct.tf(num, den, dt=sys.dt)))
     A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
     for mname, m in zip("ABCD", (A, B, C, D), strict=True):
         if not np.all(np.isfinite(m)):
             raise ValueError(f"{name}.{mname} has a non-finite entry")
     return sys
+
+
+def balanced_realization(sys: ct.StateSpace) -> ct.StateSpace:
+    """The same model after a diagonal similarity that balances A (scipy ``matrix_balance``, powers of 2).
+
+    The companion form python-control builds from a transfer function with poles from 1e-3 to 2e4 rad/s has
+    entries spanning 20 decades; balancing makes later solves (Tustin, Riccati, eigenvalues) accurate.
+    """
+    from scipy.linalg import matrix_balance
+
+    A, B, C, D = matrices(sys)
+    if A.size == 0:
+        return sys
+    _, (scale, _) = matrix_balance(A, permute=False, separate=True)
+    return ct.ss(A * scale[None, :] / scale[:, None], B / scale[:, None], C * scale[None, :], D, dt=sys.dt)
 
 
 def matrices(sys: ct.StateSpace) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -23,8 +23,8 @@ from quadhinf.design.weights import check_weight, control_weight, sensitivity_we
 
 #: Default relative margin of the final gamma above the optimum (gamma = gamma_opt (1 + margin)).
 GAMMA_MARGIN = 2e-4
-#: Largest pole shift used when the plant has imaginary-axis poles (rad/s); see ``mixsyn``.
-MAX_SHIFT = 1e-4
+#: Shift of the plant's poles (rad/s) when it has imaginary-axis poles; see ``mixsyn``.
+PLANT_SHIFT = 1e-3
 
 _SB10AD_REASONS = {
     1: "the control channel [A - jwI, B2; C1, D12] loses column rank on the imaginary axis: the weighted "
@@ -54,10 +54,6 @@ class _Plant:
     B: np.ndarray  # [w, u]
     C: np.ndarray  # [z1, z2, z3, y]
     D: np.ndarray
-
-    def shifted(self, delta: float) -> _Plant:
-        """P(s - delta): every pole moved right by ``delta``."""
-        return _Plant(self.A + delta * np.eye(self.A.shape[0]), self.B, self.C, self.D)
 
 
 def _augment(G: ct.StateSpace, Ws: ct.StateSpace, Wu: ct.StateSpace, W: ct.StateSpace) -> _Plant:
@@ -226,6 +222,26 @@ def _check_plant(G) -> ct.StateSpace:
     return Gs
 
 
+def _design_plant(Gs: ct.StateSpace, shift) -> tuple[ct.StateSpace, str]:
+    """The plant the synthesis uses: G itself, or G(s + shift) when G has imaginary-axis poles (see mixsyn)."""
+    gp = np.linalg.eigvals(matrices(Gs)[0]) if Gs.nstates else np.zeros(0)
+    on_axis = gp[np.abs(gp.real) <= 1e-8 * (1.0 + np.abs(gp))]
+    if shift is None:
+        delta = PLANT_SHIFT if on_axis.size else 0.0
+    else:
+        if isinstance(shift, bool) or not isinstance(shift, numbers.Real) or not 0 <= shift < 1:
+            raise ValueError(f"shift must be in [0, 1) rad/s, got {shift!r}")
+        delta = float(shift)
+    if delta == 0:
+        return Gs, ""
+    Ag, Bg, Cg, Dg = matrices(Gs)
+    where = f"plant poles on the imaginary axis ({', '.join(f'{p:.3g}' for p in on_axis)})" if on_axis.size else ""
+    return ct.ss(Ag - delta * np.eye(Ag.shape[0]), Bg, Cg, Dg), (
+        f"{where or 'shift asked'}: synthesised for G(s + {delta:g}) and verified on G (stability and peaks are "
+        "those of the true loop)"
+    )
+
+
 def _check_margin(gamma_margin) -> float:
     if isinstance(gamma_margin, bool) or not isinstance(gamma_margin, numbers.Real):
         raise TypeError(f"gamma_margin must be a real number, got {type(gamma_margin).__name__}")
@@ -292,9 +308,9 @@ def _mixsyn(
     accuracy ``tol``) and builds the central controller at ``gamma_opt (1 + gamma_margin)`` (default 2e-4: well
     conditioned, fast pole near the published one); a number builds the central controller at that gamma.
     When ``G`` has imaginary-axis poles (a double integrator) sb10ad's assumption A4 fails (those modes are not
-    excited by the reference), so the problem is solved for P(s - delta), every pole moved right by a small
-    ``shift`` delta (default: min(1e-4, a tenth of the slowest weight pole), rad/s), and the controller moved back
-    (A_K - delta I): it stabilises the plant with all closed-loop poles left of -delta (see ``Design.notes``).
+    excited by the reference), so the controller is synthesised for G(s + ``shift``), the plant with every pole
+    moved left by ``shift`` (default 1e-3 rad/s, the paper's own shift of the Ws integrator), and then checked on
+    the true plant: closed-loop stability and ``peaks`` are those of the true loop (see ``Design.notes``).
     Raises :class:`SynthesisError` (a ``ValueError``) saying which assumption fails when no stabilising
     controller exists.
     """
@@ -304,23 +320,11 @@ def _mixsyn(
     if not (isinstance(tol, float | int) and 0 < tol < 0.01):
         raise ValueError(f"tol must be in (0, 0.01), got {tol!r}")
     notes = []
-    gp = np.linalg.eigvals(matrices(Gs)[0]) if Gs.nstates else np.zeros(0)
-    on_axis = gp[np.abs(gp.real) <= 1e-8 * (1.0 + np.abs(gp))]
-    slowest = min((float(np.min(-np.linalg.eigvals(matrices(w)[0]).real)) for w in (Wss, Wus, Wts) if w.nstates),
-                  default=1.0)
-    if shift is None:
-        delta = min(MAX_SHIFT, 0.1 * slowest) if on_axis.size else 0.0
-    else:
-        if isinstance(shift, bool) or not isinstance(shift, numbers.Real) or not 0 <= shift < slowest:
-            raise ValueError(f"shift must be in [0, {slowest:.3g}) rad/s (the slowest weight pole), got {shift!r}")
-        delta = float(shift)
-    if delta > 0:
-        notes.append(
-            f"plant poles on the imaginary axis ({', '.join(f'{p:.3g}' for p in on_axis)}): solved for "
-            f"P(s - {delta:g}) and shifted back, so every closed-loop pole has real part < -{delta:g}"
-        )
+    Gd, note = _design_plant(Gs, shift)
+    if note:
+        notes.append(note)
     P0 = _augment(Gs, Wss, Wus, Wts)
-    P = P0.shifted(delta) if delta > 0 else P0
+    P = _augment(Gd, Wss, Wus, Wts) if Gd is not Gs else P0
 
     def explain(code):
         return _explain(code, P0, Gs, Wus, Wts)
@@ -347,7 +351,7 @@ def _mixsyn(
                 raise SynthesisError(f"gamma={gamma_used:.6g} is below the optimum gamma_opt={g_opt:.6g}")
         raise SynthesisError(explain(res))
     Ak, Bk, Ck, Dk, Ac, Bc, Cc, Dc, rcond = res
-    K = ct.ss(Ak - delta * np.eye(Ak.shape[0]), Bk, Ck, Dk)
+    K = ct.ss(Ak, Bk, Ck, Dk)
     design = Design(
         controller=K,
         gamma=gamma_used,
@@ -431,10 +435,11 @@ def _tune_a(
 
     margin = _check_margin(weight_kwargs.pop("gamma_margin", GAMMA_MARGIN))
     Gs = _check_plant(G)
+    Gd, _ = _design_plant(Gs, None)
 
     def gamma_at(a: float) -> float:
         Wss, Wus, Wts = _weights(sensitivity_weight(ts=ts, overshoot=overshoot, a=a, **weight_kwargs), Wu, W)
-        P = _augment(Gs, Wss, Wus, Wts)
+        P = _augment(Gd, Wss, Wus, Wts)
         if not np.any(np.abs(P.D[:3, 1]) > 0):
             raise SynthesisError(_explain(3, P, Gs, Wus, Wts))
         return _gamma_opt(P, 1e-6, lambda code: _explain(code, P, Gs, Wus, Wts)) * (1.0 + margin)
