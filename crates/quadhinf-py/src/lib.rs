@@ -6,6 +6,7 @@ mod errors;
 mod flight;
 mod fmu;
 mod hinfnorm;
+mod ident;
 mod mu;
 mod runtime;
 
@@ -15,6 +16,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     flight::register(m)?;
     fmu::register(m)?;
     hinfnorm::register(m)?;
+    ident::register(m)?;
     mu::register(m)?;
     runtime::register(m)?;
     Ok(())
