@@ -7,6 +7,7 @@ mod flight;
 mod fmu;
 mod hinfnorm;
 mod ident;
+mod monte_carlo;
 mod mu;
 mod runtime;
 
@@ -17,6 +18,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     fmu::register(m)?;
     hinfnorm::register(m)?;
     ident::register(m)?;
+    monte_carlo::register(m)?;
     mu::register(m)?;
     runtime::register(m)?;
     Ok(())

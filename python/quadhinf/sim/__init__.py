@@ -1,5 +1,9 @@
 """Simulation: the nonlinear attitude simulator (compiled core) and Monte-Carlo runs of the uncertain loop."""
 
 from quadhinf.sim.flight import Airframe, FlightSim, Wind, coupling, linear_frf, simulate_flight
+from quadhinf.sim.monte_carlo import MonteCarloResult, monte_carlo, monte_carlo_nonlinear
 
-__all__ = ["Airframe", "FlightSim", "Wind", "coupling", "linear_frf", "simulate_flight"]
+__all__ = [
+    "Airframe", "FlightSim", "MonteCarloResult", "Wind", "coupling", "linear_frf", "monte_carlo",
+    "monte_carlo_nonlinear", "simulate_flight",
+]
