@@ -1,0 +1,211 @@
+"""Multiplicative uncertainty: the profiles |G_i / G0 - 1| and a stable minimum-phase cover W (paper section 2.5).
+
+``cover`` works like MATLAB's ``ucover``: a log-Chebyshev fit of the magnitude. |W(jw)|^2 is sought as a ratio
+N(w^2) / D(w^2) of polynomials of degree ``order`` in w^2, subject to the cover constraint
+N(w_k^2) >= m_k^2 D(w_k^2) at every grid frequency (m_k the largest profile there) and to
+N <= lambda m_k^2 D; the smallest feasible lambda is found by bisection, each step one linear program
+(scipy ``linprog``/HiGHS). N(-s^2) and D(-s^2) are then split into their left-half-plane roots (spectral
+factorisation), which gives the stable, minimum-phase W of that order. The guarantee |W| >= every profile at
+every grid frequency is checked after factorisation (the gain is raised by the rounding shortfall, if any).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from quadhinf._validate import as_1d_finite
+from quadhinf.analysis._lti import as_ss, is_discrete
+
+#: Default grid (rad/s) when none is given: it spans the models' poles and zeros by a decade each side.
+_GRID_POINTS = 400
+
+
+@dataclass(frozen=True)
+class CoverResult:
+    """The cover ``W`` and how tight it is on the grid ``omega`` (rad/s).
+
+    ``envelope`` is the largest profile per frequency; ``tightness_db`` = max over the grid of
+    20 log10(|W| / envelope) (0 dB = touching everywhere it matters); ``mean_excess_db`` the average excess;
+    ``margin`` = min(|W| - envelope) >= 0 (the cover guarantee).
+    """
+
+    W: ct.TransferFunction
+    omega: np.ndarray
+    envelope: np.ndarray
+    magnitude: np.ndarray
+    tightness_db: float
+    mean_excess_db: float
+    margin: float
+    order: int
+
+
+def _tf(name: str, G) -> ct.TransferFunction:
+    ss = as_ss(name, G)
+    if is_discrete(ss):
+        raise ValueError(f"{name} is discrete (dt={ss.dt}); give continuous-time models")
+    return G if isinstance(G, ct.TransferFunction) else ct.tf(ss)
+
+
+def _models(models, nominal) -> tuple[list, ct.TransferFunction]:
+    if isinstance(models, (ct.TransferFunction, ct.StateSpace)) or not isinstance(models, Sequence):
+        raise TypeError("models must be a list of transfer functions")
+    if len(models) == 0:
+        raise ValueError("models is empty: give the identified models (the nominal may be among them)")
+    return [_tf(f"models[{i}]", g) for i, g in enumerate(models)], _tf("nominal", nominal)
+
+
+def default_grid(models, nominal) -> np.ndarray:
+    """Log grid (rad/s) a decade beyond the slowest and fastest pole or zero of the models, at least 0.1..1000."""
+    mags = []
+    for g in [*models, nominal]:
+        for r in (*np.atleast_1d(g.poles()), *np.atleast_1d(g.zeros())):
+            if abs(r) > 0:
+                mags.append(abs(r))
+    lo = min([0.1, *(m / 10 for m in mags)])
+    hi = max([1000.0, *(m * 10 for m in mags)])
+    return np.logspace(math.log10(lo), math.log10(hi), _GRID_POINTS)
+
+
+def _grid(omega, models, nominal) -> np.ndarray:
+    if omega is None:
+        return default_grid(models, nominal)
+    w = as_1d_finite("omega", omega, min_len=4)
+    if np.any(w <= 0):
+        raise ValueError("omega must be positive frequencies (rad/s)")
+    if np.any(np.diff(w) <= 0):
+        raise ValueError("omega must be strictly increasing")
+    return w
+
+
+def profiles(models, nominal, omega) -> np.ndarray:
+    """|G_i(jw) / G0(jw) - 1| for each model, shape (n_models, n_omega); ``omega`` in rad/s."""
+    models, nominal = _models(models, nominal)
+    w = _grid(omega, models, nominal)
+    g0 = np.asarray(nominal(1j * w), dtype=complex).ravel()
+    if np.any(g0 == 0):
+        raise ValueError("nominal has a zero on the grid: the relative error is undefined there")
+    return np.vstack([np.abs(np.asarray(g(1j * w), dtype=complex).ravel() / g0 - 1.0) for g in models])
+
+
+def _lp_feasible(Vx: np.ndarray, m2: np.ndarray, lam: float, Vpos: np.ndarray):
+    """Coefficients (n, d) of N, D (monomials in the scaled x) with m2 D <= N <= lam m2 D, D >= 1 on the grid,
+    N, D >= 0 on the positivity grid; None if infeasible."""
+    from scipy.optimize import linprog
+
+    k, p = Vx.shape
+    # rows scaled by their largest basis value keep the LP well conditioned across decades of x
+    sc = 1.0 / np.max(np.abs(Vx), axis=1)
+    A_ub = np.vstack([
+        np.hstack([-Vx * sc[:, None], (m2 * sc)[:, None] * Vx]),  # m2 D - N <= 0
+        np.hstack([Vx * sc[:, None], -(lam * m2 * sc)[:, None] * Vx]),  # N - lam m2 D <= 0
+        np.hstack([np.zeros_like(Vx), -Vx * sc[:, None]]),  # D >= 1
+        np.hstack([-Vpos, np.zeros_like(Vpos)]),  # N >= 0 beyond the grid
+        np.hstack([np.zeros_like(Vpos), -Vpos]),  # D >= 0 beyond the grid
+    ])
+    b_ub = np.concatenate([np.zeros(k), np.zeros(k), -sc, np.zeros(2 * Vpos.shape[0])])
+    # objective: hug the lower (cover) bound
+    c = np.concatenate([np.sum(Vx * sc[:, None], axis=0), -np.sum((m2 * sc)[:, None] * Vx, axis=0)])
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * (2 * p), method="highs")
+    if res.status != 0:
+        return None
+    return res.x[:p], res.x[p:]
+
+
+def _lhp_factor(coef_x: np.ndarray, xs: float) -> tuple[np.ndarray, float]:
+    """Roots in the left half plane of P(-s^2), where P(x) = sum coef_x[j] (x / xs)^j, and its leading term."""
+    c = np.trim_zeros(np.asarray(coef_x, dtype=float), "b")
+    deg = c.size - 1
+    if deg < 0:
+        raise ValueError("a fitted polynomial vanished")
+    # P(-s^2) as a polynomial in s, highest power first
+    poly_s = np.zeros(2 * deg + 1)
+    for j, cj in enumerate(c):
+        poly_s[2 * deg - 2 * j] = cj * (-1.0) ** j / xs**j
+    r = np.roots(poly_s)
+    # the roots come in pairs (r, -r); the `deg` most negative ones are the stable, minimum-phase half
+    return r[np.argsort(r.real)][:deg], float(c[-1])
+
+
+def _factor(nc: np.ndarray, dc: np.ndarray, xs: float, w_ref: float, target: float) -> ct.TransferFunction:
+    zeros, _ = _lhp_factor(nc, xs)
+    poles, _ = _lhp_factor(dc, xs)
+    num = np.real(np.poly(zeros)) if zeros.size else np.array([1.0])
+    den = np.real(np.poly(poles)) if poles.size else np.array([1.0])
+    W = ct.tf(num, den)
+    gain = target / abs(np.asarray(W(1j * w_ref)).ravel()[0])
+    return ct.tf(num * gain, den)
+
+
+def cover_result(models, nominal, *, order: int = 2, omega=None) -> CoverResult:
+    """The stable minimum-phase W of ``order`` covering every profile on ``omega`` as tightly as the LP allows,
+    with its tightness. See the module docstring for the method."""
+    models, nominal = _models(models, nominal)
+    if isinstance(order, bool) or not isinstance(order, numbers.Integral):
+        raise TypeError(f"order must be an integer, got {type(order).__name__}")
+    if not 0 <= order <= 8:
+        raise ValueError(f"order must be in 0..8, got {order}")
+    w = _grid(omega, models, nominal)
+    prof = profiles(models, nominal, w)
+    env = prof.max(axis=0)
+    if not np.any(env > 1e-9):  # round-off of G0/G0 - 1 is ~1e-16
+        raise ValueError("every model equals the nominal on the grid: there is no uncertainty to cover")
+    env = np.maximum(env, 1e-12 * env.max())  # a profile touching 0 (the nominal itself) is covered by anything
+    if order == 0:
+        W = ct.tf([float(env.max())], [1.0])
+    else:
+        x = w**2
+        xs = float(np.sqrt(x[0] * x[-1]))  # scale x so monomials stay near 1 in the middle of the band
+        xt = x / xs
+        powers = np.arange(order + 1)
+        Vx = xt[:, None] ** powers[None, :]
+        xpos = np.concatenate([[0.0], np.logspace(math.log10(xt[-1]), math.log10(xt[-1]) + 6, 13)[1:]])
+        Vpos = xpos[:, None] ** powers[None, :]
+        Vpos = Vpos / np.max(np.abs(Vpos), axis=1, keepdims=True)
+        m2 = env**2
+        hi = float(np.max(m2) / np.min(m2)) * 1.01 + 1.0  # a constant cover always fits
+        sol_hi = _lp_feasible(Vx, m2, hi, Vpos)
+        if sol_hi is None:
+            raise RuntimeError("the cover LP is infeasible even for a constant bound (numerical trouble)")
+        lo, best = 1.0, sol_hi
+        for _ in range(40):  # log-bisection on lambda = max |W|^2 / envelope^2
+            mid = math.sqrt(lo * hi)
+            sol = _lp_feasible(Vx, m2, mid, Vpos)
+            if sol is None:
+                lo = mid
+            else:
+                hi, best = mid, sol
+            if hi / lo < 1.001:
+                break
+        nc, dc = best
+        k = int(np.argmax(env))
+        target = math.sqrt(max(float(Vx[k] @ nc) / float(Vx[k] @ dc), 0.0))
+        W = _factor(nc, dc, xs, float(w[k]), target)
+    mag = np.abs(np.asarray(W(1j * w)).ravel())
+    short = float(np.max(env / mag))
+    if short > 1.0:  # rounding in the factorisation: raise the gain so the guarantee holds exactly
+        W = ct.tf(np.asarray(W.num[0][0]).ravel() * short * (1 + 1e-12), np.asarray(W.den[0][0]).ravel())
+        mag = np.abs(np.asarray(W(1j * w)).ravel())
+    excess = 20 * np.log10(mag / env)
+    result = CoverResult(W=W, omega=w, envelope=env, magnitude=mag, tightness_db=float(excess.max()),
+                         mean_excess_db=float(excess.mean()), margin=float(np.min(mag - env)), order=order)
+    return result
+
+
+def cover(models, nominal, *, order: int = 2, omega=None) -> ct.TransferFunction:
+    """A stable, minimum-phase W of ``order`` with |W(jw)| >= |G_i(jw)/G0(jw) - 1| for every model at every grid
+    frequency (rad/s; default a log grid spanning the models' dynamics), as tight as the order allows.
+
+    The returned transfer function carries ``W.tightness`` (dB, the largest overbound on the grid) and
+    ``W.cover`` (the full :class:`CoverResult`).
+    """
+    res = cover_result(models, nominal, order=order, omega=omega)
+    W = res.W
+    W.tightness = res.tightness_db
+    W.cover = res
+    return W
