@@ -111,6 +111,8 @@ def test_callable_reference_and_resampling():
         (dict(reference=lambda t: t), ValueError, "duration"),
         (dict(fs=-1.0), ValueError, "fs"),
         (dict(seed=-1), ValueError, "seed"),
+        (dict(seed=2**64), ValueError, "seed"),
+        (dict(seed=1.5), ValueError, "seed"),
         (dict(reference=np.zeros(10)), ValueError, "64"),
     ],
 )

@@ -72,8 +72,8 @@ def _flight_airframe(rng: np.random.Generator, duration: float, axis: str, pid: 
     inertia = tuple(i * rng.uniform(0.75, 1.25) for i in base.inertia)
     motor_wear = rng.uniform(0.75, 1.25)
     rotor_pole = tuple(p * motor_wear * rng.uniform(0.96, 1.04) for p in base.rotor_pole)
-    cog = tuple(rng.uniform(-0.5e-3, 0.5e-3, size=2))
-    wind_mean = tuple(rng.uniform(-1e-3, 1e-3, size=2))
+    cog = tuple(rng.uniform(-0.25e-3, 0.25e-3, size=2))  # the paper balanced the CoG onto the cross
+    wind_mean = tuple(rng.uniform(-0.5e-3, 0.5e-3, size=2))
     wind_std = rng.uniform(0.3e-3, 1.2e-3)
     wind_tau = rng.uniform(0.3, 1.0)
     # PID flights: integral zero at -ki / (kp kr) in 0.3..1 rad/s, a slow pole-zero pair (the paper's zeros in

@@ -152,6 +152,12 @@ class Wind:
         as_positive("wind tau", self.tau)
 
 
+def _seed(seed) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < 2**64:
+        raise ValueError(f"seed must be an integer in [0, 2**64), got {seed!r}")
+    return int(seed)
+
+
 def _params(params) -> Airframe:
     if params is None:
         return Airframe()
@@ -221,8 +227,7 @@ def simulate_flight(
     """
     axis = as_axis(axis)
     fs = as_positive("fs", fs)
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    seed = _seed(seed)
     if not isinstance(noise, bool):
         raise TypeError(f"noise must be a bool, got {type(noise).__name__}")
     p = _params(params)
@@ -290,8 +295,7 @@ class FlightSim:
     """
 
     def __init__(self, params: Airframe | dict | None = None, seed: int = 0):
-        if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        seed = _seed(seed)
         self.params = _params(params)
         self._sim = _core.FlightSim(self.params.to_dict(), int(seed))
 
