@@ -5,6 +5,7 @@ use pyo3::prelude::*;
 mod errors;
 mod flight;
 mod fmu;
+mod hinfnorm;
 mod ident;
 mod monte_carlo;
 mod mu;
@@ -15,6 +16,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     flight::register(m)?;
     fmu::register(m)?;
+    hinfnorm::register(m)?;
     ident::register(m)?;
     monte_carlo::register(m)?;
     mu::register(m)?;

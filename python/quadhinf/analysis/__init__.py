@@ -1,3 +1,7 @@
-"""Analysis: H-inf norms, step metrics, structured singular values (mu)."""
+"""Analysis: H-inf norms (compiled core), step-response metrics, structured singular values (mu)."""
 
 from quadhinf.analysis.mu import mu  # noqa: F401
+from quadhinf.analysis.norms import hinfnorm, sweep_peak
+from quadhinf.analysis.step import step_metrics
+
+__all__ = ["hinfnorm", "mu", "step_metrics", "sweep_peak"]
