@@ -1,2 +1,3 @@
 //! See the crate docs.
+pub mod hinfnorm;
 pub mod mu;
