@@ -63,6 +63,10 @@ def main():
     rate_q = args.n / t_q
     print(f"quadhinf monte_carlo: {args.n} runs of 2 s at 1 kHz in {t_q:.2f} s -> {rate_q:,.0f} runs/s "
           f"(target >= 40,000 on 2 cores); stable {int(res.stable.sum())}/{res.n}")
+    t0 = time.perf_counter()
+    monte_carlo(G, W, K, n=args.n, seed=1, check_poles=False)
+    t_np = time.perf_counter() - t0
+    print(f"  without the closed-loop eigenvalue check (check_poles=False): {args.n / t_np:,.0f} runs/s")
 
     # python-control: the same plants (the same Delta draws), exact ZOH, closed loop, forced_response.
     t = np.arange(2000) * 1e-3

@@ -86,6 +86,8 @@ def test_deterministic_per_seed_and_shard_independent():
     c = monte_carlo(G, W, Kd, n=64, seed=4)
     np.testing.assert_array_equal(a.iae, b.iae)
     assert not np.array_equal(a.iae, c.iae)
+    # Without the eigenvalue check the (stable) runs are the same runs.
+    np.testing.assert_array_equal(monte_carlo(G, W, Kd, n=64, seed=3, check_poles=False).iae, a.iae)
     # Runs 40..63 computed alone are the same runs.
     from quadhinf.runtime import ss_arrays
     from quadhinf.sim.monte_carlo import _continuous

@@ -177,7 +177,7 @@ fn check_n(n: i64, start: i64, keep: i64) -> PyResult<(usize, usize, usize)> {
 /// Linear Monte-Carlo of G (1 + W Delta) under the controller `k`; runs start .. start + n of `seed`.
 #[pyfunction]
 #[pyo3(signature = (g, w, k, *, n, horizon, dt, disturbance, noise, seed, u_limits, keep, nominal,
-                    start = 0, corner = (1.0, 1000.0), progress = None, batch = 8192, disturbance_time = None))]
+                    start = 0, corner = (1.0, 1000.0), progress = None, batch = 8192, disturbance_time = None, check_poles = true))]
 #[allow(clippy::too_many_arguments)]
 fn monte_carlo_linear<'py>(
     py: Python<'py>,
@@ -198,9 +198,10 @@ fn monte_carlo_linear<'py>(
     progress: Option<PyObject>,
     batch: usize,
     disturbance_time: Option<f64>,
+    check_poles: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (n, start, keep) = check_n(n, start, keep)?;
-    let sc = scenario(
+    let mut sc = scenario(
         horizon,
         dt,
         1.0,
@@ -210,6 +211,7 @@ fn monte_carlo_linear<'py>(
         seed,
         u_limits,
     );
+    sc.check_poles = check_poles;
     let sampler = DeltaSampler::new(corner.0, corner.1).map_err(to_py)?;
     let mc = LinearMc::new(
         siso("G", &g)?,

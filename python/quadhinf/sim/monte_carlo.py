@@ -241,7 +241,7 @@ def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, dist
                 noise: float = 0.02, seed: int = 0, u_limits=None, keep: int = 0, nominal: bool = False,
                 corner: tuple[float, float] = (1.0, 1000.0), backend: str = "local", client=None,
                 n_shards: int | None = None, progress=False, label: str = "",
-                disturbance_time: float | None = None) -> MonteCarloResult:
+                disturbance_time: float | None = None, check_poles: bool = True) -> MonteCarloResult:
     """n closed-loop unit-step runs of G (1 + W Delta) under the discrete controller K (see the module doc).
 
     Parameters
@@ -255,6 +255,8 @@ def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, dist
     corner : (min, max) corner frequency of the dynamic Delta draws (rad/s).
     backend : "local" (rayon threads) or "dask" (shards over ``client``, or a 2-worker LocalCluster).
     progress : True (stderr), False, or a callable(done, total) called between batches (local backend).
+    check_poles : also require the closed-loop spectral radius < 1 (exact eigenvalues, the default); False keeps
+        only the bounded-trajectory test (|y| < 1e6), about 1/3 faster.
     """
     n = _int("n", n, minimum=1)
     seed = _int("seed", seed, minimum=0)
@@ -269,6 +271,7 @@ def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, dist
         "u_limits": _limits(u_limits),
         "keep": keep,
         "nominal": bool(nominal),
+        "check_poles": bool(check_poles),
         "corner": (_real("corner[0]", corner[0], positive=True), _real("corner[1]", corner[1], positive=True)),
     }
     g = _continuous("G", G)

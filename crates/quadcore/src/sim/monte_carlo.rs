@@ -15,7 +15,8 @@
 //!
 //! Per-run metrics, accumulated while stepping: overshoot (percent of the step), 2 % settling time (s, infinite
 //! when not settled inside the window), IAE = int |r - y| dt over the horizon, peak |u|, peak |y - r| after the
-//! disturbance, and a stability flag (linear loop: closed-loop spectral radius < 1 and a bounded trajectory;
+//! disturbance, and a stability flag (linear loop: closed-loop spectral radius < 1 (unless `check_poles` is off)
+//! and a bounded trajectory;
 //! nonlinear: no divergence and |angle| < `blowup`). An unstable run has NaN metrics and `stable = false`.
 
 use crate::error::{invalid, QuadError, Result};
@@ -87,6 +88,9 @@ pub struct Scenario {
     pub u_limits: Option<(f64, f64)>,
     /// A run whose |output| exceeds this is stopped and flagged unstable.
     pub blowup: f64,
+    /// Linear loop: also require the closed-loop spectral radius < 1 (exact eigenvalues, ~20 us a run);
+    /// without it only the trajectory's boundedness flags instability.
+    pub check_poles: bool,
 }
 
 impl Default for Scenario {
@@ -101,6 +105,7 @@ impl Default for Scenario {
             seed: 0,
             u_limits: None,
             blowup: 1e6,
+            check_poles: true,
         }
     }
 }
@@ -443,6 +448,15 @@ impl LinearMc {
         };
         let (a, b, c) = self.perturbed(&delta);
         let (phi, gam) = zoh(&a, &b, self.sc.dt).map_err(|_| fail)?;
+        if !self.sc.check_poles {
+            return Ok(Prepared {
+                rng,
+                delta,
+                phi,
+                gam,
+                c,
+            });
+        }
         match self.spectral_radius(&phi, &gam, &c) {
             Ok(rho) if rho < 1.0 => Ok(Prepared {
                 rng,
