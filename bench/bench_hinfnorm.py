@@ -12,14 +12,19 @@ import control as ct
 import numpy as np
 from quadhinf import paper
 from quadhinf.analysis import hinfnorm
+from quadhinf.design.hinf import loop_stack
 
 
 def _per_call(fn, repeat: int) -> float:
+    """Best of 7 rounds (the machine is shared: the minimum is the least disturbed measurement)."""
     fn()
-    t0 = time.perf_counter()
-    for _ in range(repeat):
-        fn()
-    return (time.perf_counter() - t0) / repeat
+    best = float("inf")
+    for _ in range(7):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / repeat)
+    return best
 
 
 def _stack(*systems):
@@ -41,7 +46,8 @@ def main() -> None:
         cases = {
             f"{axis} W T": W * T,
             f"{axis} Ws S": Ws * S,
-            f"{axis} [WsS; WuU; WT]": _stack(Ws * S, 0.05 * K * S, W * T),
+            f"{axis} [WsS; WuU; WT] copies": _stack(Ws * S, 0.05 * K * S, W * T),
+            f"{axis} [WsS; WuU; WT] loop": loop_stack(G, K, Ws, ct.ss([], [], [], [[0.05]]), W),
             f"{axis} W T discrete 1 kHz": ct.sample_system(W * T, 1e-3, method="zoh"),
         }
         for name, sys in cases.items():
@@ -49,8 +55,8 @@ def main() -> None:
             ref = ct.linfnorm(sys)[0]
             if abs(ours - ref) > 1e-6 * ref:
                 raise SystemExit(f"{name}: mismatch {ours} vs {ref}")
-            t_ours = _per_call(lambda sys=sys: hinfnorm(sys, linf=True), 50)
-            t_ref = _per_call(lambda sys=sys: ct.linfnorm(sys), 50)
+            t_ours = _per_call(lambda sys=sys: hinfnorm(sys, linf=True), 10)
+            t_ref = _per_call(lambda sys=sys: ct.linfnorm(sys), 10)
             print(f"{name:<34}{sys.nstates:>7}{t_ours * 1e3:>10.3f}ms{t_ref * 1e3:>10.3f}ms{t_ref / t_ours:>8.2f}"
                   f"   {ours:.6f}")
 

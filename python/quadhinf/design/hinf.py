@@ -370,35 +370,57 @@ def _mixsyn(
     return design
 
 
-def _stack(systems) -> ct.StateSpace:
-    """Column stack of SISO state-space models with a common input (non-minimal, fine for norms)."""
-    mats = [matrices(s) for s in systems]
-    n = sum(m[0].shape[0] for m in mats)
-    A = np.zeros((n, n))
-    B = np.zeros((n, 1))
-    C = np.zeros((len(mats), n))
-    D = np.zeros((len(mats), 1))
-    i = 0
-    for k, (a, b, c, d) in enumerate(mats):
-        j = i + a.shape[0]
-        A[i:j, i:j], B[i:j], C[k, i:j], D[k] = a, b, c[0], d[0]
+def loop_stack(G, K, Ws, Wu, W) -> ct.StateSpace:
+    """r -> [Ws e; Wu u; W y] of the error-feedback loop u = K e, e = r - G u, as one state-space model whose
+    states are those of G, K and the weights once each (no copies, unlike stacking S, KS and T)."""
+    Ag, Bg, Cg, Dg = matrices(as_ss("G", G))
+    Ak, Bk, Ck, Dk = matrices(as_ss("K", K))
+    dg, dk = float(Dg[0, 0]), float(Dk[0, 0])
+    if abs(1.0 + dk * dg) < 1e-12:
+        raise ValueError("the loop is not well posed: 1 + K(inf) G(inf) = 0")
+    inv = 1.0 / (1.0 + dk * dg)
+    ng, nk = Ag.shape[0], Ak.shape[0]
+    Cu = inv * np.hstack([-dk * Cg, Ck])  # u = Cu x + Du r
+    Du = inv * dk
+    Ce = np.hstack([-Cg, np.zeros((1, nk))]) - dg * Cu  # e = Ce x + De r
+    De = 1.0 - dg * Du
+    A = np.zeros((ng + nk, ng + nk))
+    A[:ng, :ng], A[ng:, ng:] = Ag, Ak
+    A[:ng] += Bg @ Cu
+    A[ng:] += Bk @ Ce
+    B = np.vstack([Bg * Du, Bk * De])
+    signals = [(Ce, De), (Cu, Du), (-Ce, 1.0 - De)]  # e, u, y = r - e
+    n0 = A.shape[0]
+    rows = []
+    for (Cx, Dx), Wt in zip(signals, (Ws, Wu, W), strict=True):
+        Aw, Bw, Cw, Dw = matrices(Wt)
+        rows.append((Aw, Bw, Cw, Dw, Cx, Dx))
+    n = n0 + sum(r[0].shape[0] for r in rows)
+    Afull = np.zeros((n, n))
+    Afull[:n0, :n0] = A
+    Bfull = np.zeros((n, 1))
+    Bfull[:n0] = B
+    Cfull = np.zeros((3, n))
+    Dfull = np.zeros((3, 1))
+    i = n0
+    for k, (Aw, Bw, Cw, Dw, Cx, Dx) in enumerate(rows):
+        j = i + Aw.shape[0]
+        Afull[i:j, i:j] = Aw
+        Afull[i:j, :n0] = Bw @ Cx
+        Bfull[i:j] = Bw * Dx
+        Cfull[k, i:j] = Cw[0]
+        Cfull[k, :n0] = Dw[0, 0] * Cx[0]
+        Dfull[k, 0] = Dw[0, 0] * Dx
         i = j
-    return ct.ss(A, B, C, D)
+    return ct.ss(Afull, Bfull, Cfull, Dfull)
 
 
 def closed_loop_peaks(G, K, Ws, Wu, W) -> dict:
     """H-inf norms of WsS, WuU (U = K S), WT and of the stack ("total") for any stabilising controller K."""
-    Gs, Ks = as_ss("G", G), as_ss("K", K)
     Wss, Wus, Wts = _weights(Ws, Wu, W)
-    L = ct.series(Ks, Gs)
-    one = ct.ss([], [], [], [[1.0]])
-    parts = {
-        "WsS": ct.series(ct.feedback(one, L), Wss),
-        "WuU": ct.series(ct.feedback(Ks, Gs), Wus),
-        "WT": ct.series(ct.feedback(L, 1), Wts),
-    }
-    out = {k: hinfnorm(v) for k, v in parts.items()}
-    out["total"] = hinfnorm(_stack(parts.values()))
+    stack = loop_stack(G, K, Wss, Wus, Wts)
+    out = {name: hinfnorm(stack[k, 0]) for k, name in enumerate(("WsS", "WuU", "WT"))}
+    out["total"] = hinfnorm(stack)
     return out
 
 

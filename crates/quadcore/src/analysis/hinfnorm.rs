@@ -453,6 +453,34 @@ impl FreqEval {
     }
 }
 
+/// Golden-section search for the largest singular value on [lo, hi] (rad/s); returns (value, frequency).
+fn golden_max(fe: &FreqEval, lo: f64, hi: f64) -> Result<(f64, f64)> {
+    let r = 0.5 * (5f64.sqrt() - 1.0);
+    let (mut a, mut b) = (lo, hi);
+    let mut c = b - r * (b - a);
+    let mut d = a + r * (b - a);
+    let (mut fc, mut fd) = (fe.sigma_max(c)?, fe.sigma_max(d)?);
+    for _ in 0..60 {
+        if (b - a) <= 1e-10 * b.abs().max(1e-300) {
+            break;
+        }
+        if fc > fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - r * (b - a);
+            fc = fe.sigma_max(c)?;
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + r * (b - a);
+            fd = fe.sigma_max(d)?;
+        }
+    }
+    Ok(if fc > fd { (fc, c) } else { (fd, d) })
+}
+
 /// Continuous-time L-inf norm: returns (norm, peak frequency) for a system without imaginary-axis poles.
 fn linf_continuous(sys: &StateSpace, poles: &[C64], tol: f64) -> Result<(f64, f64)> {
     // Initial lower bound: infinite frequency, DC, the pole frequencies and a coarse log sweep between them.
@@ -475,11 +503,28 @@ fn linf_continuous(sys: &StateSpace, poles: &[C64], tol: f64) -> Result<(f64, f6
         let k = 40;
         candidates.extend((0..=k).map(|i| 10f64.powf(lo + (hi - lo) * i as f64 / k as f64)));
     }
-    for w in candidates {
-        let v = fe.sigma_max(w)?;
+    candidates.sort_by(|x, y| x.total_cmp(y));
+    candidates.dedup();
+    let mut values = Vec::with_capacity(candidates.len());
+    for &w in &candidates {
+        values.push(fe.sigma_max(w)?);
+    }
+    if let Some((i, &v)) = values.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) {
         if v > lb {
             lb = v;
-            w_peak = w;
+            w_peak = candidates[i];
+            // polish the best grid point between its neighbours: the Hamiltonian test then usually confirms
+            // at once instead of taking a few midpoint rounds (each an eigenvalue problem of order 2n)
+            let lo = if i > 0 { candidates[i - 1] } else { 0.0 };
+            let hi = candidates
+                .get(i + 1)
+                .copied()
+                .unwrap_or(2.0 * candidates[i]);
+            let (v2, w2) = golden_max(&fe, lo, hi)?;
+            if v2 > lb {
+                lb = v2;
+                w_peak = w2;
+            }
         }
     }
     if lb == 0.0 {
@@ -500,6 +545,7 @@ fn linf_continuous(sys: &StateSpace, poles: &[C64], tol: f64) -> Result<(f64, f6
         ws.push(0.0);
         ws.sort_by(|x, y| x.total_cmp(y));
         let mut improved = false;
+        let mut best_pair = None;
         for pair in ws.windows(2) {
             let m = 0.5 * (pair[0] + pair[1]);
             let v = fe.sigma_max(m)?;
@@ -509,6 +555,14 @@ fn linf_continuous(sys: &StateSpace, poles: &[C64], tol: f64) -> Result<(f64, f6
             if v > lb {
                 lb = v;
                 w_peak = m;
+                best_pair = Some((pair[0], pair[1]));
+            }
+        }
+        if let Some((lo, hi)) = best_pair {
+            let (v2, w2) = golden_max(&fe, lo, hi)?;
+            if v2 > lb {
+                lb = v2;
+                w_peak = w2;
             }
         }
         // Eigenvalues flagged imaginary by the (deliberately loose) test but no interval above the level: the
