@@ -22,6 +22,7 @@ def test_musyn_beats_hinf_on_the_paper_problem(axis):
     d = musyn(G, Ws=Ws, Wu=paper.WU, W=W, d_order=2, max_iter=3, omega=OMEGA)
     h = d.history
     assert len(h) >= 2 and h[0]["d_order"] == 0 and h[1]["d_order"] == 2
+    assert h[0]["d_fit"] == "none" and h[1]["d_fit"].split("+")[0] in ("lsq", "core")
     # The D-scaled K-steps lower the RP peak below the unscaled (H-inf) iteration 0.
     best = min(x["mu_peak"] for x in h)
     assert best < 0.97 * h[0]["mu_peak"]
@@ -68,6 +69,13 @@ def test_fit_dscale_recovers_a_known_scaling():
     true = ct.tf(np.poly([-0.5, -40.0]) * 2.0, np.poly([-3.0, -900.0]))
     om = np.logspace(-2, 4, 200)
     mag = np.abs(np.asarray(true(1j * om), complex).reshape(-1))
+    fit = fit_dscale(om, mag, order=2)
+    got = np.abs(np.asarray(fit(1j * om), complex).reshape(-1))
+    np.testing.assert_allclose(got, mag, rtol=1e-3)
+    assert np.all(np.real(fit.poles()) < 0) and np.all(np.real(fit.zeros()) < 0)
+    # A lightly damped pair: no real-factor model fits it, the core's fitter (with complex poles) must win.
+    pair = ct.tf([1.0, 4.0, 400.0], [1.0, 40.0, 400.0]) * 3.0
+    mag = np.abs(np.asarray(pair(1j * om), complex).reshape(-1))
     fit = fit_dscale(om, mag, order=2)
     got = np.abs(np.asarray(fit(1j * om), complex).reshape(-1))
     np.testing.assert_allclose(got, mag, rtol=1e-3)

@@ -9,7 +9,8 @@ alternates
   own bisection, built a small margin above the optimum;
 * D-step: the per-frequency optimal scalings ``d(w)`` of the mu upper bound of the new loop (compiled core);
 * D-fit: a stable, minimum-phase, biproper ``d(s)`` of the chosen order matching ``|d(jw)|`` in log magnitude,
-  weighted toward the frequencies where mu is near its peak (where the fit matters);
+  weighted toward the frequencies where mu is near its peak (where the fit matters), by the better of a
+  real-factor least squares and the identification core's fitter (:func:`fit_dscale`);
 
 until the robust-performance peak stops improving. With ``d = 1`` the K-step is the mixed-sensitivity problem
 ``[Ws S; Wu K S; W T]`` scaled by sqrt 2, so iteration 0 is the H-inf design.
@@ -54,7 +55,9 @@ class MuDesign(_Design):
 
     ``history`` holds one dict per iteration: ``iteration``, ``gamma`` (scaled H-inf level the controller was
     built at), ``gamma_opt``, ``mu_peak`` (RP mu upper bound peak), ``mu_peak_omega`` (rad/s), ``rs_peak``,
-    ``d_order`` (order of the D scaling used in that K-step), ``controller_order``. ``controller`` is the
+    ``d_order`` (order of the D scaling used in that K-step), ``d_fit`` (which fitter produced the D scaling used
+    in that K-step: ``none``, ``constant``, ``lsq``, ``core``, or either with ``+sos`` when polished),
+    ``controller_order``. ``controller`` is the
     controller of the iteration with the lowest RP peak; ``mu`` its :func:`quadhinf.analysis.mu` result.
     ``d_scale`` is the fitted D scaling that controller was designed with.
     """
@@ -237,15 +240,139 @@ def _logmag(params: np.ndarray, w2: np.ndarray, order: int) -> np.ndarray:
     return lk + 0.5 * (np.log(w2[:, None] + z2[None, :]).sum(1) - np.log(w2[:, None] + p2[None, :]).sum(1))
 
 
+def _minimum_phase(omega: np.ndarray, logmag: np.ndarray) -> np.ndarray:
+    """Phase (rad) of the minimum-phase function with log magnitude ``logmag`` on the increasing grid ``omega``,
+    by Bode's gain-phase integral phi(u0) = 1/pi int dL/du ln coth(|u - u0| / 2) du, u = ln omega (the slope
+    is taken as zero beyond the grid)."""
+    u = np.log(omega)
+    slope = np.diff(logmag) / np.diff(u)
+    # Integral of ln coth(|x|/2) over each segment, by 8-point Gauss-Legendre (the log singularity at x = 0 is
+    # integrable, and no node sits on a grid point).
+    x, wq = np.polynomial.legendre.leggauss(8)
+    lo, hi = u[:-1], u[1:]
+    nodes = 0.5 * (hi - lo)[None, :, None] * x[None, None, :] + 0.5 * (hi + lo)[None, :, None]
+    dist = np.abs(nodes - u[:, None, None])
+    kern = np.log(1.0 / np.tanh(np.maximum(dist, 1e-12) / 2.0))
+    seg = 0.5 * (hi - lo)[None, :] * np.sum(kern * wq[None, None, :], axis=2)
+    return seg @ slope / np.pi
+
+
+def _rust_fit(om: np.ndarray, y: np.ndarray, wt: np.ndarray, order: int):
+    """The identification core's frequency-domain fitter on the minimum-phase response of ``exp(y)``, with any
+    right-half-plane zero reflected (same magnitude); None if it fails."""
+    from quadhinf.ident import fit_frequency_response
+
+    resp = np.exp(y + 1j * _minimum_phase(om, y))
+    try:
+        tf, _ = fit_frequency_response(om, resp, n_poles=order, n_zeros=order, weights=np.sqrt(wt) / np.abs(resp))
+    except (ValueError, RuntimeError):
+        return None
+    num, den = np.asarray(tf.num[0][0], float), np.asarray(tf.den[0][0], float)
+    if len(num) != order + 1 or not np.all(np.isfinite(num)) or num[0] == 0:
+        return None
+    z = np.roots(num)
+    z = np.where(z.real > 0, -z.conj(), z)
+    num = np.real(np.poly(z)) * abs(num[0])  # |jw - z| = |jw + conj(z)|: reflection keeps the magnitude
+    poles = np.roots(den)
+    if np.any(poles.real >= 0):
+        return None
+    # Corners far beyond the grid only stiffen the scaled plant (and sb10ad with it): same bounds as the lsq fit.
+    corners = np.abs(np.r_[poles, z])
+    if np.any(corners < om.min() / 100.0) or np.any(corners > om.max() * 100.0):
+        return None
+    return ct.tf(num, den)
+
+
 def fit_dscale(omega, d, *, order: int = 2, weight=None) -> ct.TransferFunction:
-    """Stable, minimum-phase, biproper ``d(s) = k prod(s + z_i) / prod(s + p_i)`` (real ``z_i, p_i > 0``)
-    fitting ``|d(j omega)|`` in log magnitude (weighted least squares).
+    """Stable, minimum-phase, biproper ``d(s)`` of ``order`` fitting ``|d(j omega)|`` in weighted log magnitude.
 
     ``omega`` in rad/s, ``d`` positive magnitudes, ``weight`` non-negative per-frequency weights (default 1).
-    ``order`` 0 gives a constant. Poles and zeros are kept within two decades beyond the grid.
+    Candidates: real-factor least squares ``k prod(s + z_i) / prod(s + p_i)``, the identification core's
+    frequency-domain fitter on the minimum-phase response of ``|d|`` (Bode gain-phase relation; complex pairs
+    allowed), and both polished by least squares over quadratic sections with positive coefficients. Only stable,
+    minimum-phase fits with corners within two decades beyond the grid count; the one with the lowest weighted
+    log-magnitude error is returned (:func:`musyn` instead keeps the one promising the lowest next gamma).
+    ``order`` 0 gives a constant.
     """
+    om, y, wt = _check_fit_args(omega, d, weight, order)
+    cands = _fit_candidates(om, y, wt, order)
+    return min(cands, key=lambda c: _logmag_cost(c[0], om, y, wt))[0]
+
+
+def _sections(roots: np.ndarray) -> tuple[list[tuple[float, float]], list[float]]:
+    """Monic factors of a left-half-plane root set: quadratics s^2 + a s + b (complex pairs, then real roots
+    paired in order) and at most one linear s + z."""
+    cplx = roots[roots.imag > 1e-12 * (1 + np.abs(roots))]
+    real = np.sort(roots[np.abs(roots.imag) <= 1e-12 * (1 + np.abs(roots))].real)
+    quads = [(-2.0 * r.real, abs(r) ** 2) for r in cplx]
+    quads += [(-(real[i] + real[i + 1]), real[i] * real[i + 1]) for i in range(0, len(real) - 1, 2)]
+    lins = [-real[-1]] if len(real) % 2 else []
+    return quads, lins
+
+
+def _polish(tf: ct.TransferFunction, om: np.ndarray, y: np.ndarray, sw: np.ndarray, order: int):
+    """Weighted log-magnitude least squares over quadratic/linear sections with positive coefficients (so the
+    result stays stable and minimum phase), started from ``tf``; None when ``tf`` has no such structure."""
     from scipy.optimize import least_squares
 
+    num, den = np.asarray(tf.num[0][0], float), np.asarray(tf.den[0][0], float)
+    zq, zl = _sections(np.roots(num))
+    pq, pl = _sections(np.roots(den))
+    if len(zq) != len(pq) or len(zl) != len(pl) or 2 * len(zq) + len(zl) != order:
+        return None
+    nq, nl = len(zq), len(zl)
+    w2 = om**2
+    wlo, whi = om.min() / 100.0, om.max() * 100.0
+
+    def unpack(p):
+        k = 1
+        out = []
+        for _ in range(2):
+            q = np.exp(p[k:k + 2 * nq]).reshape(nq, 2)
+            k += 2 * nq
+            lin = np.exp(p[k:k + nl])
+            k += nl
+            out.append((q, lin))
+        return p[0], out
+
+    def parts(p):
+        lk, ((qn, ln_), (qd, ld)) = unpack(p)
+        cols, val = [np.ones(om.size)], np.full(om.size, lk)
+        for sign, q, lin in ((1.0, qn, ln_), (-1.0, qd, ld)):
+            for a, b in q:
+                Q = (b - w2) ** 2 + a * a * w2
+                val = val + sign * 0.5 * np.log(Q)
+                cols += [sign * a * a * w2 / Q, sign * b * (b - w2) / Q]
+            for z in lin:
+                val = val + sign * 0.5 * np.log(w2 + z * z)
+                cols.append(sign * z * z / (w2 + z * z))
+        return val, np.stack(cols, axis=1)
+
+    def pack(q, lin):
+        return [v for a, b in q for v in (np.log(a), np.log(b))] + [np.log(z) for z in lin]
+
+    p0 = np.r_[np.log(abs(num[0] / den[0])), pack(zq, zl), pack(pq, pl)]
+    lo_q, hi_q = [np.log(0.02 * wlo), 2 * np.log(wlo)], [np.log(1e3 * whi), 2 * np.log(whi)]
+    lo_side = lo_q * nq + [np.log(wlo)] * nl
+    hi_side = hi_q * nq + [np.log(whi)] * nl
+    lo, hi = np.r_[-np.inf, lo_side, lo_side], np.r_[np.inf, hi_side, hi_side]
+    p0 = np.clip(p0, lo + 1e-9, hi - 1e-9)
+    sol = least_squares(lambda p: sw * (parts(p)[0] - y), p0, jac=lambda p: sw[:, None] * parts(p)[1],
+                        bounds=(lo, hi), max_nfev=400)
+    lk, ((qn, ln_), (qd, ld)) = unpack(sol.x)
+    poly_n, poly_d = np.array([np.exp(lk)]), np.array([1.0])
+    for a, b in qn:
+        poly_n = np.polymul(poly_n, [1.0, a, b])
+    for z in ln_:
+        poly_n = np.polymul(poly_n, [1.0, z])
+    for a, b in qd:
+        poly_d = np.polymul(poly_d, [1.0, a, b])
+    for z in ld:
+        poly_d = np.polymul(poly_d, [1.0, z])
+    return ct.tf(poly_n, poly_d)
+
+
+def _check_fit_args(omega, d, weight, order):
     om = np.asarray(omega, dtype=float)
     dm = np.asarray(d, dtype=float)
     wt = np.ones_like(om) if weight is None else np.asarray(weight, dtype=float)
@@ -257,13 +384,35 @@ def fit_dscale(omega, d, *, order: int = 2, weight=None) -> ct.TransferFunction:
         raise ValueError("omega must be positive and finite (rad/s)")
     if not (np.all(np.isfinite(wt)) and np.all(wt >= 0) and wt.sum() > 0):
         raise ValueError("weight must be non-negative, finite and not all zero")
-    y = np.log(dm)
-    if not isinstance(order, numbers.Integral) or order < 0:
+    if not isinstance(order, numbers.Integral) or isinstance(order, bool) or order < 0:
         raise ValueError(f"order must be a non-negative integer, got {order!r}")
+    return om, np.log(dm), wt
+
+
+def _mag(tf, om: np.ndarray) -> np.ndarray:
+    return np.abs(np.asarray(tf(1j * om), complex).reshape(-1))
+
+
+def _logmag_cost(tf, om, y, wt) -> float:
+    return float(np.sum(wt * (np.log(_mag(tf, om)) - y) ** 2))
+
+
+def _valid(tf, om: np.ndarray) -> bool:
+    """Stable, minimum phase, corners within two decades beyond the grid (far corners only stiffen the plant)."""
+    roots = np.r_[np.roots(np.asarray(tf.num[0][0], float)), np.roots(np.asarray(tf.den[0][0], float))]
+    mags = np.abs(roots)
+    return bool(np.all(roots.real < 0) and np.all(mags >= om.min() / 100.0) and np.all(mags <= om.max() * 100.0))
+
+
+def _fit_candidates(om: np.ndarray, y: np.ndarray, wt: np.ndarray, order: int) -> list:
+    """Valid D-scaling fits ``(tf, source)``: real-factor least squares (``lsq``), the identification core's
+    fitter (``core``), and each polished over quadratic sections (``lsq+sos``, ``core+sos``)."""
+    from scipy.optimize import least_squares
+
     sw = np.sqrt(wt / wt.sum())
     lk0 = float(np.sum(wt * y) / wt.sum())
     if order == 0:
-        return ct.tf([np.exp(lk0)], [1.0])
+        return [(ct.tf([np.exp(lk0)], [1.0]), "constant")]
     w2 = om**2
     bounds_lo = np.log(om.min() / 100.0)
     bounds_hi = np.log(om.max() * 100.0)
@@ -290,9 +439,18 @@ def fit_dscale(omega, d, *, order: int = 2, weight=None) -> ct.TransferFunction:
         if best is None or sol.cost < best.cost:
             best = sol
     lk, lz, lp = best.x[0], best.x[1:1 + order], best.x[1 + order:]
-    num = np.poly(-np.exp(lz)).real * np.exp(lk)
-    den = np.poly(-np.exp(lp)).real
-    return ct.tf(num, den)
+    lsq = ct.tf(np.poly(-np.exp(lz)).real * np.exp(lk), np.poly(-np.exp(lp)).real)
+    out = [(lsq, "lsq")]
+    # The identification core's fitter allows complex poles and zeros, which the real-factor model cannot
+    # represent; both are then polished over quadratic sections on the log-magnitude objective.
+    core = _rust_fit(om, y, wt, order)
+    if core is not None:
+        out.append((core, "core"))
+    for tf, src in list(out):
+        pol = _polish(tf, om, y, sw, order)
+        if pol is not None:
+            out.append((pol, src + "+sos"))
+    return [c for c in out if _valid(c[0], om)] or [(ct.tf([np.exp(lk0)], [1.0]), "constant")]
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -367,7 +525,7 @@ def musyn(
         raise ValueError(f"omega must be positive (rad/s), got {om[np.argmax(om <= 0)]}")
 
     history, best = [], None
-    d_tf, d_used_order, gamma_hi = None, 0, 1.0
+    d_tf, d_used_order, d_source, gamma_hi = None, 0, "none", 1.0
     for it in range(max_iter):
         P = dk_plant(G, W, Ws, Wu, d_tf)
         K, gamma, gamma_opt = kstep(P, gamma_hi=gamma_hi, tol=tol, margin=gamma_margin)
@@ -375,7 +533,7 @@ def musyn(
         history.append({
             "iteration": it, "gamma": gamma, "gamma_opt": gamma_opt, "mu_peak": res["rp_peak"],
             "mu_peak_omega": res["rp_peak_omega"], "rs_peak": res["rs_peak"], "d_order": d_used_order,
-            "controller_order": int(K.nstates),
+            "d_fit": d_source, "controller_order": int(K.nstates),
         })
         improved = best is None or res["rp_peak"] < best[1]["rp_peak"] * (1.0 - tol)
         if best is None or res["rp_peak"] < best[1]["rp_peak"]:
@@ -384,10 +542,14 @@ def musyn(
             break  # the peak stopped improving (one non-improving step is allowed after the first D-fit)
         # D-step and D-fit from this controller's optimal scalings.
         weight = (res["robust_performance"] / res["rp_peak"]) ** fit_power
-        d_tf = fit_dscale(om, res["d_scale"], order=d_order, weight=weight)
+        cands = _fit_candidates(*_check_fit_args(om, res["d_scale"], weight, d_order), d_order)
+        # Of the candidate fits keep the one promising the lowest next gamma: the grid peak of the scaled
+        # bound with this controller, which is what the K-step will minimise.
+        peaks = [_scaled_peak(res, _mag(tf, om)) for tf, _ in cands]
+        i = int(np.argmin(peaks))
+        d_tf, d_source = cands[i]
         d_used_order = d_order
-        dmag = np.abs(np.asarray(d_tf(1j * np.asarray(res["omega"])), dtype=complex).reshape(-1))
-        gamma_hi = 1.05 * _scaled_peak(res, dmag)
+        gamma_hi = 1.05 * peaks[i]
 
     K, res, gamma, gamma_opt, d_best = best
     om_arr = res["omega"]
