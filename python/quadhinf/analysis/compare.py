@@ -13,15 +13,15 @@ reaches RP < 1 (found by bisection, :func:`largest_rp_gain`).
 
 from __future__ import annotations
 
-import math
-
 import control as ct
 import numpy as np
 
 from quadhinf import paper
 from quadhinf._validate import as_axis
 from quadhinf.analysis.mu import mu
-from quadhinf.design.musyn import dk_plant, kstep, musyn
+from quadhinf.analysis.step import step_metrics
+from quadhinf.design import mixsyn
+from quadhinf.design.musyn import musyn
 
 __all__ = ["compare", "controllers", "largest_rp_gain", "simulate", "plot_mu", "plot_steps"]
 
@@ -42,13 +42,7 @@ def _pid(axis: str) -> ct.TransferFunction:
 
 
 def _hinf(G, W, Ws, Wu):
-    """The H-inf mixed-sensitivity controller (design.mixsyn when installed; otherwise the same problem, the
-    D-K plant with d = 1, whose optimum is mixsyn's scaled by sqrt 2)."""
-    try:
-        from quadhinf.design import mixsyn
-    except ImportError:
-        K, _, gamma_opt = kstep(dk_plant(G, W, Ws, Wu), gamma_hi=1.5, tol=1e-4, margin=2e-4)
-        return ct.ss(K), gamma_opt / math.sqrt(2.0)
+    """The H-inf mixed-sensitivity controller at the paper's weights and its optimal gamma."""
     d = mixsyn(G, Ws=Ws, Wu=Wu, W=W)
     return ct.ss(d.controller), d.gamma_opt
 
@@ -109,15 +103,6 @@ def controllers(axis: str, *, a_rp: float | None = None, d_order: int = 2, max_i
     }
 
 
-def _step_metrics(t: np.ndarray, y: np.ndarray, ref: float = 1.0) -> dict:
-    """Overshoot (percent) and 2 % settling time (s) of a unit-step response."""
-    overshoot = max(0.0, (float(np.max(y)) - ref) / ref * 100.0)
-    outside = np.nonzero(np.abs(y - ref) > 0.02 * abs(ref))[0]
-    settling = float(t[outside[-1] + 1]) if outside.size and outside[-1] + 1 < t.size else (
-        float("nan") if outside.size else 0.0)
-    return {"overshoot": overshoot, "settling_time": settling}
-
-
 def simulate(G, K, *, delta=None, W=None, disturbance: float = DISTURBANCE, noise: float = NOISE,
              t_disturbance: float = T_DISTURBANCE, horizon: float = HORIZON, dt: float = 1e-3,
              seed: int = 0) -> dict:
@@ -140,8 +125,9 @@ def simulate(G, K, *, delta=None, W=None, disturbance: float = DISTURBANCE, nois
     out = ct.forced_response(cl, t, np.vstack([r, d, n]))
     clean = ct.forced_response(cl, t, np.vstack([r, 0 * d, 0 * n]))
     yc = clean.outputs[0]
+    m = step_metrics(t, yc)
     return {"t": t, "y": out.outputs[0], "u": out.outputs[1], "y_clean": yc,
-            **_step_metrics(t, yc)}
+            "overshoot": m["overshoot"], "settling_time": m["settling_time"]}
 
 
 def compare(axis: str, *, a_rp: float | None = None, omega=None, seed: int = 0, d_order: int = 2,

@@ -29,28 +29,11 @@ from quadhinf.analysis.mu import mu, siso_ss
 
 __all__ = ["MuDesign", "musyn", "fit_dscale"]
 
-try:  # the H-inf design result; musyn's result extends it
-    from quadhinf.design.hinf import Design as _Design
-except ImportError:  # pragma: no cover - only while the H-inf design module is not installed
-    @dataclass(frozen=True, repr=False)
-    class _Design:
-        controller: ct.StateSpace
-        gamma: float
-        gamma_opt: float | None
-        peaks: dict
-        plant: ct.StateSpace
-        Ws: ct.StateSpace
-        Wu: ct.StateSpace
-        W: ct.StateSpace
-        gamma_margin: float
-
-        @property
-        def order(self) -> int:
-            return int(self.controller.nstates)
+from quadhinf.design.hinf import Design, closed_loop_peaks
 
 
 @dataclass(frozen=True, repr=False)
-class MuDesign(_Design):
+class MuDesign(Design):
     """A mu-synthesis design: a :class:`Design` plus the D-K history and the final mu analysis.
 
     ``history`` holds one dict per iteration: ``iteration``, ``gamma`` (scaled H-inf level the controller was
@@ -500,8 +483,9 @@ def musyn(
 
     Returns
     -------
-    MuDesign with ``controller`` (StateSpace, u = K e), ``order``, ``gamma``, ``gamma_opt``, ``peaks`` (grid
-    peaks of WsS, WuU, WT, and the RS / RP mu), ``history`` (one dict per iteration) and ``mu``.
+    MuDesign with ``controller`` (StateSpace, u = K e), ``order``, ``gamma``, ``gamma_opt``, ``peaks`` (H-inf
+    norms of WsS, WuU, WT and their stack ``total``, plus the RS / RP mu peaks ``rs_mu``, ``rp_mu``),
+    ``history`` (one dict per iteration) and ``mu``.
     """
     for name, sys in (("G", G), ("W", W), ("Ws", Ws), ("Wu", Wu)):
         _, dt = siso_ss(name, sys)
@@ -552,14 +536,8 @@ def musyn(
         gamma_hi = 1.05 * peaks[i]
 
     K, res, gamma, gamma_opt, d_best = best
-    om_arr = res["omega"]
-    g, k, w, ws = (np.asarray(x(1j * om_arr), dtype=complex).reshape(-1) if not isinstance(x, numbers.Real)
-                   else np.full(om_arr.size, float(x), complex) for x in (G, K, W, Ws))
-    wu = (np.full(om_arr.size, float(Wu), complex) if isinstance(Wu, numbers.Real)
-          else np.asarray(Wu(1j * om_arr), dtype=complex).reshape(-1))
-    S = 1.0 / (1.0 + g * k)
-    peaks = {"WsS": float(np.max(np.abs(ws * S))), "WuU": float(np.max(np.abs(wu * k * S))),
-             "WT": float(np.max(np.abs(w * g * k * S))), "rs_mu": res["rs_peak"], "rp_mu": res["rp_peak"]}
+    peaks = closed_loop_peaks(G, K, Ws, Wu, W)  # H-inf norms of WsS, WuU, WT and the stack, as Design has
+    peaks.update(rs_mu=res["rs_peak"], rp_mu=res["rp_peak"])
     as_ss = {name: ct.ss(x) if not isinstance(x, numbers.Real) else ct.ss([], [], [], [[float(x)]])
              for name, x in (("G", G), ("Ws", Ws), ("Wu", Wu), ("W", W))}
     return MuDesign(
