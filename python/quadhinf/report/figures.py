@@ -419,6 +419,30 @@ def fig_monte_carlo(results) -> Figure:
     return _finish(fig, "Monte-Carlo over uncertain plants, disturbance 0.1 and noise 0.02")
 
 
+def fig_nonlinear(results) -> Figure:
+    """The 1 kHz H-inf controller flying the nonlinear simulator with randomised airframes: step responses."""
+    fig, ax, axes = _grid(results, height=3.6)
+    for j, a in enumerate(axes):
+        r = results.axes[a].nonlinear
+        if r is None or not r.traces:
+            _missing(ax[0, j], results, a, ("synthesis", "reduce", "nonlinear"), "identified",
+                     what="nonlinear flights")
+            continue
+        for k, trace in enumerate(r.traces):
+            step = float(np.max(np.abs(trace["r"]))) or 1.0
+            ax[0, j].plot(trace["t"], trace["y"] / step, color="tab:blue", lw=0.8, alpha=0.6,
+                          label=f"flights ({len(r.traces)} of {r.overshoot.size} shown)" if k == 0 else None)
+        ax[0, j].axhline(1.0, color="k", lw=0.6, ls="--")
+        st = np.asarray(r.stable, bool)
+        ov = np.asarray(r.overshoot, float)[st]
+        ax[0, j].set_title(f"{a.capitalize()}: {int(st.sum())}/{st.size} stable, median overshoot "
+                           f"{np.median(ov) if ov.size else float('nan'):.2g} %")
+        ax[0, j].set_xlabel("time (s)")
+        ax[0, j].set_ylabel("angle / step size")
+        ax[0, j].legend(loc="lower right")
+    return _finish(fig, "Nonlinear simulator, randomised airframes, 1 kHz H-inf in cascade with the PD loop")
+
+
 @dataclass(frozen=True)
 class FigureSpec:
     key: str
@@ -451,6 +475,9 @@ FIGURES: list[FigureSpec] = [
                "mu for the uncertainty and performance blocks; < 1: robust performance."),
     FigureSpec("monte_carlo", "Monte-Carlo distributions", "(beyond the paper)", fig_monte_carlo,
                "Overshoot and settling time over uncertain plants, each controller at 1 kHz."),
+    FigureSpec("nonlinear", "Nonlinear flights", "(beyond the paper)", fig_nonlinear,
+               "Step responses of the nonlinear attitude simulator (rotor lag, motor limits, PD inner loop) with "
+               "mass, inertia, arm and rotor parameters spread by 10 %, under the 1 kHz H-inf controller."),
 ]
 
 

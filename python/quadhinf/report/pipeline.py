@@ -574,28 +574,39 @@ def _monte_carlo(tr: Track, n: int, seed: int, horizon: float) -> None:
                             seed=seed)
         secs = time.perf_counter() - t0
         tr.mc[name] = r
-        st = np.asarray(r.stable, dtype=bool)
-        ov, ts = np.asarray(r.overshoot, float)[st], np.asarray(r.settling_time, float)[st]
-        tr.numbers[f"mc_{name}_n"] = int(st.size)
-        tr.numbers[f"mc_{name}_stable_share"] = float(st.mean())
-        if ov.size:
-            tr.numbers[f"mc_{name}_overshoot_median"] = float(np.median(ov))
-            tr.numbers[f"mc_{name}_overshoot_p95"] = float(np.percentile(ov, 95))
-            tr.numbers[f"mc_{name}_settling_median"] = float(np.median(ts))
-            tr.numbers[f"mc_{name}_settling_p95"] = float(np.percentile(ts, 95))
+        tr.numbers.update(mc_numbers(r, f"mc_{name}_"))
         tr.numbers[f"mc_{name}_runs_per_s"] = n / secs if secs > 0 else None
 
 
-def _nonlinear(tr: Track, n: int, seed: int) -> Any:
-    """The controller in cascade with the nonlinear attitude simulator, randomised airframes."""
-    sim = need("sim", "monte_carlo_nonlinear")
-    r = sim.monte_carlo_nonlinear(tr.Kd, axis=tr.axis, n=n, seed=seed)
+def mc_numbers(r, prefix: str) -> dict:
+    """Stable share and overshoot / settling distributions of a MonteCarloResult (stable runs; a run that did not
+    settle in its window counts in ``settled_share`` and is left out of the settling percentiles)."""
     st = np.asarray(r.stable, dtype=bool)
-    tr.numbers["nl_n"] = int(st.size)
-    tr.numbers["nl_stable_share"] = float(st.mean())
+    out = {f"{prefix}n": int(st.size), f"{prefix}stable_share": float(st.mean())}
+    ov, ts = np.asarray(r.overshoot, float)[st], np.asarray(r.settling_time, float)[st]
+    ov, fin = ov[np.isfinite(ov)], ts[np.isfinite(ts)]
+    if ov.size:
+        out[f"{prefix}overshoot_median"] = float(np.median(ov))
+        out[f"{prefix}overshoot_p95"] = float(np.percentile(ov, 95))
     if st.any():
-        tr.numbers["nl_overshoot_median"] = float(np.median(np.asarray(r.overshoot, float)[st]))
-        tr.numbers["nl_settling_median"] = float(np.median(np.asarray(r.settling_time, float)[st]))
+        out[f"{prefix}settled_share"] = float(fin.size / st.sum())
+    if fin.size:
+        out[f"{prefix}settling_median"] = float(np.median(fin))
+        out[f"{prefix}settling_p95"] = float(np.percentile(fin, 95))
+    if hasattr(r, "disturbance_peak"):
+        dp = np.asarray(r.disturbance_peak, float)[st]
+        dp = dp[np.isfinite(dp)]
+        if dp.size:
+            out[f"{prefix}disturbance_peak_median"] = float(np.median(dp))
+    return out
+
+
+def _nonlinear(tr: Track, n: int, seed: int) -> Any:
+    """The 1 kHz controller in cascade with the nonlinear attitude simulator (inner PD loop inside), randomised
+    airframes; the simulator's own scenario (a 0.1 rad step, scaled disturbance and noise), metrics per step."""
+    sim = need("sim", "monte_carlo_nonlinear")
+    r = sim.monte_carlo_nonlinear(tr.Kd, axis=tr.axis, n=n, seed=seed, keep=min(n, 20))
+    tr.numbers.update(mc_numbers(r, "nl_"))
     return r
 
 
