@@ -1,3 +1,14 @@
-"""Robust design: H-inf mixed sensitivity, mu-synthesis (D-K iteration), PID baseline."""
+"""Robust design: performance weights, H-inf mixed sensitivity, mu-synthesis (D-K iteration), PID baseline,
+order reduction and discretisation."""
 
+from quadhinf.design.discretize import discretize
+from quadhinf.design.hinf import Design, SynthesisError, mixsyn, tune_a
 from quadhinf.design.musyn import MuDesign, musyn  # noqa: F401
+from quadhinf.design.pid import cascade, pid
+from quadhinf.design.reduce import reduce
+from quadhinf.design.weights import control_weight, ideal_loop, sensitivity_weight
+
+__all__ = [
+    "Design", "MuDesign", "SynthesisError", "cascade", "control_weight", "discretize", "ideal_loop", "mixsyn",
+    "musyn", "pid", "reduce", "sensitivity_weight", "tune_a",
+]
