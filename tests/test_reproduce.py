@@ -159,7 +159,9 @@ def test_published_controller_rows(run):
     _needs(results, "published", "printed")
     rows = build_table(results)
     for q, ref, tol in (("8th order: overshoot", 1.7, 0.2), ("8th order: 2 % settling time", 0.317, 0.01),
-                        ("8th order: max |W T|", 0.418, 0.005), ("8th order: ||[WsS; WuU; WT]||inf", 0.943, 0.005)):
+                        ("8th order: max |W T|", 0.418, 0.005),
+                        ("8th order: ||[WsS; WuU; WT]||inf (paper: its gamma_opt)", 0.9929, 0.001),
+                        ("8th order: max |Wu U| (REFERENCE.md labels this value as the stacked norm)", 0.943, 0.005)):
         assert _row(rows, "published", q).ours == pytest.approx(ref, abs=tol), q
 
 

@@ -47,7 +47,7 @@ def run(args) -> int:
     from quadhinf.report.pipeline import make_config
 
     make_config(args.axis, seed=args.seed, out=args.out, mc_runs=args.mc_runs, nl_flights=args.nl_flights)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     results = reproduce(args.axis, seed=args.seed, out=args.out, mc_runs=args.mc_runs, nl_flights=args.nl_flights,
                         fmu=not args.no_fmu, musyn=not args.no_musyn, verbose=not args.quiet)
 
@@ -55,10 +55,11 @@ def run(args) -> int:
         print(f"[{time.perf_counter() - t0:6.1f} s] {message}", file=sys.stderr, flush=True)
 
     files = write_report(results, args.out, progress=None if args.quiet else log)
-    total = time.perf_counter() - t0
+    total, cpu = time.perf_counter() - t0, time.process_time() - c0
     statuses = [r.status for r in results.stages]
     print(f"report: {files['html']}  ({statuses.count('ok')}/{len(statuses)} stages ok, "
-          f"pipeline {results.seconds:.1f} s + report {results.seconds_report:.1f} s = {total:.1f} s)")
+          f"pipeline {results.seconds:.1f} s + report {results.seconds_report:.1f} s = {total:.1f} s wall, "
+          f"{cpu:.1f} s cpu)")
     failed = results.failed()
     if failed:
         names = ", ".join(f"{r.axis + ' ' if r.axis else ''}{r.key}" for r in failed)

@@ -47,7 +47,8 @@ def _narrative(results) -> str:
         f"mixed-sensitivity design with the paper's weights, reduction to 6th order and 1 kHz discretisation, the "
         f"PID and mu-synthesis comparators, and Monte-Carlo checks. Beside it, the same design runs on the paper's "
         f"<b>printed</b> model and weight, so each printed number can be checked directly. "
-        f"{n_ok} of {len(results.stages)} stages ran, in {results.seconds:.1f} s.</p>")
+        f"{n_ok} of {len(results.stages)} stages ran, in {results.seconds:.1f} s "
+        f"({results.cpu_seconds:.1f} s of CPU time).</p>")
     for ax, ar in results.axes.items():
         tr = ar.identified
         bits = []
@@ -102,11 +103,12 @@ def _table_html(rows: list[Row]) -> str:
 
 
 def _stages_html(results) -> str:
-    out = ["<table><tr><th>axis</th><th>track</th><th>stage</th><th>status</th><th>seconds</th><th>note</th></tr>"]
+    out = ["<table><tr><th>axis</th><th>track</th><th>stage</th><th>status</th><th>wall s</th><th>cpu s</th>"
+           "<th>note</th></tr>"]
     for r in results.stages:
         out.append(f"<tr><td>{_e(r.axis or '')}</td><td>{_e(r.track or '')}</td><td>{_e(r.key)}</td>"
                    f"<td class='{_status_class(r.status)}'>{_e(r.status)}</td><td class='num'>{r.seconds:.2f}</td>"
-                   f"<td>{_e(r.note)}</td></tr>")
+                   f"<td class='num'>{r.cpu_seconds:.2f}</td><td>{_e(r.note)}</td></tr>")
     out.append("</table>")
     return "\n".join(out)
 

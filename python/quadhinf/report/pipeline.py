@@ -137,6 +137,7 @@ class Results:
     seconds: float = 0.0
     files: dict = field(default_factory=dict)
     seconds_report: float = 0.0
+    cpu_seconds: float = 0.0
 
     def stage(self, key: str, axis: str | None = None, track: str | None = None) -> StageRecord | None:
         for r in self.stages:
@@ -163,6 +164,7 @@ class Results:
             "config": self.config.as_dict(),
             "seconds": round(self.seconds, 3),
             "seconds_report": round(self.seconds_report, 3),
+            "cpu_seconds": round(self.cpu_seconds, 3),
             "environment": _environment(),
             "stages": [r.as_dict() for r in self.stages],
             "axes": axes,
@@ -286,6 +288,8 @@ def _identification_numbers(ar: AxisResult) -> dict:
         if ar.checks["coupling"]:
             n["coupling_max"] = float(np.max(ar.checks["coupling"]))
             n["coupling_median"] = float(np.median(ar.checks["coupling"]))
+        if ar.checks["coupling_gain"]:
+            n["coupling_gain_max"] = float(np.max(ar.checks["coupling_gain"]))
     if ar.fits is not None:
         rows = list(ar.fits.rows)
         per = Counter(int(field_of(r, "index")) for r in rows)
@@ -316,17 +320,17 @@ def _identification_numbers(ar: AxisResult) -> dict:
     return n
 
 
-def _reference_band_hz(e, level_db: float = -30.0) -> tuple[float, float]:
-    """Lowest and highest frequency (Hz) where the reference's spectrum, smoothed over 0.02 Hz, is within
-    ``level_db`` of its peak: the band the chirp excites (a log chirp's spectrum falls as 1/f inside its band,
-    20 dB over 0.05..5 Hz, and much faster outside)."""
+def _reference_band_hz(e) -> tuple[float, float]:
+    """1st and 99th percentiles (Hz) of the reference's instantaneous frequency (phase of the analytic signal):
+    for a chirp, the band it sweeps."""
+    from scipy.signal import hilbert
+
     r = np.asarray(e.reference) - np.mean(e.reference)
-    spec = np.abs(np.fft.rfft(r)) ** 2
-    f = np.fft.rfftfreq(r.size, d=e.dt)
-    width = max(1, int(round(0.02 / (f[1] - f[0]))))
-    smooth = np.convolve(spec, np.ones(width) / width, mode="same")
-    above = np.flatnonzero(smooth[1:] >= smooth[1:].max() * 10 ** (level_db / 10)) + 1
-    return float(f[above[0]]), float(f[above[-1]])
+    phase = np.unwrap(np.angle(hilbert(r)))
+    f = np.gradient(phase, e.dt) / (2 * np.pi)
+    edge = max(1, int(0.01 * f.size))  # the analytic signal is unreliable at the record's ends
+    lo, hi = np.percentile(f[edge:-edge], [1, 99])
+    return float(lo), float(hi)
 
 
 def pole_real_parts(fits, n_poles: int = 3, n_zeros: int = 0) -> np.ndarray:
@@ -445,9 +449,11 @@ def _printed_ws(tr: Track) -> None:
     tr.numbers["printed_ws_gamma_opt"] = float(d.gamma_opt)
     tr.numbers["printed_ws_W0T0"] = float(np.abs(ct.dcgain(tr.W)) * np.abs(ct.dcgain(loops.closed_loop(
         tr.G, ct.ss(d.controller))[0])))
-    resp = loops.step(tr.G, ct.ss(d.controller), horizon=8.0)
+    # the loop creeps towards 1 through a pole near the weight's 0.001 rad/s: error at the paper's 2 s horizon,
+    # settling on a horizon long enough to see it
+    resp = loops.step(tr.G, ct.ss(d.controller), horizon=30.0, dt=5e-3)
     m = loops.metrics(resp)
-    tr.numbers["printed_ws_steady_state_error"] = float(abs(1 - resp["y"][-1]))
+    tr.numbers["printed_ws_error_at_2s"] = float(abs(1 - np.interp(2.0, resp["t"], resp["y"])))
     tr.numbers["printed_ws_settling_time"] = m.get("settling_time")
 
 
@@ -745,6 +751,7 @@ def reproduce(
                                 track="identified", requires={"1 kHz controller": ar.identified.Kd})
                 ar.artifacts.update(files or {})
     results.seconds = run.total_seconds()
+    results.cpu_seconds = run.total_cpu_seconds()
     return results
 
 

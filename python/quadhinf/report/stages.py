@@ -47,11 +47,12 @@ class StageRecord:
     seconds: float
     note: str = ""
     detail: str = ""
+    cpu_seconds: float = 0.0
 
     def as_dict(self) -> dict:
         return {
             "key": self.key, "axis": self.axis, "track": self.track, "status": self.status,
-            "seconds": round(self.seconds, 4), "note": self.note,
+            "seconds": round(self.seconds, 4), "cpu_seconds": round(self.cpu_seconds, 4), "note": self.note,
         }
 
 
@@ -63,6 +64,7 @@ class StageRunner:
     stream: Any = None
     records: list[StageRecord] = field(default_factory=list)
     t_start: float = field(default_factory=time.perf_counter)
+    cpu_start: float = field(default_factory=time.process_time)
 
     def log(self, message: str) -> None:
         if self.verbose:
@@ -89,7 +91,7 @@ class StageRunner:
             self.records.append(rec)
             self.log(f"{label:<40} skipped ({rec.note})")
             return None
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             value = fn()
         except Unavailable as exc:
@@ -105,13 +107,17 @@ class StageRunner:
             self.records.append(rec)
             self.log(f"{label:<40} FAILED after {rec.seconds:.2f} s: {msg}")
             return None
-        rec = StageRecord(key, axis, track, "ok", time.perf_counter() - t0)
+        rec = StageRecord(key, axis, track, "ok", time.perf_counter() - t0, cpu_seconds=time.process_time() - c0)
         self.records.append(rec)
-        self.log(f"{label:<40} ok ({rec.seconds:.2f} s)")
+        self.log(f"{label:<40} ok ({rec.seconds:.2f} s, cpu {rec.cpu_seconds:.2f} s)")
         return value
 
     def total_seconds(self) -> float:
         return time.perf_counter() - self.t_start
+
+    def total_cpu_seconds(self) -> float:
+        """CPU time of this process (all threads, s) since the runner started."""
+        return time.process_time() - self.cpu_start
 
     def failed(self) -> list[StageRecord]:
         return [r for r in self.records if r.status == "failed"]

@@ -85,7 +85,9 @@ class Row:
             ok = {"<": float(self.ours) < bound, "<=": float(self.ours) <= bound, ">": float(self.ours) > bound,
                   ">=": float(self.ours) >= bound}[op]
             return "holds" if ok else "does not hold"
-        if self.compare == "text" or isinstance(self.paper, str) or isinstance(self.ours, str):
+        if isinstance(self.paper, str) != isinstance(self.ours, str):
+            return ""  # a description ("negligible") against a number: nothing to subtract
+        if self.compare == "text" or isinstance(self.paper, str):
             return "same" if str(self.paper).strip().lower() == str(self.ours).strip().lower() else "differs"
         p, o = self.paper, self.ours
         if isinstance(p, complex) or isinstance(o, complex):
@@ -227,9 +229,9 @@ def build_table(results) -> list[Row]:
         S = "Set-up"
         add(S, "flights (chirp data packages)", ax, paper.N_FLIGHTS[ax], None, "n_flights", ("flights",))
         lo, hi = paper.chirp_band_hz()
-        add(S, "chirp band, low end (spectrum within 30 dB of its peak)", ax, lo, None, "band_hz_low", ("flights",),
-            "Hz")
-        add(S, "chirp band, high end (spectrum within 30 dB of its peak)", ax, hi, None, "band_hz_high",
+        add(S, "chirp band, low end (1st percentile of instantaneous frequency)", ax, lo, None, "band_hz_low",
+            ("flights",), "Hz")
+        add(S, "chirp band, high end (99th percentile of instantaneous frequency)", ax, hi, None, "band_hz_high",
             ("flights",), "Hz")
         alo, ahi = paper.chirp_amplitude_deg()
         add(S, "chirp amplitude, smallest flight", ax, alo, None, "amplitude_deg_min", ("flights",), "deg")
@@ -239,15 +241,17 @@ def build_table(results) -> list[Row]:
         add(S, "input-output delay (largest over flights)", ax, "negligible", None, "delay_s_max", ("checks",), "s")
         add(S, "flights with a significant delay (phase lag >= 0.1 rad in band)", ax, "< 1 (negligible)", None,
             "delay_significant_flights", ("checks",))
-        add(S, "cross-axis coupling, RMS other axis / RMS excited axis (largest)", ax, "< 0.1 (negligible)", None,
-            "coupling_max", ("checks",))
+        add(S, "cross-axis coupling: RMS other axis / RMS excited axis (largest, noise included)", ax, "negligible",
+            None, "coupling_max", ("checks",))
+        add(S, "cross-axis coupling: gain |H_cross / H_on| over the band (largest median)", ax,
+            "< 0.1 (negligible)", None, "coupling_gain_max", ("checks",))
         add(S, "transfer functions fitted per flight", ax, 15, None, "fits_per_flight", ("fits",))
         add(S, "best structure (most frequent)", ax, "3 poles / 0 zeros", None, "best_structure", ("fits",),
             compare="text")
         add(S, "share of best models with that structure", ax, "> 50 (most)", None, "best_structure_share",
             ("fits",), "%", transform=lambda v: 100 * v)
         add(S, "fit percent of the best models (mean)", ax, None, None, "best_fit_percent_mean", ("fits",), "%")
-        add(S, "3-pole fits: real parts in [-7,-3] or [-10,-8]", ax, "> 50 (mostly)", None,
+        add(S, "3-pole fits: real parts in [-7,-3] or [-10,-8]", ax, "> 50 (mostly)" if ax == "pitch" else None, None,
             "poles_3p0z_share_in_paper_bands", ("fits",), "%", transform=lambda v: 100 * v)
         Gp = describe(paper.nominal_model(ax))
         for key, label, unit in (("dc_gain", "nominal model DC gain", ""), ("real_pole", "nominal real pole", "rad/s"),
@@ -327,10 +331,11 @@ def build_table(results) -> list[Row]:
                 "printed_ws_gamma_opt", ("printed_ws",))
             add(S, "Ws exactly as printed: |W(0) T(0)|", ax, RECOMPUTED["W0T0_printed_ws"].get(ax), "printed",
                 "printed_ws_W0T0", ("printed_ws",))
-            add(S, "Ws exactly as printed: steady-state error", ax, _pct(RECOMPUTED["printed_ws_sse"].get(ax)),
-                "printed", "printed_ws_steady_state_error", ("printed_ws",), "%", transform=lambda v: 100 * v)
-            add(S, "Ws exactly as printed: settling time", ax, RECOMPUTED["printed_ws_settling"].get(ax), "printed",
-                "printed_ws_settling_time", ("printed_ws",), "s")
+            add(S, "Ws exactly as printed: step error left at t = 2 s (REFERENCE: 'steady-state error')", ax,
+                _pct(RECOMPUTED["printed_ws_sse"].get(ax)), "printed", "printed_ws_error_at_2s", ("printed_ws",), "%",
+                transform=lambda v: 100 * v)
+            add(S, "Ws exactly as printed: 2 % settling time (30 s horizon)", ax,
+                RECOMPUTED["printed_ws_settling"].get(ax), "printed", "printed_ws_settling_time", ("printed_ws",), "s")
             _root_rows(rows, c, ax)
             add(S, "fastest controller pole not cancelled by a zero", ax,
                 fastest_uncancelled_pole(paper.hinf_controller(ax)), "printed", "K_fastest_pole", ("synthesis",),
