@@ -20,7 +20,8 @@ AXIS = "pitch"
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
-    results = reproduce(AXIS, seed=0, out=out, mc_runs=100, nl_flights=2, verbose=False)
+    # mu-synthesis off: the slowest stage, and no test here reads its rows (the CLI run covers it)
+    results = reproduce(AXIS, seed=0, out=out, mc_runs=100, nl_flights=2, musyn=False, verbose=False)
     files = write_report(results, out)
     return results, files, out
 
@@ -99,6 +100,7 @@ def _own_step_metrics(t, y):
     return overshoot, settling
 
 
+@pytest.mark.filterwarnings("ignore::FutureWarning")
 @pytest.mark.parametrize("track", ["identified", "printed"])
 def test_gamma_recomputed_with_slycot(run, track):
     results, _, _ = run
