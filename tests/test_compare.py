@@ -27,7 +27,7 @@ def test_step_metrics_match_the_reference(axis, K, overshoot, settling):
 
 
 def test_compare_pitch_findings_and_figures():
-    res = cmp.compare("pitch", a_rp=0.6, omega=np.logspace(-2, 3, 300), max_iter=3)
+    res = cmp.compare("pitch", a_rp=0.6, omega=np.logspace(-2, 3, 300), max_iter=2)
     f = res["findings"]
     for name in ("hinf", "pid", "mu", "mu_rp"):
         assert f[f"{name}_rs_peak"] < 1.0
