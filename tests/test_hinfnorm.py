@@ -46,3 +46,15 @@ def test_mimo_and_bad_input():
         hinfnorm(1.0, tol=0.5)
     with pytest.raises(ValueError, match="dt=True"):
         hinfnorm(ct.tf([1], [1, 0.5], True))
+
+
+def test_random_systems_agree_with_ab13dd():
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        n, m, p = (int(v) for v in rng.integers(1, [10, 3, 3]))
+        M = rng.standard_normal((n, n))
+        A = (M - (np.max(np.linalg.eigvals(M).real) + rng.uniform(0.05, 2.0)) * np.eye(n)) * 10 ** rng.uniform(-2, 2)
+        sys = ct.ss(A, rng.standard_normal((n, m)), rng.standard_normal((p, n)), rng.standard_normal((p, m)))
+        if rng.random() < 0.3:
+            sys = ct.sample_system(sys, 0.01)
+        assert hinfnorm(sys, linf=True) == pytest.approx(ct.linfnorm(sys)[0], rel=1e-6)
