@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from quadhinf import paper
 from quadhinf.analysis import hinfnorm, step_metrics
-from quadhinf.design import cascade, discretize, mixsyn, pid
+from quadhinf.design import cascade, discretize, mixsyn, pid, reduce
 from quadhinf.design.pid import inner_loop
 
 
@@ -73,3 +73,24 @@ def test_cascade_outer_loop_around_a_simulated_inner_loop():
     assert np.max(np.abs(tight.run(plant_step, np.full(300, 0.05))["u"])) <= 0.2
     with pytest.raises(ValueError, match="sample time"):
         cascade(discretize(d.controller, 2e-3), dt=1e-3)
+
+
+def test_cascade_flies_the_nonlinear_simulator():
+    flight = pytest.importorskip("quadhinf.sim.flight")
+    G = paper.nominal_model("pitch")
+    d = mixsyn(G, Ws=paper.sensitivity_weight_corrected(0.88), Wu=0.05, W=paper.uncertainty_weight("pitch"))
+    outer = cascade(reduce(d, 6), dt=1e-3, limits=(-0.5, 0.5))
+    sim = flight.FlightSim(flight.Airframe(), seed=1)
+    true = []
+
+    def plant_step(setpoint, dt):
+        sim.advance(dt, 0.0, setpoint)  # the outer loop commands the on-board loop's pitch set-point
+        true.append(sim.true_angles()[1])
+        return sim.angles()[1]  # measured (noisy) pitch is what the controller sees
+
+    run = outer.run(plant_step, np.full(1500, 0.05))
+    pitch = np.asarray(true)
+    assert np.max(np.abs(run["u"])) <= 0.5
+    assert abs(pitch[-300:].mean() - 0.05) < 0.001  # integral action: no offset on the nonlinear airframe
+    assert pitch.max() < 0.05 * 1.1  # overshoot below 10 %
+    assert step_metrics(run["t"], pitch, reference=0.05)["rise_time"] < 0.3
