@@ -62,7 +62,8 @@ def test_cosimulation_equals_the_discrete_closed_loop(tmp_path, K, plant_fmu):
 
 
 def test_cosimulation_equals_runtime_controller_loop_with_limits(tmp_path, K, plant_fmu):
-    runtime = pytest.importorskip("quadhinf.runtime", reason="runtime.Controller not on main yet")
+    from quadhinf import runtime
+
     ctrl = export_controller(K, tmp_path / "ctrl_lim.fmu", u_min=-3.0, u_max=3.0)
     n = 1000
     r = np.where(np.arange(n) >= 300, -0.5, 1.0)
@@ -77,18 +78,17 @@ def test_cosimulation_equals_runtime_controller_loop_with_limits(tmp_path, K, pl
 def test_cosimulation_equals_the_nominal_monte_carlo_run(tmp_path, K, plant_fmu):
     from quadhinf import paper, sim
 
-    if not hasattr(sim, "monte_carlo"):
-        pytest.skip("sim.monte_carlo not on main yet")
     horizon = 1.0
     mc = sim.monte_carlo(plant("pitch"), paper.uncertainty_weight("pitch"), K, n=1, horizon=horizon, dt=DT,
                          disturbance=0.0, noise=0.0, nominal=True, keep=1)
     tr = mc.traces[0]
     res = cosimulate(export_controller(K, tmp_path / "ctrl_mc.fmu"), plant_fmu, horizon=horizon,
                      reference=np.asarray(tr["r"])[: int(round(horizon / DT))])
-    m = min(res["t"].size, np.asarray(tr["t"]).size)
-    np.testing.assert_allclose(np.asarray(tr["t"])[:m], res["t"][:m], atol=1e-12)
-    np.testing.assert_allclose(np.asarray(tr["y"])[:m], res["y"][:m], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(np.asarray(tr["u"])[:m], res["u"][:m], rtol=0, atol=1e-9)
+    assert res["t"].size == np.asarray(tr["t"]).size == int(round(horizon / DT))
+    np.testing.assert_allclose(np.asarray(tr["t"]), res["t"], atol=1e-12)
+    np.testing.assert_allclose(np.asarray(tr["y"]), res["y"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(tr["u"]), res["u"], rtol=0, atol=1e-9)
+    assert res["y"].max() > 0.9  # a real step response, not two zero traces
 
 
 def test_cosimulate_checks_its_arguments(tmp_path, K, plant_fmu):

@@ -89,9 +89,9 @@ def test_plant_simulate_fmu_is_the_exact_zoh_discretisation(fmus):
 
 
 def test_controller_output_equals_runtime_controller(fmus, K):
-    runtime = pytest.importorskip("quadhinf.runtime", reason="runtime.Controller not on main yet")
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
+    from quadhinf import runtime
 
     rng = np.random.default_rng(3)
     r = np.repeat(rng.uniform(-0.3, 0.3, 20), 25)
