@@ -146,20 +146,18 @@ for k in range(200):
     a.setReal([0, 1], [1.0, 0.01 * k])
     b.setReal([0, 1], [0.5, 0.005 * k])
     ua.append(a.getReal([2])[0]); ub.append(b.getReal([2])[0])
-    a.doStep(k * 1e-3, 1e-3)
-    if k % 2 == 0:                       # b lags a by up to one step: shared state would show
-        b.doStep(k * 1e-3, 1e-3)
-    else:
-        b.doStep(k * 1e-3, 1e-3)
+    a.doStep(k * 1e-3, 1e-3)             # interleaved calls: any shared state would mix the two runs
+    b.doStep(k * 1e-3, 1e-3)
 a.terminate(); a.freeInstance()
 b.setReal([0, 1], [0.5, 0.0])
-alive = b.getReal([2])[0]
+alive = status(b.doStep, 0.2, 1e-3) == 0 and math.isfinite(b.getReal([2])[0])   # b unaffected by freeing a
 b.terminate(); b.freeInstance()
 done(ua=ua, ub=ub, alive=alive)
 """)
     # b's inputs are exactly half of a's, and halving is exact in binary floating point
     assert res["ub"] == [0.5 * u for u in res["ua"]]
-    assert max(abs(u) for u in res["ua"]) > 1.0 and res["alive"] == res["alive"]
+    assert max(abs(u) for u in res["ua"]) > 1.0
+    assert res["alive"] is True
 
 
 def test_thousands_of_instantiate_free_cycles_do_not_grow_memory(fmus):
@@ -362,3 +360,24 @@ done(s_dd=s_dd, s_cat=s_cat, s_log=s_log)
     assert logged(res, "providesDirectionalDerivative")
     assert logged(res, "unknown log category \"logNoSuchThing\"")
     assert any(m[1] == "logCalls" and m[2] == "fmi2DoStep" for m in res["messages"])
+
+
+def test_unloading_while_the_calling_thread_lives_on(fmus):
+    # A thread uses the FMU (errors included, so the panic-free error paths run), fmpy dlcloses the library, and
+    # only then does the thread exit: thread-local destructors in an unmapped library would crash here.
+    res = child(fmus["controller"], """
+import threading
+out = {}
+def work():
+    for _ in range(20):
+        f = load()
+        out["s"] = status(f.doStep, 0.0, 1e-3)
+        f.reset(); init(f); f.doStep(0.0, 1e-3)
+        f.terminate(); f.freeInstance()      # fmi2FreeInstance, then dlclose
+    out["alive"] = sum(range(1000))           # the thread outlives the unload
+threads = [threading.Thread(target=work) for _ in range(2)]
+for t in threads: t.start()
+for t in threads: t.join()
+done(**out)
+""")
+    assert res["s"] == ERROR and res["alive"] == 499500
