@@ -20,7 +20,8 @@ AXIS = "pitch"
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
-    results = reproduce(AXIS, seed=0, out=out, mc_runs=100, nl_flights=2, verbose=False)
+    # mu-synthesis off: the slowest stage, and no test here reads its rows (the CLI run covers it)
+    results = reproduce(AXIS, seed=0, out=out, mc_runs=100, nl_flights=2, musyn=False, verbose=False)
     files = write_report(results, out)
     return results, files, out
 
@@ -99,6 +100,7 @@ def _own_step_metrics(t, y):
     return overshoot, settling
 
 
+@pytest.mark.filterwarnings("ignore::FutureWarning")
 @pytest.mark.parametrize("track", ["identified", "printed"])
 def test_gamma_recomputed_with_slycot(run, track):
     results, _, _ = run
@@ -159,7 +161,9 @@ def test_published_controller_rows(run):
     _needs(results, "published", "printed")
     rows = build_table(results)
     for q, ref, tol in (("8th order: overshoot", 1.7, 0.2), ("8th order: 2 % settling time", 0.317, 0.01),
-                        ("8th order: max |W T|", 0.418, 0.005), ("8th order: ||[WsS; WuU; WT]||inf", 0.943, 0.005)):
+                        ("8th order: max |W T|", 0.418, 0.005),
+                        ("8th order: ||[WsS; WuU; WT]||inf (paper: its gamma_opt)", 0.9929, 0.001),
+                        ("8th order: max |Wu U| (REFERENCE.md labels this value as the stacked norm)", 0.943, 0.005)):
         assert _row(rows, "published", q).ours == pytest.approx(ref, abs=tol), q
 
 
