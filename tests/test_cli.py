@@ -2,6 +2,7 @@
 
 import json
 import pathlib
+import re
 import subprocess
 import sys
 
@@ -200,3 +201,31 @@ def test_identify_real_log(tmp_path, run_main, name, axis, t0, t1):
     assert (tmp_path / "identify.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # the selected model tracks the setpoint: positive DC gain near 1 for an attitude loop
     assert 0.3 < float(ct.dcgain(models["nominal"])) < 3.0
+
+
+def test_design_simulate_export_flow(tmp_path, run_main):
+    """design on the printed pitch model -> simulate its controller file -> export FMUs, as a user chains them."""
+    try:
+        need("design", "mixsyn", "reduce", "discretize")
+        need("sim", "monte_carlo")
+        need("fmu", "export_controller", "export_plant")
+    except Unavailable as exc:
+        pytest.skip(str(exc))
+    out = tmp_path / "ctrl"
+    r = run_main("design", "--paper", "pitch", "--a", "0.88", "--out", str(out), "-q")
+    assert r.returncode == 0, r.stderr
+    gamma_opt = float(re.search(r"gamma_opt = ([0-9.]+)", r.stdout).group(1))
+    assert gamma_opt == pytest.approx(0.9926, abs=3e-3)  # REFERENCE.md, recomputed from the printed model
+    models = read_models(out / "controller.json")
+    assert models["discrete"].dt == pytest.approx(1e-3) and ct.ss(models["reduced"]).nstates == 6
+    summary = tmp_path / "mc.json"
+    r = run_main("simulate", str(out / "controller.json"), "-n", "200", "--json", str(summary), "-q")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(summary.read_text())
+    assert doc["runs"] == 200 and 0.9 <= doc["stable_share"] <= 1.0
+    r = run_main("export-fmu", str(out / "controller.json"), "--out", str(tmp_path / "fmu"))
+    assert r.returncode == 0, r.stderr
+    for name in ("controller.fmu", "plant.fmu"):
+        assert (tmp_path / "fmu" / name).read_bytes()[:2] == b"PK"  # a zip archive
+    r = run_main("simulate", str(out / "controller.json"), "--nonlinear")
+    assert r.returncode == 1 and "--axis" in r.stderr

@@ -125,5 +125,6 @@ def run(args) -> int:
         if args.c:
             runtime = need("runtime", "Controller")
             written = runtime.Controller(Kd).to_c(out / "controller", precision="f32")
-            print(f"wrote {written}")
+            names = written if isinstance(written, (list, tuple)) else [written]
+            print("wrote " + ", ".join(str(p) for p in names))
     return 0

@@ -369,12 +369,12 @@ def _fig_mu(results, key: str, title: str, what: str) -> Figure:
             continue
         for name, c in tr.mu_curves.items():
             ax[0, j].semilogx(c["omega"], c[key], color=COLORS.get(name), lw=1.6,
-                              label=f"{LABELS_1KHZ.get(name, name)} (peak {np.max(c[key]):.3g})")
+                              label=f"{LABELS.get(name, name)} (peak {np.max(c[key]):.3g})")
         ax[0, j].axhline(1.0, color="k", lw=0.8, ls="--")
         ax[0, j].set_xlabel("frequency (rad/s)")
         ax[0, j].set_ylabel("mu (upper bound)")
         ax[0, j].set_title(f"{a.capitalize()}: {what}")
-        ax[0, j].legend(loc="upper left")
+        ax[0, j].legend(loc="best")
     return _finish(fig, title)
 
 
@@ -468,7 +468,9 @@ FIGURES: list[FigureSpec] = [
     FigureSpec("step", "Step responses and control effort", "Figs. 3.3, 3.5", fig_step_uncertain,
                "The 1 kHz reduced controller on the nominal model (red) and on uncertain plants (grey)."),
     FigureSpec("disturbance", "Comparison under disturbance and noise", "Fig. 4.2", fig_disturbance,
-               "Same uncertain plant for all three controllers; step disturbance 0.1 and uniform noise up to 0.02."),
+               "One uncertain plant (the same Delta for all three controllers), output disturbance step 0.1 at "
+               "t = 1 s, uniform sensor noise up to 0.02 on the measurement the controller sees; the curves are the "
+               "true angle. Overshoot is measured before the disturbance."),
     FigureSpec("mu_rs", "Robust stability", "Fig. 4.3", fig_mu_rs,
                "mu for the uncertainty block alone (equals |W T| for this one-block problem); < 1: robustly stable."),
     FigureSpec("mu_rp", "Robust performance", "Fig. 4.4", fig_mu_rp,

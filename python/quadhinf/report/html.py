@@ -37,47 +37,99 @@ def _status_class(status: str) -> str:
     return {"ok": "ok", "unavailable": "warn", "skipped": "warn"}.get(status, "bad")
 
 
-def _narrative(results) -> str:
+def _g(d: dict, key: str, fmt: str = ".3g") -> str:
+    v = d.get(key)
+    return "n/a" if v is None else format(v, fmt)
+
+
+def _narrative(results, rows: list[Row]) -> str:
+    """A few paragraphs stating what was computed, built from the numbers (nothing here is pre-written)."""
     parts = []
     n_ok = sum(r.status == "ok" for r in results.stages)
     parts.append(
         f"<p>This page re-runs the paper <i>System Identification and H-inf-based Control of Quadrotor Attitude</i> "
-        f"end to end on quadhinf's embedded chirp campaign (simulated flights, seed {results.config.seed}): "
-        f"identification of every flight, the nominal model and a multiplicative uncertainty cover, the H-inf "
-        f"mixed-sensitivity design with the paper's weights, reduction to 6th order and 1 kHz discretisation, the "
-        f"PID and mu-synthesis comparators, and Monte-Carlo checks. Beside it, the same design runs on the paper's "
-        f"<b>printed</b> model and weight, so each printed number can be checked directly. "
+        f"end to end on quadhinf's embedded chirp campaign (flights of the nonlinear simulator, seed "
+        f"{results.config.seed}): delay and coupling checks, 15 fits per flight, the nominal model and a 2nd-order "
+        f"multiplicative uncertainty cover, the H-inf mixed-sensitivity design with the paper's weights and "
+        f"<code>tune_a</code>, reduction to 6th order and 1 kHz discretisation, the PID and mu-synthesis comparators, "
+        f"and Monte-Carlo runs on uncertain plants and on nonlinear flights. Beside it the same design code runs on "
+        f"the paper's <b>printed</b> model and weight, so each printed number is checked directly. "
         f"{n_ok} of {len(results.stages)} stages ran, in {results.seconds:.1f} s "
         f"({results.cpu_seconds:.1f} s of CPU time).</p>")
     for ax, ar in results.axes.items():
-        tr = ar.identified
-        bits = []
-        if tr is not None and tr.a is not None:
-            bits.append(f"tune_a gives a = {tr.a:.3g} (paper {_paper_a(ax)}) with gamma_opt = "
-                        f"{tr.numbers.get('gamma_opt', float('nan')):.4g}")
-        m = tr.loops.get("hinf_1khz", {}).get("metrics") if tr is not None else None
+        p = ar.printed
+        if p is not None and p.numbers.get("gamma_opt") is not None:
+            roots = [r.relative for r in rows if r.axis == ax and r.quantity.startswith("controller ")
+                     and r.relative is not None]
+            worst = f"; its poles and zeros below 5000 rad/s are within {100 * max(roots):.2g} % of the printed " \
+                    "controller's" if roots else ""
+            parts.append(
+                f"<p><b>{ax.capitalize()}, printed model:</b> at the paper's a = {_paper_a(ax)} our gamma_opt is "
+                f"{_g(p.numbers, 'gamma_opt', '.4f')} (paper {results_paper_gamma(ax)}){worst}. Our controller gives "
+                f"{_g(p.numbers, 'hinf_overshoot', '.2f')} % overshoot and {_g(p.numbers, 'hinf_settling_time')} s "
+                f"settling (the published one {_g(p.numbers, 'published8_overshoot', '.2f')} % and "
+                f"{_g(p.numbers, 'published8_settling_time')} s); the paper's PID gives "
+                f"{_g(p.numbers, 'pid_overshoot', '.3g')} % and {_g(p.numbers, 'pid_settling_time')} s.</p>")
+        tr, n = ar.identified, ar.numbers
+        if tr is None or ar.nominal is None:
+            continue
+        bits = [f"the nominal model has DC gain {_g(n, 'nominal_dc_gain')}, a real pole at "
+                f"-{_g(n, 'nominal_real_pole')} and a complex pair at {_g(n, 'nominal_wn')} rad/s "
+                f"(damping {_g(n, 'nominal_zeta', '.2f')}); {_g(n, 'best_structure', 's')} fits best in "
+                f"{100 * n.get('best_structure_share', float('nan')):.0f} % of the flights"]
+        if tr.W is not None:
+            bits.append(f"the uncertainty cover has |W(j10)| = {_g(n, 'W_at_10')} against the paper's "
+                        f"{_paper_w10(ax):.3g}")
+        if tr.a is not None:
+            bits.append(f"tune_a gives a = {tr.a:.3g} (paper {_paper_a(ax)}), gamma_opt = "
+                        f"{_g(tr.numbers, 'gamma_opt', '.4f')}, max |WT| = {_g(tr.numbers, 'hinf_peak_WT')}")
+        m = tr.loops.get("hinf_1khz", {}).get("metrics")
         if m:
-            bits.append(f"the 1 kHz reduced controller gives {m.get('overshoot', float('nan')):.2g} % overshoot and "
+            bits.append(f"the 1 kHz 6th-order controller gives {m.get('overshoot', float('nan')):.2g} % overshoot and "
                         f"{m.get('settling_time', float('nan')):.3g} s settling on the nominal model")
-        if tr is not None and tr.numbers.get("mc_hinf_stable_share") is not None:
-            bits.append(f"{100 * tr.numbers['mc_hinf_stable_share']:.1f} % of "
-                        f"{tr.numbers.get('mc_hinf_n')} uncertain plants stay stable")
-        if bits:
-            parts.append(f"<p><b>{ax.capitalize()}:</b> " + "; ".join(bits) + ".</p>")
+        if tr.numbers.get("mc_hinf_stable_share") is not None:
+            bits.append(f"{100 * tr.numbers['mc_hinf_stable_share']:.1f} % of {tr.numbers.get('mc_hinf_n')} "
+                        f"uncertain plants stay stable (median overshoot {_g(tr.numbers, 'mc_hinf_overshoot_median')} "
+                        f"% against the PID's {_g(tr.numbers, 'mc_pid_overshoot_median')} %)")
+        if tr.numbers.get("nl_stable_share") is not None:
+            bits.append(f"{100 * tr.numbers['nl_stable_share']:.0f} % of {tr.numbers.get('nl_n')} nonlinear flights "
+                        "stay stable")
+        parts.append(f"<p><b>{ax.capitalize()}, our flights:</b> " + "; ".join(bits) + ".</p>")
     pr = [ar.printed for ar in results.axes.values() if ar.printed is not None]
     if any(p.numbers.get("printed_ws_gamma_opt") is not None for p in pr):
         parts.append(
             "<p><b>A correction to the paper:</b> eq. 3.18 as printed divides the low-frequency gain of a/S_id by "
             "1000 (the inserted pole at 1000 rad/s). With it, gamma_opt drops to "
-            + ", ".join(f"{p.numbers['printed_ws_gamma_opt']:.4g} ({p.axis})" for p in pr
-                        if p.numbers.get("printed_ws_gamma_opt") is not None)
-            + " and the controller is useless (large steady-state error). Our weight keeps |Ws| = a/|S_id| at low "
-              "frequency, which reproduces the paper's gamma and controller roots (rows below).</p>")
+            + ", ".join(f"{p.numbers['printed_ws_gamma_opt']:.4g} ({p.axis}, step error "
+                        f"{100 * p.numbers.get('printed_ws_error_at_2s', float('nan')):.0f} % left at 2 s)"
+                        for p in pr if p.numbers.get("printed_ws_gamma_opt") is not None)
+            + ": the controller is useless. Our weight keeps |Ws| = a/|S_id| at low frequency, which reproduces "
+              "the paper's gamma and controller roots.</p>")
+    failing = [r for r in rows if r.difference == "does not hold"]
+    if failing:
+        parts.append("<p><b>Where our results do not bear out a claim of the paper:</b> "
+                     + "; ".join(f"{_e(r.quantity)} ({r.axis}): {_e(fmt(r.ours))} {_e(r.unit)}, paper "
+                                 f"{_e(fmt(r.paper))}" for r in failing) + ".</p>")
     missing = [r for r in results.stages if r.status != "ok"]
     if missing:
         parts.append(f"<p class='warn'><b>{len(missing)} stage(s) did not produce results</b> (see the stage log at "
                      "the end); their rows and figures say so instead of showing numbers.</p>")
     return "\n".join(parts)
+
+
+def results_paper_gamma(ax: str) -> str:
+    from quadhinf import paper
+
+    return f"{paper.GAMMA_OPT[ax]:.4f}"
+
+
+def _paper_w10(ax: str) -> float:
+    import control as ct
+    import numpy as np
+
+    from quadhinf import paper
+
+    return float(np.abs(ct.frequency_response(paper.uncertainty_weight(ax), [10.0]).complex[0]))
 
 
 def _paper_a(ax: str) -> str:
@@ -124,11 +176,14 @@ def render(results, figures: dict, *, files: dict | None = None) -> str:
     rows = build_table(results)
     now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     env = results.to_dict()["environment"]
+    load = env.get("load_average")
     body = ["<h1>quadhinf reproduce: H-inf control of quadrotor attitude, end to end</h1>",
             f"<p class='meta'>{_e(now)} · axes {_e(', '.join(results.axes))} · seed {results.config.seed} · "
             f"{results.config.mc_runs} Monte-Carlo runs per controller · run time {results.seconds:.1f} s · quadhinf "
-            f"{_e(env['quadhinf'])}, python-control {_e(env['control'])}</p>",
-            "<h2>Summary</h2>", _narrative(results),
+            f"{_e(env['quadhinf'])}, python-control {_e(env['control'])}"
+            + (f" · machine load average {load:.1f} on {env.get('cpus')} CPUs" if load is not None else "")
+            + "</p>",
+            "<h2>Summary</h2>", _narrative(results, rows),
             "<h2>Figures</h2>"]
     for spec in FIGURES:
         item = figures.get(spec.key)

@@ -180,10 +180,16 @@ class Results:
 
 
 def _environment() -> dict:
+    import os
+
     import quadhinf
 
+    try:
+        load = os.getloadavg()[0]  # other work on the machine inflates the wall times shown
+    except (AttributeError, OSError):
+        load = None
     return {"quadhinf": quadhinf.__version__, "python": platform.python_version(), "control": ct.__version__,
-            "numpy": np.__version__, "machine": platform.machine()}
+            "numpy": np.__version__, "machine": platform.machine(), "cpus": os.cpu_count(), "load_average": load}
 
 
 def _models_dict(ar: AxisResult) -> dict:

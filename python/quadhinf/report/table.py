@@ -95,7 +95,9 @@ class Row:
             return f"|d| {_fmt(d)} ({100 * d / abs(complex(p)):.2g} %)" if p else f"|d| {_fmt(d)}"
         p, o = float(p), float(o)
         if self.compare == "ratio":
-            return f"{p / o:.3g}x faster" if o > 0 else ""
+            if o <= 0:
+                return ""
+            return f"{p / o:.3g}x faster" if p >= o else f"{o / p:.3g}x slower"
         d = o - p
         rel = f" ({100 * d / abs(p):+.2g} %)" if p != 0 else ""
         return f"{'+' if d >= 0 else ''}{_fmt(d)}{rel}"
