@@ -71,7 +71,8 @@ def test_controller_simulate_fmu_matches_the_discrete_controller(fmus, K):
     held = np.concatenate([e[:1], e[:-1]])
     want_recorded = want - float(K.D[0, 0]) * (e - held)
     assert np.abs(want_recorded - want).max() > 1.0
-    np.testing.assert_allclose(res["command"], want_recorded, rtol=1e-12, atol=1e-12)
+    # numpy steps (A, B, C, D); the FMU the runtime's section cascade: equal up to rounding
+    np.testing.assert_allclose(res["command"], want_recorded, rtol=1e-10, atol=1e-10)
 
 
 def test_plant_simulate_fmu_is_the_exact_zoh_discretisation(fmus):
