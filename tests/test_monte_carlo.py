@@ -9,7 +9,7 @@ import warnings
 import control as ct
 import numpy as np
 import pytest
-from quadhinf import paper
+from quadhinf import design, paper
 from quadhinf.runtime import Controller
 from quadhinf.sim import monte_carlo, monte_carlo_nonlinear
 from quadhinf.sim.monte_carlo import _linear_shard
@@ -25,12 +25,21 @@ def tustin(K):
 
 
 def hinf(axis):
+    """The paper's printed reduced controller at 1 kHz."""
     return tustin(paper.reduced_controller(axis))
 
 
+def designed_hinf(axis):
+    """The paper's pipeline: mixed-sensitivity H-inf on the printed model and weights, reduced to 6th order,
+    Tustin at 1 kHz."""
+    G, W = plant(axis)
+    Ws = design.sensitivity_weight(ts=0.3, overshoot=1e-6, a=paper.A_GAIN[axis])
+    d = design.mixsyn(G, Ws=Ws, Wu=paper.WU, W=W)
+    return design.discretize(design.reduce(d.controller, 6), DT)
+
+
 def pid(axis):
-    kp, ki, kd = paper.PID_GAINS[axis]
-    return tustin(kp + ki / s + kd * s / (s / 100.0 + 1))
+    return design.discretize(design.pid(*paper.PID_GAINS[axis]), DT)
 
 
 def plant(axis):
@@ -62,7 +71,7 @@ def test_1000_uncertain_plants_hinf_stable_and_beside_pid(axis):
     # The paper's scenario (disturbance 0.1, noise 0.02), with the step-metric window [0, 2) s so the slower PID
     # loop has time to settle before the disturbance.
     kw = dict(n=1000, seed=5, horizon=3.0, disturbance_time=2.0)
-    h = monte_carlo(G, W, hinf(axis), label="H-inf", **kw)
+    h = monte_carlo(G, W, designed_hinf(axis), label="H-inf", **kw)
     p = monte_carlo(G, W, pid(axis), label="PID", **kw)
     assert h.stable.all(), f"{(~h.stable).sum()} unstable runs"
     sh, sp = h.summary(), p.summary()

@@ -6,23 +6,22 @@ import warnings
 import control as ct
 import numpy as np
 import pytest
-from quadhinf import paper
+from quadhinf import design, paper
 from quadhinf.runtime import Controller
 
 DT = 1e-3
 
 
 def discrete(K, method="tustin"):
-    # Discretise the state-space form: c2d of the printed transfer function goes through an ill-conditioned
-    # companion realisation (its own simulation is then only good to ~1e-8).
+    # design.discretize works on the state-space form: c2d of the printed transfer function would go through an
+    # ill-conditioned companion realisation (whose own simulation is only good to ~1e-8).
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return ct.c2d(ct.ss(K), DT, method)
+        return design.discretize(K, DT, method)
 
 
-def pid(kp, ki, kd, n=100.0):
-    s = ct.tf("s")
-    return kp + ki / s + kd * s / (s / n + 1)
+def pid(kp, ki, kd):
+    return design.pid(kp, ki, kd)
 
 
 def error_signal(n, seed=0):
