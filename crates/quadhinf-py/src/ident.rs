@@ -108,6 +108,8 @@ fn fit_options(
     lm_iterations: usize,
     tolerance: f64,
     delay: f64,
+    refine_time: usize,
+    refine_delay: bool,
 ) -> PyResult<FitOptions> {
     if !(tolerance.is_finite() && tolerance > 0.0) {
         return Err(PyValueError::new_err(format!(
@@ -119,6 +121,8 @@ fn fit_options(
         lm_iterations,
         tolerance,
         delay,
+        refine_time,
+        refine_delay,
     })
 }
 
@@ -176,7 +180,7 @@ fn fit_frequency_response<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let h = complex_vec(&re, &im)?;
     let (w, wt) = (vec1(&omega), vec1(&weights));
-    let opts = fit_options(vf_iterations, lm_iterations, tolerance, delay)?;
+    let opts = fit_options(vf_iterations, lm_iterations, tolerance, delay, 0, false)?;
     let f = py
         .allow_threads(|| ident::fit_frequency_response(&w, &h, &wt, n_poles, n_zeros, &opts))
         .map_err(to_py)?;
@@ -217,7 +221,7 @@ fn structures_checked(structures: &[(usize, usize)]) -> PyResult<Vec<(usize, usi
 #[pyfunction]
 #[pyo3(name = "ident_identify")]
 #[pyo3(signature = (records, structures, *, frf_options=None, delays=None, hold="foh", estimate_initial=true,
-                    vf_iterations=30, lm_iterations=200, tolerance=1e-9))]
+                    vf_iterations=30, lm_iterations=200, tolerance=1e-9, refine_time=0, refine_delay=false))]
 #[allow(clippy::too_many_arguments)]
 fn identify<'py>(
     py: Python<'py>,
@@ -230,6 +234,8 @@ fn identify<'py>(
     vf_iterations: usize,
     lm_iterations: usize,
     tolerance: f64,
+    refine_time: usize,
+    refine_delay: bool,
 ) -> PyResult<(Bound<'py, PyList>, Bound<'py, PyList>)> {
     let recs = records_of(&records);
     let structs = structures_checked(&structures)?;
@@ -267,7 +273,14 @@ fn identify<'py>(
         }
     }
     let delays = delays.unwrap_or_else(|| vec![0.0; n]);
-    let fit = fit_options(vf_iterations, lm_iterations, tolerance, 0.0)?;
+    let fit = fit_options(
+        vf_iterations,
+        lm_iterations,
+        tolerance,
+        0.0,
+        refine_time,
+        refine_delay,
+    )?;
     let sim = SimOptions {
         hold: hold_of(hold)?,
         estimate_initial,
@@ -299,7 +312,7 @@ type ItemArg<'py> = (
 #[pyfunction]
 #[pyo3(name = "ident_fit_batch")]
 #[pyo3(signature = (items, structures, *, hold="foh", estimate_initial=true, vf_iterations=30,
-                    lm_iterations=200, tolerance=1e-9))]
+                    lm_iterations=200, tolerance=1e-9, refine_time=0, refine_delay=false))]
 #[allow(clippy::too_many_arguments)]
 fn fit_batch<'py>(
     py: Python<'py>,
@@ -310,6 +323,8 @@ fn fit_batch<'py>(
     vf_iterations: usize,
     lm_iterations: usize,
     tolerance: f64,
+    refine_time: usize,
+    refine_delay: bool,
 ) -> PyResult<Bound<'py, PyList>> {
     let structs = structures_checked(&structures)?;
     let mut its = Vec::with_capacity(items.len());
@@ -326,7 +341,14 @@ fn fit_batch<'py>(
             delay: *delay,
         });
     }
-    let fit = fit_options(vf_iterations, lm_iterations, tolerance, 0.0)?;
+    let fit = fit_options(
+        vf_iterations,
+        lm_iterations,
+        tolerance,
+        0.0,
+        refine_time,
+        refine_delay,
+    )?;
     let sim = SimOptions {
         hold: hold_of(hold)?,
         estimate_initial,

@@ -218,7 +218,7 @@ def _delay_for(item, delay) -> float:
 
 def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[int] | int = range(0, 4),
            delay: float | str = 0.0, fmin_hz: float | None = None, fmax_hz: float | None = None,
-           hold: str = "foh") -> FitTable:
+           hold: str = "foh", refine: str | None = None) -> FitTable:
     """Fit every structure (n_poles in ``poles``, n_zeros in ``zeros``, n_zeros <= n_poles) to every item of
     ``data`` (an Experiment, an FRF, or a list of either) in one parallel call into the Rust core.
 
@@ -227,7 +227,11 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
     parametrisation (vector fitting, then Levenberg-Marquardt); the fit percent is the model simulated on the
     experiment's reference (exact discretisation, ``hold`` "foh" or "zoh", initial state estimated) against its
     output. ``delay`` (s) is modelled as exp(-s delay); "auto" uses the correlation-analysis estimate of
-    :func:`quadhinf.ident.estimate_delay` where it is significant.
+    :func:`quadhinf.ident.estimate_delay` where it is significant. ``refine="time"`` then polishes every fit
+    on the experiment itself (output error: Levenberg-Marquardt on y - y_hat, initial state estimated, up to
+    50 iterations) - what MATLAB's ``tfest`` does with time-domain data; worth it for short aperiodic records
+    (stick inputs) whose FRF is coarse, not needed for periodic chirps. ``refine="time+delay"`` also estimates
+    an input delay (0..0.5 s; in the rows' ``delay``, the ``model`` being the rational part).
     """
     items = _items(data)
     p_list = _int_range("poles", poles)
@@ -241,12 +245,17 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
         raise ValueError(f"hold must be 'foh' or 'zoh', got {hold!r}")
     if delay != "auto" and isinstance(delay, str):
         raise ValueError(f"delay must be a non-negative number (s) or 'auto', got {delay!r}")
+    if refine not in (None, "time", "time+delay"):
+        raise ValueError(f"refine must be None, 'time' or 'time+delay', got {refine!r}")
+    refine_time = 50 if refine else 0
+    refine_delay = refine == "time+delay"
     delays = [_delay_for(it, delay) for it in items]
     if all(isinstance(it, Experiment) for it in items):
         records = [(np.asarray(e.reference), np.asarray(e.output), e.dt) for e in items]
         fopts = [_options(fmin_hz, fmax_hz, None, e.dt) for e in items]
         try:
-            raw_frfs, raw_rows = _core.ident_identify(records, structs, frf_options=fopts, delays=delays, hold=hold)
+            raw_frfs, raw_rows = _core.ident_identify(records, structs, frf_options=fopts, delays=delays, hold=hold,
+                                                      refine_time=refine_time, refine_delay=refine_delay)
         except ValueError as exc:
             raise ValueError(f"data: {exc}") from None
         frfs = [_from_core(d, e) for d, e in zip(raw_frfs, items, strict=True)]
@@ -266,7 +275,7 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
               None if f.experiment is None else (np.asarray(f.experiment.reference),
                                                  np.asarray(f.experiment.output), f.experiment.dt), d)
              for f, d in zip(frfs, delays, strict=True)],
-            structs, hold=hold)
+            structs, hold=hold, refine_time=refine_time, refine_delay=refine_delay)
     _check_enough(frfs, structs)
     return FitTable([_row(r) for r in raw_rows], frfs)
 

@@ -1,8 +1,9 @@
 //! One parallel call for a whole campaign: FRF estimation per flight, then every (flight, structure) fit and
 //! its time-domain fit percent, spread over rayon's pool.
 
-use super::fitting::{fit_frequency_response, FitOptions, TfFit};
+use super::fitting::{fit_frequency_response_warm, FitOptions, TfFit};
 use super::frf::{estimate_frf, Frf, FrfOptions};
+use super::output_error::refine_output_error;
 use super::simulate::{fit_percent, SimOptions};
 use crate::error::{invalid, Result};
 use nalgebra::Complex;
@@ -69,19 +70,54 @@ pub fn structures(poles: &[usize], zeros: &[usize]) -> Vec<(usize, usize)> {
     v
 }
 
-fn one_fit(
-    item: &FitItem,
-    index: usize,
-    np: usize,
-    nz: usize,
-    fit: &FitOptions,
-    sim: &SimOptions,
-) -> FitRow {
+/// Fits the structures of one item in order of increasing size, each warm-started from its neighbours with
+/// one pole fewer and one zero fewer.
+fn fit_item(item: &FitItem, structs: &[(usize, usize)], fit: &FitOptions) -> Vec<Result<TfFit>> {
     let opts = FitOptions {
         delay: item.delay,
         ..fit.clone()
     };
-    let res = fit_frequency_response(&item.omega, &item.response, &item.weights, np, nz, &opts);
+    let mut order: Vec<usize> = (0..structs.len()).collect();
+    order.sort_by_key(|&i| (structs[i].0 + structs[i].1, structs[i].0));
+    let mut out: Vec<Option<Result<TfFit>>> = vec![None; structs.len()];
+    for &i in &order {
+        let (np, nz) = structs[i];
+        let warm: Vec<&TfFit> = structs
+            .iter()
+            .zip(&out)
+            .filter(|((p, z), _)| (*p + 1 == np && *z == nz) || (*p == np && *z + 1 == nz))
+            .filter_map(|(_, r)| r.as_ref().and_then(|r| r.as_ref().ok()))
+            .collect();
+        let r = fit_frequency_response_warm(
+            &item.omega,
+            &item.response,
+            &item.weights,
+            np,
+            nz,
+            &opts,
+            &warm,
+        );
+        out[i] = Some(r);
+    }
+    out.into_iter()
+        .map(|r| r.unwrap_or_else(|| invalid("structure was not fitted")))
+        .collect()
+}
+
+fn judge(
+    item: &FitItem,
+    index: usize,
+    (np, nz): (usize, usize),
+    res: Result<TfFit>,
+    fit: &FitOptions,
+    sim: &SimOptions,
+) -> FitRow {
+    let res = match (res, &item.record) {
+        (Ok(f), Some(r)) if fit.refine_time > 0 => {
+            refine_output_error(&f, &r.u, &r.y, r.dt, sim, fit.refine_time, fit.refine_delay)
+        }
+        (res, _) => res,
+    };
     let (fp, frf_error) = match &res {
         Ok(f) => {
             let fp = item
@@ -108,18 +144,25 @@ fn one_fit(
     }
 }
 
-/// Fits every structure to every item in parallel; rows come back ordered by item, then structure.
+/// Fits every structure to every item (items in parallel, structures of one item warm-starting each other),
+/// then judges every fit (fit percent, FRF error) in parallel; rows come back ordered by item, then structure.
 pub fn fit_batch(
     items: &[FitItem],
     structs: &[(usize, usize)],
     fit: &FitOptions,
     sim: &SimOptions,
 ) -> Vec<FitRow> {
-    let jobs: Vec<(usize, usize, usize)> = (0..items.len())
-        .flat_map(|i| structs.iter().map(move |&(p, z)| (i, p, z)))
+    let fits: Vec<Vec<Result<TfFit>>> = items
+        .par_iter()
+        .map(|it| fit_item(it, structs, fit))
         .collect();
-    jobs.par_iter()
-        .map(|&(i, p, z)| one_fit(&items[i], i, p, z, fit, sim))
+    let jobs: Vec<(usize, usize, Result<TfFit>)> = fits
+        .into_iter()
+        .enumerate()
+        .flat_map(|(i, v)| v.into_iter().enumerate().map(move |(j, r)| (i, j, r)))
+        .collect();
+    jobs.into_par_iter()
+        .map(|(i, j, r)| judge(&items[i], i, structs[j], r, fit, sim))
         .collect()
 }
 

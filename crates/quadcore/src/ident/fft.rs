@@ -25,10 +25,18 @@ enum Kind {
     },
 }
 
+/// Twiddles of every stage, contiguous per stage: for half-length h the h factors exp(-i pi k / h) start at
+/// index h - 1 (total m - 1), so each butterfly pass reads them sequentially.
 fn radix2_twiddles(m: usize) -> Vec<C> {
-    (0..m / 2)
-        .map(|k| C::from_polar(1.0, -2.0 * PI * k as f64 / m as f64))
-        .collect()
+    let mut v = Vec::with_capacity(m.max(1));
+    let mut h = 1;
+    while h < m {
+        for k in 0..h {
+            v.push(C::from_polar(1.0, -PI * k as f64 / h as f64));
+        }
+        h *= 2;
+    }
+    v
 }
 
 /// In-place radix-2 transform of a power-of-two length buffer.
@@ -46,14 +54,14 @@ fn radix2(buf: &mut [C], twiddles: &[C]) {
     }
     let mut len = 2;
     while len <= n {
-        let step = n / len;
-        for start in (0..n).step_by(len) {
-            for k in 0..len / 2 {
-                let w = twiddles[k * step];
-                let a = buf[start + k];
-                let b = buf[start + k + len / 2] * w;
-                buf[start + k] = a + b;
-                buf[start + k + len / 2] = a - b;
+        let half = len / 2;
+        let tw = &twiddles[half - 1..len - 1];
+        for chunk in buf.chunks_exact_mut(len) {
+            let (a, b) = chunk.split_at_mut(half);
+            for ((x, y), w) in a.iter_mut().zip(b.iter_mut()).zip(tw) {
+                let t = *y * *w;
+                *y = *x - t;
+                *x += t;
             }
         }
         len *= 2;
@@ -100,11 +108,30 @@ impl Fft {
     }
 
     /// Transforms real samples `x` (length `n`) and returns the bins `0..=n/2`.
+    #[cfg(test)]
     pub fn real_forward(&self, x: &[f64]) -> Vec<C> {
         let mut buf: Vec<C> = x.iter().map(|&v| C::new(v, 0.0)).collect();
         self.forward(&mut buf);
         buf.truncate(self.n / 2 + 1);
         buf
+    }
+
+    /// Transforms two real signals of length `n` with one complex transform (x + i y), returning bins
+    /// `0..=n/2` of each.
+    pub fn real_pair(&self, x: &[f64], y: &[f64]) -> (Vec<C>, Vec<C>) {
+        let n = self.n;
+        let mut buf: Vec<C> = x.iter().zip(y).map(|(&a, &b)| C::new(a, b)).collect();
+        self.forward(&mut buf);
+        let nb = n / 2 + 1;
+        let mut xf = Vec::with_capacity(nb);
+        let mut yf = Vec::with_capacity(nb);
+        for k in 0..nb {
+            let z = buf[k];
+            let zc = buf[(n - k) % n].conj();
+            xf.push((z + zc) * 0.5);
+            yf.push((z - zc) * C::new(0.0, -0.5));
+        }
+        (xf, yf)
     }
 
     /// In-place forward transform of `buf` (length `n`).
@@ -171,5 +198,28 @@ mod tests {
                 );
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod timing {
+    #[test]
+    #[ignore]
+    fn fft_timing() {
+        for n in [16384usize, 20000, 65536] {
+            let f = super::Fft::new(n);
+            let x: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
+            let t = std::time::Instant::now();
+            for _ in 0..20 {
+                std::hint::black_box(f.real_pair(&x, &x));
+            }
+            eprintln!("n={n}: {:?} per pair", t.elapsed() / 20);
+        }
+        let u: Vec<f64> = (0..60000)
+            .map(|i| ((i % 20000) as f64 * 0.001).sin())
+            .collect();
+        let t = std::time::Instant::now();
+        let p = crate::ident::frf::detect_period(&u);
+        eprintln!("detect {:?} {:?}", p, t.elapsed());
     }
 }

@@ -9,6 +9,9 @@
 //!    construction: the denominator is a product of quadratics `s^2 + e^a s + e^b` (and one `s + e^c` for odd
 //!    orders), so every iterate is stable; the numerator coefficients are free.
 
+// Index loops mirror the normal-equation formulas.
+#![allow(clippy::needless_range_loop)]
+
 use crate::error::{check_finite, invalid, QuadError, Result};
 use nalgebra::{Complex, DMatrix, DVector};
 
@@ -25,6 +28,10 @@ pub struct FitOptions {
     pub tolerance: f64,
     /// Input-output delay (s) to model as `exp(-s delay)` times the rational part.
     pub delay: f64,
+    /// Iterations of the time-domain (output-error) refinement in batch fits with a record; 0 = off.
+    pub refine_time: usize,
+    /// Estimate the input delay in the time-domain refinement.
+    pub refine_delay: bool,
 }
 
 impl Default for FitOptions {
@@ -34,6 +41,8 @@ impl Default for FitOptions {
             lm_iterations: 200,
             tolerance: 1e-9,
             delay: 0.0,
+            refine_time: 0,
+            refine_delay: false,
         }
     }
 }
@@ -85,54 +94,90 @@ fn polyval_desc(p: &[f64], s: C) -> C {
     p.iter().fold(C::new(0.0, 0.0), |acc, &c| acc * s + c)
 }
 
-/// Weighted linear least squares via column-scaled normal equations (Cholesky), SVD when that fails.
-fn lstsq(a: &DMatrix<f64>, b: &DVector<f64>) -> Option<DVector<f64>> {
-    let m = a.ncols();
-    let scale: Vec<f64> = (0..m)
-        .map(|j| {
-            let n = a.column(j).norm();
-            if n > 0.0 {
-                1.0 / n
-            } else {
-                1.0
-            }
-        })
-        .collect();
-    let mut a_s = a.clone();
-    for (j, s) in scale.iter().enumerate() {
-        a_s.column_mut(j).scale_mut(*s);
+/// Least-squares normal equations accumulated row by row (no design matrix is stored), solved with Jacobi
+/// scaling and Cholesky, falling back to an SVD pseudo-inverse when the scaled system is nearly singular.
+struct Normal {
+    m: usize,
+    ata: Vec<f64>,
+    atb: Vec<f64>,
+}
+
+impl Normal {
+    fn new(m: usize) -> Self {
+        Normal {
+            m,
+            ata: vec![0.0; m * m],
+            atb: vec![0.0; m],
+        }
     }
-    let ata = a_s.tr_mul(&a_s);
-    let atb = a_s.tr_mul(b);
-    let x = match ata.clone().cholesky() {
-        Some(ch) => {
-            let x = ch.solve(&atb);
-            // Normal equations square the condition number: fall back when it is too large.
-            let d = ata.diagonal();
-            let (mx, mn) = d
-                .iter()
-                .fold((0.0f64, f64::INFINITY), |(a, b), &v| (a.max(v), b.min(v)));
-            if x.iter().all(|v| v.is_finite()) && mn > 1e-14 * mx {
-                Some(x)
-            } else {
-                None
+
+    #[inline]
+    fn add(&mut self, row: &[f64], rhs: f64) {
+        let m = self.m;
+        for i in 0..m {
+            let ri = row[i];
+            if ri == 0.0 {
+                continue;
+            }
+            self.atb[i] += ri * rhs;
+            let line = &mut self.ata[i * m..(i + 1) * m];
+            for j in i..m {
+                line[j] += ri * row[j];
             }
         }
-        None => None,
-    };
-    let x = match x {
-        Some(x) => x,
-        None => a_s.svd(true, true).solve(b, 1e-13).ok()?,
-    };
-    Some(DVector::from_iterator(
-        m,
-        x.iter().zip(&scale).map(|(v, s)| v * s),
-    ))
+    }
+
+    /// Solves (A^T A + damping diag(A^T A)) x = A^T b.
+    fn solve(&self, damping: f64) -> Option<Vec<f64>> {
+        let m = self.m;
+        // Non-finite entries would send the SVD fallback into an endless iteration.
+        if !(self.ata.iter().all(|v| v.is_finite()) && self.atb.iter().all(|v| v.is_finite())) {
+            return None;
+        }
+        let mut a = DMatrix::<f64>::zeros(m, m);
+        for i in 0..m {
+            for j in i..m {
+                a[(i, j)] = self.ata[i * m + j];
+                a[(j, i)] = self.ata[i * m + j];
+            }
+        }
+        let dmax = (0..m).map(|i| a[(i, i)]).fold(0.0f64, f64::max);
+        if dmax <= 0.0 || !dmax.is_finite() {
+            return None;
+        }
+        let scale: Vec<f64> = (0..m)
+            .map(|i| {
+                let d = a[(i, i)].max(1e-300);
+                1.0 / d.sqrt()
+            })
+            .collect();
+        for i in 0..m {
+            for j in 0..m {
+                a[(i, j)] *= scale[i] * scale[j];
+            }
+            a[(i, i)] += damping;
+        }
+        let b = DVector::from_iterator(m, (0..m).map(|i| self.atb[i] * scale[i]));
+        let chol = a.clone().cholesky().filter(|c| {
+            // Condition estimate from the factor's diagonal: fall back when it exceeds ~1e12.
+            let l = c.l_dirty().diagonal();
+            l.min() > 1e-6 * l.max()
+        });
+        let x = match chol {
+            Some(c) => c.solve(&b),
+            // Pseudo-inverse keeps a nearly singular problem (redundant parameters) solvable.
+            None => a.svd(true, true).solve(&b, 1e-12).ok()?,
+        };
+        if !x.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        Some((0..m).map(|i| x[i] * scale[i]).collect())
+    }
 }
 
 /// Poles kept as real values and complex pairs (a with a.im > 0 stands for a and conj(a)).
 #[derive(Debug, Clone)]
-struct PoleSet {
+pub(crate) struct PoleSet {
     real: Vec<f64>,
     pairs: Vec<C>,
 }
@@ -173,7 +218,7 @@ impl PoleSet {
     }
 
     /// From eigenvalues of a real matrix, reflecting unstable ones; None when the pairs do not match up.
-    fn from_eigs(eigs: &[C], n: usize) -> Option<Self> {
+    pub(crate) fn from_eigs(eigs: &[C], n: usize) -> Option<Self> {
         let mut real = Vec::new();
         let mut pairs = Vec::new();
         for e in eigs {
@@ -231,13 +276,16 @@ fn vector_fit(
         .sqrt();
     let relax_w = wf_norm / k as f64;
     let mut iterations = 0;
+    let mut re_row = vec![0.0; ncol];
+    let mut im_row = vec![0.0; ncol];
+    let mut relax_row = vec![0.0; ncol];
+    let mut phi = Vec::with_capacity(n);
     for it in 0..max_iter {
         iterations = it + 1;
-        // Basis functions at each frequency.
-        let mut a = DMatrix::<f64>::zeros(2 * k + 1, ncol);
-        let mut b = DVector::<f64>::zeros(2 * k + 1);
-        for (row, ((sk, fk), &wk)) in s.iter().zip(f).zip(w).enumerate() {
-            let mut phi = Vec::with_capacity(n);
+        let mut ne = Normal::new(ncol);
+        relax_row.iter_mut().for_each(|v| *v = 0.0);
+        for ((sk, fk), &wk) in s.iter().zip(f).zip(w) {
+            phi.clear();
             for &r in &poles.real {
                 phi.push(C::new(1.0, 0.0) / (sk - r));
             }
@@ -249,23 +297,27 @@ fn vector_fit(
             }
             for (j, ph) in phi.iter().enumerate() {
                 let v = ph * wk;
-                a[(2 * row, j)] = v.re;
-                a[(2 * row + 1, j)] = v.im;
+                re_row[j] = v.re;
+                im_row[j] = v.im;
                 let v2 = -(ph * fk) * wk;
-                a[(2 * row, n + nd + j)] = v2.re;
-                a[(2 * row + 1, n + nd + j)] = v2.im;
-                a[(2 * k, n + nd + j)] += relax_w * ph.re / k as f64;
+                re_row[n + nd + j] = v2.re;
+                im_row[n + nd + j] = v2.im;
+                relax_row[n + nd + j] += relax_w * ph.re / k as f64;
             }
             if proper {
-                a[(2 * row, n)] = wk;
+                re_row[n] = wk;
+                im_row[n] = 0.0;
             }
             let v3 = -fk * wk;
-            a[(2 * row, ncol - 1)] = v3.re;
-            a[(2 * row + 1, ncol - 1)] = v3.im;
+            re_row[ncol - 1] = v3.re;
+            im_row[ncol - 1] = v3.im;
+            ne.add(&re_row, 0.0);
+            ne.add(&im_row, 0.0);
         }
-        a[(2 * k, ncol - 1)] = relax_w;
-        b[2 * k] = relax_w;
-        let x = lstsq(&a, &b)
+        relax_row[ncol - 1] = relax_w;
+        ne.add(&relax_row, relax_w);
+        let x = ne
+            .solve(0.0)
             .ok_or_else(|| QuadError::Numerical("vector fitting: singular least squares".into()))?;
         let mut dt = x[ncol - 1];
         if dt.abs() < 1e-8 {
@@ -288,8 +340,13 @@ fn vector_fit(
             bv[i] = 2.0;
             i += 2;
         }
-        let ct = x.rows(n + nd, n).transpose() / dt;
+        let ct = DVector::from_column_slice(&x[n + nd..n + nd + n]).transpose() / dt;
         let m = m - &bv * ct;
+        if !m.iter().all(|v| v.is_finite()) {
+            return Err(QuadError::Numerical(
+                "vector fitting: non-finite pole matrix".into(),
+            ));
+        }
         let eigs: Vec<C> = m.complex_eigenvalues().iter().cloned().collect();
         let new = PoleSet::from_eigs(&eigs, n).ok_or_else(|| {
             QuadError::Numerical("vector fitting: pole relocation produced non-finite poles".into())
@@ -303,15 +360,68 @@ fn vector_fit(
     Ok((poles, iterations))
 }
 
+/// Sanathanan-Koerner iterations for the exact structure (numerator degree `nz`, monic denominator degree `n`)
+/// in the scaled monomial basis: each pass solves the linearised problem weighted by 1 / |D_prev|; unstable
+/// roots are reflected between passes. None when it breaks down (the vector-fitting start is used then).
+fn sk_poles(s: &[C], f: &[C], w: &[f64], n: usize, nz: usize, iters: usize) -> Option<PoleSet> {
+    let m = nz + 1 + n;
+    let mut wd = vec![1.0; s.len()];
+    let mut re = vec![0.0; m];
+    let mut im = vec![0.0; m];
+    let mut poles: Option<PoleSet> = None;
+    for _ in 0..iters {
+        let mut ne = Normal::new(m);
+        for (k, ((&sk, &fk), &wk)) in s.iter().zip(f).zip(w).enumerate() {
+            let ww = wk * wd[k];
+            let mut sp = C::new(ww, 0.0);
+            for j in 0..=n {
+                if j <= nz {
+                    re[j] = sp.re;
+                    im[j] = sp.im;
+                }
+                if j < n {
+                    let v = -fk * sp;
+                    re[nz + 1 + j] = v.re;
+                    im[nz + 1 + j] = v.im;
+                } else {
+                    let rhs = fk * sp;
+                    ne.add(&re, rhs.re);
+                    ne.add(&im, rhs.im);
+                }
+                sp *= sk;
+            }
+        }
+        let x = ne.solve(0.0)?;
+        let mut den: Vec<f64> = x[nz + 1..].to_vec();
+        den.push(1.0);
+        let eigs = roots_ascending(&den);
+        let new = PoleSet::from_eigs(&eigs, n)?;
+        let all = new.all();
+        for (k, &sk) in s.iter().enumerate() {
+            let d: C = all.iter().map(|p| sk - p).product();
+            wd[k] = 1.0 / d.norm().max(1e-300);
+        }
+        let change = poles
+            .as_ref()
+            .map(|p| pole_change(&all, &p.all()))
+            .unwrap_or(1.0);
+        poles = Some(new);
+        if change < 1e-4 {
+            break;
+        }
+    }
+    poles
+}
+
 /// Stable-by-construction parameters in the scaled variable.
 #[derive(Debug, Clone)]
-struct Params {
+pub(crate) struct Params {
     /// (ln c1, ln c0) of each factor s^2 + c1 s + c0.
     quads: Vec<(f64, f64)>,
     /// ln p of the factor s + p (odd orders).
     real: Option<f64>,
     /// Numerator coefficients, ascending powers of the scaled s.
-    b: Vec<f64>,
+    pub(crate) b: Vec<f64>,
 }
 
 const LOG_FLOOR: f64 = -40.0;
@@ -325,7 +435,7 @@ fn safe_ln(v: f64) -> f64 {
 }
 
 impl Params {
-    fn from_poles(p: &PoleSet, nz: usize) -> Self {
+    pub(crate) fn from_poles(p: &PoleSet, nz: usize) -> Self {
         let mut quads: Vec<(f64, f64)> = p
             .pairs
             .iter()
@@ -352,7 +462,7 @@ impl Params {
         2 * self.quads.len() + usize::from(self.real.is_some())
     }
 
-    fn to_vec(&self) -> Vec<f64> {
+    pub(crate) fn to_vec(&self) -> Vec<f64> {
         let mut v = Vec::new();
         for &(a, b) in &self.quads {
             v.push(a);
@@ -365,14 +475,15 @@ impl Params {
         v
     }
 
-    fn set_from(&mut self, v: &[f64]) {
+    /// Takes the parameters from `v`; log-coefficients are floored so no pole reaches the imaginary axis.
+    pub(crate) fn set_from(&mut self, v: &[f64]) {
         let mut i = 0;
         for q in self.quads.iter_mut() {
-            *q = (v[i], v[i + 1]);
+            *q = (v[i].max(LOG_FLOOR), v[i + 1].max(LOG_FLOOR));
             i += 2;
         }
         if self.real.is_some() {
-            self.real = Some(v[i]);
+            self.real = Some(v[i].max(LOG_FLOOR));
             i += 1;
         }
         self.b.copy_from_slice(&v[i..]);
@@ -411,6 +522,39 @@ impl Params {
         p
     }
 
+    /// (num, den, poles, zeros) in the physical variable s = omega0 s', denominator monic.
+    pub(crate) fn physical(&self, omega0: f64) -> (Vec<f64>, Vec<f64>, Vec<C>, Vec<C>) {
+        let n_poles = self.n_den();
+        let dp = self.den_poly();
+        let den: Vec<f64> = (0..=n_poles)
+            .rev()
+            .map(|i| dp[i] * omega0.powi((n_poles - i) as i32))
+            .collect();
+        let num: Vec<f64> = (0..self.b.len())
+            .rev()
+            .map(|j| self.b[j] * omega0.powi(n_poles as i32 - j as i32))
+            .collect();
+        let poles: Vec<C> = self.poles().iter().map(|p| p * omega0).collect();
+        let zeros: Vec<C> = roots_ascending(&self.b)
+            .iter()
+            .map(|z| z * omega0)
+            .collect();
+        (num, den, poles, zeros)
+    }
+
+    /// From a fit's poles and numerator (descending physical coefficients), in the variable s / omega0.
+    pub(crate) fn from_fit(fit: &TfFit, omega0: f64) -> Option<Self> {
+        let scaled: Vec<C> = fit.poles.iter().map(|p| p / omega0).collect();
+        let set = PoleSet::from_eigs(&scaled, fit.n_poles)?;
+        let mut p = Params::from_poles(&set, fit.n_zeros);
+        let np = fit.n_poles as i32;
+        let nb = fit.num.len();
+        for j in 0..nb.min(p.b.len()) {
+            p.b[j] = fit.num[nb - 1 - j] / omega0.powi(np - j as i32);
+        }
+        Some(p)
+    }
+
     fn poles(&self) -> Vec<C> {
         let mut v = Vec::new();
         for &(a, b) in &self.quads {
@@ -441,7 +585,7 @@ pub fn roots_ascending(c: &[f64]) -> Vec<C> {
         c.pop();
     }
     let n = c.len().saturating_sub(1);
-    if n == 0 {
+    if n == 0 || !c.iter().all(|v| v.is_finite()) {
         return vec![];
     }
     let lead = c[n];
@@ -462,16 +606,19 @@ struct Problem<'a> {
 }
 
 impl Problem<'_> {
-    /// Stacked real/imaginary residuals and optionally the Jacobian (2K x P).
-    fn eval(&self, p: &Params, jac: Option<&mut DMatrix<f64>>) -> Vec<f64> {
-        let k = self.s.len();
+    /// Weighted cost sum_k |w_k (G_k - f_k)|^2; with `normal`, also accumulates J^T J and J^T r of the
+    /// stacked real/imaginary residuals.
+    fn eval(&self, p: &Params, normal: Option<&mut Normal>) -> f64 {
         let nq = p.quads.len();
         let nb = p.b.len();
-        let mut r = vec![0.0; 2 * k];
-        let mut jac = jac;
+        let np = 2 * nq + usize::from(p.real.is_some()) + nb;
+        let mut normal = normal;
         let qc: Vec<(f64, f64)> = p.quads.iter().map(|&(a, b)| (a.exp(), b.exp())).collect();
         let rc = p.real.map(f64::exp);
-        for (i, ((&s, &f), &w)) in self.s.iter().zip(self.f).zip(self.w).enumerate() {
+        let mut jre = [0.0f64; 40];
+        let mut jim = [0.0f64; 40];
+        let mut cost = 0.0;
+        for ((&s, &f), &w) in self.s.iter().zip(self.f).zip(self.w) {
             let mut fq = [C::new(0.0, 0.0); 8];
             let mut d = C::new(1.0, 0.0);
             for (q, &(c1, c0)) in qc.iter().enumerate() {
@@ -488,18 +635,18 @@ impl Problem<'_> {
             }
             let g = num / d;
             let e = (g - f) * w;
-            r[2 * i] = e.re;
-            r[2 * i + 1] = e.im;
-            if let Some(j) = jac.as_deref_mut() {
+            cost += e.norm_sqr();
+            if let Some(ne) = normal.as_deref_mut() {
                 let gw = g * w;
                 let mut col = 0;
                 let mut put = |col: usize, v: C| {
-                    j[(2 * i, col)] = v.re;
-                    j[(2 * i + 1, col)] = v.im;
+                    jre[col] = v.re;
+                    jim[col] = v.im;
                 };
                 for (q, &(c1, c0)) in qc.iter().enumerate() {
-                    put(col, -gw * s * c1 / fq[q]);
-                    put(col + 1, -gw * c0 / fq[q]);
+                    let inv = C::new(1.0, 0.0) / fq[q];
+                    put(col, -gw * s * c1 * inv);
+                    put(col + 1, -gw * c0 * inv);
                     col += 2;
                 }
                 if let (Some(c), Some(v)) = (rc, fr) {
@@ -512,103 +659,111 @@ impl Problem<'_> {
                     sp *= s;
                     col += 1;
                 }
-                debug_assert_eq!(col, 2 * nq + usize::from(rc.is_some()) + nb);
+                debug_assert_eq!(col, np);
+                // Residual r enters as -r on the right-hand side: J h = -r.
+                ne.add(&jre[..np], -e.re);
+                ne.add(&jim[..np], -e.im);
             }
         }
-        r
+        cost
     }
 
     /// Numerator by linear least squares with the denominator of `p` fixed.
     fn solve_numerator(&self, p: &mut Params) -> Result<()> {
-        let k = self.s.len();
         let nb = p.b.len();
-        let mut a = DMatrix::<f64>::zeros(2 * k, nb);
-        let mut rhs = DVector::<f64>::zeros(2 * k);
-        for (i, ((&s, &f), &w)) in self.s.iter().zip(self.f).zip(self.w).enumerate() {
+        let mut ne = Normal::new(nb);
+        let mut re = vec![0.0; nb];
+        let mut im = vec![0.0; nb];
+        for ((&s, &f), &w) in self.s.iter().zip(self.f).zip(self.w) {
             let mut v = C::new(w, 0.0) / p.den(s);
             for j in 0..nb {
-                a[(2 * i, j)] = v.re;
-                a[(2 * i + 1, j)] = v.im;
+                re[j] = v.re;
+                im[j] = v.im;
                 v *= s;
             }
-            rhs[2 * i] = (f * w).re;
-            rhs[2 * i + 1] = (f * w).im;
+            ne.add(&re, (f * w).re);
+            ne.add(&im, (f * w).im);
         }
-        let x = lstsq(&a, &rhs)
+        let x = ne
+            .solve(0.0)
             .ok_or_else(|| QuadError::Numerical("numerator least squares is singular".into()))?;
-        p.b.copy_from_slice(x.as_slice());
+        p.b.copy_from_slice(&x);
         Ok(())
     }
 }
 
-fn half_sq(r: &[f64]) -> f64 {
-    0.5 * r.iter().map(|v| v * v).sum::<f64>()
-}
+const STATIONARY_REL: f64 = 1e-5;
 
 /// Levenberg-Marquardt (Nielsen's damping update, Marquardt scaling). Returns (iterations, converged, reason).
+/// Converged means: the step or the cost decrease fell below `tol`, or the cost moved less than
+/// `STATIONARY_REL` (relative) over the last 10 accepted steps: a flat valley of nearly redundant parameters
+/// (a near pole-zero cancellation drifting), where further decrease is far below the noise of the data.
 fn levenberg_marquardt(
     pr: &Problem,
     p: &mut Params,
     max_iter: usize,
     tol: f64,
 ) -> (usize, bool, String) {
-    let np = p.to_vec().len();
-    let m = 2 * pr.s.len();
-    let mut jac = DMatrix::<f64>::zeros(m, np);
-    let mut r = pr.eval(p, Some(&mut jac));
-    let mut cost = half_sq(&r);
-    let mut a = jac.tr_mul(&jac);
-    let mut g = jac.tr_mul(&DVector::from_column_slice(&r));
-    let dmax = a.diagonal().max();
+    let npar = p.to_vec().len();
+    let mut ne = Normal::new(npar);
+    let mut cost = pr.eval(p, Some(&mut ne));
     let mut mu = 1e-3;
     let mut nu = 2.0;
     let mut theta = p.to_vec();
+    let mut history: Vec<f64> = vec![cost];
     if cost == 0.0 {
         return (0, true, "exact fit".into());
     }
     for it in 1..=max_iter {
-        if g.amax() <= 1e-14 * cost.max(1e-300).sqrt() * dmax.sqrt() {
-            return (it - 1, true, "gradient below tolerance".into());
-        }
-        let mut lhs = a.clone();
-        for i in 0..np {
-            lhs[(i, i)] += mu * a[(i, i)].max(1e-12 * dmax);
-        }
-        let h = match lhs.cholesky() {
-            Some(ch) => ch.solve(&(-&g)),
+        let h = match ne.solve(mu) {
+            Some(h) => h,
             None => {
                 mu *= nu;
                 nu *= 2.0;
+                if mu > 1e16 {
+                    return (
+                        it,
+                        false,
+                        "not converged: Levenberg-Marquardt system singular".into(),
+                    );
+                }
                 continue;
             }
         };
         let tn: f64 = theta.iter().map(|v| v * v).sum::<f64>().sqrt();
-        if h.norm() <= tol * (tn + tol) {
+        let hn: f64 = h.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if hn <= tol * (tn + tol) {
             return (it, true, "step below tolerance".into());
         }
-        let cand: Vec<f64> = theta.iter().zip(h.iter()).map(|(t, d)| t + d).collect();
+        let cand: Vec<f64> = theta.iter().zip(&h).map(|(t, d)| t + d).collect();
         let mut trial = p.clone();
         trial.set_from(&cand);
-        let rn = pr.eval(&trial, None);
-        let cn = half_sq(&rn);
-        let mut dscaled = h.clone();
-        for i in 0..np {
-            dscaled[i] *= mu * a[(i, i)].max(1e-12 * dmax);
+        let cn = pr.eval(&trial, None);
+        // Predicted decrease of the Gauss-Newton model with the damped step (costs are sums of squares).
+        let mut pred = 0.0;
+        for i in 0..npar {
+            let d = ne.ata[i * npar + i].max(1e-300);
+            pred += h[i] * (mu * d * h[i] + ne.atb[i]);
         }
-        let pred = 0.5 * h.dot(&(dscaled - &g));
         let rho = if pred > 0.0 { (cost - cn) / pred } else { -1.0 };
         if cn.is_finite() && rho > 0.0 {
             let decrease = cost - cn;
-            theta = cand;
             *p = trial;
-            r = pr.eval(p, Some(&mut jac));
-            cost = half_sq(&r);
-            a = jac.tr_mul(&jac);
-            g = jac.tr_mul(&DVector::from_column_slice(&r));
+            theta = p.to_vec();
+            ne = Normal::new(npar);
+            cost = pr.eval(p, Some(&mut ne));
             mu *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
             nu = 2.0;
+            history.push(cost);
             if decrease <= tol * cost {
                 return (it, true, "cost decrease below tolerance".into());
+            }
+            if history.len() > 10 && history[history.len() - 11] - cost <= STATIONARY_REL * cost {
+                return (
+                    it,
+                    true,
+                    "cost stationary (relative change < 1e-5 over 10 steps)".into(),
+                );
             }
         } else {
             mu *= nu;
@@ -642,7 +797,24 @@ pub fn fit_frequency_response(
     n_zeros: usize,
     opts: &FitOptions,
 ) -> Result<TfFit> {
+    fit_frequency_response_warm(omega, response, weights, n_poles, n_zeros, opts, &[])
+}
+
+/// [`fit_frequency_response`] with extra starting points: fits of neighbouring structures to the same data
+/// (one pole fewer: the new pole starts well above the band; or one zero fewer: the new coefficient starts at
+/// zero). Levenberg-Marquardt starts from whichever start has the lowest cost, so a richer structure does not
+/// end in a worse local minimum than its simpler neighbour.
+pub fn fit_frequency_response_warm(
+    omega: &[f64],
+    response: &[C],
+    weights: &[f64],
+    n_poles: usize,
+    n_zeros: usize,
+    opts: &FitOptions,
+    warm: &[&TfFit],
+) -> Result<TfFit> {
     let k = omega.len();
+
     if response.len() != k || weights.len() != k {
         return invalid(format!(
             "omega, response and weights must have equal lengths (got {}, {}, {})",
@@ -705,7 +877,16 @@ pub fn fit_frequency_response(
         .map(|&i| response[i] * C::from_polar(1.0, omega[i] * opts.delay))
         .collect();
     let w: Vec<f64> = used.iter().map(|&i| weights[i]).collect();
-    let (poles, vf_it) = vector_fit(
+    let pr = Problem {
+        s: &s,
+        f: &f,
+        w: &w,
+    };
+    // Starting points: vector fitting, Sanathanan-Koerner for the exact structure, and any warm starts
+    // (neighbouring structures' fits); Levenberg-Marquardt runs from the one with the lowest cost.
+    let mut starts: Vec<PoleSet> = Vec::new();
+    let mut vf_it = 0;
+    match vector_fit(
         &s,
         &f,
         &w,
@@ -713,38 +894,57 @@ pub fn fit_frequency_response(
         n_zeros == n_poles,
         opts.vf_iterations,
         opts.tolerance,
-    )?;
-    let pr = Problem {
-        s: &s,
-        f: &f,
-        w: &w,
+    ) {
+        Ok((p, it)) => {
+            starts.push(p);
+            vf_it = it;
+        }
+        Err(e) if warm.is_empty() => return Err(e),
+        Err(_) => {}
+    }
+    if let Some(p) = sk_poles(&s, &f, &w, n_poles, n_zeros, opts.vf_iterations.min(20)) {
+        starts.push(p);
+    }
+    let xmax = s.iter().map(|v| v.im).fold(0.0, f64::max);
+    for wf in warm {
+        let mut ps: Vec<C> = wf.poles.iter().map(|p| p / omega0).collect();
+        if ps.len() + 1 == n_poles {
+            // One pole more: start it well above the band, where it changes nothing yet.
+            ps.push(C::new(-10.0 * xmax, 0.0));
+        }
+        if let Some(set) = PoleSet::from_eigs(&ps, n_poles) {
+            starts.push(set);
+        }
+    }
+    let mut best: Option<(f64, Params)> = None;
+    for st in &starts {
+        let mut params = Params::from_poles(st, n_zeros);
+        if pr.solve_numerator(&mut params).is_err() {
+            continue;
+        }
+        let c = pr.eval(&params, None);
+        if c.is_finite() && best.as_ref().map(|(b, _)| c < *b).unwrap_or(true) {
+            best = Some((c, params));
+        }
+    }
+    let mut params = match best {
+        Some((_, p)) => p,
+        None => {
+            return Err(QuadError::Numerical(
+                "no usable starting point for the fit".into(),
+            ))
+        }
     };
-    let mut params = Params::from_poles(&poles, n_zeros);
     debug_assert_eq!(params.n_den(), n_poles);
-    pr.solve_numerator(&mut params)?;
     let (lm_it, converged, reason) =
         levenberg_marquardt(&pr, &mut params, opts.lm_iterations, opts.tolerance);
-    let cost = 2.0 * half_sq(&pr.eval(&params, None));
+    let cost = pr.eval(&params, None);
     if !cost.is_finite() {
         return Err(QuadError::Numerical(
             "fit produced a non-finite cost".into(),
         ));
     }
-    // Back to the physical variable s = omega0 s', denominator monic.
-    let dp = params.den_poly();
-    let den: Vec<f64> = (0..=n_poles)
-        .rev()
-        .map(|i| dp[i] * omega0.powi((n_poles - i) as i32))
-        .collect();
-    let num: Vec<f64> = (0..=n_zeros)
-        .rev()
-        .map(|j| params.b[j] * omega0.powi(n_poles as i32 - j as i32))
-        .collect();
-    let poles: Vec<C> = params.poles().iter().map(|p| p * omega0).collect();
-    let zeros: Vec<C> = roots_ascending(&params.b)
-        .iter()
-        .map(|z| z * omega0)
-        .collect();
+    let (num, den, poles, zeros) = params.physical(omega0);
     Ok(TfFit {
         num,
         den,

@@ -114,13 +114,10 @@ fn detrend_linear(x: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-/// The period (samples) of `u` when its autocorrelation shows at least two repetitions at >= 0.95.
-pub fn detect_period(u: &[f64]) -> Option<usize> {
-    let n = u.len();
-    if n < 256 {
-        return None;
-    }
-    let x = detrend_linear(u);
+/// Normalised autocorrelation of `x` at every lag (FFT of the zero-padded power spectrum), unbiased by
+/// the overlap n / (n - lag).
+fn autocorrelation(x: &[f64]) -> Vec<f64> {
+    let n = x.len();
     let m = (2 * n).next_power_of_two();
     let fft = Fft::new(m);
     let mut buf: Vec<C> = x.iter().map(|&v| C::new(v, 0.0)).collect();
@@ -130,27 +127,62 @@ pub fn detect_period(u: &[f64]) -> Option<usize> {
         *v = C::new(v.norm_sqr(), 0.0);
     }
     fft.forward(&mut buf); // real symmetric spectrum: forward = m * inverse
-    let r0 = buf[0].re;
-    if r0 <= 0.0 {
+    let r0 = buf[0].re.max(1e-300);
+    (0..n)
+        .map(|lag| buf[lag].re / r0 * n as f64 / (n - lag) as f64)
+        .collect()
+}
+
+/// The period (samples) of `u` when its autocorrelation shows at least two repetitions at >= 0.95.
+/// Searched on block averages (a period is long compared with a sample), then refined at the full rate.
+pub fn detect_period(u: &[f64]) -> Option<usize> {
+    let n = u.len();
+    if n < 256 {
         return None;
     }
-    // Unbiased normalised autocorrelation: lag overlap correction n / (n - lag).
-    let rho = |lag: usize| buf[lag].re / r0 * n as f64 / (n - lag) as f64;
-    let lo = (n / 20).max(64);
-    let hi = n / 2;
+    let x = detrend_linear(u);
+    let dec = (n / 8192).max(1);
+    let xd: Vec<f64> = x
+        .chunks_exact(dec)
+        .map(|c| c.iter().sum::<f64>() / dec as f64)
+        .collect();
+    let nd = xd.len();
+    let rho = autocorrelation(&xd);
+    let lo = (nd / 20).max(8);
+    let hi = nd / 2;
     let mut lag = lo;
     // Skip the main lobe around zero lag.
-    while lag < hi && rho(lag) > 0.5 {
+    while lag < hi && rho[lag] > 0.5 {
         lag += 1;
     }
-    while lag < hi {
-        let r = rho(lag);
-        if r >= 0.95 && r >= rho(lag - 1) && r >= rho(lag + 1) {
-            return Some(lag);
+    let mut coarse = None;
+    while lag <= hi && lag + 1 < nd {
+        let r = rho[lag];
+        if r >= 0.95 && r >= rho[lag - 1] && r >= rho[lag + 1] {
+            coarse = Some(lag);
+            break;
         }
         lag += 1;
     }
-    None
+    let c = coarse?;
+    // Refine: direct correlation around dec * c at the full rate.
+    let e0: f64 = x.iter().map(|v| v * v).sum();
+    let corr = |l: usize| -> f64 {
+        if l == 0 || l >= n {
+            return f64::NEG_INFINITY;
+        }
+        let s: f64 = x[..n - l].iter().zip(&x[l..]).map(|(a, b)| a * b).sum();
+        s / e0 * n as f64 / (n - l) as f64
+    };
+    let centre = c * dec;
+    let (a, b) = (centre.saturating_sub(dec), (centre + dec).min(n / 2 + 1));
+    let (best, rbest) = (a..=b)
+        .map(|l| (l, corr(l)))
+        .fold(
+            (0, f64::NEG_INFINITY),
+            |acc, v| if v.1 > acc.1 { v } else { acc },
+        );
+    (rbest >= 0.95 && 2 * best <= n).then_some(best)
 }
 
 /// A run of qualifying bins: (first, last, count).
@@ -184,8 +216,7 @@ fn accumulate(
         averaging,
     };
     for (ub, yb) in blocks {
-        let uf = fft.real_forward(ub);
-        let yf = fft.real_forward(yb);
+        let (uf, yf) = fft.real_pair(ub, yb);
         for k in 0..nb {
             s.suu[k] += uf[k].norm_sqr();
             s.syy[k] += yf[k].norm_sqr();

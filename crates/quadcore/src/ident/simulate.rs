@@ -110,6 +110,12 @@ pub fn discretize(num: &[f64], den: &[f64], dt: f64, hold: Hold) -> Result<Discr
     }
     big[(n - 1, n)] = omega * dt;
     big[(n, n + 1)] = 1.0;
+    if !big.iter().all(|v| v.is_finite()) || big.amax() > 1e6 {
+        return Err(crate::error::QuadError::Numerical(format!(
+            "model too fast or non-finite for dt = {dt} s (|A dt| = {:.3e})",
+            big.amax()
+        )));
+    }
     let e = big.exp();
     if e.iter().any(|v| !v.is_finite()) {
         return Err(crate::error::QuadError::Numerical(
@@ -205,6 +211,125 @@ impl Discrete {
     }
 }
 
+/// O^T O and O^T e for the free-response rows o_k = C phi^k (until they decay below 1e-10 of o_0).
+fn free_normal<const N: usize>(m: &Discrete, e: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let mut phi = [[0.0; N]; N];
+    let mut o = [0.0; N];
+    for i in 0..N {
+        for j in 0..N {
+            phi[i][j] = m.phi[i * N + j];
+        }
+        o[i] = m.c[i];
+    }
+    let o0: f64 = o.iter().map(|v| v * v).sum::<f64>().max(1e-300);
+    let mut ata = [[0.0; N]; N];
+    let mut atb = [0.0; N];
+    for (k, ek) in e.iter().enumerate() {
+        for i in 0..N {
+            atb[i] += o[i] * ek;
+            for j in i..N {
+                ata[i][j] += o[i] * o[j];
+            }
+        }
+        let mut on = [0.0; N];
+        for j in 0..N {
+            for i in 0..N {
+                on[j] += o[i] * phi[i][j];
+            }
+        }
+        o = on;
+        if k % 16 == 0 && o.iter().map(|v| v * v).sum::<f64>() < 1e-20 * o0 {
+            break;
+        }
+    }
+    let mut full = vec![0.0; N * N];
+    for i in 0..N {
+        for j in i..N {
+            full[i * N + j] = ata[i][j];
+            full[j * N + i] = ata[i][j];
+        }
+    }
+    (full, atb.to_vec())
+}
+
+fn free_normal_dyn(m: &Discrete, e: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let n = m.n;
+    let mut ata = vec![0.0; n * n];
+    let mut atb = vec![0.0; n];
+    let mut o = m.c.clone();
+    let o0: f64 = o.iter().map(|v| v * v).sum::<f64>().max(1e-300);
+    let mut on = vec![0.0; n];
+    for ek in e {
+        for i in 0..n {
+            atb[i] += o[i] * ek;
+            for j in 0..n {
+                ata[i * n + j] += o[i] * o[j];
+            }
+        }
+        for j in 0..n {
+            on[j] = (0..n).map(|i| o[i] * m.phi[i * n + j]).sum();
+        }
+        std::mem::swap(&mut o, &mut on);
+        if o.iter().map(|v| v * v).sum::<f64>() < 1e-20 * o0 {
+            break;
+        }
+    }
+    (ata, atb)
+}
+
+/// Least-squares initial state explaining the error `e` by the free response (None when it breaks down).
+pub(crate) fn initial_state(m: &Discrete, e: &[f64]) -> Option<Vec<f64>> {
+    let n = m.n;
+    let (ata_v, atb_v) = match n {
+        1 => free_normal::<1>(m, e),
+        2 => free_normal::<2>(m, e),
+        3 => free_normal::<3>(m, e),
+        4 => free_normal::<4>(m, e),
+        5 => free_normal::<5>(m, e),
+        6 => free_normal::<6>(m, e),
+        _ => free_normal_dyn(m, e),
+    };
+    if !(ata_v.iter().all(|v| v.is_finite()) && atb_v.iter().all(|v| v.is_finite())) {
+        return None;
+    }
+    let ata = DMatrix::from_row_slice(n, n, &ata_v);
+    let atb = DVector::from_column_slice(&atb_v);
+    let x = ata
+        .clone()
+        .svd(true, true)
+        .solve(&atb, 1e-12 * ata.amax().max(1e-300))
+        .ok()?;
+    x.iter()
+        .all(|v| v.is_finite())
+        .then(|| x.iter().cloned().collect())
+}
+
+impl Discrete {
+    /// Free response from state `x0` over `len` samples (zero once it has decayed below 1e-12 of its start).
+    pub fn free(&self, x0: &[f64], len: usize) -> Vec<f64> {
+        let n = self.n;
+        let mut out = vec![0.0; len];
+        let mut x = x0.to_vec();
+        let mut xn = vec![0.0; n];
+        let x00: f64 = x.iter().map(|v| v * v).sum::<f64>().max(1e-300);
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = self.c.iter().zip(&x).map(|(a, b)| a * b).sum();
+            for i in 0..n {
+                xn[i] = self.phi[i * n..(i + 1) * n]
+                    .iter()
+                    .zip(&x)
+                    .map(|(a, b)| a * b)
+                    .sum();
+            }
+            std::mem::swap(&mut x, &mut xn);
+            if k % 16 == 0 && x.iter().map(|v| v * v).sum::<f64>() < 1e-24 * x00 {
+                break;
+            }
+        }
+        out
+    }
+}
+
 /// `u` delayed by `delay` seconds (linear interpolation; held at `u[0]` before the record starts).
 pub fn delayed(u: &[f64], dt: f64, delay: f64) -> Vec<f64> {
     if delay <= 0.0 {
@@ -279,36 +404,20 @@ pub fn fit_percent(
     let e: Vec<f64> = y.iter().zip(&yf).map(|(a, b)| a - b).collect();
     let mut err2: f64 = e.iter().map(|v| v * v).sum();
     let n = m.n;
+    if !err2.is_finite() {
+        return Err(crate::error::QuadError::Numerical(
+            "simulation diverged (non-finite output)".into(),
+        ));
+    }
     if opts.estimate_initial && n > 0 {
-        // Free response rows o_k = C phi^k, accumulated until they have decayed.
-        let mut ata = DMatrix::<f64>::zeros(n, n);
-        let mut atb = DVector::<f64>::zeros(n);
-        let mut o = m.c.clone();
-        let o0 = o.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-300);
-        let mut on = vec![0.0; n];
-        for ek in &e {
-            for i in 0..n {
-                atb[i] += o[i] * ek;
-                for j in 0..n {
-                    ata[(i, j)] += o[i] * o[j];
-                }
-            }
-            for j in 0..n {
-                on[j] = (0..n).map(|i| o[i] * m.phi[i * n + j]).sum();
-            }
-            std::mem::swap(&mut o, &mut on);
-            if o.iter().map(|v| v * v).sum::<f64>().sqrt() < 1e-10 * o0 {
-                break;
-            }
-        }
-        if let Ok(x0) = ata
-            .clone()
-            .svd(true, true)
-            .solve(&atb, 1e-12 * ata.amax().max(1e-300))
-        {
-            let gain = 2.0 * x0.dot(&atb) - x0.dot(&(&ata * &x0));
-            if gain.is_finite() && gain > 0.0 {
-                err2 -= gain;
+        if let Some(x0) = initial_state(&m, &e) {
+            let e2: f64 = e
+                .iter()
+                .zip(m.free(&x0, e.len()))
+                .map(|(a, b)| (a - b).powi(2))
+                .sum();
+            if e2.is_finite() && e2 < err2 {
+                err2 = e2;
             }
         }
     }
