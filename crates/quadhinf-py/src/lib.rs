@@ -5,7 +5,9 @@ use pyo3::prelude::*;
 mod errors;
 mod flight;
 mod fmu;
+mod hinfnorm;
 mod ident;
+mod monte_carlo;
 mod mu;
 mod runtime;
 
@@ -14,7 +16,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     flight::register(m)?;
     fmu::register(m)?;
+    hinfnorm::register(m)?;
     ident::register(m)?;
+    monte_carlo::register(m)?;
     mu::register(m)?;
     runtime::register(m)?;
     Ok(())
