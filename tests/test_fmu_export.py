@@ -71,7 +71,8 @@ def test_controller_simulate_fmu_matches_the_discrete_controller(fmus, K):
     held = np.concatenate([e[:1], e[:-1]])
     want_recorded = want - float(K.D[0, 0]) * (e - held)
     assert np.abs(want_recorded - want).max() > 1.0
-    np.testing.assert_allclose(res["command"], want_recorded, rtol=1e-12, atol=1e-12)
+    # numpy steps (A, B, C, D); the FMU the runtime's section cascade: equal up to rounding
+    np.testing.assert_allclose(res["command"], want_recorded, rtol=1e-10, atol=1e-10)
 
 
 def test_plant_simulate_fmu_is_the_exact_zoh_discretisation(fmus):
@@ -89,9 +90,9 @@ def test_plant_simulate_fmu_is_the_exact_zoh_discretisation(fmus):
 
 
 def test_controller_output_equals_runtime_controller(fmus, K):
-    runtime = pytest.importorskip("quadhinf.runtime", reason="runtime.Controller not on main yet")
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
+    from quadhinf import runtime
 
     rng = np.random.default_rng(3)
     r = np.repeat(rng.uniform(-0.3, 0.3, 20), 25)
