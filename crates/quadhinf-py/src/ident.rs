@@ -163,7 +163,7 @@ fn estimate_frf<'py>(
 #[pyfunction]
 #[pyo3(name = "ident_fit_frequency_response")]
 #[pyo3(signature = (omega, re, im, weights, n_poles, n_zeros, *, delay=0.0, vf_iterations=30,
-                    lm_iterations=200, tolerance=1e-9))]
+                    lm_iterations=100, tolerance=1e-9))]
 #[allow(clippy::too_many_arguments)]
 fn fit_frequency_response<'py>(
     py: Python<'py>,
@@ -221,7 +221,7 @@ fn structures_checked(structures: &[(usize, usize)]) -> PyResult<Vec<(usize, usi
 #[pyfunction]
 #[pyo3(name = "ident_identify")]
 #[pyo3(signature = (records, structures, *, frf_options=None, delays=None, hold="foh", estimate_initial=true,
-                    vf_iterations=30, lm_iterations=200, tolerance=1e-9, refine_time=0, refine_delay=false))]
+                    vf_iterations=30, lm_iterations=100, tolerance=1e-9, refine_time=0, refine_delay=false))]
 #[allow(clippy::too_many_arguments)]
 fn identify<'py>(
     py: Python<'py>,
@@ -312,7 +312,7 @@ type ItemArg<'py> = (
 #[pyfunction]
 #[pyo3(name = "ident_fit_batch")]
 #[pyo3(signature = (items, structures, *, hold="foh", estimate_initial=true, vf_iterations=30,
-                    lm_iterations=200, tolerance=1e-9, refine_time=0, refine_delay=false))]
+                    lm_iterations=100, tolerance=1e-9, refine_time=0, refine_delay=false))]
 #[allow(clippy::too_many_arguments)]
 fn fit_batch<'py>(
     py: Python<'py>,

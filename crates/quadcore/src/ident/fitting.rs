@@ -38,7 +38,7 @@ impl Default for FitOptions {
     fn default() -> Self {
         FitOptions {
             vf_iterations: 30,
-            lm_iterations: 200,
+            lm_iterations: 100,
             tolerance: 1e-9,
             delay: 0.0,
             refine_time: 0,
@@ -353,7 +353,8 @@ fn vector_fit(
         })?;
         let change = pole_change(&new.all(), &poles.all());
         poles = new;
-        if change < tol.max(1e-6) {
+        // Levenberg-Marquardt finishes the job: the relocation only needs to land in the right basin.
+        if change < tol.max(1e-3) {
             break;
         }
     }
@@ -406,7 +407,7 @@ fn sk_poles(s: &[C], f: &[C], w: &[f64], n: usize, nz: usize, iters: usize) -> O
             .map(|p| pole_change(&all, &p.all()))
             .unwrap_or(1.0);
         poles = Some(new);
-        if change < 1e-4 {
+        if change < 1e-3 {
             break;
         }
     }
@@ -692,11 +693,11 @@ impl Problem<'_> {
     }
 }
 
-const STATIONARY_REL: f64 = 1e-5;
+const STATIONARY_REL: f64 = 1e-4;
 
 /// Levenberg-Marquardt (Nielsen's damping update, Marquardt scaling). Returns (iterations, converged, reason).
 /// Converged means: the step or the cost decrease fell below `tol`, or the cost moved less than
-/// `STATIONARY_REL` (relative) over the last 10 accepted steps: a flat valley of nearly redundant parameters
+/// `STATIONARY_REL` (relative) over the last 5 accepted steps: a flat valley of nearly redundant parameters
 /// (a near pole-zero cancellation drifting), where further decrease is far below the noise of the data.
 fn levenberg_marquardt(
     pr: &Problem,
@@ -902,7 +903,7 @@ pub fn fit_frequency_response_warm(
         Err(e) if warm.is_empty() => return Err(e),
         Err(_) => {}
     }
-    if let Some(p) = sk_poles(&s, &f, &w, n_poles, n_zeros, opts.vf_iterations.min(20)) {
+    if let Some(p) = sk_poles(&s, &f, &w, n_poles, n_zeros, opts.vf_iterations.min(10)) {
         starts.push(p);
     }
     let xmax = s.iter().map(|v| v.im).fold(0.0, f64::max);

@@ -195,6 +195,10 @@ struct Spectra {
     df_hz: f64,
     count: usize,
     segment: usize,
+    /// Sample time of the (possibly block-averaged) blocks (s).
+    dt: f64,
+    /// Block length in samples of the original record.
+    raw_segment: usize,
     averaging: Averaging,
 }
 
@@ -213,6 +217,8 @@ fn accumulate(
         df_hz: 1.0 / (seg as f64 * dt),
         count: blocks.len(),
         segment: seg,
+        dt,
+        raw_segment: seg,
         averaging,
     };
     for (ub, yb) in blocks {
@@ -236,16 +242,43 @@ fn period_spectra(u: &[f64], y: &[f64], period: usize, dt: f64) -> Option<Spectr
     let start = u.len() - used * period;
     let um = mean(&u[start..]);
     let ym = mean(&y[start..]);
-    let blocks: Vec<(Vec<f64>, Vec<f64>)> = (0..used)
-        .map(|p| {
-            let a = start + p * period;
-            (
-                u[a..a + period].iter().map(|v| v - um).collect(),
-                y[a..a + period].iter().map(|v| v - ym).collect(),
-            )
-        })
-        .collect();
-    Some(accumulate(&blocks, period, dt, Averaging::Periods))
+    // A heavily oversampled period is block-averaged by a divisor of its length first: the same filter on u
+    // and y cancels in H1, and the check below makes sure nothing of the reference would alias.
+    let max_dec = (period / 4096).max(1);
+    let dec = (1..=max_dec)
+        .rev()
+        .find(|d| period.is_multiple_of(*d))
+        .unwrap_or(1);
+    let blocks_for = |d: usize| -> Vec<(Vec<f64>, Vec<f64>)> {
+        (0..used)
+            .map(|p| {
+                let a = start + p * period;
+                let avg = |x: &[f64], mu: f64| -> Vec<f64> {
+                    x[a..a + period]
+                        .chunks_exact(d)
+                        .map(|c| c.iter().sum::<f64>() / d as f64 - mu)
+                        .collect()
+                };
+                (avg(u, um), avg(y, ym))
+            })
+            .collect()
+    };
+    if dec > 1 {
+        let mut s = accumulate(
+            &blocks_for(dec),
+            period / dec,
+            dt * dec as f64,
+            Averaging::Periods,
+        );
+        s.raw_segment = period;
+        let nb = s.suu.len();
+        let total: f64 = s.suu.iter().sum();
+        let top: f64 = s.suu[nb / 2..].iter().sum();
+        if top <= 1e-8 * total {
+            return Some(s);
+        }
+    }
+    Some(accumulate(&blocks_for(1), period, dt, Averaging::Periods))
 }
 
 fn welch_spectra(u: &[f64], y: &[f64], seg: usize, dt: f64) -> Spectra {
@@ -411,7 +444,7 @@ pub fn estimate_frf(u: &[f64], y: &[f64], dt: f64, opts: &FrfOptions) -> Result<
         };
         (k0, k1)
     };
-    let norm = 2.0 * dt / (spectra.count as f64 * spectra.segment as f64);
+    let norm = 2.0 * spectra.dt / (spectra.count as f64 * spectra.segment as f64);
     let idx: Vec<usize> = (k0..=k1).collect();
     Ok(Frf {
         omega: idx.iter().map(|&k| 2.0 * PI * freq(k)).collect(),
@@ -430,7 +463,7 @@ pub fn estimate_frf(u: &[f64], y: &[f64], dt: f64, opts: &FrfOptions) -> Result<
         band_hz: (freq(k0), freq(k1)),
         averaging: spectra.averaging,
         n_averages: spectra.count,
-        segment: spectra.segment,
+        segment: spectra.raw_segment,
     })
 }
 

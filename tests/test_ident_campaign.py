@@ -1,0 +1,35 @@
+"""The embedded simulated campaign (quadhinf.datasets.paper_flights): structure and nominal vs the paper."""
+
+import control as ct
+import numpy as np
+import pytest
+from quadhinf import paper
+from quadhinf.ident import fit_tf, select_nominal
+
+datasets = pytest.importorskip("quadhinf.datasets")
+
+
+@pytest.fixture(scope="module", params=["pitch", "roll"])
+def campaign(request):
+    axis = request.param
+    table = fit_tf(datasets.paper_flights(axis, seed=0))
+    return axis, table
+
+
+def test_best_models_are_mostly_three_poles_no_zero(campaign):
+    axis, table = campaign
+    rows = table.best_rows()
+    n30 = sum((r["n_poles"], r["n_zeros"]) == (3, 0) for r in rows)
+    assert n30 > len(rows) / 2, [(r["n_poles"], r["n_zeros"]) for r in rows]
+
+
+def test_nominal_is_close_to_the_papers_model(campaign):
+    axis, table = campaign
+    _, g0 = select_nominal(table.best())
+    gp = paper.nominal_model(axis)
+    assert abs(ct.dcgain(g0) / ct.dcgain(gp) - 1) < 0.05
+    for p in gp.poles():
+        assert np.min(np.abs(g0.poles() - p)) < 0.15 * abs(p)
+    w = 2 * np.pi * np.logspace(np.log10(0.05), np.log10(5.0), 100)
+    rel = np.abs(np.asarray(g0(1j * w)).ravel() / np.asarray(gp(1j * w)).ravel() - 1)
+    assert np.max(rel) < 0.3
