@@ -94,12 +94,15 @@ class Row:
             d = abs(complex(o) - complex(p))
             return f"|d| {_fmt(d)} ({100 * d / abs(complex(p)):.2g} %)" if p else f"|d| {_fmt(d)}"
         p, o = float(p), float(o)
+        if not (math.isfinite(p) and math.isfinite(o)):
+            return ""
         if self.compare == "ratio":
             if o <= 0:
                 return ""
             return f"{p / o:.3g}x faster" if p >= o else f"{o / p:.3g}x slower"
         d = o - p
-        rel = f" ({100 * d / abs(p):+.2g} %)" if p != 0 else ""
+        r = 100 * d / abs(p) if p != 0 else None
+        rel = "" if r is None else (f" ({r:+.0f} %)" if abs(r) >= 100 else f" ({r:+.2g} %)")
         return f"{'+' if d >= 0 else ''}{_fmt(d)}{rel}"
 
     @property
@@ -223,6 +226,8 @@ def build_table(results) -> list[Row]:
         elif v is not None and isinstance(v, (int, float)) and not isinstance(v, bool) and scale != 1.0:
             v = v * scale
         note = "" if v is not None else c.why(ax, track, stages)
+        if isinstance(v, float) and math.isinf(v) and "settling" in key:
+            note = "did not settle within the measurement window"
         rows.append(Row(section, quantity, ax, paper_value, v, unit, note,
                         source or {"identified": "our flights", "printed": "paper's printed model",
                                    None: "our flights"}[track], compare))
