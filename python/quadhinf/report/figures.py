@@ -476,7 +476,9 @@ FIGURES: list[FigureSpec] = [
     FigureSpec("mu_rp", "Robust performance", "Fig. 4.4", fig_mu_rp,
                "mu for the uncertainty and performance blocks; < 1: robust performance."),
     FigureSpec("monte_carlo", "Monte-Carlo distributions", "(beyond the paper)", fig_monte_carlo,
-               "Overshoot and settling time over uncertain plants, each controller at 1 kHz."),
+               "Overshoot and 2 % settling time over uncertain plants G (1 + W Delta), each controller at 1 kHz; "
+               "both are measured before the output disturbance at t = 1 s (runs not settled by then are left "
+               "out of the settling histogram and counted in the JSON's settled share)."),
     FigureSpec("nonlinear", "Nonlinear flights", "(beyond the paper)", fig_nonlinear,
                "Step responses of the nonlinear attitude simulator (rotor lag, motor limits, PD inner loop) with "
                "mass, inertia, arm and rotor parameters spread by 10 %, under the 1 kHz H-inf controller."),
