@@ -93,9 +93,9 @@ def profiles(models, nominal, omega) -> np.ndarray:
     return np.vstack([np.abs(np.asarray(g(1j * w), dtype=complex).ravel() / g0 - 1.0) for g in models])
 
 
-def _lp_feasible(Vx: np.ndarray, m2: np.ndarray, lam: float, Vpos: np.ndarray):
-    """Coefficients (n, d) of N, D (monomials in the scaled x) with m2 D <= N <= lam m2 D, D >= 1 on the grid,
-    N, D >= 0 on the positivity grid; None if infeasible."""
+def _lp_feasible(Vx: np.ndarray, m2: np.ndarray, lam: float, Vpos: np.ndarray, pos_sc: np.ndarray):
+    """Coefficients (n, d) of N, D (monomials in the scaled x) with m2 D <= N <= lam m2 D and D >= 1 on the grid,
+    D >= 1 and N > 0 at DC and beyond the grid (rows of ``Vpos`` scaled by ``pos_sc``); None if infeasible."""
     from scipy.optimize import linprog
 
     k, p = Vx.shape
@@ -105,13 +105,22 @@ def _lp_feasible(Vx: np.ndarray, m2: np.ndarray, lam: float, Vpos: np.ndarray):
         np.hstack([-Vx * sc[:, None], (m2 * sc)[:, None] * Vx]),  # m2 D - N <= 0
         np.hstack([Vx * sc[:, None], -(lam * m2 * sc)[:, None] * Vx]),  # N - lam m2 D <= 0
         np.hstack([np.zeros_like(Vx), -Vx * sc[:, None]]),  # D >= 1
-        np.hstack([-Vpos, np.zeros_like(Vpos)]),  # N >= 0 beyond the grid
-        np.hstack([np.zeros_like(Vpos), -Vpos]),  # D >= 0 beyond the grid
+        # N >= 1e-2 m2[0] D at DC: W may drop below the lowest-frequency profile outside the grid, but no zero
+        # may reach s = 0 (a zero at the origin is not minimum phase)
+        np.hstack([-Vpos[:1], 1e-2 * m2[0] * Vpos[:1]]),
+        np.hstack([-Vpos[1:], np.zeros_like(Vpos[1:])]),  # N >= 0 beyond the grid
+        # D >= 1 at DC and beyond the grid as on it: a root of D at x = w^2 >= 0 would put a pole on the jw axis
+        np.hstack([np.zeros_like(Vpos), -Vpos]),
     ])
-    b_ub = np.concatenate([np.zeros(k), np.zeros(k), -sc, np.zeros(2 * Vpos.shape[0])])
+    b_ub = np.concatenate([np.zeros(k), np.zeros(k), -sc, np.zeros(Vpos.shape[0]), -pos_sc])
     # objective: hug the lower (cover) bound
     c = np.concatenate([np.sum(Vx * sc[:, None], axis=0), -np.sum((m2 * sc)[:, None] * Vx, axis=0)])
-    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * (2 * p), method="highs")
+    # leading coefficients: N's may vanish (strictly proper W), D's must not go negative (a far pole pair
+    # on the jw axis) nor vanish (an improper W); 1e-6 in the scaled x puts its root far beyond the grid
+    bounds = [(None, None)] * (2 * p)
+    bounds[p - 1] = (0.0, None)
+    bounds[2 * p - 1] = (1e-6, None)
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
     if res.status != 0:
         return None
     return res.x[:p], res.x[p:]
@@ -166,16 +175,17 @@ def cover_result(models, nominal, *, order: int = 2, omega=None) -> CoverResult:
         Vx = xt[:, None] ** powers[None, :]
         xpos = np.concatenate([[0.0], np.logspace(math.log10(xt[-1]), math.log10(xt[-1]) + 6, 13)[1:]])
         Vpos = xpos[:, None] ** powers[None, :]
-        Vpos = Vpos / np.max(np.abs(Vpos), axis=1, keepdims=True)
+        pos_sc = 1.0 / np.max(np.abs(Vpos), axis=1)
+        Vpos = Vpos * pos_sc[:, None]
         m2 = env**2
         hi = float(np.max(m2) / np.min(m2)) * 1.01 + 1.0  # a constant cover always fits
-        sol_hi = _lp_feasible(Vx, m2, hi, Vpos)
+        sol_hi = _lp_feasible(Vx, m2, hi, Vpos, pos_sc)
         if sol_hi is None:
             raise RuntimeError("the cover LP is infeasible even for a constant bound (numerical trouble)")
         lo, best = 1.0, sol_hi
         for _ in range(40):  # log-bisection on lambda = max |W|^2 / envelope^2
             mid = math.sqrt(lo * hi)
-            sol = _lp_feasible(Vx, m2, mid, Vpos)
+            sol = _lp_feasible(Vx, m2, mid, Vpos, pos_sc)
             if sol is None:
                 lo = mid
             else:
@@ -186,6 +196,11 @@ def cover_result(models, nominal, *, order: int = 2, omega=None) -> CoverResult:
         k = int(np.argmax(env))
         target = math.sqrt(max(float(Vx[k] @ nc) / float(Vx[k] @ dc), 0.0))
         W = _factor(nc, dc, xs, float(w[k]), target)
+    for what, roots in (("pole", W.poles()), ("zero", W.zeros())):
+        # the LP keeps roots off the jw axis; this guards the guarantee against round-off in the factorisation
+        if np.any(np.real(roots) >= -1e-9 * float(w[0])):
+            raise RuntimeError(f"the order-{order} cover has a {what} on or right of the jw axis "
+                               f"({np.round(roots, 6)}); try another order or grid")
     mag = np.abs(np.asarray(W(1j * w)).ravel())
     short = float(np.max(env / mag))
     if short > 1.0:  # rounding in the factorisation: raise the gain so the guarantee holds exactly
