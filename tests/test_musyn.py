@@ -32,9 +32,10 @@ def test_musyn_beats_hinf_on_the_paper_problem(axis):
     assert final["rp_peak"] < ref["rp_peak"]
     assert final["rs_peak"] < 1.0
     assert d.order == d.controller.nstates == h[1]["controller_order"]
-    # The K-step's gamma bounds mu of its controller (the D-scaled norm is an upper bound of mu).
+    # The achieved D-scaled norm bounds mu of its controller, and it meets the K-step's gamma to sb10ad's accuracy.
     for x in h:
-        assert x["mu_peak"] <= x["gamma"] * (1 + 1e-6)
+        assert x["mu_peak"] <= x["scaled_norm"] * (1 + 1e-6)
+        assert x["scaled_norm"] == pytest.approx(x["gamma"], rel=1e-4)
     assert d.peaks["rp_mu"] == pytest.approx(best, rel=1e-9)
 
 

@@ -26,6 +26,7 @@ import numpy as np
 
 from quadhinf._validate import as_1d_finite
 from quadhinf.analysis.mu import mu, siso_ss
+from quadhinf.analysis.norms import hinfnorm
 
 __all__ = ["MuDesign", "musyn", "fit_dscale"]
 
@@ -37,7 +38,8 @@ class MuDesign(Design):
     """A mu-synthesis design: a :class:`Design` plus the D-K history and the final mu analysis.
 
     ``history`` holds one dict per iteration: ``iteration``, ``gamma`` (scaled H-inf level the controller was
-    built at), ``gamma_opt``, ``mu_peak`` (RP mu upper bound peak), ``mu_peak_omega`` (rad/s), ``rs_peak``,
+    built at), ``gamma_opt``, ``scaled_norm`` (the D-scaled closed-loop H-inf norm it achieved), ``mu_peak``
+    (RP mu upper bound peak), ``mu_peak_omega`` (rad/s), ``rs_peak``,
     ``d_order`` (order of the D scaling used in that K-step), ``d_fit`` (which fitter produced the D scaling used
     in that K-step: ``none``, ``constant``, ``lsq``, ``core``, or either with ``+sos`` when polished),
     ``controller_order``. ``controller`` is the
@@ -514,8 +516,12 @@ def musyn(
         P = dk_plant(G, W, Ws, Wu, d_tf)
         K, gamma, gamma_opt = kstep(P, gamma_hi=gamma_hi, tol=tol, margin=gamma_margin)
         res = mu(G, W, K, Ws=Ws, Wu=Wu, omega=om)
+        # the achieved D-scaled norm: sb10ad's central controller meets gamma only to its own accuracy (~1e-5),
+        # and it is this norm, not gamma, that bounds the controller's mu
+        scaled_norm = float(hinfnorm(P.lft(K, nu=1, ny=1)))
         history.append({
-            "iteration": it, "gamma": gamma, "gamma_opt": gamma_opt, "mu_peak": res["rp_peak"],
+            "iteration": it, "gamma": gamma, "gamma_opt": gamma_opt, "scaled_norm": scaled_norm,
+            "mu_peak": res["rp_peak"],
             "mu_peak_omega": res["rp_peak_omega"], "rs_peak": res["rs_peak"], "d_order": d_used_order,
             "d_fit": d_source, "controller_order": int(K.nstates),
         })
