@@ -903,8 +903,12 @@ pub fn fit_frequency_response_warm(
         Err(e) if warm.is_empty() => return Err(e),
         Err(_) => {}
     }
-    if let Some(p) = sk_poles(&s, &f, &w, n_poles, n_zeros, opts.vf_iterations.min(10)) {
-        starts.push(p);
+    // Vector fitting relocates poles for a numerator of degree n_poles - 1 (or n_poles): when the structure
+    // asks for fewer zeros, Sanathanan-Koerner on the exact structure gives a second, structure-true start.
+    if n_zeros + 1 < n_poles {
+        if let Some(p) = sk_poles(&s, &f, &w, n_poles, n_zeros, opts.vf_iterations.min(10)) {
+            starts.push(p);
+        }
     }
     let xmax = s.iter().map(|v| v.im).fold(0.0, f64::max);
     for wf in warm {
