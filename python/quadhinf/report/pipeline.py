@@ -366,11 +366,26 @@ def describe_third_order(G, *, prefix: str = "") -> dict:
     return out
 
 
+def _cover_grid(frfs: list | None, omega: np.ndarray) -> np.ndarray:
+    """Grid (rad/s) for the cover: the band the chirps excited (union of the FRF bands), where the fitted
+    models are measurements rather than extrapolations; ``omega`` when no FRF carries a band."""
+    bands = [f.band for f in (frfs or []) if getattr(f, "band", None) is not None]
+    if not bands:
+        return omega
+    lo, hi = min(b[0] for b in bands), max(b[1] for b in bands)
+    return np.logspace(np.log10(lo), np.log10(hi), 300)
+
+
 def _uncertainty(ar: AxisResult, omega: np.ndarray):
+    """Profiles on the report grid ``omega`` (figure), and W covering them over the excited band, with the
+    cover's numbers computed on that band."""
     unc = need("uncertainty", "profiles", "cover")
     prof = np.asarray(unc.profiles(ar.best, ar.nominal, omega), dtype=float)
-    W = unc.cover(ar.best, ar.nominal, order=2, omega=omega)
-    return prof, W
+    band = _cover_grid(ar.frfs, omega)
+    W = unc.cover(ar.best, ar.nominal, order=2, omega=band)
+    numbers = weight_numbers(W, band, np.asarray(unc.profiles(ar.best, ar.nominal, band), dtype=float))
+    numbers["W_band_lo"], numbers["W_band_hi"] = float(band[0]), float(band[-1])
+    return prof, W, numbers
 
 
 def weight_numbers(W, omega: np.ndarray, profiles: np.ndarray | None = None, *, prefix: str = "W_") -> dict:
@@ -729,8 +744,8 @@ def reproduce(
                       requires={"nominal model": ar.nominal})
         ar.identified = Track("identified", ax, G=ar.nominal)
         if unc is not None:
-            ar.profiles, ar.identified.W = unc
-            ar.numbers.update(weight_numbers(ar.identified.W, cfg.omega, ar.profiles))
+            ar.profiles, ar.identified.W, w_numbers = unc
+            ar.numbers.update(w_numbers)
         ar.numbers.update(_identification_numbers(ar))
         _run_track(run, ar, ar.identified, cfg)
         tr = ar.identified

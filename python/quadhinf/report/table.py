@@ -269,7 +269,8 @@ def build_table(results) -> list[Row]:
         for key, label, w in (("W_dc", "|W(j0)| uncertainty at DC", 0.0), ("W_at_10", "|W(j10)|", 10.0),
                               ("W_at_100", "|W(j100)|", 100.0)):
             add(S, label, ax, _mag(Wp, w), None, key, ("uncertainty",))
-        add(S, "W covers every profile (min |W| - profile)", ax, ">= 0", None, "W_min_margin", ("uncertainty",))
+        add(S, "W covers every profile over the excited band (min |W| - profile)", ax, ">= 0", None,
+            "W_min_margin", ("uncertainty",))
 
         S = "Design on our identified model"
         add(S, "performance gain a (tune_a)", ax, paper.A_GAIN[ax], "identified", "a_tuned", ("synthesis",))
