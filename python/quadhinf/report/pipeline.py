@@ -497,7 +497,18 @@ def _published(tr: Track, omega: np.ndarray) -> None:
 
 def _reduce(tr: Track) -> None:
     design = need("design", "reduce", "discretize")
-    tr.K6 = ct.ss(design.reduce(tr.K, REDUCED_ORDER))
+    if tr.name == "printed":  # plain balanced truncation: it reproduces the paper's printed reduced controller
+        tr.K6 = ct.ss(design.reduce(tr.K, REDUCED_ORDER))
+        tr.numbers["K6_method"] = "balanced truncation"
+    else:
+        # Plain truncation can lose the slow end of the loop (it doubled the settling on our roll model); keep
+        # whichever of plain and DC-matched truncation holds the nominal settling time nearest the full order.
+        full = loops.metrics(loops.step(tr.G, tr.K))["settling_time"]
+        cands = {m: ct.ss(design.reduce(tr.K, REDUCED_ORDER, match_dc=m == "DC-matched balanced truncation"))
+                 for m in ("balanced truncation", "DC-matched balanced truncation")}
+        gap = {m: abs(loops.metrics(loops.step(tr.G, k))["settling_time"] - full) for m, k in cands.items()}
+        tr.numbers["K6_method"] = min(gap, key=gap.get)
+        tr.K6 = cands[tr.numbers["K6_method"]]
     tr.Kd = design.discretize(tr.K6, dt=DT)
     tr.numbers["K6_order"] = int(tr.K6.nstates)
     tr.numbers["Kd_dt"] = float(tr.Kd.dt)
