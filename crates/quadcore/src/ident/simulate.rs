@@ -116,7 +116,8 @@ pub fn discretize(num: &[f64], den: &[f64], dt: f64, hold: Hold) -> Result<Discr
             big.amax()
         )));
     }
-    let e = big.exp();
+    // the core's own expm returns an error where nalgebra's `exp` would panic on a singular Pade denominator
+    let e = crate::sim::lti::expm(&big)?;
     if e.iter().any(|v| !v.is_finite()) {
         return Err(crate::error::QuadError::Numerical(
             "matrix exponential overflowed (model too fast for dt?)".into(),
