@@ -162,6 +162,28 @@ fn scenario(
     }
 }
 
+/// Runs `n` runs from `start` with progress, then re-runs the first `keep` of them with traces (a run is a pure
+/// function of its index, so the traced re-run is the same run), and returns the result columns as a dict.
+fn run_and_trace<'py>(
+    py: Python<'py>,
+    (n, batch, start, keep): (usize, usize, usize, usize),
+    progress: Option<PyObject>,
+    run_batch: &(dyn Fn(usize, &mut [RunMetrics]) + Sync),
+    run: &(dyn Fn(usize, Option<&mut Trace>) -> RunMetrics + Sync),
+) -> PyResult<Bound<'py, PyDict>> {
+    let cols = execute(py, n, batch, start, progress, run_batch)?;
+    let traces = py.allow_threads(|| {
+        (start..(start + n).min(keep))
+            .map(|i| {
+                let mut t = Trace::default();
+                run(i, Some(&mut t));
+                (i, t)
+            })
+            .collect::<Vec<_>>()
+    });
+    cols.into_dict(py, traces)
+}
+
 fn check_n(n: i64, start: i64, keep: i64) -> PyResult<(usize, usize, usize)> {
     if n <= 0 {
         return Err(PyValueError::new_err(format!(
@@ -222,19 +244,13 @@ fn monte_carlo_linear<'py>(
         nominal,
     )
     .map_err(to_py)?;
-    let cols = execute(py, n, batch, start, progress, &|s, out| {
-        mc.run_batch(s, out)
-    })?;
-    let traces = py.allow_threads(|| {
-        (start..(start + n).min(keep))
-            .map(|i| {
-                let mut t = Trace::default();
-                mc.run(i, Some(&mut t));
-                (i, t)
-            })
-            .collect::<Vec<_>>()
-    });
-    cols.into_dict(py, traces)
+    run_and_trace(
+        py,
+        (n, batch, start, keep),
+        progress,
+        &|s, out| mc.run_batch(s, out),
+        &|i, t| mc.run(i, t),
+    )
 }
 
 /// Nonlinear Monte-Carlo: `k` drives the `axis` reference of the attitude simulator, airframes randomised.
@@ -279,19 +295,13 @@ fn monte_carlo_nonlinear<'py>(
     );
     let mc = NonlinearMc::new(k.base(), axis, AirframeSampler { base, spread, cog }, sc)
         .map_err(to_py)?;
-    let cols = execute(py, n, batch, start, progress, &|s, out| {
-        mc.run_batch(s, out)
-    })?;
-    let traces = py.allow_threads(|| {
-        (start..(start + n).min(keep))
-            .map(|i| {
-                let mut t = Trace::default();
-                mc.run(i, Some(&mut t));
-                (i, t)
-            })
-            .collect::<Vec<_>>()
-    });
-    cols.into_dict(py, traces)
+    run_and_trace(
+        py,
+        (n, batch, start, keep),
+        progress,
+        &|s, out| mc.run_batch(s, out),
+        &|i, t| mc.run(i, t),
+    )
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
