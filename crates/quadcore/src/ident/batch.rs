@@ -1,7 +1,7 @@
 //! One parallel call for a whole campaign: FRF estimation per flight, then every (flight, structure) fit and
 //! its time-domain fit percent, spread over rayon's pool.
 
-use super::fitting::{fit_frequency_response_warm, FitOptions, TfFit};
+use super::fitting::{FitData, FitOptions, TfFit};
 use super::frf::{estimate_frf, Frf, FrfOptions};
 use super::output_error::refine_output_error;
 use super::simulate::{fit_percent, SimOptions};
@@ -73,9 +73,9 @@ pub fn structures(poles: &[usize], zeros: &[usize]) -> Vec<(usize, usize)> {
 /// Fits the structures of one item in order of increasing size, each warm-started from its neighbours with
 /// one pole fewer and one zero fewer.
 fn fit_item(item: &FitItem, structs: &[(usize, usize)], fit: &FitOptions) -> Vec<Result<TfFit>> {
-    let opts = FitOptions {
-        delay: item.delay,
-        ..fit.clone()
+    let mut data = match FitData::new(&item.omega, &item.response, &item.weights, item.delay) {
+        Ok(d) => d,
+        Err(e) => return vec![Err(e); structs.len()],
     };
     let mut order: Vec<usize> = (0..structs.len()).collect();
     order.sort_by_key(|&i| (structs[i].0 + structs[i].1, structs[i].0));
@@ -88,16 +88,7 @@ fn fit_item(item: &FitItem, structs: &[(usize, usize)], fit: &FitOptions) -> Vec
             .filter(|((p, z), _)| (*p + 1 == np && *z == nz) || (*p == np && *z + 1 == nz))
             .filter_map(|(_, r)| r.as_ref().and_then(|r| r.as_ref().ok()))
             .collect();
-        let r = fit_frequency_response_warm(
-            &item.omega,
-            &item.response,
-            &item.weights,
-            np,
-            nz,
-            &opts,
-            &warm,
-        );
-        out[i] = Some(r);
+        out[i] = Some(data.fit(np, nz, fit, &warm));
     }
     out.into_iter()
         .map(|r| r.unwrap_or_else(|| invalid("structure was not fitted")))

@@ -127,6 +127,21 @@ impl Normal {
         }
     }
 
+    /// Adds two rows at once (the real and imaginary parts of one complex residual): one sweep over A^T A.
+    #[inline]
+    fn add_pair(&mut self, a: &[f64], ra: f64, b: &[f64], rb: f64) {
+        let m = self.m;
+        let (a, b) = (&a[..m], &b[..m]);
+        for i in 0..m {
+            let (ai, bi) = (a[i], b[i]);
+            self.atb[i] += ai * ra + bi * rb;
+            let line = &mut self.ata[i * m..(i + 1) * m];
+            for j in i..m {
+                line[j] += ai * a[j] + bi * b[j];
+            }
+        }
+    }
+
     /// Solves (A^T A + damping diag(A^T A)) x = A^T b.
     fn solve(&self, damping: f64) -> Option<Vec<f64>> {
         let m = self.m;
@@ -311,8 +326,7 @@ fn vector_fit(
             let v3 = -fk * wk;
             re_row[ncol - 1] = v3.re;
             im_row[ncol - 1] = v3.im;
-            ne.add(&re_row, 0.0);
-            ne.add(&im_row, 0.0);
+            ne.add_pair(&re_row, 0.0, &im_row, 0.0);
         }
         relax_row[ncol - 1] = relax_w;
         ne.add(&relax_row, relax_w);
@@ -386,8 +400,7 @@ fn sk_poles(s: &[C], f: &[C], w: &[f64], n: usize, nz: usize, iters: usize) -> O
                     im[nz + 1 + j] = v.im;
                 } else {
                     let rhs = fk * sp;
-                    ne.add(&re, rhs.re);
-                    ne.add(&im, rhs.im);
+                    ne.add_pair(&re, rhs.re, &im, rhs.im);
                 }
                 sp *= sk;
             }
@@ -662,8 +675,7 @@ impl Problem<'_> {
                 }
                 debug_assert_eq!(col, np);
                 // Residual r enters as -r on the right-hand side: J h = -r.
-                ne.add(&jre[..np], -e.re);
-                ne.add(&jim[..np], -e.im);
+                ne.add_pair(&jre[..np], -e.re, &jim[..np], -e.im);
             }
         }
         cost
@@ -682,8 +694,7 @@ impl Problem<'_> {
                 im[j] = v.im;
                 v *= s;
             }
-            ne.add(&re, (f * w).re);
-            ne.add(&im, (f * w).im);
+            ne.add_pair(&re, (f * w).re, &im, (f * w).im);
         }
         let x = ne
             .solve(0.0)
@@ -814,156 +825,213 @@ pub fn fit_frequency_response_warm(
     opts: &FitOptions,
     warm: &[&TfFit],
 ) -> Result<TfFit> {
-    let k = omega.len();
+    FitData::new(omega, response, weights, opts.delay)?.fit(n_poles, n_zeros, opts, warm)
+}
 
-    if response.len() != k || weights.len() != k {
-        return invalid(format!(
-            "omega, response and weights must have equal lengths (got {}, {}, {})",
-            k,
-            response.len(),
-            weights.len()
-        ));
+/// (n_poles, constant term, iteration cap) of a cached vector fit.
+type VfKey = (usize, bool, usize);
+
+/// Frequency data prepared once for the fits of several structures: the scaled variable, the delay taken out,
+/// and the vector-fitting starts, which depend only on the number of poles and whether a constant term is
+/// fitted (not on the numerator degree), so structures with equal pole counts share them.
+pub struct FitData {
+    omega0: f64,
+    s: Vec<C>,
+    f: Vec<C>,
+    w: Vec<f64>,
+    delay: f64,
+    vf_cache: Vec<(VfKey, Result<(PoleSet, usize)>)>,
+}
+
+impl FitData {
+    /// Validates and prepares `response` at `omega` (rad/s) with residual `weights`, the delay `delay` (s)
+    /// being modelled as exp(-s delay).
+    pub fn new(omega: &[f64], response: &[C], weights: &[f64], delay: f64) -> Result<Self> {
+        let k = omega.len();
+        if response.len() != k || weights.len() != k {
+            return invalid(format!(
+                "omega, response and weights must have equal lengths (got {}, {}, {})",
+                k,
+                response.len(),
+                weights.len()
+            ));
+        }
+        check_finite("omega", omega)?;
+        check_finite("weights", weights)?;
+        if response
+            .iter()
+            .any(|h| !(h.re.is_finite() && h.im.is_finite()))
+        {
+            return invalid("response has a non-finite value");
+        }
+        if omega.iter().any(|&w| w <= 0.0) {
+            return invalid("omega must be positive (rad/s)");
+        }
+        if weights.iter().any(|&w| w < 0.0) {
+            return invalid("weights must be non-negative");
+        }
+        if !(delay.is_finite() && delay >= 0.0) {
+            return invalid(format!(
+                "delay must be non-negative and finite, got {delay}"
+            ));
+        }
+        let used: Vec<usize> = (0..k).filter(|&i| weights[i] > 0.0).collect();
+        let (wmin, wmax) = used.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &i| {
+            (a.min(omega[i]), b.max(omega[i]))
+        });
+        let omega0 = if used.is_empty() {
+            1.0
+        } else {
+            (wmin * wmax).sqrt()
+        };
+        let s: Vec<C> = used
+            .iter()
+            .map(|&i| C::new(0.0, omega[i] / omega0))
+            .collect();
+        // The delay is taken out of the data: fitting H exp(j w tau) by a rational function.
+        let f: Vec<C> = used
+            .iter()
+            .map(|&i| response[i] * C::from_polar(1.0, omega[i] * delay))
+            .collect();
+        let w: Vec<f64> = used.iter().map(|&i| weights[i]).collect();
+        Ok(FitData {
+            omega0,
+            s,
+            f,
+            w,
+            delay,
+            vf_cache: Vec::new(),
+        })
     }
-    check_finite("omega", omega)?;
-    check_finite("weights", weights)?;
-    if response
-        .iter()
-        .any(|h| !(h.re.is_finite() && h.im.is_finite()))
-    {
-        return invalid("response has a non-finite value");
+
+    fn vector_fit_cached(
+        &mut self,
+        n: usize,
+        proper: bool,
+        opts: &FitOptions,
+    ) -> Result<(PoleSet, usize)> {
+        let key = (n, proper, opts.vf_iterations);
+        if let Some((_, r)) = self.vf_cache.iter().find(|(k, _)| *k == key) {
+            return r.clone();
+        }
+        let r = vector_fit(
+            &self.s,
+            &self.f,
+            &self.w,
+            n,
+            proper,
+            opts.vf_iterations,
+            opts.tolerance,
+        );
+        self.vf_cache.push((key, r.clone()));
+        r
     }
-    if omega.iter().any(|&w| w <= 0.0) {
-        return invalid("omega must be positive (rad/s)");
-    }
-    if weights.iter().any(|&w| w < 0.0) {
-        return invalid("weights must be non-negative");
-    }
-    if n_poles == 0 || n_poles > 12 {
-        return invalid(format!("n_poles must be in 1..=12, got {n_poles}"));
-    }
-    if n_zeros > n_poles {
-        return invalid(format!(
-            "n_zeros ({n_zeros}) must not exceed n_poles ({n_poles})"
-        ));
-    }
-    if !(opts.delay.is_finite() && opts.delay >= 0.0) {
-        return invalid(format!(
-            "delay must be non-negative and finite, got {}",
-            opts.delay
-        ));
-    }
-    let used: Vec<usize> = (0..k).filter(|&i| weights[i] > 0.0).collect();
-    let n_par = n_poles + n_zeros + 1;
-    if used.len() < n_par + 1 {
-        return invalid(format!(
-            "too little data for the order: {} weighted frequency points for {} poles and {} zeros \
-             (need at least {})",
-            used.len(),
+
+    /// Fits `n_poles` poles and `n_zeros` zeros (see [`fit_frequency_response_warm`]); `opts.delay` is
+    /// ignored, the delay being the one the data were prepared with.
+    pub fn fit(
+        &mut self,
+        n_poles: usize,
+        n_zeros: usize,
+        opts: &FitOptions,
+        warm: &[&TfFit],
+    ) -> Result<TfFit> {
+        if n_poles == 0 || n_poles > 12 {
+            return invalid(format!("n_poles must be in 1..=12, got {n_poles}"));
+        }
+        if n_zeros > n_poles {
+            return invalid(format!(
+                "n_zeros ({n_zeros}) must not exceed n_poles ({n_poles})"
+            ));
+        }
+        let n_par = n_poles + n_zeros + 1;
+        if self.s.len() < n_par + 1 {
+            return invalid(format!(
+                "too little data for the order: {} weighted frequency points for {} poles and {} zeros \
+                 (need at least {})",
+                self.s.len(),
+                n_poles,
+                n_zeros,
+                n_par + 1
+            ));
+        }
+        let omega0 = self.omega0;
+        // Starting points: vector fitting, Sanathanan-Koerner for the exact structure, and any warm starts
+        // (neighbouring structures' fits); Levenberg-Marquardt runs from the one with the lowest cost.
+        let mut starts: Vec<PoleSet> = Vec::new();
+        let mut vf_it = 0;
+        match self.vector_fit_cached(n_poles, n_zeros == n_poles, opts) {
+            Ok((p, it)) => {
+                starts.push(p);
+                vf_it = it;
+            }
+            Err(e) if warm.is_empty() => return Err(e),
+            Err(_) => {}
+        }
+        let (s, f, w) = (&self.s[..], &self.f[..], &self.w[..]);
+        // Vector fitting relocates poles for a numerator of degree n_poles - 1 (or n_poles): when the structure
+        // asks for fewer zeros, Sanathanan-Koerner on the exact structure gives a second, structure-true start.
+        if n_zeros + 1 < n_poles {
+            if let Some(p) = sk_poles(s, f, w, n_poles, n_zeros, opts.vf_iterations.min(10)) {
+                starts.push(p);
+            }
+        }
+        let xmax = s.iter().map(|v| v.im).fold(0.0, f64::max);
+        for wf in warm {
+            let mut ps: Vec<C> = wf.poles.iter().map(|p| p / omega0).collect();
+            if ps.len() + 1 == n_poles {
+                // One pole more: start it well above the band, where it changes nothing yet.
+                ps.push(C::new(-10.0 * xmax, 0.0));
+            }
+            if let Some(set) = PoleSet::from_eigs(&ps, n_poles) {
+                starts.push(set);
+            }
+        }
+        let pr = Problem { s, f, w };
+        let mut best: Option<(f64, Params)> = None;
+        for st in &starts {
+            let mut params = Params::from_poles(st, n_zeros);
+            if pr.solve_numerator(&mut params).is_err() {
+                continue;
+            }
+            let c = pr.eval(&params, None);
+            if c.is_finite() && best.as_ref().map(|(b, _)| c < *b).unwrap_or(true) {
+                best = Some((c, params));
+            }
+        }
+        let mut params = match best {
+            Some((_, p)) => p,
+            None => {
+                return Err(QuadError::Numerical(
+                    "no usable starting point for the fit".into(),
+                ))
+            }
+        };
+        debug_assert_eq!(params.n_den(), n_poles);
+        let (lm_it, converged, reason) =
+            levenberg_marquardt(&pr, &mut params, opts.lm_iterations, opts.tolerance);
+        let cost = pr.eval(&params, None);
+        if !cost.is_finite() {
+            return Err(QuadError::Numerical(
+                "fit produced a non-finite cost".into(),
+            ));
+        }
+        let (num, den, poles, zeros) = params.physical(omega0);
+        Ok(TfFit {
+            num,
+            den,
+            poles,
+            zeros,
             n_poles,
             n_zeros,
-            n_par + 1
-        ));
+            delay: self.delay,
+            cost,
+            vf_iterations: vf_it,
+            lm_iterations: lm_it,
+            converged,
+            reason,
+        })
     }
-    let (wmin, wmax) = used.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &i| {
-        (a.min(omega[i]), b.max(omega[i]))
-    });
-    let omega0 = (wmin * wmax).sqrt();
-    let s: Vec<C> = used
-        .iter()
-        .map(|&i| C::new(0.0, omega[i] / omega0))
-        .collect();
-    // The delay is taken out of the data: fitting H exp(j w tau) by a rational function.
-    let f: Vec<C> = used
-        .iter()
-        .map(|&i| response[i] * C::from_polar(1.0, omega[i] * opts.delay))
-        .collect();
-    let w: Vec<f64> = used.iter().map(|&i| weights[i]).collect();
-    let pr = Problem {
-        s: &s,
-        f: &f,
-        w: &w,
-    };
-    // Starting points: vector fitting, Sanathanan-Koerner for the exact structure, and any warm starts
-    // (neighbouring structures' fits); Levenberg-Marquardt runs from the one with the lowest cost.
-    let mut starts: Vec<PoleSet> = Vec::new();
-    let mut vf_it = 0;
-    match vector_fit(
-        &s,
-        &f,
-        &w,
-        n_poles,
-        n_zeros == n_poles,
-        opts.vf_iterations,
-        opts.tolerance,
-    ) {
-        Ok((p, it)) => {
-            starts.push(p);
-            vf_it = it;
-        }
-        Err(e) if warm.is_empty() => return Err(e),
-        Err(_) => {}
-    }
-    // Vector fitting relocates poles for a numerator of degree n_poles - 1 (or n_poles): when the structure
-    // asks for fewer zeros, Sanathanan-Koerner on the exact structure gives a second, structure-true start.
-    if n_zeros + 1 < n_poles {
-        if let Some(p) = sk_poles(&s, &f, &w, n_poles, n_zeros, opts.vf_iterations.min(10)) {
-            starts.push(p);
-        }
-    }
-    let xmax = s.iter().map(|v| v.im).fold(0.0, f64::max);
-    for wf in warm {
-        let mut ps: Vec<C> = wf.poles.iter().map(|p| p / omega0).collect();
-        if ps.len() + 1 == n_poles {
-            // One pole more: start it well above the band, where it changes nothing yet.
-            ps.push(C::new(-10.0 * xmax, 0.0));
-        }
-        if let Some(set) = PoleSet::from_eigs(&ps, n_poles) {
-            starts.push(set);
-        }
-    }
-    let mut best: Option<(f64, Params)> = None;
-    for st in &starts {
-        let mut params = Params::from_poles(st, n_zeros);
-        if pr.solve_numerator(&mut params).is_err() {
-            continue;
-        }
-        let c = pr.eval(&params, None);
-        if c.is_finite() && best.as_ref().map(|(b, _)| c < *b).unwrap_or(true) {
-            best = Some((c, params));
-        }
-    }
-    let mut params = match best {
-        Some((_, p)) => p,
-        None => {
-            return Err(QuadError::Numerical(
-                "no usable starting point for the fit".into(),
-            ))
-        }
-    };
-    debug_assert_eq!(params.n_den(), n_poles);
-    let (lm_it, converged, reason) =
-        levenberg_marquardt(&pr, &mut params, opts.lm_iterations, opts.tolerance);
-    let cost = pr.eval(&params, None);
-    if !cost.is_finite() {
-        return Err(QuadError::Numerical(
-            "fit produced a non-finite cost".into(),
-        ));
-    }
-    let (num, den, poles, zeros) = params.physical(omega0);
-    Ok(TfFit {
-        num,
-        den,
-        poles,
-        zeros,
-        n_poles,
-        n_zeros,
-        delay: opts.delay,
-        cost,
-        vf_iterations: vf_it,
-        lm_iterations: lm_it,
-        converged,
-        reason,
-    })
 }
 
 #[cfg(test)]

@@ -1,7 +1,7 @@
 //! Frequency-response estimation from one flight: H1 = S_uy / S_uu with averaging over chirp periods (when the
 //! reference is periodic) or Welch segments, the coherence, and the band where the excitation has energy.
 
-use super::fft::Fft;
+use super::fft::{Fft, LowBins};
 use crate::error::{check_finite, invalid, Result};
 use nalgebra::Complex;
 use std::f64::consts::PI;
@@ -200,39 +200,72 @@ struct Spectra {
     /// Block length in samples of the original record.
     raw_segment: usize,
     averaging: Averaging,
+    /// Upper bound on suu at every bin above the computed ones (0 when all bins 0..=segment/2 were computed):
+    /// only the low bins are computed when that is cheaper, see [`LowBins`].
+    tail_uu: f64,
 }
 
+impl Spectra {
+    /// Whether every bin was computed.
+    fn is_full(&self) -> bool {
+        self.suu.len() == self.segment / 2 + 1
+    }
+}
+
+/// Averaged spectra of the blocks; `full` asks for every bin, otherwise only the low bins may be computed
+/// (with a bound on the rest).
 fn accumulate(
     blocks: &[(Vec<f64>, Vec<f64>)],
     seg: usize,
     dt: f64,
     averaging: Averaging,
+    full: bool,
 ) -> Spectra {
-    let fft = Fft::new(seg);
-    let nb = seg / 2 + 1;
     let mut s = Spectra {
-        suu: vec![0.0; nb],
-        syy: vec![0.0; nb],
-        suy: vec![C::new(0.0, 0.0); nb],
+        suu: Vec::new(),
+        syy: Vec::new(),
+        suy: Vec::new(),
         df_hz: 1.0 / (seg as f64 * dt),
         count: blocks.len(),
         segment: seg,
         dt,
         raw_segment: seg,
         averaging,
+        tail_uu: 0.0,
     };
-    for (ub, yb) in blocks {
-        let (uf, yf) = fft.real_pair(ub, yb);
+    let mut add = |uf: &[C], yf: &[C]| {
+        let nb = uf.len();
+        if s.suu.is_empty() {
+            s.suu = vec![0.0; nb];
+            s.syy = vec![0.0; nb];
+            s.suy = vec![C::new(0.0, 0.0); nb];
+        }
         for k in 0..nb {
             s.suu[k] += uf[k].norm_sqr();
             s.syy[k] += yf[k].norm_sqr();
             s.suy[k] += uf[k].conj() * yf[k];
         }
+    };
+    if full {
+        let fft = Fft::new(seg);
+        for (ub, yb) in blocks {
+            let (uf, yf) = fft.real_pair(ub, yb);
+            add(&uf, &yf);
+        }
+    } else {
+        let low = LowBins::new(seg);
+        let mut tail = 0.0;
+        for (ub, yb) in blocks {
+            let p = low.real_pair(ub, yb);
+            add(&p.x, &p.y);
+            tail += p.x_tail;
+        }
+        s.tail_uu = tail;
     }
     s
 }
 
-fn period_spectra(u: &[f64], y: &[f64], period: usize, dt: f64) -> Option<Spectra> {
+fn period_spectra(u: &[f64], y: &[f64], period: usize, dt: f64, full: bool) -> Option<Spectra> {
     let m = u.len() / period;
     if m < 2 {
         return None;
@@ -269,19 +302,27 @@ fn period_spectra(u: &[f64], y: &[f64], period: usize, dt: f64) -> Option<Spectr
             period / dec,
             dt * dec as f64,
             Averaging::Periods,
+            full,
         );
         s.raw_segment = period;
-        let nb = s.suu.len();
+        // Reference energy in the upper half of the decimated band (bounded above for bins not computed).
+        let nb = period / dec / 2 + 1;
         let total: f64 = s.suu.iter().sum();
-        let top: f64 = s.suu[nb / 2..].iter().sum();
+        let top: f64 = s.suu.iter().skip(nb / 2).sum::<f64>() + s.tail_uu;
         if top <= 1e-8 * total {
             return Some(s);
         }
     }
-    Some(accumulate(&blocks_for(1), period, dt, Averaging::Periods))
+    Some(accumulate(
+        &blocks_for(1),
+        period,
+        dt,
+        Averaging::Periods,
+        full,
+    ))
 }
 
-fn welch_spectra(u: &[f64], y: &[f64], seg: usize, dt: f64) -> Spectra {
+fn welch_spectra(u: &[f64], y: &[f64], seg: usize, dt: f64, full: bool) -> Spectra {
     let n = u.len();
     let seg = seg.clamp(8, n);
     let hop = (seg / 2).max(1);
@@ -299,7 +340,7 @@ fn welch_spectra(u: &[f64], y: &[f64], seg: usize, dt: f64) -> Spectra {
         ));
         a += hop;
     }
-    accumulate(&blocks, seg, dt, Averaging::Welch)
+    accumulate(&blocks, seg, dt, Averaging::Welch, full)
 }
 
 /// Estimates the frequency response from reference `u` to output `y` sampled every `dt` seconds.
@@ -349,20 +390,35 @@ pub fn estimate_frf(u: &[f64], y: &[f64], dt: f64, opts: &FrfOptions) -> Result<
     } else {
         None
     };
-    let spectra = match periodic.and_then(|p| period_spectra(u, y, p, dt)) {
-        Some(s) => s,
-        None => {
-            let seg = match (opts.segment, opts.fmin_hz) {
-                (Some(s), _) => s,
-                (None, Some(f)) => ((4.0 / (f * dt)).ceil() as usize).min(u.len()),
-                (None, None) => u.len() / 4,
-            };
-            if seg < 8 {
-                return invalid(format!("segment must be at least 8 samples, got {seg}"));
+    let seg = match (opts.segment, opts.fmin_hz) {
+        (Some(s), _) => s,
+        (None, Some(f)) => ((4.0 / (f * dt)).ceil() as usize).min(u.len()),
+        (None, None) => u.len() / 4,
+    };
+    let spectra_of = |full: bool| -> Result<Spectra> {
+        match periodic.and_then(|p| period_spectra(u, y, p, dt, full)) {
+            Some(s) => Ok(s),
+            None => {
+                if seg < 8 {
+                    return invalid(format!("segment must be at least 8 samples, got {seg}"));
+                }
+                Ok(welch_spectra(u, y, seg, dt, full))
             }
-            welch_spectra(u, y, seg, dt)
         }
     };
+    let mut spectra = spectra_of(false)?;
+    if !spectra.is_full() {
+        // The low bins suffice when no bin above them could count as excited (their reference power is
+        // bounded by Parseval below the excitation threshold) and an explicit upper edge lies within them.
+        let pmax = spectra.suu[1..].iter().cloned().fold(0.0, f64::max);
+        let top_bin = spectra.suu.len() - 1;
+        let fmax_ok = opts
+            .fmax_hz
+            .is_none_or(|f| ((f / spectra.df_hz).floor() as usize) <= top_bin);
+        if !(fmax_ok && spectra.tail_uu < opts.excitation_rel * pmax) {
+            spectra = spectra_of(true)?;
+        }
+    }
 
     let nb = spectra.suu.len();
     let coh: Vec<f64> = (0..nb)

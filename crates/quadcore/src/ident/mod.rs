@@ -12,7 +12,9 @@ pub mod simulate;
 
 pub use batch::{fit_batch, identify, structures, FitItem, FitRow, Record};
 pub use delay::{estimate_delay, DelayEstimate};
-pub use fitting::{fit_frequency_response, fit_frequency_response_warm, FitOptions, TfFit};
+pub use fitting::{
+    fit_frequency_response, fit_frequency_response_warm, FitData, FitOptions, TfFit,
+};
 pub use frf::{estimate_frf, Averaging, Frf, FrfOptions};
 pub use output_error::refine_output_error;
 pub use simulate::{discretize, fit_percent, simulate_tf, Hold, SimOptions};

@@ -6,6 +6,7 @@
 
 use crate::error::{check_finite, invalid, Result};
 use nalgebra::{DMatrix, DVector};
+use std::borrow::Cow;
 
 /// Inter-sample behaviour of the input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -145,36 +146,155 @@ pub fn discretize(num: &[f64], den: &[f64], dt: f64, hold: Hold) -> Result<Discr
     })
 }
 
-fn run_fixed<const N: usize>(m: &Discrete, u: &[f64], out: &mut [f64]) {
-    let mut phi = [[0.0; N]; N];
-    let (mut ga, mut gb, mut c) = ([0.0; N], [0.0; N], [0.0; N]);
-    for i in 0..N {
-        for j in 0..N {
-            phi[i][j] = m.phi[i * N + j];
-        }
-        ga[i] = m.ga[i];
-        gb[i] = m.gb[i];
-        c[i] = m.c[i];
-    }
-    let mut x = [0.0; N];
-    let len = u.len();
-    for k in 0..len {
-        let mut y = m.d * u[k];
+/// A model of order N in the single-input form z = x - gb u (exact for both holds): z+ = phi z + g u,
+/// y = c z + dz u. One input term instead of two, on stack arrays.
+struct Fixed<const N: usize> {
+    phi: [[f64; N]; N],
+    g: [f64; N],
+    gb: [f64; N],
+    c: [f64; N],
+    dz: f64,
+}
+
+impl<const N: usize> Fixed<N> {
+    fn new(m: &Discrete) -> Self {
+        let mut phi = [[0.0; N]; N];
+        let (mut g, mut gb, mut c) = ([0.0; N], [0.0; N], [0.0; N]);
+        let mut dz = m.d;
         for i in 0..N {
-            y += c[i] * x[i];
-        }
-        out[k] = y;
-        let un = if k + 1 < len { u[k + 1] } else { u[k] };
-        let mut xn = [0.0; N];
-        for i in 0..N {
-            let mut v = ga[i] * u[k] + gb[i] * un;
+            gb[i] = m.gb[i];
+            let mut gi = m.ga[i];
             for j in 0..N {
-                v += phi[i][j] * x[j];
+                phi[i][j] = m.phi[i * N + j];
+                gi += phi[i][j] * m.gb[j];
             }
-            xn[i] = v;
+            g[i] = gi;
+            c[i] = m.c[i];
+            dz += c[i] * m.gb[i];
         }
-        x = xn;
+        Fixed { phi, g, gb, c, dz }
     }
+
+    /// The state at rest (x = 0) before input `u0`.
+    fn rest(&self, u0: f64) -> [f64; N] {
+        let mut z = [0.0; N];
+        for i in 0..N {
+            z[i] = -self.gb[i] * u0;
+        }
+        z
+    }
+
+    #[inline(always)]
+    fn output(&self, z: &[f64; N], u: f64) -> f64 {
+        let mut y = self.dz * u;
+        for i in 0..N {
+            y += self.c[i] * z[i];
+        }
+        y
+    }
+
+    /// One step; the row sums are reduced pairwise, which shortens the dependency chain from one sample to
+    /// the next (the simulation is latency-bound, not throughput-bound).
+    #[inline(always)]
+    fn step(&self, z: &[f64; N], u: f64) -> [f64; N] {
+        let mut zn = [0.0; N];
+        for i in 0..N {
+            let mut s0 = self.g[i] * u;
+            let mut s1 = 0.0;
+            let mut j = 0;
+            while j + 1 < N {
+                s0 += self.phi[i][j] * z[j];
+                s1 += self.phi[i][j + 1] * z[j + 1];
+                j += 2;
+            }
+            if j < N {
+                s1 += self.phi[i][j] * z[j];
+            }
+            zn[i] = s0 + s1;
+        }
+        zn
+    }
+}
+
+fn run_fixed<const N: usize>(m: &Discrete, u: &[f64], out: &mut [f64]) {
+    let f = Fixed::<N>::new(m);
+    let mut z = f.rest(u.first().copied().unwrap_or(0.0));
+    for (o, &uk) in out.iter_mut().zip(u) {
+        *o = f.output(&z, uk);
+        z = f.step(&z, uk);
+    }
+}
+
+/// Squared simulation error of a model of order N from rest, and the normal equations of the initial state
+/// (rows o_k = c phi^k of the free response, accumulated until they decay below 1e-10 of o_0) in the same
+/// pass: (sum e^2, O^T O row-major, O^T e).
+fn sse_fixed<const N: usize>(
+    m: &Discrete,
+    u: &[f64],
+    y: &[f64],
+    initial: bool,
+) -> (f64, Vec<f64>, Vec<f64>) {
+    let f = Fixed::<N>::new(m);
+    let mut z = f.rest(u.first().copied().unwrap_or(0.0));
+    let mut ee = 0.0;
+    let mut ata = [[0.0; N]; N];
+    let mut atb = [0.0; N];
+    let len = u.len();
+    let mut k = 0;
+    if initial {
+        let mut o = f.c;
+        let o0: f64 = o.iter().map(|v| v * v).sum::<f64>().max(1e-300);
+        while k < len {
+            let e = y[k] - f.output(&z, u[k]);
+            ee += e * e;
+            for i in 0..N {
+                atb[i] += o[i] * e;
+                for j in i..N {
+                    ata[i][j] += o[i] * o[j];
+                }
+            }
+            let mut on = [0.0; N];
+            for j in 0..N {
+                for i in 0..N {
+                    on[j] += o[i] * f.phi[i][j];
+                }
+            }
+            o = on;
+            z = f.step(&z, u[k]);
+            k += 1;
+            if k % 16 == 0 && o.iter().map(|v| v * v).sum::<f64>() < 1e-20 * o0 {
+                break;
+            }
+        }
+    }
+    while k < len {
+        let e = y[k] - f.output(&z, u[k]);
+        ee += e * e;
+        z = f.step(&z, u[k]);
+        k += 1;
+    }
+    let mut full = vec![0.0; N * N];
+    for i in 0..N {
+        for j in i..N {
+            full[i * N + j] = ata[i][j];
+            full[j * N + i] = ata[i][j];
+        }
+    }
+    (ee, full, atb.to_vec())
+}
+
+/// Least-squares solution of the initial-state normal equations (pseudo-inverse; None when it breaks down).
+fn solve_initial(n: usize, ata: &[f64], atb: &[f64]) -> Option<Vec<f64>> {
+    if !(ata.iter().all(|v| v.is_finite()) && atb.iter().all(|v| v.is_finite())) {
+        return None;
+    }
+    let a = DMatrix::from_row_slice(n, n, ata);
+    let b = DVector::from_column_slice(atb);
+    let tol = 1e-12 * a.amax().max(1e-300);
+    let x = a.svd(true, true).solve(&b, tol).ok()?;
+    x.iter()
+        .all(|v| v.is_finite())
+        .then(|| x.iter().cloned().collect())
 }
 
 fn run_dyn(m: &Discrete, u: &[f64], out: &mut [f64]) {
@@ -290,19 +410,7 @@ pub(crate) fn initial_state(m: &Discrete, e: &[f64]) -> Option<Vec<f64>> {
         6 => free_normal::<6>(m, e),
         _ => free_normal_dyn(m, e),
     };
-    if !(ata_v.iter().all(|v| v.is_finite()) && atb_v.iter().all(|v| v.is_finite())) {
-        return None;
-    }
-    let ata = DMatrix::from_row_slice(n, n, &ata_v);
-    let atb = DVector::from_column_slice(&atb_v);
-    let x = ata
-        .clone()
-        .svd(true, true)
-        .solve(&atb, 1e-12 * ata.amax().max(1e-300))
-        .ok()?;
-    x.iter()
-        .all(|v| v.is_finite())
-        .then(|| x.iter().cloned().collect())
+    solve_initial(n, &ata_v, &atb_v)
 }
 
 impl Discrete {
@@ -333,8 +441,13 @@ impl Discrete {
 
 /// `u` delayed by `delay` seconds (linear interpolation; held at `u[0]` before the record starts).
 pub fn delayed(u: &[f64], dt: f64, delay: f64) -> Vec<f64> {
+    delayed_cow(u, dt, delay).into_owned()
+}
+
+/// [`delayed`], borrowing `u` when there is no delay.
+fn delayed_cow(u: &[f64], dt: f64, delay: f64) -> Cow<'_, [f64]> {
     if delay <= 0.0 {
-        return u.to_vec();
+        return Cow::Borrowed(u);
     }
     let shift = delay / dt;
     let whole = shift.floor() as usize;
@@ -351,7 +464,8 @@ pub fn delayed(u: &[f64], dt: f64, delay: f64) -> Vec<f64> {
                 u[k - whole] * (1.0 - frac) + u[k - whole - 1] * frac
             }
         })
-        .collect()
+        .collect::<Vec<f64>>()
+        .into()
 }
 
 /// Simulates num/den (descending powers of s) with an input delay (s) on `u` sampled every `dt` s, from rest.
@@ -371,6 +485,31 @@ pub fn simulate_tf(
     }
     let m = discretize(num, den, dt, hold)?;
     Ok(m.run(&delayed(u, dt, delay)))
+}
+
+/// The squared error left after the least-squares initial state: |e|^2 - 2 x0' O'e + x0' O'O x0 at
+/// x0 = (O'O)^+ O'e (the plain |e|^2 when that does not lower it or `initial` is off).
+fn sse_with_initial(n: usize, (ee, ata, atb): (f64, Vec<f64>, Vec<f64>), initial: bool) -> f64 {
+    if !(initial && ee.is_finite()) {
+        return ee;
+    }
+    let Some(x0) = solve_initial(n, &ata, &atb) else {
+        return ee;
+    };
+    let mut quad = 0.0;
+    let mut lin = 0.0;
+    for i in 0..n {
+        lin += x0[i] * atb[i];
+        for j in 0..n {
+            quad += x0[i] * ata[i * n + j] * x0[j];
+        }
+    }
+    let e2 = ee - 2.0 * lin + quad;
+    if e2.is_finite() && e2 < ee {
+        e2.max(0.0)
+    } else {
+        ee
+    }
 }
 
 /// The fit percent 100 (1 - |y - y_hat| / |y - mean(y)|) of the model simulated on `u` against `y`, with the
@@ -396,32 +535,50 @@ pub fn fit_percent(
         return invalid("need at least 2 samples");
     }
     let m = discretize(num, den, dt, opts.hold)?;
-    let yf = m.run(&delayed(u, dt, delay));
+    let ud = delayed_cow(u, dt, delay);
     let ym = y.iter().sum::<f64>() / y.len() as f64;
     let den_norm: f64 = y.iter().map(|v| (v - ym).powi(2)).sum();
     if den_norm <= 0.0 {
         return invalid("y is constant: the fit percent is undefined");
     }
-    let e: Vec<f64> = y.iter().zip(&yf).map(|(a, b)| a - b).collect();
-    let mut err2: f64 = e.iter().map(|v| v * v).sum();
-    let n = m.n;
+    let initial = opts.estimate_initial && m.n > 0;
+    let mut err2 = match m.n {
+        0 => y
+            .iter()
+            .zip(ud.iter())
+            .map(|(a, b)| (a - m.d * b).powi(2))
+            .sum(),
+        1 => sse_with_initial(m.n, sse_fixed::<1>(&m, &ud, y, initial), initial),
+        2 => sse_with_initial(m.n, sse_fixed::<2>(&m, &ud, y, initial), initial),
+        3 => sse_with_initial(m.n, sse_fixed::<3>(&m, &ud, y, initial), initial),
+        4 => sse_with_initial(m.n, sse_fixed::<4>(&m, &ud, y, initial), initial),
+        5 => sse_with_initial(m.n, sse_fixed::<5>(&m, &ud, y, initial), initial),
+        6 => sse_with_initial(m.n, sse_fixed::<6>(&m, &ud, y, initial), initial),
+        _ => {
+            let yf = m.run(&ud);
+            let e: Vec<f64> = y.iter().zip(&yf).map(|(a, b)| a - b).collect();
+            let mut err2: f64 = e.iter().map(|v| v * v).sum();
+            if initial && err2.is_finite() {
+                if let Some(x0) = initial_state(&m, &e) {
+                    let e2: f64 = e
+                        .iter()
+                        .zip(m.free(&x0, e.len()))
+                        .map(|(a, b)| (a - b).powi(2))
+                        .sum();
+                    if e2.is_finite() && e2 < err2 {
+                        err2 = e2;
+                    }
+                }
+            }
+            err2
+        }
+    };
     if !err2.is_finite() {
         return Err(crate::error::QuadError::Numerical(
             "simulation diverged (non-finite output)".into(),
         ));
     }
-    if opts.estimate_initial && n > 0 {
-        if let Some(x0) = initial_state(&m, &e) {
-            let e2: f64 = e
-                .iter()
-                .zip(m.free(&x0, e.len()))
-                .map(|(a, b)| (a - b).powi(2))
-                .sum();
-            if e2.is_finite() && e2 < err2 {
-                err2 = e2;
-            }
-        }
-    }
+    err2 = err2.max(0.0);
     Ok(100.0 * (1.0 - err2.max(0.0).sqrt() / den_norm.sqrt()))
 }
 
@@ -490,5 +647,42 @@ mod tests {
         )
         .unwrap();
         assert!(f0 < f);
+    }
+
+    #[test]
+    fn one_pass_fit_percent_matches_the_explicit_simulation_and_free_response() {
+        // A 4-pole/1-zero model, a noisy-ish output and a nonzero initial transient; both holds.
+        let dt = 0.002;
+        let num = [2400.0, 7200.0];
+        let den = [1.0, 30.0, 913.0, 10692.0, 30000.0];
+        let u: Vec<f64> = (0..6000)
+            .map(|k| (k as f64 * dt * 2.0).sin() + 0.3 * (k as f64 * dt * 11.0).cos())
+            .collect();
+        for hold in [Hold::Zoh, Hold::Foh] {
+            let m = discretize(&num, &den, dt, hold).unwrap();
+            let mut y = m.run(&u);
+            for (k, v) in y.iter_mut().enumerate() {
+                *v = 1.05 * *v
+                    + 0.2 * (-(k as f64) * dt * 3.0).exp()
+                    + 0.01 * ((k * 7919) % 13) as f64;
+            }
+            let opts = SimOptions {
+                hold,
+                estimate_initial: true,
+            };
+            let got = fit_percent(&num, &den, 0.004, &u, &y, dt, &opts).unwrap();
+            let yf = m.run(&delayed(&u, dt, 0.004));
+            let e: Vec<f64> = y.iter().zip(&yf).map(|(a, b)| a - b).collect();
+            let x0 = initial_state(&m, &e).unwrap();
+            let e2: f64 = e
+                .iter()
+                .zip(m.free(&x0, e.len()))
+                .map(|(a, b)| (a - b).powi(2))
+                .sum();
+            let ym = y.iter().sum::<f64>() / y.len() as f64;
+            let dn: f64 = y.iter().map(|v| (v - ym).powi(2)).sum();
+            let want = 100.0 * (1.0 - e2.sqrt() / dn.sqrt());
+            assert!((got - want).abs() < 1e-8, "{hold:?}: {got} vs {want}");
+        }
     }
 }
