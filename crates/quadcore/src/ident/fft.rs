@@ -47,8 +47,8 @@ fn roots(m: usize) -> Vec<C> {
             v[k + 4 * e] = -v[k];
         }
     } else {
-        for k in 0..=m / 2 {
-            v[k] = direct(k);
+        for (k, w) in v.iter_mut().enumerate().take(m / 2 + 1) {
+            *w = direct(k);
         }
         for k in m / 2 + 1..m {
             v[k] = v[m - k].conj();
