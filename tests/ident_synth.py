@@ -27,10 +27,16 @@ def periodic_chirp(*, periods: int = 3, period_s: float = 40.0, fs: float = 500.
     return np.arange(ref.size) / fs, ref
 
 
-def chirp_flight(G, *, noise: float = 0.02, seed: int = 0, axis: str = "pitch", **chirp) -> Experiment:
-    """``G`` flown on the periodic chirp, output noise std ``noise`` x RMS of the clean output."""
+def chirp_flight(G, *, noise: float = 0.02, seed: int = 0, axis: str = "pitch", delay: float = 0.0,
+                 **chirp) -> Experiment:
+    """``G`` flown on the periodic chirp, output noise std ``noise`` x RMS of the clean output; ``delay`` (s, a
+    whole number of samples) is a pure input delay (the reference shifted, zero before it starts)."""
     t, r = periodic_chirp(**chirp)
-    y = ct.forced_response(G, t, r).outputs
+    lag = int(round(delay / (t[1] - t[0])))
+    if abs(lag * (t[1] - t[0]) - delay) > 1e-9:
+        raise ValueError(f"delay must be a whole number of samples, got {delay}")
+    u = np.concatenate([np.zeros(lag), r[:r.size - lag]]) if lag else r
+    y = ct.forced_response(G, t, u).outputs
     rng = np.random.default_rng(seed)
     y = y + noise * np.sqrt(np.mean(y**2)) * rng.standard_normal(y.size)
     return Experiment(t, r, y, axis=axis, name=f"synthetic seed={seed}")

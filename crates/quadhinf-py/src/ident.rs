@@ -434,7 +434,43 @@ fn estimate_delay<'py>(
     Ok(d)
 }
 
+/// Delay as the phase excess over stable minimum-phase models, from frequency data.
+#[pyfunction]
+#[pyo3(name = "ident_estimate_delay_frf")]
+#[pyo3(signature = (omega, re, im, weights, *, max_delay=0.25, step=0.008, structures=None, tie=0.1))]
+#[allow(clippy::too_many_arguments)]
+fn estimate_delay_frf<'py>(
+    py: Python<'py>,
+    omega: PyReadonlyArray1<f64>,
+    re: PyReadonlyArray1<f64>,
+    im: PyReadonlyArray1<f64>,
+    weights: PyReadonlyArray1<f64>,
+    max_delay: f64,
+    step: f64,
+    structures: Option<Vec<(usize, usize)>>,
+    tie: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let h = complex_vec(&re, &im)?;
+    let (w, wt) = (vec1(&omega), vec1(&weights));
+    let structs = match structures {
+        Some(s) => structures_checked(&s)?,
+        None => ident::DELAY_STRUCTURES.to_vec(),
+    };
+    let e = py
+        .allow_threads(|| ident::estimate_delay_frf(&w, &h, &wt, max_delay, step, &structs, tie))
+        .map_err(to_py)?;
+    let d = PyDict::new(py);
+    d.set_item("delay", e.delay)?;
+    d.set_item("n_poles", e.n_poles)?;
+    d.set_item("n_zeros", e.n_zeros)?;
+    d.set_item("cost", e.cost)?;
+    d.set_item("grid", PyArray1::from_vec(py, e.grid))?;
+    d.set_item("profile", PyArray1::from_vec(py, e.profile))?;
+    Ok(d)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(estimate_delay_frf, m)?)?;
     m.add_function(wrap_pyfunction!(estimate_frf, m)?)?;
     m.add_function(wrap_pyfunction!(fit_frequency_response, m)?)?;
     m.add_function(wrap_pyfunction!(identify, m)?)?;

@@ -17,9 +17,16 @@ DELAY_PHASE_THRESHOLD = 0.1
 
 @dataclass(frozen=True)
 class DelayEstimate:
-    """Correlation-analysis delay: ``delay`` (s), ``significant`` (phase lag ``delay * omega_max`` at the band's
-    upper edge >= DELAY_PHASE_THRESHOLD rad), the prewhitened impulse response ``impulse`` on the decimated
-    sample time ``dt`` (s), its 99 % ``threshold``, and ``omega_max`` (rad/s)."""
+    """Input-output delay of one flight.
+
+    ``delay`` (s) is the phase excess over stable minimum-phase models (see :func:`estimate_delay`), found with
+    the structure ``structure`` = (n_poles, n_zeros); ``significant`` when the phase lag ``delay * omega_max``
+    at the band's upper edge ``omega_max`` (rad/s) is >= DELAY_PHASE_THRESHOLD rad. From the correlation
+    analysis (experiments only; empty/NaN for FRF input): the prewhitened impulse response ``impulse`` on the
+    decimated sample time ``dt`` (s), its 99 % ``threshold``, and ``correlation_onset`` (s), the first lag
+    where it is significant - not a delay estimate: with band-limited excitation it also counts the plant's
+    rise (its relative degree), e.g. ~50 ms for a delay-free second-order plant on the paper's chirps.
+    """
 
     delay: float
     significant: bool
@@ -27,36 +34,61 @@ class DelayEstimate:
     threshold: float
     dt: float
     omega_max: float
+    structure: tuple[int, int] = (0, 0)
+    correlation_onset: float = float("nan")
 
     def __float__(self) -> float:
         return float(self.delay)
 
 
-def estimate_delay(experiment: Experiment, *, fmax_hz: float | None = None, max_delay: float = 0.25,
+def estimate_delay(experiment, *, fmax_hz: float | None = None, max_delay: float = 0.25,
                    ar_order: int = 10) -> DelayEstimate:
-    """Input-output delay of ``experiment`` by correlation analysis.
+    """Input-output delay of ``experiment`` (an Experiment, or an FRF) as the phase excess over minimum-phase
+    models.
 
-    The data are block-averaged to about 20 samples per period of ``fmax_hz`` (default: the top of the
-    automatic FRF band), the reference is prewhitened by an AR(``ar_order``) model and the output filtered
-    alike; the impulse response is the cross-correlation, and the delay is the first lag where it leaves the
-    99 % band, minus the one sample of a sampled strictly proper system. Lags up to ``max_delay`` s are examined.
+    A pure delay adds phase lag without changing the gain; a stable minimum-phase rational model cannot (its
+    phase follows from its gain). So the frequency response (:func:`estimate_frf`, band up to ``fmax_hz`` when
+    given) is fitted by every small structure (1..4 poles, 0..1 zero, stable, zeros in the left half-plane) on a
+    grid of delays 0..``max_delay`` s, each refined around its best delay; the simplest structure within 10 %
+    of the best cost gives the delay. It is not biased by the plant's relative degree, unlike the onset of the
+    correlation impulse response (still computed for experiments, prewhitening AR order ``ar_order``, and
+    reported as ``correlation_onset``).
     """
-    if not isinstance(experiment, Experiment):
-        raise TypeError(f"experiment must be a quadhinf.Experiment, got {type(experiment).__name__}")
-    if fmax_hz is None:
-        from quadhinf.ident.frf import estimate_frf
+    from quadhinf.ident.frf import FRF, estimate_frf
 
-        fmax_hz = estimate_frf(experiment).band_hz[1]
-    if not np.isfinite(fmax_hz) or fmax_hz <= 0:
+    if isinstance(experiment, FRF):
+        frf, exp = experiment, experiment.experiment
+    elif isinstance(experiment, Experiment):
+        frf, exp = None, experiment
+    else:
+        raise TypeError(f"experiment must be a quadhinf.Experiment or an FRF, got {type(experiment).__name__}")
+    if fmax_hz is not None and (not np.isfinite(fmax_hz) or fmax_hz <= 0):
         raise ValueError(f"fmax_hz must be positive, got {fmax_hz}")
-    decimate = max(1, int(experiment.fs / (20.0 * fmax_hz)))
-    dtd = experiment.dt * decimate
-    max_lag = max(4, int(np.ceil(max_delay / dtd)) + 1)
-    d = _core.ident_estimate_delay(np.asarray(experiment.reference), np.asarray(experiment.output), experiment.dt,
-                                   decimate=decimate, max_lag=max_lag, ar_order=int(ar_order))
-    wmax = 2 * np.pi * fmax_hz
-    return DelayEstimate(delay=d["delay"], significant=bool(d["delay"] * wmax >= DELAY_PHASE_THRESHOLD),
-                         impulse=d["impulse"], threshold=d["threshold"], dt=d["dt"], omega_max=wmax)
+    if not np.isfinite(max_delay) or max_delay < 0:
+        raise ValueError(f"max_delay must be a non-negative number of seconds, got {max_delay}")
+    if frf is None:
+        frf = estimate_frf(exp, fmax_hz=fmax_hz)
+    elif fmax_hz is not None:
+        keep = frf.omega <= 2 * np.pi * fmax_hz
+        frf = FRF(frf.omega[keep], frf.response[keep], frf.coherence[keep])
+    wmax = float(frf.omega[-1])
+    # Grid step: half a radian of phase at the band's top; each structure is then refined to a quarter of it.
+    step = max(0.5 / wmax, 1e-5)
+    d = _core.ident_estimate_delay_frf(frf.omega, frf.response.real.copy(), frf.response.imag.copy(),
+                                       frf.weights(), max_delay=float(max_delay), step=step)
+    delay = float(d["delay"])
+    impulse, threshold, dtd, onset = np.array([]), float("nan"), float("nan"), float("nan")
+    if exp is not None:
+        decimate = max(1, int(exp.fs / (20.0 * wmax / (2 * np.pi))))
+        dtd = exp.dt * decimate
+        max_lag = max(4, int(np.ceil(max_delay / dtd)) + 1)
+        c = _core.ident_estimate_delay(np.asarray(exp.reference), np.asarray(exp.output), exp.dt,
+                                       decimate=decimate, max_lag=max_lag, ar_order=int(ar_order))
+        impulse, threshold, dtd, onset = c["impulse"], float(c["threshold"]), float(c["dt"]), float(c["delay"])
+    return DelayEstimate(delay=delay, significant=bool(delay * wmax >= DELAY_PHASE_THRESHOLD), impulse=impulse,
+                         threshold=threshold, dt=dtd, omega_max=wmax, structure=(int(d["n_poles"]),
+                                                                               int(d["n_zeros"])),
+                         correlation_onset=onset)
 
 
 @dataclass(frozen=True)

@@ -203,10 +203,6 @@ def _items(data) -> list:
 
 def _delay_for(item, delay) -> float:
     if delay == "auto":
-        if isinstance(item, FRF):
-            if item.experiment is None:
-                return 0.0
-            item = item.experiment
         from quadhinf.ident.checks import estimate_delay
 
         est = estimate_delay(item)
@@ -226,12 +222,13 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
     Each fit minimises the coherence-weighted relative error over the band with a stable-by-construction
     parametrisation (vector fitting, then Levenberg-Marquardt); the fit percent is the model simulated on the
     experiment's reference (exact discretisation, ``hold`` "foh" or "zoh", initial state estimated) against its
-    output. ``delay`` (s) is modelled as exp(-s delay); "auto" uses the correlation-analysis estimate of
-    :func:`quadhinf.ident.estimate_delay` where it is significant. ``refine="time"`` then polishes every fit
-    on the experiment itself (output error: Levenberg-Marquardt on y - y_hat, initial state estimated, up to
-    50 iterations) - what MATLAB's ``tfest`` does with time-domain data; worth it for short aperiodic records
-    (stick inputs) whose FRF is coarse, not needed for periodic chirps. ``refine="time+delay"`` also estimates
-    an input delay (0..0.5 s; in the rows' ``delay``, the ``model`` being the rational part).
+    output. ``delay`` (s) is modelled as exp(-s delay); "auto" uses the estimate of
+    :func:`quadhinf.ident.estimate_delay` (phase excess over minimum-phase models) where it is significant.
+    ``refine="time"`` then polishes every fit on the experiment itself (output error: Levenberg-Marquardt on
+    y - y_hat, initial state estimated, up to 50 iterations) - what MATLAB's ``tfest`` does with time-domain
+    data; worth it for short aperiodic records (stick inputs) whose FRF is coarse, not needed for periodic
+    chirps. ``refine="time+delay"`` also estimates an input delay (0..0.5 s; in the rows' ``delay``, the
+    ``model`` being the rational part).
     """
     items = _items(data)
     p_list = _int_range("poles", poles)

@@ -11,7 +11,7 @@ pub mod output_error;
 pub mod simulate;
 
 pub use batch::{fit_batch, identify, structures, FitItem, FitRow, Record};
-pub use delay::{estimate_delay, DelayEstimate};
+pub use delay::{estimate_delay, estimate_delay_frf, DelayEstimate, PhaseDelay, DELAY_STRUCTURES};
 pub use fitting::{
     fit_frequency_response, fit_frequency_response_warm, FitData, FitOptions, TfFit,
 };

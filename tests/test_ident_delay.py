@@ -1,0 +1,50 @@
+"""Input-output delay as the phase excess over minimum-phase models, on synthetic chirp flights (2 % output
+noise, 500 Hz, the paper's chirps) from known truths with and without a pure delay."""
+
+import numpy as np
+import pytest
+from ident_synth import TRUTHS, chirp_flight
+from quadhinf.ident import FRF, estimate_delay, estimate_frf, fit_tf
+
+DT = 1 / 500
+
+
+@pytest.mark.parametrize("key", ["2p", "3p", "4p1z"])
+def test_delay_free_truth_gives_no_delay(key):
+    est = estimate_delay(chirp_flight(TRUTHS[key], seed=3))
+    assert abs(est.delay) <= 2 * DT, f"{key}: {est.delay * 1e3:.1f} ms"
+    assert not est.significant
+    assert est.structure[0] >= 1
+
+
+@pytest.mark.parametrize("key", ["2p", "3p", "4p1z"])
+def test_known_20ms_delay_is_found(key):
+    est = estimate_delay(chirp_flight(TRUTHS[key], seed=4, delay=0.020))
+    assert abs(est.delay - 0.020) <= 0.004, f"{key}: {est.delay * 1e3:.1f} ms"
+    assert est.significant
+
+
+def test_relative_degree_does_not_bias_the_delay_but_does_bias_the_correlation_onset():
+    # The second-order truth rises like t: the onset of its correlation impulse response lags, its delay not.
+    est = estimate_delay(chirp_flight(TRUTHS["2p"], seed=5))
+    assert est.delay <= 2 * DT
+    assert est.correlation_onset > est.delay
+    assert est.impulse.size > 0 and est.threshold > 0
+
+
+def test_frf_input_auto_delay_and_bad_input():
+    e = chirp_flight(TRUTHS["3p"], seed=6, delay=0.020)
+    frf = estimate_frf(e)
+    bare = FRF(frf.omega, frf.response, frf.coherence)
+    est = estimate_delay(bare)
+    assert abs(est.delay - 0.020) <= 0.004 and est.impulse.size == 0
+    table = fit_tf(e, poles=3, zeros=0, delay="auto")
+    row = table.rows[0]
+    assert abs(row["delay"] - 0.020) <= 0.004
+    assert row["fit_percent"] > fit_tf(e, poles=3, zeros=0).rows[0]["fit_percent"]
+    with pytest.raises(TypeError, match="experiment"):
+        estimate_delay(np.zeros(100))
+    with pytest.raises(ValueError, match="max_delay"):
+        estimate_delay(bare, max_delay=-1.0)
+    with pytest.raises(ValueError, match="fmax_hz"):
+        estimate_delay(bare, fmax_hz=0.0)
