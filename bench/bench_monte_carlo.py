@@ -66,7 +66,7 @@ def main():
     t0 = time.perf_counter()
     monte_carlo(G, W, K, n=args.n, seed=1, check_poles=False)
     t_np = time.perf_counter() - t0
-    print(f"  without the closed-loop eigenvalue check (check_poles=False): {args.n / t_np:,.0f} runs/s")
+    print(f"  without the closed-loop stability check (check_poles=False): {args.n / t_np:,.0f} runs/s")
 
     # python-control: the same plants (the same Delta draws), exact ZOH, closed loop, forced_response.
     t = np.arange(2000) * 1e-3

@@ -255,8 +255,8 @@ def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, dist
     corner : (min, max) corner frequency of the dynamic Delta draws (rad/s).
     backend : "local" (rayon threads) or "dask" (shards over ``client``, or a 2-worker LocalCluster).
     progress : True (stderr), False, or a callable(done, total) called between batches (local backend).
-    check_poles : also require the closed-loop spectral radius < 1 (exact eigenvalues, the default); False keeps
-        only the bounded-trajectory test (|y| < 1e6), about 1/3 faster.
+    check_poles : also require the closed-loop spectral radius < 1 (the default: a matrix-power certificate, the
+        exact eigenvalues where it does not decide); False keeps only the bounded-trajectory test (|y| < 1e6).
     """
     n = _int("n", n, minimum=1)
     seed = _int("seed", seed, minimum=0)

@@ -5,6 +5,7 @@ pub mod flight;
 pub mod lti;
 pub mod monte_carlo;
 pub mod rng;
+pub mod stability;
 pub mod uncertainty_sampling;
 
 pub use airframe::{Airframe, Axis, AxisGains};

@@ -20,15 +20,17 @@
 //! nonlinear: no divergence and |angle| < `blowup`). An unstable run has NaN metrics and `stable = false`.
 
 use crate::error::{invalid, QuadError, Result};
-use crate::runtime::roots::eigenvalues;
 use crate::runtime::Controller;
 use crate::sim::airframe::{Airframe, Axis};
 use crate::sim::flight::FlightSim;
 use crate::sim::lti::zoh;
 use crate::sim::rng::Rng;
+use crate::sim::stability::is_schur_stable;
 use crate::sim::uncertainty_sampling::{Delta, DeltaSampler};
-use nalgebra::DMatrix;
 use rayon::prelude::*;
+
+mod lanes;
+use lanes::LANES;
 
 /// A continuous SISO state-space model x' = A x + B u, y = C x + D u (A row-major).
 #[derive(Clone, Debug, PartialEq)]
@@ -88,7 +90,8 @@ pub struct Scenario {
     pub u_limits: Option<(f64, f64)>,
     /// A run whose |output| exceeds this is stopped and flagged unstable.
     pub blowup: f64,
-    /// Linear loop: also require the closed-loop spectral radius < 1 (exact eigenvalues, ~20 us a run);
+    /// Linear loop: also require the closed-loop spectral radius < 1 (a power certificate, exact eigenvalues
+    /// when it does not decide; see `sim::stability`);
     /// without it only the trajectory's boundedness flags instability.
     pub check_poles: bool,
 }
@@ -278,9 +281,6 @@ fn clip(u: f64, lim: Option<(f64, f64)>) -> f64 {
     }
 }
 
-/// Runs stepped together by the linear Monte-Carlo.
-const LANES: usize = 4;
-
 /// A run ready to step: its random stream (after the Delta draw), Delta and discrete plant.
 struct Prepared {
     rng: Rng,
@@ -408,33 +408,30 @@ impl LinearMc {
         (a, b, c)
     }
 
-    /// Spectral radius of the linear closed loop (plant Phi, Gamma, C; controller cascade).
-    fn spectral_radius(&self, phi: &[f64], gam: &[f64], c: &[f64]) -> Result<f64> {
+    /// Whether the linear closed loop (plant Phi, Gamma, C; controller cascade) is Schur stable.
+    fn closed_loop_stable(&self, phi: &[f64], gam: &[f64], c: &[f64]) -> Result<bool> {
         let np = gam.len();
         let (ka, kb, kc, kd) = &self.k_ss;
         let nk = kb.len();
         let n = np + nk;
-        let mut m = DMatrix::<f64>::zeros(n, n);
+        let mut m = vec![0.0; n * n];
         for i in 0..np {
             for j in 0..np {
-                m[(i, j)] = phi[i * np + j] - gam[i] * kd * c[j];
+                m[i * n + j] = phi[i * np + j] - gam[i] * kd * c[j];
             }
             for j in 0..nk {
-                m[(i, np + j)] = gam[i] * kc[j];
+                m[i * n + np + j] = gam[i] * kc[j];
             }
         }
         for i in 0..nk {
             for j in 0..np {
-                m[(np + i, j)] = -kb[i] * c[j];
+                m[(np + i) * n + j] = -kb[i] * c[j];
             }
             for j in 0..nk {
-                m[(np + i, np + j)] = ka[i * nk + j];
+                m[(np + i) * n + np + j] = ka[i * nk + j];
             }
         }
-        Ok(eigenvalues(&m)?
-            .iter()
-            .map(|z| z.norm())
-            .fold(0.0, f64::max))
+        is_schur_stable(&m, n)
     }
 
     /// Draws run `index`'s Delta and discretises its plant; `Err` holds the metrics of a run that cannot be
@@ -457,8 +454,8 @@ impl LinearMc {
                 c,
             });
         }
-        match self.spectral_radius(&phi, &gam, &c) {
-            Ok(rho) if rho < 1.0 => Ok(Prepared {
+        match self.closed_loop_stable(&phi, &gam, &c) {
+            Ok(true) => Ok(Prepared {
                 rng,
                 delta,
                 phi,
@@ -489,97 +486,6 @@ impl LinearMc {
         dispatch!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24)
     }
 
-    /// LANES runs stepped in lock-step (same plant order, no actuator limits): the same floating-point operations
-    /// in the same order as `simulate`, so the results are bit-identical, but the independent runs fill the
-    /// pipelines (and SIMD lanes) that the serial controller cascade of one run leaves idle.
-    fn simulate_lanes<const N: usize>(&self, p: &mut [Prepared]) -> [RunMetrics; LANES] {
-        const L: usize = LANES;
-        let mut pa = [[[0.0; L]; N]; N];
-        let mut pb = [[0.0; L]; N];
-        let mut pc = [[0.0; L]; N];
-        for (l, run) in p.iter().enumerate() {
-            for i in 0..N {
-                for (j, row) in pa[i].iter_mut().enumerate() {
-                    row[l] = run.phi[i * N + j];
-                }
-                pb[i][l] = run.gam[i];
-                pc[i][l] = run.c[i];
-            }
-        }
-        let secs = self.k.coeffs();
-        let gain = self.k.gain();
-        let mut kx = vec![[[0.0f64; L]; 2]; secs.len()];
-        let mut x = [[0.0; L]; N];
-        let sc = &self.sc;
-        let n = self.n_steps;
-        let k_dist = sc.k_dist(n);
-        let mut accs: [Acc; L] = std::array::from_fn(|_| Acc::new(sc, k_dist));
-        let mut dead = [false; L];
-        for step in 0..n {
-            let mut y = [0.0; L];
-            for i in 0..N {
-                for l in 0..L {
-                    y[l] += pc[i][l] * x[i][l];
-                }
-            }
-            if step >= k_dist {
-                for yl in y.iter_mut() {
-                    *yl += sc.disturbance;
-                }
-            }
-            let mut s = [0.0; L];
-            for l in 0..L {
-                if y[l].is_nan() || y[l].abs() > sc.blowup {
-                    dead[l] = true;
-                }
-                let meas = if sc.noise > 0.0 {
-                    y[l] + sc.noise * (2.0 * p[l].rng.uniform() - 1.0)
-                } else {
-                    y[l]
-                };
-                s[l] = gain * (sc.step - meas);
-            }
-            for (c, xs) in secs.iter().zip(kx.iter_mut()) {
-                let mut out = [0.0; L];
-                for l in 0..L {
-                    let (x0, x1) = (xs[0][l], xs[1][l]);
-                    out[l] = c.h[0] * x0 + c.h[1] * x1 + c.d * s[l];
-                    xs[0][l] = x0 + (c.f[0] * x0 + c.f[1] * x1 + c.g[0] * s[l]);
-                    xs[1][l] = x1 + (c.f[2] * x0 + c.f[3] * x1 + c.g[1] * s[l]);
-                }
-                s = out;
-            }
-            let u = s;
-            let mut nx = [[0.0; L]; N];
-            for i in 0..N {
-                for l in 0..L {
-                    nx[i][l] = pb[i][l] * u[l];
-                }
-                for j in 0..N {
-                    for l in 0..L {
-                        nx[i][l] += pa[i][j][l] * x[j][l];
-                    }
-                }
-            }
-            x = nx;
-            for l in 0..L {
-                if !dead[l] {
-                    accs[l].push(step, y[l], u[l]);
-                }
-            }
-        }
-        std::array::from_fn(|l| {
-            if dead[l] {
-                RunMetrics {
-                    delta: p[l].delta,
-                    ..Default::default()
-                }
-            } else {
-                accs[l].finish(p[l].delta)
-            }
-        })
-    }
-
     /// A chunk of runs: lock-step lanes when possible, one by one otherwise.
     fn run_chunk(&self, start: usize, out: &mut [RunMetrics]) {
         let prepared: Vec<_> = (0..out.len()).map(|i| self.prepare(start + i)).collect();
@@ -588,7 +494,6 @@ impl LinearMc {
             .and_then(|p| p.as_ref().ok())
             .map(|p| p.gam.len());
         let uniform = out.len() == LANES
-            && self.sc.u_limits.is_none()
             && prepared
                 .iter()
                 .all(|p| p.as_ref().ok().map(|p| p.gam.len()) == order);
@@ -651,10 +556,15 @@ impl LinearMc {
             };
         }
         for step in 0..n {
-            let mut y = 0.0;
-            for i in 0..N {
-                y += pc[i] * x[i];
+            // Even/odd partial sums halve the dependency chain (the lanes kernel sums the same way).
+            let (mut ye, mut yo) = (0.0, 0.0);
+            for i in (0..N).step_by(2) {
+                ye += pc[i] * x[i];
             }
+            for i in (1..N).step_by(2) {
+                yo += pc[i] * x[i];
+            }
+            let mut y = ye + yo;
             if step >= k_dist {
                 y += sc.disturbance;
             }
@@ -672,11 +582,12 @@ impl LinearMc {
             let u = clip(k.step(sc.step, meas), sc.u_limits);
             let mut nx = [0.0; N];
             for i in 0..N {
-                let mut s = pb[i] * u;
+                // Gamma u last: Phi x does not wait for the controller.
+                let mut s = 0.0;
                 for j in 0..N {
                     s += pa[i][j] * x[j];
                 }
-                nx[i] = s;
+                nx[i] = s + pb[i] * u;
             }
             x = nx;
             acc.push(step, y, u);
@@ -922,6 +833,26 @@ mod tests {
         }
         assert!(all.iter().all(|m| m.stable));
         assert!(all.iter().any(|m| m.delta.gain != 0.0));
+    }
+
+    #[test]
+    fn lanes_equal_one_run_path_under_actuator_limits() {
+        // Tight limits make the anti-windup act on most steps of the step response.
+        let mc = setup(
+            false,
+            Scenario {
+                seed: 5,
+                u_limits: Some((-1.5, 1.5)),
+                ..Default::default()
+            },
+        );
+        let mut all = vec![RunMetrics::default(); 16];
+        mc.run_batch(0, &mut all);
+        for (i, m) in all.iter().enumerate() {
+            assert_eq!(*m, mc.run(i, None));
+        }
+        assert!(all.iter().all(|m| m.stable && m.u_peak <= 1.5));
+        assert!(all.iter().any(|m| m.u_peak == 1.5));
     }
 
     #[test]

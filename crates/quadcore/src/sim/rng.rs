@@ -59,6 +59,16 @@ impl Rng {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
+    /// The raw xoshiro state (for stepping several generators side by side, see `monte_carlo::lanes`).
+    pub(crate) fn state(&self) -> [u64; 4] {
+        self.s
+    }
+
+    /// Replaces the raw xoshiro state (the Box-Muller spare is kept).
+    pub(crate) fn set_state(&mut self, s: [u64; 4]) {
+        self.s = s;
+    }
+
     /// Uniform draw in [lo, hi).
     pub fn uniform_range(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * self.uniform()
