@@ -68,13 +68,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .unwrap_or(20_000);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
     for check_poles in [false, true] {
-            .ok()
-            .map(|s| s.parse().unwrap())
-            .unwrap_or(0.02);
         let sc = Scenario {
             check_poles,
             seed: 1,
-                        ..Default::default()
+            ..Default::default()
         };
         let mc = LinearMc::new(g.clone(), w.clone(), &k, sc, DeltaSampler::default(), false)?;
         let mut out = vec![RunMetrics::default(); n];
