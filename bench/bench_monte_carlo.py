@@ -67,6 +67,11 @@ def main():
     monte_carlo(G, W, K, n=args.n, seed=1, check_poles=False)
     t_np = time.perf_counter() - t0
     print(f"  without the closed-loop stability check (check_poles=False): {args.n / t_np:,.0f} runs/s")
+    t0 = time.perf_counter()
+    lim = monte_carlo(G, W, K, n=args.n, seed=1, u_limits=(-5.0, 5.0))
+    t_lim = time.perf_counter() - t0
+    print(f"  with actuator limits |u| <= 5 (clamping anti-windup active on {np.mean(lim.u_peak >= 5.0):.0%} of runs): "
+          f"{args.n / t_lim:,.0f} runs/s")
 
     # python-control: the same plants (the same Delta draws), exact ZOH, closed loop, forced_response.
     t = np.arange(2000) * 1e-3
