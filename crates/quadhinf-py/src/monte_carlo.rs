@@ -37,8 +37,10 @@ struct Columns {
     d_peak: Vec<f64>,
     stable: Vec<bool>,
     kind: Vec<u8>,
-    gain: Vec<f64>,
-    corner: Vec<f64>,
+    // float32: the draws are diagnostics (a run is reproduced exactly from its seed and index), and 8 bytes less
+    // per run keeps n = 1e6 well inside the memory budget.
+    gain: Vec<f32>,
+    corner: Vec<f32>,
 }
 
 impl Columns {
@@ -65,8 +67,8 @@ impl Columns {
             self.d_peak.push(m.disturbance_peak);
             self.stable.push(m.stable);
             self.kind.push(m.delta.kind as u8);
-            self.gain.push(m.delta.gain);
-            self.corner.push(m.delta.corner);
+            self.gain.push(m.delta.gain as f32);
+            self.corner.push(m.delta.corner as f32);
         }
     }
 

@@ -41,7 +41,8 @@ class MonteCarloResult:
     ``overshoot`` (percent of the step), ``settling_time`` (s, 2 % band; inf when not settled in the window),
     ``iae`` (integral of |r - y| dt), ``u_peak`` (max |u|), ``disturbance_peak`` (max |y - r| after the
     disturbance), ``stable`` (bool; NaN metrics when False), the Delta draws (``delta_kind`` codes into
-    ``DELTA_KINDS``, ``delta_gain``, ``delta_corner`` in rad/s; zero/ignored for nonlinear runs) and ``traces``:
+    ``DELTA_KINDS``, ``delta_gain``, ``delta_corner`` in rad/s, both float32; zero/ignored for nonlinear runs; a run
+    is reproduced exactly by its seed and index, e.g. with ``keep``) and ``traces``:
     the first ``keep`` runs, each a dict of arrays ``t``, ``r``, ``y``, ``u`` (and its run ``index``).
     """
 
