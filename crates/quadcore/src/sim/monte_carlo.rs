@@ -856,6 +856,57 @@ mod tests {
     }
 
     #[test]
+    fn stability_flag_agrees_with_the_closed_loop_eigenvalues() {
+        // |W| = 3: the plant gain 1 + 3 delta changes sign on some draws, so both verdicts occur.
+        let g = ContinuousSiso::new("G", &[-10.0], &[1.0], &[10.0], 0.0).unwrap();
+        let w = ContinuousSiso::new("W", &[], &[], &[], 3.0).unwrap();
+        let k = Controller::from_state_space(
+            &[1.0],
+            &[1e-3],
+            &[20.0],
+            2.0,
+            1e-3,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+        )
+        .unwrap();
+        let mc = LinearMc::new(
+            g,
+            w,
+            &k,
+            Scenario::default(),
+            DeltaSampler::default(),
+            false,
+        )
+        .unwrap();
+        let mut verdicts = [0usize; 2];
+        for i in 0..200 {
+            let mut rng = Rng::substream(0, i as u64);
+            let delta = mc.draw(&mut rng);
+            let (a, b, c) = mc.perturbed(&delta);
+            let (phi, gam) = zoh(&a, &b, 1e-3).unwrap();
+            // Closed loop by hand: plant (phi, gam, c), PI x+ = x + dt e, u = 20 x + 2 e, e = -y.
+            let np = gam.len();
+            let n = np + 1;
+            let mut m = nalgebra::DMatrix::<f64>::zeros(n, n);
+            for r in 0..np {
+                for col in 0..np {
+                    m[(r, col)] = phi[r * np + col] - gam[r] * 2.0 * c[col];
+                }
+                m[(r, np)] = gam[r] * 20.0;
+            }
+            for col in 0..np {
+                m[(np, col)] = -1e-3 * c[col];
+            }
+            m[(np, np)] = 1.0;
+            let exact = crate::sim::stability::spectral_radius(&m).unwrap() < 1.0;
+            assert_eq!(mc.run(i, None).stable, exact, "run {i}, {delta:?}");
+            verdicts[exact as usize] += 1;
+        }
+        assert!(verdicts[0] > 10 && verdicts[1] > 10, "{verdicts:?}");
+    }
+
+    #[test]
     fn unstable_loop_is_flagged() {
         // A huge integral gain destabilises the loop: flagged, NaN metrics, no panic.
         let g = ContinuousSiso::new("G", &[-10.0], &[1.0], &[10.0], 0.0).unwrap();
