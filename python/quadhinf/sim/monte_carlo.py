@@ -41,7 +41,8 @@ class MonteCarloResult:
     ``overshoot`` (percent of the step), ``settling_time`` (s, 2 % band; inf when not settled in the window),
     ``iae`` (integral of |r - y| dt), ``u_peak`` (max |u|), ``disturbance_peak`` (max |y - r| after the
     disturbance), ``stable`` (bool; NaN metrics when False), the Delta draws (``delta_kind`` codes into
-    ``DELTA_KINDS``, ``delta_gain``, ``delta_corner`` in rad/s; zero/ignored for nonlinear runs) and ``traces``:
+    ``DELTA_KINDS``, ``delta_gain``, ``delta_corner`` in rad/s, both float32; zero/ignored for nonlinear runs; a run
+    is reproduced exactly by its seed and index, e.g. with ``keep``) and ``traces``:
     the first ``keep`` runs, each a dict of arrays ``t``, ``r``, ``y``, ``u`` (and its run ``index``).
     """
 
@@ -255,8 +256,8 @@ def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, dist
     corner : (min, max) corner frequency of the dynamic Delta draws (rad/s).
     backend : "local" (rayon threads) or "dask" (shards over ``client``, or a 2-worker LocalCluster).
     progress : True (stderr), False, or a callable(done, total) called between batches (local backend).
-    check_poles : also require the closed-loop spectral radius < 1 (exact eigenvalues, the default); False keeps
-        only the bounded-trajectory test (|y| < 1e6), about 1/3 faster.
+    check_poles : also require the closed-loop spectral radius < 1 (the default: a matrix-power certificate, the
+        exact eigenvalues where it does not decide); False keeps only the bounded-trajectory test (|y| < 1e6).
     """
     n = _int("n", n, minimum=1)
     seed = _int("seed", seed, minimum=0)
