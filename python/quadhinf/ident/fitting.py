@@ -42,13 +42,90 @@ def _status(row: dict) -> str:
 
 
 class FitRow(dict):
-    """One fit's record: a dict whose keys also read as attributes (``row["fit_percent"]`` or ``row.fit_percent``)."""
+    """One fit's record: a dict whose keys also read as attributes (``row["fit_percent"]`` or ``row.fit_percent``).
+
+    The ``model`` (a control.TransferFunction) is built on first access - by key, ``get``, attribute, or any
+    view or copy of the row - since most rows of a campaign are looked at only through their numbers.
+    """
+
+    __slots__ = ("_pending",)
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._pending = None
+
+    def _defer_model(self, num: np.ndarray, den: np.ndarray) -> None:
+        self._pending = (num, den)
+
+    def _materialize(self) -> None:
+        if self._pending is not None:
+            num, den = self._pending
+            self._pending = None
+            dict.__setitem__(self, "model", ct.tf(num, den))
+
+    def has_model(self) -> bool:
+        """Whether the fit produced a model (without building it)."""
+        return self._pending is not None or dict.get(self, "model") is not None
+
+    def __missing__(self, key):
+        if key == "model" and self._pending is not None:
+            self._materialize()
+            return dict.__getitem__(self, key)
+        raise KeyError(key)
+
+    def __contains__(self, key) -> bool:
+        return (key == "model" and self._pending is not None) or dict.__contains__(self, key)
+
+    def get(self, key, default=None):
+        if key == "model":
+            self._materialize()
+        return dict.get(self, key, default)
 
     def __getattr__(self, name):
         try:
             return self[name]
         except KeyError:
             raise AttributeError(name) from None
+
+    def __iter__(self):
+        self._materialize()
+        return dict.__iter__(self)
+
+    def __len__(self) -> int:
+        return dict.__len__(self) + (self._pending is not None)
+
+    def __eq__(self, other) -> bool:
+        self._materialize()
+        if isinstance(other, FitRow):
+            other._materialize()
+        return dict.__eq__(self, other)
+
+    __hash__ = None
+
+    def __repr__(self) -> str:
+        self._materialize()
+        return dict.__repr__(self)
+
+    def __reduce_ex__(self, protocol):
+        self._materialize()
+        return (FitRow, (dict(self.items()),))
+
+
+for _name in ("keys", "values", "items", "copy", "pop", "popitem", "setdefault", "update", "__ior__", "__or__",
+              "__ror__"):
+    def _wrap(name=_name):
+        base = getattr(dict, name)
+
+        def method(self, *args, **kwargs):
+            self._materialize()
+            return base(self, *args, **kwargs)
+
+        method.__name__ = name
+        method.__doc__ = base.__doc__
+        return method
+
+    setattr(FitRow, _name, _wrap())
+del _name, _wrap
 
 
 #: A pole counts as stable when Re p < -STABILITY_MARGIN * max(|p|, 1 rad/s): the constrained fit keeps every
@@ -69,8 +146,9 @@ def _row(raw: dict) -> FitRow:
         return row
     poles = np.asarray(raw["poles"], complex)
     zeros = np.asarray(raw["zeros"], complex)
-    row.update(
-        model=ct.tf(np.asarray(raw["num"], float), np.asarray(raw["den"], float)),
+    row._defer_model(np.asarray(raw["num"], float), np.asarray(raw["den"], float))
+    dict.update(
+        row,
         fit_percent=float(raw["fit_percent"]),
         frf_error=float(raw["frf_error"]),
         stable=_stable(poles),
@@ -85,8 +163,12 @@ def _row(raw: dict) -> FitRow:
     return row
 
 
+def _has_model(r: dict) -> bool:
+    return r.has_model() if isinstance(r, FitRow) else r.get("model") is not None
+
+
 def _why_rejected(r: dict) -> str:
-    if r["model"] is None:
+    if not _has_model(r):
         return r["status"]
     return "unstable" if not r["stable"] else "right-half-plane zeros"
 
@@ -119,7 +201,7 @@ class FitTable:
 
     @staticmethod
     def _eligible(r: dict) -> bool:
-        return r["model"] is not None and r["stable"] and r["rhp_zeros"] == 0 and r["status"] == "converged"
+        return _has_model(r) and r["stable"] and r["rhp_zeros"] == 0 and r["status"] == "converged"
 
     def best_rows(self, *, tie: float = FIT_TIE_POINTS) -> list[dict]:
         """The selected row of every data item.
@@ -136,7 +218,7 @@ class FitTable:
             rows = self.item_rows(i)
             cand = [r for r in rows if self._eligible(r)]
             if not cand:
-                cand = [r for r in rows if r["model"] is not None and r["stable"] and r["rhp_zeros"] == 0]
+                cand = [r for r in rows if _has_model(r) and r["stable"] and r["rhp_zeros"] == 0]
                 if cand:
                     warnings.warn(f"data item {i}: no fit converged; selecting among non-converged fits",
                                   RuntimeWarning, stacklevel=3)

@@ -4,7 +4,7 @@
 use super::fitting::{FitData, FitOptions, TfFit};
 use super::frf::{estimate_frf, Frf, FrfOptions};
 use super::output_error::refine_output_error;
-use super::simulate::{fit_percent, SimOptions};
+use super::simulate::{fit_percents, SimOptions};
 use crate::error::{invalid, Result};
 use nalgebra::Complex;
 use rayon::prelude::*;
@@ -95,66 +95,113 @@ fn fit_item(item: &FitItem, structs: &[(usize, usize)], fit: &FitOptions) -> Vec
         .collect()
 }
 
-fn judge(
-    item: &FitItem,
-    index: usize,
-    (np, nz): (usize, usize),
-    res: Result<TfFit>,
-    fit: &FitOptions,
-    sim: &SimOptions,
-) -> FitRow {
-    let res = match (res, &item.record) {
-        (Ok(f), Some(r)) if fit.refine_time > 0 => {
-            refine_output_error(&f, &r.u, &r.y, r.dt, sim, fit.refine_time, fit.refine_delay)
-        }
-        (res, _) => res,
-    };
-    let (fp, frf_error) = match &res {
-        Ok(f) => {
-            let fp = item
-                .record
-                .as_ref()
-                .map(|r| fit_percent(&f.num, &f.den, f.delay, &r.u, &r.y, r.dt, sim));
-            let g = f.response(&item.omega);
-            let (mut e2, mut h2) = (0.0, 0.0);
-            for ((gk, hk), wk) in g.iter().zip(&item.response).zip(&item.weights) {
-                e2 += (wk * (gk - hk).norm()).powi(2);
-                h2 += (wk * hk.norm()).powi(2);
-            }
-            (fp, if h2 > 0.0 { (e2 / h2).sqrt() } else { f64::NAN })
-        }
-        Err(_) => (None, f64::NAN),
-    };
-    FitRow {
-        item: index,
-        n_poles: np,
-        n_zeros: nz,
-        fit: res,
-        fit_percent: fp,
-        frf_error,
+/// Weighted RMS error of a fit relative to the item's data.
+fn frf_error(item: &FitItem, f: &TfFit) -> f64 {
+    let g = f.response(&item.omega);
+    let (mut e2, mut h2) = (0.0, 0.0);
+    for ((gk, hk), wk) in g.iter().zip(&item.response).zip(&item.weights) {
+        e2 += (wk * (gk - hk).norm()).powi(2);
+        h2 += (wk * hk.norm()).powi(2);
+    }
+    if h2 > 0.0 {
+        (e2 / h2).sqrt()
+    } else {
+        f64::NAN
     }
 }
 
-/// Fits every structure to every item (items in parallel, structures of one item warm-starting each other),
-/// then judges every fit (fit percent, FRF error) in parallel; rows come back ordered by item, then structure.
+/// Fits every structure to one item, refines them on `record` (the item's, passed apart so callers need not
+/// copy it) when asked, and judges them: the fit percents of all its models in one pass over the record
+/// (models of equal order side by side).
+fn fit_and_judge(
+    item: &FitItem,
+    record: Option<&Record>,
+    index: usize,
+    structs: &[(usize, usize)],
+    fit: &FitOptions,
+    sim: &SimOptions,
+) -> Vec<FitRow> {
+    let mut fits = fit_item(item, structs, fit);
+    if let (Some(r), true) = (record, fit.refine_time > 0) {
+        // The output-error refinement costs far more than a fit: spread it over the pool.
+        fits = fits
+            .into_par_iter()
+            .map(|res| match res {
+                Ok(f) => refine_output_error(
+                    &f,
+                    &r.u,
+                    &r.y,
+                    r.dt,
+                    sim,
+                    fit.refine_time,
+                    fit.refine_delay,
+                ),
+                Err(e) => Err(e),
+            })
+            .collect();
+    }
+    let mut fps: Vec<Option<Result<f64>>> = vec![None; fits.len()];
+    if let Some(r) = record {
+        let ok: Vec<usize> = (0..fits.len()).filter(|&k| fits[k].is_ok()).collect();
+        let models: Vec<(&[f64], &[f64], f64)> = ok
+            .iter()
+            .filter_map(|&k| fits[k].as_ref().ok())
+            .map(|f| (f.num.as_slice(), f.den.as_slice(), f.delay))
+            .collect();
+        for (&k, v) in ok.iter().zip(fit_percents(&models, &r.u, &r.y, r.dt, sim)) {
+            fps[k] = Some(v);
+        }
+    }
+    fits.into_iter()
+        .zip(fps)
+        .zip(structs)
+        .map(|((res, fp), &(np, nz))| {
+            let frf_error = res.as_ref().map(|f| frf_error(item, f)).unwrap_or(f64::NAN);
+            FitRow {
+                item: index,
+                n_poles: np,
+                n_zeros: nz,
+                fit: res,
+                fit_percent: fp,
+                frf_error,
+            }
+        })
+        .collect()
+}
+
+/// Runs `job` on every index in parallel, largest `size` first (so no long job starts last), and returns the
+/// results in index order.
+fn largest_first<T: Send>(sizes: &[usize], job: impl Fn(usize) -> T + Sync + Send) -> Vec<T> {
+    let mut order: Vec<usize> = (0..sizes.len()).collect();
+    order.sort_by_key(|&i| std::cmp::Reverse(sizes[i]));
+    let mut done: Vec<(usize, T)> = order
+        .into_par_iter()
+        .with_max_len(1)
+        .map(|i| (i, job(i)))
+        .collect();
+    done.sort_by_key(|(i, _)| *i);
+    done.into_iter().map(|(_, t)| t).collect()
+}
+
+/// Fits every structure to every item (items in parallel, largest first; structures of one item
+/// warm-starting each other), then judges every fit (fit percent, FRF error); rows come back ordered by
+/// item, then structure.
 pub fn fit_batch(
     items: &[FitItem],
     structs: &[(usize, usize)],
     fit: &FitOptions,
     sim: &SimOptions,
 ) -> Vec<FitRow> {
-    let fits: Vec<Vec<Result<TfFit>>> = items
-        .par_iter()
-        .map(|it| fit_item(it, structs, fit))
+    let sizes: Vec<usize> = items
+        .iter()
+        .map(|it| it.omega.len() + it.record.as_ref().map(|r| r.u.len() / 64).unwrap_or(0))
         .collect();
-    let jobs: Vec<(usize, usize, Result<TfFit>)> = fits
-        .into_iter()
-        .enumerate()
-        .flat_map(|(i, v)| v.into_iter().enumerate().map(move |(j, r)| (i, j, r)))
-        .collect();
-    jobs.into_par_iter()
-        .map(|(i, j, r)| judge(&items[i], i, structs[j], r, fit, sim))
-        .collect()
+    largest_first(&sizes, |i| {
+        fit_and_judge(&items[i], items[i].record.as_ref(), i, structs, fit, sim)
+    })
+    .into_iter()
+    .flatten()
+    .collect()
 }
 
 /// The whole identification of a campaign: FRF per record (options and delay per record), then [`fit_batch`].
@@ -170,26 +217,27 @@ pub fn identify(
     if frf_opts.len() != records.len() || delays.len() != records.len() {
         return invalid("one FRF option set and one delay per record are needed");
     }
-    let frfs: Vec<Result<Frf>> = records
-        .par_iter()
-        .zip(frf_opts.par_iter())
-        .map(|(r, o)| estimate_frf(&r.u, &r.y, r.dt, o))
-        .collect();
-    let mut out = Vec::with_capacity(frfs.len());
-    for (i, f) in frfs.into_iter().enumerate() {
-        match f {
-            Ok(f) => out.push(f),
+    // One task per record: its FRF, then its fits and their judgement (largest records first).
+    let sizes: Vec<usize> = records.iter().map(|r| r.u.len()).collect();
+    let done: Vec<Result<(Frf, Vec<FitRow>)>> = largest_first(&sizes, |i| {
+        let r = &records[i];
+        let f = estimate_frf(&r.u, &r.y, r.dt, &frf_opts[i])?;
+        let item = FitItem::from_frf(&f, None, delays[i]);
+        let rows = fit_and_judge(&item, Some(r), i, structs, fit, sim);
+        Ok((f, rows))
+    });
+    let mut frfs = Vec::with_capacity(done.len());
+    let mut rows = Vec::with_capacity(done.len() * structs.len());
+    for (i, d) in done.into_iter().enumerate() {
+        match d {
+            Ok((f, r)) => {
+                frfs.push(f);
+                rows.extend(r);
+            }
             Err(e) => return invalid(format!("data item {i}: {e}")),
         }
     }
-    let items: Vec<FitItem> = out
-        .iter()
-        .zip(records)
-        .zip(delays)
-        .map(|((f, r), &d)| FitItem::from_frf(f, Some(r.clone()), d))
-        .collect();
-    let rows = fit_batch(&items, structs, fit, sim);
-    Ok((out, rows))
+    Ok((frfs, rows))
 }
 
 #[cfg(test)]

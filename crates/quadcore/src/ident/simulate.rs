@@ -283,6 +283,271 @@ fn sse_fixed<const N: usize>(
     (ee, full, atb.to_vec())
 }
 
+/// Models of order N simulated side by side, L at a time (lane l = one model, stack arrays laid out so each
+/// update is a vector operation over the lanes): independent recurrences hide each other's latency.
+struct Lanes<const N: usize, const L: usize> {
+    phi: [[[f64; L]; N]; N],
+    g: [[f64; L]; N],
+    c: [[f64; L]; N],
+    dz: [f64; L],
+    z: [[f64; L]; N],
+}
+
+impl<const N: usize, const L: usize> Lanes<N, L> {
+    /// The models (at most L; missing lanes are zero models) at rest before input `u0`.
+    fn new(ms: &[&Discrete], u0: f64) -> Self {
+        let mut l = Lanes {
+            phi: [[[0.0; L]; N]; N],
+            g: [[0.0; L]; N],
+            c: [[0.0; L]; N],
+            dz: [0.0; L],
+            z: [[0.0; L]; N],
+        };
+        for (k, m) in ms.iter().enumerate().take(L) {
+            let f = Fixed::<N>::new(m);
+            let z0 = f.rest(u0);
+            for i in 0..N {
+                for j in 0..N {
+                    l.phi[i][j][k] = f.phi[i][j];
+                }
+                l.g[i][k] = f.g[i];
+                l.c[i][k] = f.c[i];
+                l.z[i][k] = z0[i];
+            }
+            l.dz[k] = f.dz;
+        }
+        l
+    }
+
+    #[inline(always)]
+    fn error(&self, u: f64, y: f64) -> [f64; L] {
+        let mut e = [0.0; L];
+        for l in 0..L {
+            e[l] = y - self.dz[l] * u;
+        }
+        for i in 0..N {
+            for l in 0..L {
+                e[l] -= self.c[i][l] * self.z[i][l];
+            }
+        }
+        e
+    }
+
+    #[inline(always)]
+    fn step(&mut self, u: f64) {
+        let mut zn = [[0.0; L]; N];
+        for i in 0..N {
+            for l in 0..L {
+                zn[i][l] = self.g[i][l] * u;
+            }
+            for j in 0..N {
+                for l in 0..L {
+                    zn[i][l] += self.phi[i][j][l] * self.z[j][l];
+                }
+            }
+        }
+        self.z = zn;
+    }
+}
+
+/// [`sse_fixed`] for up to L models of order N at once: per model (sum e^2, O^T O, O^T e).
+fn sse_lanes<const N: usize, const L: usize>(
+    ms: &[&Discrete],
+    u: &[f64],
+    y: &[f64],
+    initial: bool,
+) -> Vec<(f64, Vec<f64>, Vec<f64>)> {
+    let mut lanes = Lanes::<N, L>::new(ms, u.first().copied().unwrap_or(0.0));
+    let mut ee = [0.0; L];
+    let mut ata = [[[0.0; L]; N]; N];
+    let mut atb = [[0.0; L]; N];
+    let len = u.len();
+    let mut k = 0;
+    if initial {
+        let mut o = lanes.c;
+        let mut o0 = [0.0; L];
+        for i in 0..N {
+            for l in 0..L {
+                o0[l] += o[i][l] * o[i][l];
+            }
+        }
+        while k < len {
+            let e = lanes.error(u[k], y[k]);
+            for l in 0..L {
+                ee[l] += e[l] * e[l];
+            }
+            for i in 0..N {
+                for l in 0..L {
+                    atb[i][l] += o[i][l] * e[l];
+                }
+                for j in i..N {
+                    for l in 0..L {
+                        ata[i][j][l] += o[i][l] * o[j][l];
+                    }
+                }
+            }
+            let mut on = [[0.0; L]; N];
+            for i in 0..N {
+                for j in 0..N {
+                    for l in 0..L {
+                        on[j][l] += o[i][l] * lanes.phi[i][j][l];
+                    }
+                }
+            }
+            o = on;
+            lanes.step(u[k]);
+            k += 1;
+            if k % 16 == 0 {
+                // A decayed lane's rows are set to exact zeros: left to shrink they would turn subnormal
+                // (and slow every operation) while the slowest lane is still decaying.
+                let mut all = true;
+                for l in 0..L {
+                    if (0..N).map(|i| o[i][l] * o[i][l]).sum::<f64>() < 1e-20 * o0[l].max(1e-300) {
+                        for row in o.iter_mut() {
+                            row[l] = 0.0;
+                        }
+                    } else {
+                        all = false;
+                    }
+                }
+                if all {
+                    break;
+                }
+            }
+        }
+    }
+    while k < len {
+        let e = lanes.error(u[k], y[k]);
+        for l in 0..L {
+            ee[l] += e[l] * e[l];
+        }
+        lanes.step(u[k]);
+        k += 1;
+    }
+    (0..ms.len().min(L))
+        .map(|l| {
+            let mut full = vec![0.0; N * N];
+            for i in 0..N {
+                for j in i..N {
+                    full[i * N + j] = ata[i][j][l];
+                    full[j * N + i] = ata[i][j][l];
+                }
+            }
+            (ee[l], full, (0..N).map(|i| atb[i][l]).collect())
+        })
+        .collect()
+}
+
+/// Lane count of the side-by-side simulation.
+const LANES: usize = 4;
+
+fn sse_group(n: usize, ms: &[&Discrete], u: &[f64], y: &[f64], initial: bool) -> Vec<f64> {
+    let raw = match n {
+        1 => sse_lanes::<1, LANES>(ms, u, y, initial),
+        2 => sse_lanes::<2, LANES>(ms, u, y, initial),
+        3 => sse_lanes::<3, LANES>(ms, u, y, initial),
+        4 => sse_lanes::<4, LANES>(ms, u, y, initial),
+        5 => sse_lanes::<5, LANES>(ms, u, y, initial),
+        6 => sse_lanes::<6, LANES>(ms, u, y, initial),
+        _ => unreachable!("orders 1..=6 only"),
+    };
+    raw.into_iter()
+        .map(|r| sse_with_initial(n, r, initial))
+        .collect()
+}
+
+/// Fit percents (see [`fit_percent`]) of several models `(num, den, delay)` on one record `u` -> `y`: the
+/// record's statistics are computed once and models of equal order and delay (orders 1..=6) are simulated
+/// four at a time, side by side.
+pub fn fit_percents(
+    models: &[(&[f64], &[f64], f64)],
+    u: &[f64],
+    y: &[f64],
+    dt: f64,
+    opts: &SimOptions,
+) -> Vec<Result<f64>> {
+    let fail = |e: crate::error::QuadError| vec![Err(e); models.len()];
+    if let Err(e) = check_finite("y", y) {
+        return fail(e);
+    }
+    if let Err(e) = check_finite("u", u) {
+        return fail(e);
+    }
+    if u.len() != y.len() {
+        return fail(crate::error::QuadError::InvalidInput(format!(
+            "u and y lengths differ ({} vs {})",
+            u.len(),
+            y.len()
+        )));
+    }
+    if u.len() < 2 {
+        return fail(crate::error::QuadError::InvalidInput(
+            "need at least 2 samples".into(),
+        ));
+    }
+    let ym = y.iter().sum::<f64>() / y.len() as f64;
+    let den_norm: f64 = y.iter().map(|v| (v - ym).powi(2)).sum();
+    if den_norm <= 0.0 {
+        return fail(crate::error::QuadError::InvalidInput(
+            "y is constant: the fit percent is undefined".into(),
+        ));
+    }
+    let mut out: Vec<Option<Result<f64>>> = vec![None; models.len()];
+    let mut discrete: Vec<Option<Discrete>> = Vec::with_capacity(models.len());
+    for (k, (num, den, delay)) in models.iter().enumerate() {
+        let m = if !(delay.is_finite() && *delay >= 0.0) {
+            invalid(format!(
+                "delay must be non-negative and finite, got {delay}"
+            ))
+        } else {
+            discretize(num, den, dt, opts.hold)
+        };
+        match m {
+            Ok(m) if (1..=6).contains(&m.n) => discrete.push(Some(m)),
+            Ok(_) => {
+                // Orders outside the lane kernels take the one-model path.
+                out[k] = Some(fit_percent(num, den, *delay, u, y, dt, opts));
+                discrete.push(None);
+            }
+            Err(e) => {
+                out[k] = Some(Err(e));
+                discrete.push(None);
+            }
+        }
+    }
+    let score = |err2: f64| -> Result<f64> {
+        if !err2.is_finite() {
+            return Err(crate::error::QuadError::Numerical(
+                "simulation diverged (non-finite output)".into(),
+            ));
+        }
+        Ok(100.0 * (1.0 - err2.max(0.0).sqrt() / den_norm.sqrt()))
+    };
+    let mut todo: Vec<usize> = (0..models.len())
+        .filter(|&k| discrete[k].is_some())
+        .collect();
+    while let Some(&first) = todo.first() {
+        let key = |k: usize| (discrete[k].as_ref().map(|m| m.n), models[k].2.to_bits());
+        let group: Vec<usize> = todo
+            .iter()
+            .copied()
+            .filter(|&k| key(k) == key(first))
+            .take(LANES)
+            .collect();
+        todo.retain(|k| !group.contains(k));
+        let ms: Vec<&Discrete> = group.iter().filter_map(|&k| discrete[k].as_ref()).collect();
+        let n = ms[0].n;
+        let ud = delayed_cow(u, dt, models[first].2);
+        let initial = opts.estimate_initial;
+        for (&k, e2) in group.iter().zip(sse_group(n, &ms, &ud, y, initial)) {
+            out[k] = Some(score(e2));
+        }
+    }
+    out.into_iter()
+        .map(|r| r.unwrap_or_else(|| invalid("model was not simulated")))
+        .collect()
+}
+
 /// Least-squares solution of the initial-state normal equations (pseudo-inverse; None when it breaks down).
 fn solve_initial(n: usize, ata: &[f64], atb: &[f64]) -> Option<Vec<f64>> {
     if !(ata.iter().all(|v| v.is_finite()) && atb.iter().all(|v| v.is_finite())) {
@@ -683,6 +948,58 @@ mod tests {
             let dn: f64 = y.iter().map(|v| (v - ym).powi(2)).sum();
             let want = 100.0 * (1.0 - e2.sqrt() / dn.sqrt());
             assert!((got - want).abs() < 1e-8, "{hold:?}: {got} vs {want}");
+        }
+    }
+
+    #[test]
+    fn side_by_side_fit_percents_match_one_at_a_time() {
+        let dt = 0.002;
+        let u: Vec<f64> = (0..4000)
+            .map(|k| (k as f64 * dt * 2.0).sin() + 0.3 * (k as f64 * dt * 11.0).cos())
+            .collect();
+        let truth = discretize(
+            &[1547.4],
+            &[1.0, 15.493, 444.7756, 2097.6192],
+            dt,
+            Hold::Foh,
+        )
+        .unwrap();
+        let y: Vec<f64> = truth
+            .run(&u)
+            .iter()
+            .enumerate()
+            .map(|(k, v)| v + 0.01 * ((k * 7919) % 13) as f64 + 0.1 * (-(k as f64) * dt).exp())
+            .collect();
+        let models: Vec<(Vec<f64>, Vec<f64>, f64)> = vec![
+            (vec![1500.0], vec![1.0, 15.0, 440.0, 2090.0], 0.0),
+            (vec![380.0], vec![1.0, 18.0, 400.0], 0.0),
+            (
+                vec![10.0, 1547.4],
+                vec![1.0, 15.493, 444.7756, 2097.6192],
+                0.0,
+            ),
+            (vec![1547.4], vec![1.0, 15.493, 444.7756, 2097.6192], 0.004),
+            (vec![1.0, 1500.0], vec![1.0, 16.0, 450.0, 2100.0], 0.0),
+            (vec![1.0, 2.0, 1500.0], vec![1.0, 16.0, 450.0, 2100.0], 0.0),
+            (vec![1.0, 1500.0], vec![1.0, 14.0, 430.0, 2000.0], 0.0),
+            (vec![2.0], vec![1.0, 2.0], 0.0),
+            (vec![], vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0], 0.0),
+        ];
+        let refs: Vec<(&[f64], &[f64], f64)> = models
+            .iter()
+            .map(|(n, d, t)| (n.as_slice(), d.as_slice(), *t))
+            .collect();
+        for hold in [Hold::Zoh, Hold::Foh] {
+            let opts = SimOptions {
+                hold,
+                estimate_initial: true,
+            };
+            let got = fit_percents(&refs, &u, &y, dt, &opts);
+            for ((n, d, t), g) in models.iter().zip(&got) {
+                let want = fit_percent(n, d, *t, &u, &y, dt, &opts).unwrap();
+                let g = *g.as_ref().unwrap();
+                assert!((g - want).abs() < 1e-9, "{hold:?} {d:?}: {g} vs {want}");
+            }
         }
     }
 }
