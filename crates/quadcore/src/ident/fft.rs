@@ -3,6 +3,7 @@
 
 use nalgebra::Complex;
 use std::f64::consts::PI;
+use std::sync::{Arc, Mutex, OnceLock};
 
 type C = Complex<f64>;
 
@@ -371,6 +372,64 @@ impl LowBins {
                 }
             }
         }
+    }
+}
+
+/// Plans kept for reuse: a campaign's flights share a few period lengths, and a plan (root tables, the
+/// chirp-z kernel's transform) costs as much as a transform. Bounded by the sum of the cached lengths
+/// (at most ~150 bytes per unit of length: under ~80 MB); the oldest plans go first.
+struct PlanCache<T> {
+    plans: Mutex<Vec<(usize, Arc<T>)>>,
+}
+
+const PLAN_BUDGET: usize = 1 << 19;
+
+impl<T> PlanCache<T> {
+    fn get(&self, n: usize, make: impl FnOnce(usize) -> T) -> Arc<T> {
+        if let Ok(plans) = self.plans.lock() {
+            if let Some((_, p)) = plans.iter().find(|(k, _)| *k == n) {
+                return p.clone();
+            }
+        }
+        // Built outside the lock: threads planning different lengths do not wait for each other.
+        let plan = Arc::new(make(n));
+        if n <= PLAN_BUDGET / 4 {
+            if let Ok(mut plans) = self.plans.lock() {
+                if !plans.iter().any(|(k, _)| *k == n) {
+                    while !plans.is_empty()
+                        && plans.iter().map(|p| p.0).sum::<usize>() + n > PLAN_BUDGET
+                    {
+                        plans.remove(0);
+                    }
+                    plans.push((n, plan.clone()));
+                }
+            }
+        }
+        plan
+    }
+}
+
+impl Fft {
+    /// A shared plan of length `n` (see [`PlanCache`]).
+    pub fn shared(n: usize) -> Arc<Fft> {
+        static CACHE: OnceLock<PlanCache<Fft>> = OnceLock::new();
+        CACHE
+            .get_or_init(|| PlanCache {
+                plans: Mutex::new(Vec::new()),
+            })
+            .get(n, Fft::new)
+    }
+}
+
+impl LowBins {
+    /// A shared plan of length `n` (see [`PlanCache`]).
+    pub fn shared(n: usize) -> Arc<LowBins> {
+        static CACHE: OnceLock<PlanCache<LowBins>> = OnceLock::new();
+        CACHE
+            .get_or_init(|| PlanCache {
+                plans: Mutex::new(Vec::new()),
+            })
+            .get(n, LowBins::new)
     }
 }
 

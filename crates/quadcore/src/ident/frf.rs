@@ -119,7 +119,7 @@ fn detrend_linear(x: &[f64]) -> Vec<f64> {
 fn autocorrelation(x: &[f64]) -> Vec<f64> {
     let n = x.len();
     let m = (2 * n).next_power_of_two();
-    let fft = Fft::new(m);
+    let fft = Fft::shared(m);
     let mut buf: Vec<C> = x.iter().map(|&v| C::new(v, 0.0)).collect();
     buf.resize(m, C::new(0.0, 0.0));
     fft.forward(&mut buf);
@@ -247,13 +247,13 @@ fn accumulate(
         }
     };
     if full {
-        let fft = Fft::new(seg);
+        let fft = Fft::shared(seg);
         for (ub, yb) in blocks {
             let (uf, yf) = fft.real_pair(ub, yb);
             add(&uf, &yf);
         }
     } else {
-        let low = LowBins::new(seg);
+        let low = LowBins::shared(seg);
         let mut tail = 0.0;
         for (ub, yb) in blocks {
             let p = low.real_pair(ub, yb);

@@ -351,6 +351,7 @@ impl<const N: usize, const L: usize> Lanes<N, L> {
 }
 
 /// [`sse_fixed`] for up to L models of order N at once: per model (sum e^2, O^T O, O^T e).
+#[inline(always)]
 fn sse_lanes<const N: usize, const L: usize>(
     ms: &[&Discrete],
     u: &[f64],
@@ -442,6 +443,31 @@ fn sse_lanes<const N: usize, const L: usize>(
 const LANES: usize = 4;
 
 fn sse_group(n: usize, ms: &[&Discrete], u: &[f64], y: &[f64], initial: bool) -> Vec<f64> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { sse_group_avx2(n, ms, u, y, initial) };
+        }
+    }
+    sse_group_kernel(n, ms, u, y, initial)
+}
+
+/// The same kernel compiled for AVX2: four lanes fill one vector register.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sse_group_avx2(
+    n: usize,
+    ms: &[&Discrete],
+    u: &[f64],
+    y: &[f64],
+    initial: bool,
+) -> Vec<f64> {
+    sse_group_kernel(n, ms, u, y, initial)
+}
+
+#[inline(always)]
+fn sse_group_kernel(n: usize, ms: &[&Discrete], u: &[f64], y: &[f64], initial: bool) -> Vec<f64> {
     let raw = match n {
         1 => sse_lanes::<1, LANES>(ms, u, y, initial),
         2 => sse_lanes::<2, LANES>(ms, u, y, initial),
