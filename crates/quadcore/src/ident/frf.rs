@@ -600,4 +600,53 @@ mod tests {
         bad[5] = f64::NAN;
         assert!(estimate_frf(&bad, &y, dt, &FrfOptions::default()).is_err());
     }
+
+    #[test]
+    fn low_bin_spectra_agree_with_every_bin_and_fall_back_when_the_tail_may_matter() {
+        let dt = 0.002;
+        // A chirp of period 4419 samples (a Bluestein length): the low bins suffice, their bound proves it.
+        let n = 4419;
+        let k = (100.0f64).ln() / (n as f64 * dt);
+        let u: Vec<f64> = (0..3 * n)
+            .map(|i| {
+                let t = (i % n) as f64 * dt;
+                (2.0 * PI * 0.1 * ((k * t).exp() - 1.0) / k).sin()
+            })
+            .collect();
+        let y = lag(&u, dt, 0.05);
+        let low = period_spectra(&u, &y, n, dt, false).unwrap();
+        let full = period_spectra(&u, &y, n, dt, true).unwrap();
+        assert!(!low.is_full() && full.is_full());
+        let pmax = low.suu[1..].iter().cloned().fold(0.0, f64::max);
+        assert!(low.tail_uu < 1e-3 * pmax);
+        assert!(full.suu[low.suu.len()..].iter().all(|&v| v <= low.tail_uu));
+        for j in 0..low.suu.len() {
+            assert!((low.suu[j] - full.suu[j]).abs() <= 1e-9 * full.suu[j].max(pmax * 1e-6));
+            assert!(
+                (low.suy[j] - full.suy[j]).norm() <= 1e-9 * full.suy[j].norm().max(1e-6 * pmax)
+            );
+        }
+        let frf = estimate_frf(&u, &y, dt, &FrfOptions::default()).unwrap();
+        assert!(frf.band_hz.1 >= 9.0, "{:?}", frf.band_hz);
+        // White noise excites every bin: the bound cannot exclude the upper bins, so all are computed.
+        let mut state = 99u64;
+        let w: Vec<f64> = (0..12000)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            })
+            .collect();
+        let yw = lag(&w, dt, 0.01);
+        let low = welch_spectra(&w, &yw, 3000, dt, false);
+        let pmax = low.suu[1..].iter().cloned().fold(0.0, f64::max);
+        assert!(!low.is_full() && low.tail_uu >= 1e-3 * pmax);
+        let opts = FrfOptions {
+            segment: Some(3000),
+            ..FrfOptions::default()
+        };
+        let frf = estimate_frf(&w, &yw, dt, &opts).unwrap();
+        assert!(frf.band_hz.1 > 200.0, "{:?}", frf.band_hz);
+    }
 }
