@@ -48,3 +48,5 @@ def test_frf_input_auto_delay_and_bad_input():
         estimate_delay(bare, max_delay=-1.0)
     with pytest.raises(ValueError, match="fmax_hz"):
         estimate_delay(bare, fmax_hz=0.0)
+    with pytest.raises(ValueError, match="too little data"):
+        estimate_delay(FRF(frf.omega[:2], frf.response[:2]))

@@ -220,8 +220,14 @@ pub fn estimate_delay_frf(
     if structs.is_empty() {
         return invalid("structures is empty");
     }
-    // Validates the data once (lengths, finiteness, signs).
-    FitData::new(omega, response, weights, 0.0)?;
+    // Validates the data once (lengths, finiteness, signs) and that the smallest structure fits in it.
+    let points = FitData::new(omega, response, weights, 0.0)?.n_points();
+    let need = structs.iter().map(|&(p, z)| p + z + 2).min().unwrap_or(0);
+    if points < need {
+        return invalid(format!(
+            "too little data for the delay estimate: {points} weighted frequency points (need at least {need})"
+        ));
+    }
     let n_grid = (max_delay / step).ceil() as usize + 1;
     let grid: Vec<f64> = (0..n_grid)
         .map(|i| (i as f64 * step).min(max_delay))

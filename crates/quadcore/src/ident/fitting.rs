@@ -904,6 +904,11 @@ impl FitData {
         })
     }
 
+    /// Number of weighted (used) frequency points.
+    pub fn n_points(&self) -> usize {
+        self.s.len()
+    }
+
     fn vector_fit_cached(
         &mut self,
         n: usize,
