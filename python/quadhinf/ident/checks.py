@@ -1,4 +1,5 @@
-"""Checks the paper makes before identification: input-output delay (correlation analysis) and the
+"""Checks the paper makes before identification: input-output delay (the paper uses correlation analysis; the
+estimate here is the phase excess over minimum-phase models, with the correlation onset kept beside it) and the
 cross-axis coupling."""
 
 from __future__ import annotations

@@ -238,7 +238,8 @@ def best_of(table) -> tuple[list, list]:
 
 
 def _checks(flights: list, frfs: list | None) -> dict:
-    """Delay by correlation and cross-axis coupling per flight (the paper's checks before identification).
+    """Input-output delay (phase excess over minimum-phase models) and cross-axis coupling per flight (the paper's
+    checks before identification).
 
     The coupling needs the other axis' angle recorded during the flight (``meta["other_output"]``); the band
     of each flight's FRF, when known, saves the checks from estimating it again.
