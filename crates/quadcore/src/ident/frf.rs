@@ -527,6 +527,19 @@ pub fn estimate_frf(u: &[f64], y: &[f64], dt: f64, opts: &FrfOptions) -> Result<
 mod tests {
     use super::*;
 
+    /// n samples of xorshift64 white noise, uniform in [-0.5, 0.5).
+    fn white(n: usize, seed: u64) -> Vec<f64> {
+        let mut state = seed;
+        (0..n)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            })
+            .collect()
+    }
+
     /// First-order lag 1/(tau s + 1) by exact discretisation, for a quick known response.
     fn lag(u: &[f64], dt: f64, tau: f64) -> Vec<f64> {
         let a = (-dt / tau).exp();
@@ -580,15 +593,7 @@ mod tests {
     #[test]
     fn welch_is_used_for_aperiodic_references_and_flat_reference_is_rejected() {
         let dt = 0.01;
-        let mut state = 12345u64;
-        let u: Vec<f64> = (0..8000)
-            .map(|_| {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-            })
-            .collect();
+        let u = white(8000, 12345);
         let y = lag(&u, dt, 0.05);
         let frf = estimate_frf(&u, &y, dt, &FrfOptions::default()).unwrap();
         assert_eq!(frf.averaging, Averaging::Welch);
@@ -629,15 +634,7 @@ mod tests {
         let frf = estimate_frf(&u, &y, dt, &FrfOptions::default()).unwrap();
         assert!(frf.band_hz.1 >= 9.0, "{:?}", frf.band_hz);
         // White noise excites every bin: the bound cannot exclude the upper bins, so all are computed.
-        let mut state = 99u64;
-        let w: Vec<f64> = (0..12000)
-            .map(|_| {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-            })
-            .collect();
+        let w = white(12000, 99);
         let yw = lag(&w, dt, 0.01);
         let low = welch_spectra(&w, &yw, 3000, dt, false);
         let pmax = low.suu[1..].iter().cloned().fold(0.0, f64::max);

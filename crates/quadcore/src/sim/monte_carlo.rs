@@ -771,8 +771,13 @@ mod tests {
 
     /// G = 10 / (s + 10) (first order), W = 0.2, PI controller at 1 kHz.
     fn setup(nominal: bool, sc: Scenario) -> LinearMc {
+        setup_w(0.2, nominal, sc)
+    }
+
+    /// The same loop with a static weight W = `w_gain`.
+    fn setup_w(w_gain: f64, nominal: bool, sc: Scenario) -> LinearMc {
         let g = ContinuousSiso::new("G", &[-10.0], &[1.0], &[10.0], 0.0).unwrap();
-        let w = ContinuousSiso::new("W", &[], &[], &[], 0.2).unwrap();
+        let w = ContinuousSiso::new("W", &[], &[], &[], w_gain).unwrap();
         // PI: u = 2 e + 20 int e (forward Euler): x+ = x + dt e, u = 20 x + 2 e.
         let k = Controller::from_state_space(
             &[1.0],
@@ -858,27 +863,7 @@ mod tests {
     #[test]
     fn stability_flag_agrees_with_the_closed_loop_eigenvalues() {
         // |W| = 3: the plant gain 1 + 3 delta changes sign on some draws, so both verdicts occur.
-        let g = ContinuousSiso::new("G", &[-10.0], &[1.0], &[10.0], 0.0).unwrap();
-        let w = ContinuousSiso::new("W", &[], &[], &[], 3.0).unwrap();
-        let k = Controller::from_state_space(
-            &[1.0],
-            &[1e-3],
-            &[20.0],
-            2.0,
-            1e-3,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-        )
-        .unwrap();
-        let mc = LinearMc::new(
-            g,
-            w,
-            &k,
-            Scenario::default(),
-            DeltaSampler::default(),
-            false,
-        )
-        .unwrap();
+        let mc = setup_w(3.0, false, Scenario::default());
         let mut verdicts = [0usize; 2];
         for i in 0..200 {
             let mut rng = Rng::substream(0, i as u64);
