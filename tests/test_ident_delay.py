@@ -4,6 +4,7 @@ noise, 500 Hz, the paper's chirps) from known truths with and without a pure del
 import numpy as np
 import pytest
 from ident_synth import TRUTHS, chirp_flight
+from quadhinf.experiment import Experiment
 from quadhinf.ident import FRF, estimate_delay, estimate_frf, fit_tf
 
 DT = 1 / 500
@@ -50,3 +51,14 @@ def test_frf_input_auto_delay_and_bad_input():
         estimate_delay(bare, fmax_hz=0.0)
     with pytest.raises(ValueError, match="too little data"):
         estimate_delay(FRF(frf.omega[:2], frf.response[:2]))
+
+
+def test_time_domain_refinement_converges_with_the_delay_held_at_its_bound():
+    # The output led by two samples: the best delay would be negative, so it stays at its bound 0 and the other
+    # parameters still converge (a clamped delay step used to stall the refinement at its iteration limit).
+    e = chirp_flight(TRUTHS["3p"], seed=7)
+    lead = Experiment(e.t[:-2], np.asarray(e.reference)[:-2], np.asarray(e.output)[2:], axis=e.axis)
+    row = fit_tf(lead, poles=3, zeros=0, refine="time+delay").rows[0]
+    assert row["delay"] == 0.0
+    assert row["converged"], row["status"]
+    assert row["fit_percent"] > 90.0

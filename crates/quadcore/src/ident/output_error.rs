@@ -114,8 +114,18 @@ pub fn refine_output_error(
                 jac[(k, i)] = (a - b) / h;
             }
         }
+        let rv = DVector::from_column_slice(&r);
+        if fit_delay {
+            // Projected LM: a delay at a bound whose descent direction points out of [0, MAX_DELAY] is held
+            // there for this iteration; its clamped step would otherwise stall every step of the others.
+            let k = np - 1;
+            let (d, gk) = (theta[k] * dt, jac.column(k).dot(&rv));
+            if (d <= 0.0 && gk > 0.0) || (d >= MAX_DELAY && gk < 0.0) {
+                jac.column_mut(k).fill(0.0);
+            }
+        }
         let a = jac.tr_mul(&jac);
-        let g = jac.tr_mul(&DVector::from_column_slice(&r));
+        let g = jac.tr_mul(&rv);
         loop {
             let mut lhs = a.clone();
             for i in 0..np {
