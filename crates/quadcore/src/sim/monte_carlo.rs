@@ -179,6 +179,16 @@ impl Scenario {
     }
 }
 
+/// A reset copy of `k` whose output limits are the scenario's actuator limits (unlimited when none), so that its
+/// anti-windup sees the limits the plant input is clipped to.
+fn with_actuator_limits(k: &Controller, sc: &Scenario) -> Result<Controller> {
+    let (lo, hi) = sc.u_limits.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+    let mut kk = k.clone();
+    kk.set_limits(lo, hi)?;
+    kk.reset();
+    Ok(kk)
+}
+
 /// Metrics of one run.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RunMetrics {
@@ -330,10 +340,7 @@ impl LinearMc {
             ));
         }
         let k_ss = k.to_state_space();
-        let (lo, hi) = sc.u_limits.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
-        let mut kk = k.clone();
-        kk.set_limits(lo, hi)?;
-        kk.reset();
+        let kk = with_actuator_limits(k, &sc)?;
         Ok(Self {
             g,
             w,
@@ -662,10 +669,7 @@ impl NonlinearMc {
         // The simulator must accept the controller's sample time.
         let mut probe = FlightSim::new(&sampler.base, 0)?;
         probe.advance(sc.dt, 0.0, 0.0)?;
-        let (lo, hi) = sc.u_limits.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
-        let mut kk = k.clone();
-        kk.set_limits(lo, hi)?;
-        kk.reset();
+        let kk = with_actuator_limits(k, &sc)?;
         Ok(Self {
             k: kk,
             axis,
