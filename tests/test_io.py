@@ -119,7 +119,7 @@ def test_garbage_files(tmp_path, capsys):
     g.write_bytes(os.urandom(4096))
     with pytest.raises(ValueError, match="not a readable ULog"):
         read_ulog(g, "roll")
-    with pytest.raises(ValueError, match="not a DataFlash log"):
+    with pytest.raises(ValueError, match="not a readable DataFlash log"):
         read_dataflash(g, "pitch")
     assert "bad header" not in capsys.readouterr().out
 
@@ -144,7 +144,7 @@ def test_truncated_ulog_and_bad_segments(tmp_path):
 def test_truncated_dataflash_and_bad_segments(tmp_path):
     t = tmp_path / "trunc.BIN"
     t.write_bytes(BIN.read_bytes()[:20000])  # format messages only: no ATT yet
-    with pytest.raises(ValueError, match="no ATT messages"):
+    with pytest.raises(ValueError, match="no ATT, RATE or PIDR"):
         read_dataflash(t, "roll")
     with pytest.raises(ValueError, match="t1 = -5.0 s is outside"):
         read_dataflash(BIN, "roll", t1=-5.0)

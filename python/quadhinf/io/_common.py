@@ -1,14 +1,27 @@
-"""Shared by the log readers: path checks, resampling onto a uniform grid, segment selection."""
+"""Shared by the log readers: path checks, gap detection, resampling onto a uniform grid, segment selection."""
 
 from __future__ import annotations
 
 import os
 import pathlib
+import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
 from quadhinf._validate import as_axis
 from quadhinf.experiment import Experiment
+
+SIGNALS = ("angle", "rate", "actuator")
+# The resampled record holds t, reference, output, input and np.interp's temporaries: about 6 float64 per sample.
+_BYTES_PER_SAMPLE = 6 * 8
+MAX_RECORD_BYTES = 1 << 30
+# A sample interval this many times the stream's median is a gap in the log (dropped or lost data), not jitter.
+GAP_FACTOR = 5.0
+
+
+class LogWarning(UserWarning):
+    """Data lost or doubtful in a flight log: gaps, time jumps, a file cut short, bytes skipped."""
 
 
 def existing_file(path) -> pathlib.Path:
@@ -23,6 +36,25 @@ def existing_file(path) -> pathlib.Path:
     return p
 
 
+def read_bytes(path) -> tuple[pathlib.Path, bytes]:
+    """The whole content of the log file ``path``; a PermissionError says so (it is not a format problem)."""
+    p = existing_file(path)
+    try:
+        return p, p.read_bytes()
+    except PermissionError:
+        raise PermissionError(f"cannot read {p}: permission denied") from None
+
+
+def as_signal(signal) -> str:
+    """``signal`` checked against 'angle', 'rate', 'actuator'."""
+    if not isinstance(signal, str):
+        raise TypeError(f"signal must be one of {SIGNALS}, got {type(signal).__name__}")
+    s = signal.strip().lower()
+    if s not in SIGNALS:
+        raise ValueError(f"signal must be one of {SIGNALS}, got {signal!r}")
+    return s
+
+
 def _bound(name: str, value) -> float | None:
     if value is None:
         return None
@@ -35,28 +67,80 @@ def _bound(name: str, value) -> float | None:
     return v
 
 
+@dataclass(frozen=True)
+class Stream:
+    """One logged channel: times ``t`` (s, log clock), ``values`` in SI units (rad, rad/s) or the firmware's own
+    unit for controller outputs, the firmware ``field`` it came from and its ``unit``."""
+
+    t: np.ndarray
+    values: np.ndarray
+    field: str
+    unit: str
+
+    @staticmethod
+    def clean(t, values, field: str, unit: str) -> Stream:
+        """Finite samples only, sorted by time, the first of each repeated timestamp kept."""
+        t = np.asarray(t, dtype=float)
+        v = np.asarray(values, dtype=float)
+        keep = np.isfinite(t) & np.isfinite(v)
+        t, v = t[keep], v[keep]
+        order = np.argsort(t, kind="stable")
+        t, v = t[order], v[order]
+        t, first = np.unique(t, return_index=True)
+        return Stream(t, v[first], field, unit)
+
+
+def gaps(t: np.ndarray, lo: float, hi: float) -> list[tuple[float, float]]:
+    """Spans (s) within [lo, hi] where the stream ``t`` has an interval over GAP_FACTOR median intervals."""
+    if t.size < 3:
+        return []
+    d = np.diff(t)
+    med = float(np.median(d))
+    big = np.flatnonzero(d > GAP_FACTOR * med)
+    return [(float(t[i]), float(t[i + 1])) for i in big if t[i + 1] > lo and t[i] < hi]
+
+
+def time_jumps(t_raw: np.ndarray) -> list[tuple[float, float]]:
+    """(before, after) times (s) where a raw, unsorted timestamp sequence runs backwards."""
+    t_raw = np.asarray(t_raw, dtype=float)
+    t_raw = t_raw[np.isfinite(t_raw)]
+    back = np.flatnonzero(np.diff(t_raw) < 0)
+    return [(float(t_raw[i]), float(t_raw[i + 1])) for i in back]
+
+
+def warn_time_jumps(t_raw: np.ndarray, source: str, what: str) -> None:
+    jumps = time_jumps(t_raw)
+    if jumps:
+        shown = ", ".join(f"{a:.3f} -> {b:.3f} s" for a, b in jumps[:5])
+        more = f" and {len(jumps) - 5} more" if len(jumps) > 5 else ""
+        warnings.warn(f"{source}: the {what} timestamps run backwards {len(jumps)} time(s) ({shown}{more}); "
+                      "samples were sorted by time", LogWarning, stacklevel=3)
+
+
+def check_record_size(n: int, name: str = "fs") -> None:
+    """Refuse a resampled record of ``n`` samples whose arrays would exceed MAX_RECORD_BYTES."""
+    need = n * _BYTES_PER_SAMPLE
+    if n > 0 and need > MAX_RECORD_BYTES:
+        raise ValueError(f"{name} gives {n} samples, about {need / 2**30:.2f} GiB of arrays (limit "
+                         f"{MAX_RECORD_BYTES / 2**30:.0f} GiB); lower {name} or select a shorter window with t0/t1")
+
+
 def to_experiment(
-    t_ref: np.ndarray, ref: np.ndarray, t_out: np.ndarray, out: np.ndarray, *, axis: str, t0, t1,
-    fs: float | None, source: str, name: str, meta: dict,
+    ref: Stream, out: Stream, *, axis: str, t0, t1, fs: float | None, source: str, name: str, meta: dict,
+    inp: Stream | None = None,
 ) -> Experiment:
-    """Resample setpoint and angle (rad, times in s) onto one uniform grid over their overlap within
-    [t0, t1] by linear interpolation, at ``fs`` (Hz) or the slower stream's median rate."""
+    """Resample ``ref`` -> ``out`` (and ``inp`` when given) onto one uniform grid over their overlap within
+    [t0, t1] by linear interpolation between neighbouring samples, at ``fs`` (Hz) or the slower stream's median
+    rate. Gaps longer than GAP_FACTOR sample intervals inside the window are named in a LogWarning (the
+    interpolation bridges them with a straight line); a window that falls inside a gap is an error."""
     axis = as_axis(axis)
     t0, t1 = _bound("t0", t0), _bound("t1", t1)
-    for nm, tt, yy in (("setpoint", t_ref, ref), ("attitude", t_out, out)):
-        good = np.isfinite(tt) & np.isfinite(yy)
-        if good.sum() < 2:
-            raise ValueError(f"{source}: the {nm} stream has fewer than 2 finite samples")
-    keep_r = np.isfinite(t_ref) & np.isfinite(ref)
-    keep_o = np.isfinite(t_out) & np.isfinite(out)
-    t_ref, ref, t_out, out = t_ref[keep_r], ref[keep_r], t_out[keep_o], out[keep_o]
-    # logs occasionally repeat a timestamp: keep the first sample of each
-    t_ref, i_r = np.unique(t_ref, return_index=True)
-    t_out, i_o = np.unique(t_out, return_index=True)
-    ref, out = ref[i_r], out[i_o]
-    lo, hi = max(t_ref[0], t_out[0]), min(t_ref[-1], t_out[-1])
+    for nm, s in (("setpoint", ref), ("output", out)):
+        if s.t.size < 2:
+            raise ValueError(f"{source}: the {nm} stream {s.field} has fewer than 2 finite samples")
+    lo, hi = max(ref.t[0], out.t[0]), min(ref.t[-1], out.t[-1])
     if hi <= lo:
-        raise ValueError(f"{source}: the setpoint and attitude streams do not overlap in time")
+        raise ValueError(f"{source}: the setpoint and output streams do not overlap in time")
     if t0 is not None:
         if t0 >= hi:
             raise ValueError(f"t0 = {t0} s is outside the log's data ({lo:.3f}..{hi:.3f} s)")
@@ -65,19 +149,42 @@ def to_experiment(
         if t1 <= lo:
             raise ValueError(f"t1 = {t1} s is outside the log's data or not after t0 ({lo:.3f}..{hi:.3f} s)")
         hi = min(hi, t1)
+    lost = []
+    for s in (ref, out) + ((inp,) if inp is not None else ()):
+        inside = int(np.count_nonzero((s.t >= lo) & (s.t <= hi)))
+        if inside < 2:
+            raise ValueError(f"{source}: the window {lo:.3f}..{hi:.3f} s holds {inside} sample(s) of {s.field} "
+                             "(it falls in a gap of the log)")
+        lost += [(a, b, s.field) for a, b in gaps(s.t, lo, hi)]
+    if lost:
+        shown = "; ".join(f"{a:.3f}..{b:.3f} s ({b - a:.3f} s, {f})" for a, b, f in lost[:6])
+        more = f"; and {len(lost) - 6} more" if len(lost) > 6 else ""
+        warnings.warn(f"{source}: {len(lost)} gap(s) in the data, bridged by linear interpolation: {shown}{more}",
+                      LogWarning, stacklevel=3)
     if fs is None:
-        fs = 1.0 / max(np.median(np.diff(t_ref)), np.median(np.diff(t_out)))
+        fs = 1.0 / max(np.median(np.diff(ref.t)), np.median(np.diff(out.t)))
     else:
-        fs = float(fs)
+        if isinstance(fs, bool):
+            raise TypeError("fs must be a number of Hz or None, got bool")
+        try:
+            fs = float(fs)
+        except (TypeError, ValueError):
+            raise TypeError(f"fs must be a number of Hz or None, got {type(fs).__name__}") from None
         if not np.isfinite(fs) or fs <= 0:
             raise ValueError(f"fs must be positive and finite, got {fs}")
     n = int(np.floor((hi - lo) * fs + 1e-9)) + 1
+    check_record_size(n, "fs")
     if n < 64:
         raise ValueError(
             f"{source}: segment {lo:.3f}..{hi:.3f} s holds {n} samples at {fs:.4g} Hz; at least 64 are needed"
         )
     t = lo + np.arange(n) / fs
-    r = np.interp(t, t_ref, ref)
-    y = np.interp(t, t_out, out)
-    meta = {"source": source, "fs_hz": fs, "segment": (float(lo), float(t[-1])), **meta}
-    return Experiment(t, r, y, axis=axis, name=name, meta=meta)
+    r = np.interp(t, ref.t, ref.values)
+    y = np.interp(t, out.t, out.values)
+    u = None if inp is None else np.interp(t, inp.t, inp.values)
+    meta = {"source": source, "fs_hz": fs, "segment": (float(lo), float(t[-1])),
+            "reference_field": ref.field, "reference_unit": ref.unit,
+            "output_field": out.field, "output_unit": out.unit,
+            **({"input_field": inp.field, "input_unit": inp.unit} if inp is not None else {}),
+            "gaps": [(a, b) for a, b, _ in lost], **meta}
+    return Experiment(t, r, y, axis=axis, input=u, name=name, meta=meta)
