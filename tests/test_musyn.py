@@ -52,7 +52,7 @@ def test_dk_plant_realises_the_scaled_objective():
     K = paper.hinf_controller("roll")
     dsc = ct.tf([3.0, 30.0], [1.0, 2.0])
     P = dk_plant(G, W, Ws, paper.WU, dsc)
-    cl = P.lft(ct.ss(K), nu=1, ny=1)
+    cl = P.lft(ct.ss(K))
     om = np.logspace(-2, 3, 80)
     H = cl(1j * om)  # (3, 1, n)
     lhs = np.linalg.norm(H[:, 0, :], axis=0)

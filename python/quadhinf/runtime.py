@@ -18,6 +18,7 @@ import control as ct
 import numpy as np
 
 from quadhinf import _core
+from quadhinf._lti import as_ss, siso_arrays
 
 __all__ = ["Controller", "as_discrete_siso", "ss_arrays"]
 
@@ -26,25 +27,13 @@ def as_discrete_siso(K, name: str = "K") -> ct.StateSpace:
     """Return ``K`` as a discrete SISO ``control.StateSpace`` (sample time set) or raise naming ``name``."""
     if not isinstance(K, (ct.TransferFunction, ct.StateSpace)):
         raise TypeError(f"{name} must be a control.TransferFunction or control.StateSpace, got {type(K).__name__}")
-    if K.ninputs != 1 or K.noutputs != 1:
-        raise ValueError(f"{name} must be SISO, got {K.ninputs} inputs and {K.noutputs} outputs")
-    dt = K.dt
-    if dt is None or dt is True or dt == 0:
-        raise ValueError(f"{name} must be discrete with a sample time (K.dt > 0), got dt={dt!r}; "
-                         "discretise it first, e.g. control.c2d(K, 1e-3, 'tustin')")
-    return K if isinstance(K, ct.StateSpace) else ct.ss(K)
+    return as_ss(name, K, time="discrete", balance=False)
 
 
-def ss_arrays(sys: ct.StateSpace, name: str = "K") -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """Flat float64 (A row-major, B, C) and scalar D of a SISO state-space model, checked finite."""
-    a = np.ascontiguousarray(np.asarray(sys.A, dtype=np.float64).reshape(-1))
-    b = np.ascontiguousarray(np.asarray(sys.B, dtype=np.float64).reshape(-1))
-    c = np.ascontiguousarray(np.asarray(sys.C, dtype=np.float64).reshape(-1))
-    d = float(np.asarray(sys.D, dtype=np.float64).reshape(-1)[0])
-    for part, arr in (("A", a), ("B", b), ("C", c), ("D", np.array([d]))):
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} has a non-finite entry in its {part} matrix")
-    return a, b, c, d
+def ss_arrays(sys, name: str = "K") -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Flat float64 (A row-major, B, C) and scalar D of a SISO model, checked finite."""
+    arr = siso_arrays(name, sys)
+    return np.ascontiguousarray(arr.a.reshape(-1)), arr.b, arr.c, arr.d
 
 
 def _limit(name: str, value) -> float:

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
+from quadhinf._lti import as_ss, is_discrete
 from quadhinf._validate import as_1d_finite
-from quadhinf.analysis._lti import as_ss, is_discrete
 
 #: Default grid (rad/s) when none is given: it spans the models' poles and zeros by a decade each side.
 _GRID_POINTS = 400

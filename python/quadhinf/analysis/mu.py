@@ -10,59 +10,13 @@ RP < 1 means additionally ``||[Ws S; Wu K S]||_inf < 1`` for every admissible De
 
 from __future__ import annotations
 
-import numbers
-
-import control as ct
 import numpy as np
 
 from quadhinf import _core
+from quadhinf._lti import common_dt, siso_ss
 from quadhinf._validate import as_1d_finite
 
 __all__ = ["mu", "siso_ss", "common_dt"]
-
-
-def siso_ss(name: str, sys) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, float], float | None]:
-    """``(A, B, C, D)`` of a SISO model (TransferFunction, StateSpace or real number) and its ``dt``.
-
-    ``dt`` is ``None`` for a static gain (compatible with any time base), 0 for continuous time.
-    """
-    if isinstance(sys, numbers.Real) and not isinstance(sys, bool):
-        if not np.isfinite(sys):
-            raise ValueError(f"{name} must be finite, got {sys}")
-        return (np.zeros((0, 0)), np.zeros(0), np.zeros(0), float(sys)), None
-    if not isinstance(sys, (ct.TransferFunction, ct.StateSpace)):
-        raise TypeError(f"{name} must be a control.TransferFunction, control.StateSpace or a number, "
-                        f"got {type(sys).__name__}")
-    if sys.ninputs != 1 or sys.noutputs != 1:
-        raise ValueError(f"{name} must be SISO, got {sys.noutputs} outputs x {sys.ninputs} inputs")
-    if sys.dt is True:
-        raise ValueError(f"{name} is discrete-time with an unspecified sample time (dt=True); give dt in seconds")
-    try:
-        ss = ct.ss(sys) if isinstance(sys, ct.TransferFunction) else sys
-    except ValueError as exc:
-        raise ValueError(f"{name} must be proper ({exc})") from None
-    a = np.ascontiguousarray(ss.A, dtype=np.float64)
-    n = a.shape[0]
-    b = np.ascontiguousarray(np.asarray(ss.B, dtype=np.float64).reshape(n))
-    c = np.ascontiguousarray(np.asarray(ss.C, dtype=np.float64).reshape(n))
-    d = float(np.asarray(ss.D, dtype=np.float64).reshape(()))
-    for part, v in (("A", a), ("B", b), ("C", c)):
-        if not np.all(np.isfinite(v)):
-            raise ValueError(f"{name}.{part} has non-finite entries")
-    # A static gain is the same in every time base; a dynamic model with dt=None is taken as continuous.
-    dt = None if n == 0 else (float(sys.dt) if sys.dt else 0.0)
-    return (a, b, c, d), dt
-
-
-def common_dt(dts: dict[str, float | None]) -> float | None:
-    """The shared sample time of the models (None: continuous), or ValueError naming the mismatch."""
-    known = {k: v for k, v in dts.items() if v is not None}
-    values = set(known.values())
-    if len(values) > 1:
-        desc = ", ".join(f"{k}: {'continuous' if v == 0 else f'dt={v}'}" for k, v in known.items())
-        raise ValueError(f"the models must share one time base, got {desc}")
-    dt = values.pop() if values else 0.0
-    return dt if dt else None
 
 
 def _peak(omega: np.ndarray, values: np.ndarray, refine=None) -> tuple[float, float]:

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from quadhinf import _core
-from quadhinf.analysis._lti import as_ss, matrices, sample_time
+from quadhinf._lti import as_ss, matrices, sample_time
 
 
 def hinfnorm(sys, *, tol: float = 1e-10, return_frequency: bool = False, linf: bool = False):

@@ -13,7 +13,7 @@ import glob
 import os
 import threading
 
-_lock = threading.Lock()
+_lock = threading.RLock()  # re-entrant: hinfsyn runs inside mixsyn's single_thread()
 _lib = None
 _searched = False
 

@@ -8,7 +8,7 @@ import numbers
 import control as ct
 import numpy as np
 
-from quadhinf.analysis._lti import as_ss, is_discrete, is_stable, sample_time
+from quadhinf._lti import as_ss, is_discrete, is_stable, sample_time
 
 _METHODS = {"tustin": "bilinear", "bilinear": "bilinear", "zoh": "zoh", "foh": "foh", "matched": "matched"}
 

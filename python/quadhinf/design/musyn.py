@@ -5,8 +5,8 @@ Robust performance of ``u = K (r - y)`` around ``G (1 + W Delta)`` with the perf
 alternates
 
 * K-step: the H-inf controller minimising ``||D M D^-1||inf`` for the current ``d(s)`` (posed as an equivalent
-  one-input mixed-sensitivity problem, see :func:`dk_plant`), by slycot ``sb10ad`` at gammas chosen by our
-  own bisection, built a small margin above the optimum;
+  one-input mixed-sensitivity :class:`~quadhinf.design.plant.GeneralizedPlant`, see :func:`dk_plant`), by the
+  one synthesis call :func:`~quadhinf.design.synthesis.hinfsyn`, built a small margin above the optimum;
 * D-step: the per-frequency optimal scalings ``d(w)`` of the mu upper bound of the new loop (compiled core);
 * D-fit: a stable, minimum-phase, biproper ``d(s)`` of the chosen order matching ``|d(jw)|`` in log magnitude,
   weighted toward the frequencies where mu is near its peak (where the fit matters), by the better of a
@@ -24,13 +24,16 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
+from quadhinf._lti import siso_ss
 from quadhinf._validate import as_1d_finite
-from quadhinf.analysis.mu import mu, siso_ss
+from quadhinf.analysis.mu import mu
 from quadhinf.analysis.norms import hinfnorm
 
 __all__ = ["MuDesign", "musyn", "fit_dscale"]
 
 from quadhinf.design.hinf import Design, closed_loop_peaks
+from quadhinf.design.plant import GeneralizedPlant
+from quadhinf.design.synthesis import hinfsyn
 
 
 @dataclass(frozen=True, repr=False)
@@ -116,7 +119,7 @@ def _spectral_factor(num: np.ndarray, den: np.ndarray) -> np.ndarray:
     return f
 
 
-def dk_plant(G, W, Ws, Wu, d=None) -> ct.StateSpace:
+def dk_plant(G, W, Ws, Wu, d=None) -> GeneralizedPlant:
     """Generalised plant of the D-scaled robust-performance K-step, inputs ``[r, u]``, outputs
     ``[z_Delta', z_s', z_u', e]`` with ``e = r - G u``.
 
@@ -148,71 +151,19 @@ def dk_plant(G, W, Ws, Wu, d=None) -> ct.StateSpace:
     outs = [zd, zs, zu, e]
     C = np.array([o[0] for o in outs]).reshape(4, asm.n)
     D = np.array([o[1] for o in outs]).reshape(4, 2)
-    return ct.ss(asm.A, asm.B, C, D)
+    return GeneralizedPlant(asm.A, asm.B, C, D, 1, 1, 3, 1, ("dWT", "WsS", "WuU"))
 
 
 # ----------------------------------------------------------------------------------------------------------
 # K-step
 
 
-def _central(P: ct.StateSpace, gamma: float):
-    """sb10ad's central controller at ``gamma`` as (Ak, Bk, Ck, Dk), or None when none stabilises at it."""
-    from slycot import sb10ad
-    from slycot.exceptions import SlycotArithmeticError
-
-    n, m = P.B.shape
-    p = P.C.shape[0]
-    try:
-        out = sb10ad(n, m, p, 1, 1, gamma, P.A, P.B, P.C, P.D, job=4)
-    except (SlycotArithmeticError, ValueError):
-        return None
-    ak, bk, ck, dk, ac = out[1], out[2], out[3], out[4], out[5]
-    if not all(np.all(np.isfinite(x)) for x in (ak, bk, ck, dk, ac)):
-        return None
-    if ac.size and np.max(np.linalg.eigvals(ac).real) >= 0:
-        return None
-    return ak, bk, ck, dk
-
-
-def kstep(P: ct.StateSpace, *, gamma_hi: float = 1.0, tol: float = 1e-3, margin: float = 1e-3):
-    """Sub-optimal H-inf controller of ``P`` (last input: control, last output: measurement).
-
-    Bisection on the existence of a stabilising central controller between ``sigma_max(D11)`` (no controller
-    does better) and ``gamma_hi`` (doubled until feasible), to relative accuracy ``tol``; the controller is built
-    at ``gamma_opt (1 + margin)``, clear of the optimum where the Riccati solutions blow up.
-    Returns ``(K, gamma, gamma_opt)``.
-    """
-    d11 = np.asarray(P.D)[:-1, :-1]
-    lo = float(np.linalg.svd(d11, compute_uv=False)[0]) if d11.size else 0.0
-    hi = max(gamma_hi, lo * 1.01, 1e-6)
-    best = _central(P, hi)
-    while best is None:
-        hi *= 2.0
-        if hi > 1e8:
-            raise ValueError("musyn: no stabilising H-inf controller exists for the scaled plant (gamma > 1e8); "
-                             "check that G is stabilisable and the weights are stable and proper")
-        best = _central(P, hi)
-    # Walk down in steps of 1.25 while still feasible: the start is usually within a few percent of the optimum,
-    # and each sb10ad call costs more than the bookkeeping.
-    while hi / 1.25 > lo:
-        k = _central(P, hi / 1.25)
-        if k is None:
-            lo = hi / 1.25
-            break
-        hi, best = hi / 1.25, k
-    while hi - lo > tol * hi:
-        mid = 0.5 * (lo + hi)
-        k = _central(P, mid)
-        if k is None:
-            lo = mid
-        else:
-            hi, best = mid, k
-    gamma = hi * (1.0 + margin)
-    k = _central(P, gamma)
-    if k is None:  # the margin crossed a numerical edge: keep the bisection's last stabilising controller
-        gamma, k = hi, best
+def kstep(P: GeneralizedPlant, *, gamma_hi: float = 1.0, tol: float = 1e-3, margin: float = 1e-3):
+    """Sub-optimal H-inf controller of the scaled plant ``P`` by :func:`hinfsyn` (search started at ``gamma_hi``,
+    relative accuracy ``tol``, built at ``gamma_opt (1 + margin)``). Returns ``(K, gamma, gamma_opt)``."""
+    sol = hinfsyn(P, tol=tol, gamma_margin=margin, gamma_hi=gamma_hi)
     # The plant's e = r - y is the controller input: u = K e.
-    return ct.ss(*k), gamma, hi
+    return sol.controller, sol.gamma, sol.gamma_opt
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -518,7 +469,7 @@ def musyn(
         res = mu(G, W, K, Ws=Ws, Wu=Wu, omega=om)
         # the achieved D-scaled norm: sb10ad's central controller meets gamma only to its own accuracy (~1e-5),
         # and it is this norm, not gamma, that bounds the controller's mu
-        scaled_norm = float(hinfnorm(P.lft(K, nu=1, ny=1)))
+        scaled_norm = float(hinfnorm(P.lft(K)))
         history.append({
             "iteration": it, "gamma": gamma, "gamma_opt": gamma_opt, "scaled_norm": scaled_norm,
             "mu_peak": res["rp_peak"],

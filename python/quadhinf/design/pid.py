@@ -14,7 +14,7 @@ from collections.abc import Callable
 import control as ct
 import numpy as np
 
-from quadhinf.analysis._lti import as_ss, is_discrete, sample_time
+from quadhinf._lti import as_ss, is_discrete, sample_time
 
 
 def _real(name: str, v) -> float:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
-from quadhinf.analysis._lti import as_ss, is_discrete, is_stable, matrices
+from quadhinf._lti import as_ss, is_discrete, is_stable, matrices
 
 
 @dataclass(frozen=True)

@@ -8,8 +8,8 @@ import numbers
 import control as ct
 import numpy as np
 
+from quadhinf._lti import as_ss, is_discrete
 from quadhinf._validate import as_positive
-from quadhinf.analysis._lti import as_ss, is_discrete
 
 
 def damping_from_overshoot(overshoot: float) -> float:

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
+from quadhinf._lti import as_ss, is_discrete, sample_time
+
 
 @dataclass(frozen=True)
 class DiscreteModel:
@@ -25,26 +27,11 @@ class DiscreteModel:
         return self.a.shape[0]
 
 
-def _as_siso_ss(name: str, sys) -> ct.StateSpace:
+def _ss(name: str, sys) -> ct.StateSpace:
+    """A SISO python-control model as a StateSpace (coefficients checked before python-control sees them)."""
     if not isinstance(sys, (ct.StateSpace, ct.TransferFunction)):
         raise TypeError(f"{name} must be a control.StateSpace or control.TransferFunction, got {type(sys).__name__}")
-    if sys.ninputs != 1 or sys.noutputs != 1:
-        raise ValueError(f"{name} must be SISO, got {sys.noutputs} output(s) x {sys.ninputs} input(s)")
-    ss = sys if isinstance(sys, ct.StateSpace) else ct.ss(sys)
-    for part, m in (("A", ss.A), ("B", ss.B), ("C", ss.C), ("D", ss.D)):
-        if not np.all(np.isfinite(m)):
-            raise ValueError(f"{name} has a non-finite entry in its {part} matrix")
-    return ss
-
-
-def _sample_time(name: str, sys) -> float | None:
-    """The sample time of a discrete model, None for a continuous one."""
-    dt = sys.dt
-    if dt is None or dt is False or (not isinstance(dt, bool) and dt == 0):
-        return None
-    if dt is True:
-        raise ValueError(f"{name} is discrete with an unspecified sample time (dt=True); give it a sample time in s")
-    return float(dt)
+    return as_ss(name, sys)
 
 
 def as_float(name: str, value) -> float:
@@ -58,13 +45,13 @@ def as_float(name: str, value) -> float:
 
 def controller_model(K) -> DiscreteModel:
     """The controller's discrete realisation: input the error r - y, output the command."""
-    ss = _as_siso_ss("K", K)
-    dt = _sample_time("K", K)
-    if dt is None:
+    if isinstance(K, (ct.StateSpace, ct.TransferFunction)) and not is_discrete(K):
         raise ValueError(
             "K must be a discrete controller (K.dt > 0, e.g. the 1 kHz controller from "
             "control.sample_system(K, 1e-3, 'tustin')); got a continuous one"
         )
+    ss = _ss("K", K)
+    dt = sample_time("K", K)
     return DiscreteModel(
         a=np.array(ss.A, dtype=float).reshape(ss.nstates, ss.nstates),
         b=np.array(ss.B, dtype=float).reshape(ss.nstates, 1),
@@ -79,13 +66,13 @@ def plant_model(G, dt: float, disturbance: str) -> DiscreteModel:
 
     ``disturbance="input"`` adds the disturbance to the command at the plant input, ``"output"`` to the angle.
     """
-    ss = _as_siso_ss("G", G)
+    ss = _ss("G", G)
     dt = as_float("dt", dt)
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be positive and finite (s), got {dt}")
     if disturbance not in ("input", "output"):
         raise ValueError(f"disturbance must be 'input' or 'output', got {disturbance!r}")
-    g_dt = _sample_time("G", G)
+    g_dt = sample_time("G", G) or None
     if g_dt is None:
         ss = ct.sample_system(ss, dt, "zoh")
     elif not math.isclose(g_dt, dt, rel_tol=1e-12):

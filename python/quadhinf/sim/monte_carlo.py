@@ -25,6 +25,7 @@ import control as ct
 import numpy as np
 
 from quadhinf import _core
+from quadhinf._lti import as_ss
 from quadhinf.runtime import Controller, as_discrete_siso, ss_arrays
 
 __all__ = ["DELTA_KINDS", "MonteCarloResult", "monte_carlo", "monte_carlo_nonlinear"]
@@ -163,12 +164,7 @@ def _limits(u_limits) -> tuple[float, float] | None:
 def _continuous(name: str, sys_) -> tuple:
     if not isinstance(sys_, (ct.TransferFunction, ct.StateSpace)):
         raise TypeError(f"{name} must be a control.TransferFunction or control.StateSpace, got {type(sys_).__name__}")
-    if sys_.ninputs != 1 or sys_.noutputs != 1:
-        raise ValueError(f"{name} must be SISO")
-    if sys_.dt not in (0, None):
-        raise ValueError(f"{name} must be continuous-time (dt = 0), got dt={sys_.dt!r}")
-    ss = ct.ss(sys_)
-    return ss_arrays(ss, name)
+    return ss_arrays(as_ss(name, sys_, time="continuous", balance=False), name)
 
 
 def _controller_arrays(K) -> tuple:
