@@ -9,24 +9,39 @@ from contextlib import contextmanager
 
 from quadhinf.report.stages import need
 
-READERS = {".ulg": "ulog", ".bin": "dataflash", ".csv": "csv"}
+FORMATS = ("auto", "ulog", "dataflash", "blackbox", "csv")
 
 
-def read_experiment(path: str, axis: str, *, fmt: str = "auto", t0: float | None = None, t1: float | None = None):
-    """One Experiment from a PX4 ULog (.ulg), ArduPilot DataFlash (.bin) or quadhinf CSV file."""
+def open_record(path: str, *, fmt: str = "auto", log_index: int | None = None):
+    """A quadhinf CSV file as an Experiment, or a flight log (PX4 ULog, ArduPilot DataFlash, Betaflight/INAV
+    blackbox; told from its first bytes) as an opened ``quadhinf.io.Log``."""
     p = pathlib.Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"no such file: {p}")
-    kind = READERS.get(p.suffix.lower()) if fmt == "auto" else fmt
-    if kind is None:
-        raise ValueError(f"cannot tell the format of {p.name} from its extension; pass --format ulog|dataflash|csv")
-    io = need("io", f"read_{kind}")
-    if kind == "csv":
-        e = io.read_csv(p)
-        if e.axis != axis:
-            raise ValueError(f"{p.name} holds the {e.axis} axis, not {axis}")
-        return _segment(e, t0, t1)
-    return getattr(io, f"read_{kind}")(p, axis, t0=t0, t1=t1)
+    if fmt not in FORMATS:
+        raise ValueError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    io = need("io", "open_log", "read_csv")
+    if fmt == "csv" or (fmt == "auto" and p.suffix.lower() == ".csv"):
+        return io.read_csv(p)
+    with open(p, "rb") as fh:
+        head = fh.read(256)
+    from quadhinf.io.log import sniff
+
+    if fmt == "auto" and sniff(head) is None:
+        raise ValueError(f"cannot tell the format of {p.name}: it is not a ULog, DataFlash or blackbox log by its "
+                         "first bytes, nor a .csv file; pass --format ulog|dataflash|blackbox|csv")
+    return io.open_log(p, format=None if fmt == "auto" else fmt, log_index=log_index)
+
+
+def read_experiment(path: str, axis: str, *, fmt: str = "auto", t0: float | None = None, t1: float | None = None,
+                    signal: str = "angle", log_index: int | None = None):
+    """One Experiment from a flight log or a quadhinf CSV file."""
+    rec = open_record(path, fmt=fmt, log_index=log_index)
+    if not hasattr(rec, "experiment"):
+        if rec.axis != axis:
+            raise ValueError(f"{pathlib.Path(path).name} holds the {rec.axis} axis, not {axis}")
+        return _segment(rec, t0, t1)
+    return rec.experiment(axis, signal, t0=t0, t1=t1)
 
 
 def _segment(e, t0, t1):

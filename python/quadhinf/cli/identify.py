@@ -6,7 +6,9 @@ import argparse
 
 EPILOG = """examples:
   quadhinf identify flight.ulg --axis roll --t0 10 --t1 50        # PX4 ULog, one segment
-  quadhinf identify log.BIN --axis pitch --t0 180 --t1 220        # ArduPilot DataFlash
+  quadhinf identify log.BIN --axis pitch                          # ArduPilot DataFlash, excitation found
+  quadhinf identify LOG00037.BFL --axis roll --signal rate        # Betaflight blackbox, rate loop
+  quadhinf identify log.BIN --axis roll --signal actuator         # controller output -> body rate
   quadhinf identify a.csv b.csv c.csv --axis pitch --out ident    # several flights: nominal + uncertainty cover
   quadhinf identify --embedded pitch --out ident                  # the embedded chirp campaign
 
@@ -24,13 +26,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("files", nargs="*", help="flight records: .ulg (PX4), .bin (ArduPilot DataFlash) or .csv")
+    p.add_argument("files", nargs="*", help="flight records: PX4 ULog, ArduPilot DataFlash, Betaflight/INAV "
+                   "blackbox (told from the content) or quadhinf .csv")
     p.add_argument("--axis", help="roll or pitch (required with files)")
     p.add_argument("--embedded", metavar="AXIS", help="use the embedded chirp campaign of AXIS instead of files")
     p.add_argument("--seed", type=int, default=0, help="seed of the embedded campaign (default 0)")
-    p.add_argument("--format", default="auto", choices=["auto", "ulog", "dataflash", "csv"],
-                   help="file format (default: from the extension)")
-    p.add_argument("--t0", type=float, help="segment start (s, log time)")
+    p.add_argument("--format", default="auto", choices=["auto", "ulog", "dataflash", "blackbox", "csv"],
+                   help="file format (default: from the first bytes; .csv by extension)")
+    p.add_argument("--signal", default=None, choices=["angle", "rate", "actuator"],
+                   help="loop: angle setpoint -> angle, rate setpoint -> body rate, or controller output -> body "
+                   "rate (default angle; rate for blackbox logs, which hold no angle loop)")
+    p.add_argument("--log-index", type=int, help="blackbox files with several logs: which one (1-based)")
+    p.add_argument("--t0", type=float, help="segment start (s, log time); default: the excitation found")
     p.add_argument("--t1", type=float, help="segment end (s, log time)")
     p.add_argument("--out", help="directory for model.json, fits.csv and identify.png")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
@@ -41,7 +48,7 @@ def run(args) -> int:
     import numpy as np
 
     from quadhinf._validate import as_axis
-    from quadhinf.cli._common import Progress, out_dir, read_experiment
+    from quadhinf.cli._common import Progress, out_dir
     from quadhinf.report.pipeline import best_of
     from quadhinf.report.pipeline import field_of as f
     from quadhinf.report.stages import need
@@ -63,16 +70,16 @@ def run(args) -> int:
         flights = []
         for name in args.files:
             with prog.step(f"read {name}"):
-                flights.append(read_experiment(name, axis, fmt=args.format, t0=args.t0, t1=args.t1))
+                flights += _records(name, axis, args)
     ident = need("ident", "estimate_frf", "fit_tf", "select_nominal")
     with prog.step(f"frequency responses of {len(flights)} record(s)"):
         frfs = [ident.estimate_frf(e) for e in flights]
     with prog.step(f"fits ({len(flights)} x 15 structures)"):
         table = ident.fit_tf(flights)
     rows, best = best_of(table)
-    print(f"{'record':<28} {'poles':>5} {'zeros':>5} {'fit %':>7}  model")
+    print(f"{'record':<44} {'poles':>5} {'zeros':>5} {'fit %':>7}  model")
     for e, r in zip(flights, rows, strict=True):
-        print(f"{(e.name or '-')[:28]:<28} {f(r, 'n_poles'):>5} {f(r, 'n_zeros'):>5} {f(r, 'fit_percent'):7.2f}  "
+        print(f"{(e.name or '-')[:44]:<44} {f(r, 'n_poles'):>5} {f(r, 'n_zeros'):>5} {f(r, 'fit_percent'):7.2f}  "
               f"{_tf_str(f(r, 'model'))}")
     idx, nominal = ident.select_nominal(best)
     print(f"nominal (record {idx + 1}): {_tf_str(nominal)}")
@@ -97,6 +104,55 @@ def run(args) -> int:
             (out / "identify.png").write_bytes(render_png(fig_identification(flights, best, frfs, nominal=nominal)))
         print(f"wrote {out / 'model.json'}, {out / 'fits.csv'}, {out / 'identify.png'}")
     return 0
+
+
+def _records(name: str, axis: str, args) -> list:
+    """The Experiments of one file: the --t0/--t1 window, or every excitation window found in a log. The
+    readers' warnings (gaps bridged, a file cut short) are printed as one 'warning:' line each."""
+    import sys
+    import warnings
+
+    from quadhinf.io import LogWarning
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", LogWarning)
+        try:
+            return _records_of(name, axis, args)
+        finally:
+            for w in caught:
+                if issubclass(w.category, LogWarning):
+                    print(f"warning: {w.message}", file=sys.stderr)
+                else:
+                    warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+
+
+def _records_of(name: str, axis: str, args) -> list:
+    import pathlib
+
+    from quadhinf.cli._common import _segment, open_record
+
+    rec = open_record(name, fmt=args.format, log_index=args.log_index)
+    if not hasattr(rec, "experiment"):  # a CSV record
+        if rec.axis != axis:
+            raise ValueError(f"{pathlib.Path(name).name} holds the {rec.axis} axis, not {axis}")
+        return [_segment(rec, args.t0, args.t1)]
+    signal = args.signal or ("angle" if "angle" in rec.signals else "rate")
+    if args.t0 is not None or args.t1 is not None:
+        return [rec.experiment(axis, signal, t0=args.t0, t1=args.t1)]
+    from quadhinf.io import find_excitation
+
+    windows = find_excitation(rec, axis, signal=signal)
+    if not windows:
+        raise ValueError(f"no excitation found in {pathlib.Path(name).name} for {axis} ({signal} loop): no "
+                         "system-identification markers and no setpoint activity above the noise; give --t0/--t1")
+    how = "SystemID markers" if rec.markers else "setpoint activity"
+    print(f"{pathlib.Path(name).name}: {signal} loop, {axis}, excitation windows ({how}): "
+          + ", ".join(f"{a:.1f}..{b:.1f} s" for a, b in windows))
+    out = []
+    for a, b in windows:
+        e = rec.experiment(axis, signal, t0=a, t1=b)
+        out.append(e)
+    return out
 
 
 def _tf_str(G) -> str:

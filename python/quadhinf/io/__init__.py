@@ -8,8 +8,9 @@ from quadhinf.io._common import LogWarning
 from quadhinf.io.blackbox import read_blackbox
 from quadhinf.io.csv import read_csv, write_csv
 from quadhinf.io.dataflash import read_dataflash
+from quadhinf.io.excitation import find_excitation
 from quadhinf.io.log import Log, open_log
 from quadhinf.io.ulog import quaternion_to_euler, read_ulog
 
-__all__ = ["Log", "LogWarning", "open_log", "quaternion_to_euler", "read_blackbox", "read_csv", "read_dataflash",
-           "read_ulog", "write_csv"]
+__all__ = ["Log", "LogWarning", "find_excitation", "open_log", "quaternion_to_euler", "read_blackbox", "read_csv",
+           "read_dataflash", "read_ulog", "write_csv"]

@@ -92,9 +92,11 @@ class Log:
         import pathlib
 
         p = pathlib.Path(self.path)
+        window = "" if t0 is None and t1 is None else "@{}-{}s".format(
+            *("" if v is None else f"{v:g}" for v in (t0, t1)))
         return to_experiment(
             lp.ref, lp.out, inp=lp.inp, axis=axis, t0=t0, t1=t1, fs=fs,
-            source=f"{self.format} log {p.name} ({signal}, {axis})", name=f"{p.stem}-{signal}-{axis}",
+            source=f"{self.format} log {p.name} ({signal}, {axis})", name=f"{p.stem}-{signal}-{axis}{window}",
             meta={"path": self.path, "signal": signal, "format": self.format, "firmware": dict(self.firmware),
                   "params": dict(self.params), **self.info},
         )
