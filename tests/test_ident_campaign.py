@@ -3,10 +3,8 @@
 import control as ct
 import numpy as np
 import pytest
-from quadhinf import paper
+from quadhinf import datasets, paper
 from quadhinf.ident import fit_tf, select_nominal
-
-datasets = pytest.importorskip("quadhinf.datasets")
 
 
 @pytest.fixture(scope="module", params=["pitch", "roll"])

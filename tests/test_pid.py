@@ -76,7 +76,7 @@ def test_cascade_outer_loop_around_a_simulated_inner_loop():
 
 
 def test_cascade_flies_the_nonlinear_simulator():
-    flight = pytest.importorskip("quadhinf.sim.flight")
+    from quadhinf.sim import flight
     G = paper.nominal_model("pitch")
     d = mixsyn(G, Ws=paper.sensitivity_weight_corrected(0.88), Wu=0.05, W=paper.uncertainty_weight("pitch"))
     outer = cascade(reduce(d, 6), dt=1e-3, limits=(-0.5, 0.5))

@@ -3,12 +3,14 @@ order reduction and discretisation."""
 
 from quadhinf.design.discretize import discretize
 from quadhinf.design.hinf import Design, SynthesisError, mixsyn, tune_a
-from quadhinf.design.musyn import MuDesign, musyn  # noqa: F401
+from quadhinf.design.musyn import MuDesign, musyn
 from quadhinf.design.pid import cascade, pid
+from quadhinf.design.plant import GeneralizedPlant
 from quadhinf.design.reduce import reduce
+from quadhinf.design.synthesis import HinfSolution, hinfsyn
 from quadhinf.design.weights import control_weight, ideal_loop, sensitivity_weight
 
 __all__ = [
-    "Design", "MuDesign", "SynthesisError", "cascade", "control_weight", "discretize", "ideal_loop", "mixsyn",
-    "musyn", "pid", "reduce", "sensitivity_weight", "tune_a",
+    "Design", "GeneralizedPlant", "HinfSolution", "MuDesign", "SynthesisError", "cascade", "control_weight",
+    "discretize", "hinfsyn", "ideal_loop", "mixsyn", "musyn", "pid", "reduce", "sensitivity_weight", "tune_a",
 ]
