@@ -150,3 +150,34 @@ def test_truncated_dataflash_and_bad_segments(tmp_path):
         read_dataflash(BIN, "roll", t1=-5.0)
     with pytest.raises(TypeError, match="t0"):
         read_dataflash(BIN, "roll", t0="start")
+
+
+@pytest.mark.parametrize("name", ["a\nb", '"quoted" name', "tab\there", "", "# not a comment", "ünïcode"])
+def test_csv_name_round_trips(tmp_path, name):
+    t = np.arange(100) * 0.01
+    e = Experiment(t, np.sin(t), np.cos(t), axis="pitch", name=name)
+    back = read_csv(write_csv(e, tmp_path / "n.csv"))
+    assert back.name == name and back.axis == "pitch"
+
+
+def test_csv_keeps_log_meta_and_units(tmp_path):
+    from dataflash_synth import copter4_log
+    from quadhinf.io import open_log
+
+    p = tmp_path / "c4.bin"
+    p.write_bytes(copter4_log(sysid=None)[0])
+    e = open_log(p).experiment("roll", "actuator")
+    path = write_csv(e, tmp_path / "act.csv")
+    header = path.read_text().splitlines()[4]
+    assert header == "t [s],reference [1],output [rad/s],input [rad/s]"
+    back = read_csv(path)
+    assert back.meta["params"]["ATC_RAT_RLL_P"] == 0.135 and back.meta["firmware"]["version"] == "4.3.7"
+    assert back.meta["signal"] == "actuator"
+    assert np.allclose(back.output, e.output, rtol=1e-9) and np.allclose(back.input, e.input, rtol=1e-9)
+
+
+def test_csv_old_unquoted_name(tmp_path):
+    p = tmp_path / "old.csv"
+    p.write_text("# axis: roll\n# name: flight 3\nt [s],reference [rad],output [rad]\n"
+                 + "".join(f"{i * 0.01},0,1\n" for i in range(70)))
+    assert read_csv(p).name == "flight 3"

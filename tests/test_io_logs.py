@@ -251,3 +251,37 @@ def test_format_sniffed_not_from_extension(tmp_path):
     e.write_bytes(b"")
     with pytest.raises(ValueError, match="empty"):
         read_dataflash(e, "roll")
+
+
+@need(ULG)
+@pytest.mark.parametrize("layout,fields", [
+    ("px4_18_layout", {"rate": "vehicle_attitude.rollspeed", "actuator": "actuator_controls_0.control[0]"}),
+    ("px4_114_layout", {"angle": "vehicle_attitude_setpoint.q_d", "actuator": "vehicle_torque_setpoint.xyz[0]",
+                        "rate": "vehicle_rates_setpoint.roll"}),
+])
+def test_ulog_older_and_newer_topic_layouts(tmp_path, layout, fields):
+    import ulog_synth
+
+    p = tmp_path / f"{layout}.ulg"
+    getattr(ulog_synth, layout)(ULG, p)
+    ref, log = open_log(ULG), open_log(p)
+    assert log.signals == ("angle", "rate", "actuator")
+    for signal in ("angle", "rate", "actuator"):
+        e, r = log.experiment("roll", signal), ref.experiment("roll", signal)
+        assert fields.get(signal, e.meta["reference_field"]) in (e.meta["reference_field"], e.meta["output_field"])
+        # the same flight whichever layout carried it (instance 0 of the doubled angular velocity, not the spare)
+        assert np.corrcoef(np.interp(r.t, e.t, e.output), r.output)[0, 1] > 0.97
+        assert np.max(np.abs(e.output)) < 20
+
+
+def test_corrupt_timestamp_dropped_with_warning(tmp_path):
+    data, _, _ = copter4_log(sysid=None)
+    w = bytearray(data)
+    i = w.find(b"\xa3\x95\x83", len(w) // 2)  # an ATT message half way: its TimeUS set 3 hours ahead
+    us = int.from_bytes(w[i + 3:i + 11], "little") + 3 * 3600 * 10**6
+    w[i + 3:i + 11] = us.to_bytes(8, "little")
+    p = tmp_path / "stamp.bin"
+    p.write_bytes(bytes(w))
+    with pytest.warns(LogWarning, match=r"ATT.DesRoll: 1 sample\(s\) with timestamps out of sequence dropped"):
+        log = open_log(p)
+    assert log.experiment("roll").duration == pytest.approx(40, abs=0.1)

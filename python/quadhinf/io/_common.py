@@ -79,15 +79,34 @@ class Stream:
 
     @staticmethod
     def clean(t, values, field: str, unit: str) -> Stream:
-        """Finite samples only, sorted by time, the first of each repeated timestamp kept."""
+        """Finite samples only, timestamps that break the sequence (a corrupted stamp) dropped with a warning,
+        sorted by time, the first of each repeated timestamp kept."""
         t = np.asarray(t, dtype=float)
         v = np.asarray(values, dtype=float)
         keep = np.isfinite(t) & np.isfinite(v)
         t, v = t[keep], v[keep]
+        odd = _stamp_outliers(t)
+        if odd.any():
+            shown = ", ".join(f"{x:.6g}" for x in t[odd][:3])
+            warnings.warn(f"{field}: {int(odd.sum())} sample(s) with timestamps out of sequence dropped (t = {shown}"
+                          f"{' ...' if odd.sum() > 3 else ''} s: corrupt data)", LogWarning, stacklevel=3)
+            t, v = t[~odd], v[~odd]
         order = np.argsort(t, kind="stable")
         t, v = t[order], v[order]
         t, first = np.unique(t, return_index=True)
         return Stream(t, v[first], field, unit)
+
+
+def _stamp_outliers(t: np.ndarray) -> np.ndarray:
+    """Samples whose timestamp is far from the median of its 5 neighbours in logging order: one corrupted stamp
+    would otherwise stretch the record to its date (or open a false gap)."""
+    if t.size < 5:
+        return np.zeros(t.size, dtype=bool)
+    d = np.diff(t)
+    step = float(np.median(np.abs(d))) or 1e-3
+    padded = np.pad(t, 2, mode="edge")
+    med = np.median(np.lib.stride_tricks.sliding_window_view(padded, 5), axis=1)
+    return np.abs(t - med) > max(1.0, 50.0 * step)
 
 
 def gaps(t: np.ndarray, lo: float, hi: float) -> list[tuple[float, float]]:
@@ -121,7 +140,8 @@ def check_record_size(n: int, name: str = "fs") -> None:
     """Refuse a resampled record of ``n`` samples whose arrays would exceed MAX_RECORD_BYTES."""
     need = n * _BYTES_PER_SAMPLE
     if n > 0 and need > MAX_RECORD_BYTES:
-        raise ValueError(f"{name} gives {n} samples, about {need / 2**30:.2f} GiB of arrays (limit "
+        verb = "gives" if name == "fs" else "give"
+        raise ValueError(f"{name} {verb} {n} samples, about {need / 2**30:.2f} GiB of arrays (limit "
                          f"{MAX_RECORD_BYTES / 2**30:.0f} GiB); lower {name} or select a shorter window with t0/t1")
 
 
@@ -161,6 +181,7 @@ def to_experiment(
         more = f"; and {len(lost) - 6} more" if len(lost) > 6 else ""
         warnings.warn(f"{source}: {len(lost)} gap(s) in the data, bridged by linear interpolation: {shown}{more}",
                       LogWarning, stacklevel=3)
+    fs_given = fs is not None
     if fs is None:
         fs = 1.0 / max(np.median(np.diff(ref.t)), np.median(np.diff(out.t)))
     else:
@@ -173,7 +194,7 @@ def to_experiment(
         if not np.isfinite(fs) or fs <= 0:
             raise ValueError(f"fs must be positive and finite, got {fs}")
     n = int(np.floor((hi - lo) * fs + 1e-9)) + 1
-    check_record_size(n, "fs")
+    check_record_size(n, "fs" if fs_given else "t0/t1")
     if n < 64:
         raise ValueError(
             f"{source}: segment {lo:.3f}..{hi:.3f} s holds {n} samples at {fs:.4g} Hz; at least 64 are needed"

@@ -4,13 +4,15 @@ Format::
 
     # quadhinf experiment
     # axis: pitch
-    # name: pitch-1
+    # name: "pitch-1"
     # meta: {"amplitude_deg": 6.7}
     t [s],reference [rad],output [rad],input [1]
     0,0.0012,0.0010,0.0004
     ...
 
-``meta`` keeps only its JSON-serialisable scalar entries. On reading, time units ``s``/``ms``/``us`` and angle
+``meta`` keeps its JSON-serialisable entries (numbers, strings, lists, dicts such as ``firmware`` and
+``params``; arrays are dropped). Columns carry the units of the loop: rad, rad/s or ``1`` (a controller output in
+the firmware's own unit). On reading, time units ``s``/``ms``/``us`` and angle
 units ``rad``/``deg`` are converted to s and rad; columns without a unit are taken as SI.
 """
 
@@ -29,7 +31,7 @@ from quadhinf.experiment import Experiment
 from quadhinf.io._common import existing_file
 
 _TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
-_ANGLE_UNITS = {"rad": 1.0, "deg": np.pi / 180.0}
+_ANGLE_UNITS = {"rad": 1.0, "deg": np.pi / 180.0, "rad/s": 1.0, "deg/s": np.pi / 180.0, "1": 1.0}
 _COLUMN = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(?:\[([^\]]*)\])?\s*$")
 
 
@@ -42,20 +44,21 @@ def write_csv(experiment: Experiment, path) -> pathlib.Path:
     p = pathlib.Path(path)
     if not p.parent.is_dir():
         raise FileNotFoundError(f"directory does not exist: {p.parent}")
-    meta = {k: v for k, v in experiment.meta.items()
-            if isinstance(k, str) and isinstance(v, (str, bool, numbers.Real)) and not isinstance(v, np.ndarray)}
-    meta = {k: (float(v) if isinstance(v, numbers.Real) and not isinstance(v, (bool, int)) else v)
-            for k, v in meta.items()}
+    meta = {k: _jsonable(v) for k, v in experiment.meta.items() if isinstance(k, str)}
+    meta = {k: v for k, v in meta.items() if v is not _DROP}
     cols = [experiment.t, experiment.reference, experiment.output]
-    names = ["t [s]", "reference [rad]", "output [rad]"]
+    units = {key: _unit(experiment.meta.get(f"{key}_unit"), default)
+             for key, default in (("reference", "rad"), ("output", "rad"), ("input", "1"))}
+    names = ["t [s]", f"reference [{units['reference']}]", f"output [{units['output']}]"]
     if experiment.input is not None:
         cols.append(experiment.input)
-        names.append("input [1]")
+        names.append(f"input [{units['input']}]")
     data = np.column_stack(cols)
+    # the name as a JSON string: a newline or a leading quote in it survives the round trip
     header = "\n".join([
         "quadhinf experiment",
         f"axis: {experiment.axis}",
-        f"name: {experiment.name}",
+        f"name: {json.dumps(experiment.name)}",
         f"meta: {json.dumps(meta, allow_nan=False, default=str)}",
     ])
     with open(p, "w", encoding="utf-8", newline="\n") as fh:
@@ -63,6 +66,35 @@ def write_csv(experiment: Experiment, path) -> pathlib.Path:
         fh.write(",".join(names) + "\n")
         np.savetxt(fh, data, delimiter=",", fmt=["%.17g"] + ["%.10g"] * (data.shape[1] - 1))
     return p
+
+
+_DROP = object()
+
+
+def _jsonable(v):
+    """``v`` as JSON-serialisable data (finite numbers, strings, lists, dicts), or _DROP (arrays, NaN, objects)."""
+    if isinstance(v, np.ndarray):
+        return _DROP
+    if isinstance(v, (bool, str)) or v is None:
+        return v
+    if isinstance(v, numbers.Integral):
+        return int(v)
+    if isinstance(v, numbers.Real):
+        return float(v) if np.isfinite(v) else _DROP
+    if isinstance(v, (list, tuple)):
+        items = [_jsonable(x) for x in v]
+        return _DROP if any(x is _DROP for x in items) else items
+    if isinstance(v, dict):
+        items = {str(k): _jsonable(x) for k, x in v.items()}
+        return {k: x for k, x in items.items() if x is not _DROP}
+    return _DROP
+
+
+def _unit(unit, default: str) -> str:
+    """A unit the reader converts (rad, rad/s, 1), else the dimensionless '1' for firmware-specific units."""
+    if unit is None:
+        return default
+    return unit if unit in _ANGLE_UNITS else "1"
 
 
 def _parse_columns(line: str, source: str) -> dict[str, tuple[int, str]]:
@@ -145,4 +177,17 @@ def read_csv(path, *, axis: str | None = None, name: str | None = None) -> Exper
         if isinstance(extra, dict):
             meta = {**extra, **meta}
     return Experiment(t, reference, output, axis=axis, input=inp,
-                      name=name if name is not None else info.get("name", p.stem), meta=meta)
+                      name=name if name is not None else _name(info.get("name"), p.stem), meta=meta)
+
+
+def _name(value: str | None, default: str) -> str:
+    """The '# name:' value: a JSON string as written by write_csv, or plain text from older files."""
+    if value is None:
+        return default
+    if value.startswith('"'):
+        try:
+            decoded = json.loads(value)
+        except json.JSONDecodeError:
+            return value
+        return decoded if isinstance(decoded, str) else value
+    return value

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 from quadhinf._validate import as_axis
 from quadhinf.experiment import Experiment
-from quadhinf.io._common import LogWarning, Stream, as_signal, read_bytes, to_experiment
+from quadhinf.io._common import LogWarning, Stream, _bound, as_signal, read_bytes, to_experiment
 
 FORMATS = ("dataflash", "ulog", "blackbox")
 _LABEL = {"dataflash": "DataFlash log", "ulog": "ULog file", "blackbox": "blackbox log"}
@@ -89,6 +89,7 @@ class Log:
         used and their units, the window and the gaps bridged."""
         lp = self.loop(axis, signal)
         axis, signal = as_axis(axis), as_signal(signal)
+        t0, t1 = _bound("t0", t0), _bound("t1", t1)
         import pathlib
 
         p = pathlib.Path(self.path)
