@@ -10,7 +10,7 @@ import control as ct
 import numpy as np
 import pytest
 from quadhinf.report.serialize import model_from_dict, model_to_dict, read_models, write_models
-from quadhinf.report.stages import StageRunner, Unavailable, need
+from quadhinf.report.stages import StageRunner
 
 COMMANDS = ["reproduce", "identify", "design", "simulate", "export-fmu"]
 
@@ -156,22 +156,15 @@ def test_model_json_round_trip(tmp_path):
 def test_stage_runner_statuses():
     run = StageRunner(verbose=False)
 
-    def unavailable():
-        need("no_such_module_here", "f")
-
     def broken():
         raise ValueError("bad input x")
 
     assert run.run("a", lambda: 42) == 42
-    assert run.run("b", unavailable) is None
     assert run.run("c", broken) is None
     assert run.run("d", lambda: 1, requires={"thing": None}) is None
-    assert [r.status for r in run.records] == ["ok", "unavailable", "failed", "skipped"]
-    assert "not available" in run.records[1].note
-    assert run.records[2].note == "ValueError: bad input x"
-    assert "thing" in run.records[3].note
-    with pytest.raises(Unavailable, match="has no nothing_here"):
-        need("paper", "nothing_here")
+    assert [r.status for r in run.records] == ["ok", "failed", "skipped"]
+    assert run.records[1].note == "ValueError: bad input x"
+    assert "thing" in run.records[2].note
 
 
 LOGS = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "flightlogs"
@@ -186,13 +179,6 @@ def test_identify_real_log(tmp_path, run_main, name, axis, t0, t1):
     path = LOGS / name
     if not path.is_file():
         pytest.skip(f"{path} not present")
-    from quadhinf.report.stages import Unavailable
-
-    try:
-        need("ident", "estimate_frf", "fit_tf", "select_nominal")
-        need("io", "read_ulog", "read_dataflash")
-    except Unavailable as exc:
-        pytest.skip(str(exc))
     r = run_main("identify", str(path), "--axis", axis, "--t0", str(t0), "--t1", str(t1), "--out", str(tmp_path), "-q")
     assert r.returncode == 0, r.stderr
     assert "nominal" in r.stdout
@@ -205,12 +191,6 @@ def test_identify_real_log(tmp_path, run_main, name, axis, t0, t1):
 
 def test_design_simulate_export_flow(tmp_path, run_main):
     """design on the printed pitch model -> simulate its controller file -> export FMUs, as a user chains them."""
-    try:
-        need("design", "mixsyn", "reduce", "discretize")
-        need("sim", "monte_carlo")
-        need("fmu", "export_controller", "export_plant")
-    except Unavailable as exc:
-        pytest.skip(str(exc))
     out = tmp_path / "ctrl"
     r = run_main("design", "--paper", "pitch", "--a", "0.88", "--out", str(out), "-q")
     assert r.returncode == 0, r.stderr

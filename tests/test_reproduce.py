@@ -28,9 +28,8 @@ def run(tmp_path_factory):
 
 def _needs(results, key, track=None):
     rec = results.stage(key, AXIS, track)
-    if rec is None or rec.status in ("unavailable", "skipped"):
-        pytest.skip(f"stage {key} did not run in this build: {rec.note if rec else 'not run'}")
-    assert rec.status == "ok", f"stage {key} failed: {rec.note}"
+    assert rec is not None, f"stage {key} did not run"
+    assert rec.status == "ok", f"stage {key} {rec.status}: {rec.note}"
 
 
 def _row(rows, section_part, quantity, track_source=None):
@@ -89,6 +88,14 @@ def test_missing_numbers_name_their_stage(run):
     for r in build_table(results):
         if r.ours is None and r.note != "not computed":
             assert r.note.startswith("stage ")
+
+
+def test_every_row_of_a_stage_that_ran_has_its_number(run):
+    # a table key that no stage writes (a typo on either side) shows here as a row "not computed"; rows whose
+    # stage was switched off in this run (musyn) say so instead
+    results, _, _ = run
+    missing = [(r.section, r.quantity) for r in build_table(results) if r.ours is None and r.note == "not computed"]
+    assert not missing, missing
 
 
 def _own_step_metrics(t, y):

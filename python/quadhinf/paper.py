@@ -95,7 +95,54 @@ def chirp_amplitude_deg() -> tuple[float, float]:
 N_FLIGHTS = {"pitch": 8, "roll": 9}
 
 __all__ = [
-    "A_GAIN", "GAMMA_OPT", "N_FLIGHTS", "PID_GAINS", "T_IDEAL", "WU", "chirp_amplitude_deg", "chirp_band_hz",
+    "A_GAIN", "GAMMA_OPT", "N_FLIGHTS", "PRINTED", "RECOMPUTED", "SPEED",
+    "PID_GAINS", "T_IDEAL", "WU", "chirp_amplitude_deg", "chirp_band_hz",
     "hinf_controller", "nominal_model", "reduced_controller", "sensitivity_weight_corrected",
     "sensitivity_weight_printed", "uncertainty_weight",
 ]
+
+
+# The report compares these with its own computed numbers; they are displayed and subtracted, never used to
+# produce a result.
+# Values that REFERENCE.md recomputed from the printed models with python-control 0.10.2 + slycot 0.7.1.
+RECOMPUTED = {
+    "gamma_corrected": {"pitch": 0.9926, "roll": 0.9925},
+    "gamma_printed_ws": {"pitch": 0.4231, "roll": 0.3268},
+    "W0T0_printed_ws": {"pitch": 0.418},
+    "printed_ws_sse": {"pitch": 0.25},
+    "printed_ws_settling": {"pitch": 5.0},
+    # REFERENCE.md gives these as ||[WsS; WuU; WT]||inf; they are the peaks of |Wu U| alone (the stack peaks at
+    # 0.9929 / 0.9927 at low frequency, the paper's gamma_opt): the table shows both
+    "published8_norm": {"pitch": 0.943, "roll": 0.988},
+    "published8_overshoot": {"pitch": 1.7, "roll": 0.56},
+    "published8_settling": {"pitch": 0.317, "roll": 0.322},
+    "published8_max_WT": {"pitch": 0.418, "roll": 0.319},
+    "published6_overshoot": {"pitch": 1.4, "roll": 0.41},
+    "published6_settling": {"pitch": 0.317, "roll": 0.322},
+    "pid_overshoot": {"pitch": 10.1, "roll": 4.1},
+    "pid_settling": {"pitch": 0.93, "roll": 0.70},
+    "pid_max_WT": {"pitch": 0.747},
+    "pid_max_WT_omega": {"pitch": 18.9},
+    "T_id_zeta": 0.9751,
+    "T_id_wn": 15.73,
+}
+# Printed in the paper's text (section 3 and 4.2) beyond quadhinf.paper's constants.
+PRINTED = {
+    "max_WT": {"pitch": 0.42},
+    "hinf_overshoot_sim": {"pitch": 1.0, "roll": 0.1},
+    "hinf_settling_sim": 0.35,
+    "comparator_overshoot_sim": 10.0,
+    "comparator_settling_sim": 1.0,
+    "T_id_wn2": 247.3,
+    "T_id_2zeta_wn": 30.67,
+    "K_order": 8,
+    "K6_order": 6,
+    "rate_hz": 1000.0,
+}
+# What a user would pick instead, same machine kind (REFERENCE.md, "Speed"): seconds per unit of work.
+SPEED = {
+    "forced_response_run_s": 9e-3,
+    "numpy_step_s": 2.9e-6,
+    "vectorfitting_fit_s": 13e-3,
+    "hinfsyn_s": 0.06,
+}

@@ -7,8 +7,6 @@ import sys
 import time
 from contextlib import contextmanager
 
-from quadhinf.report.stages import need
-
 FORMATS = ("auto", "ulog", "dataflash", "blackbox", "csv")
 
 
@@ -20,7 +18,7 @@ def open_record(path: str, *, fmt: str = "auto", log_index: int | None = None):
         raise FileNotFoundError(f"no such file: {p}")
     if fmt not in FORMATS:
         raise ValueError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
-    io = need("io", "open_log", "read_csv")
+    from quadhinf import io
     if fmt == "csv" or (fmt == "auto" and p.suffix.lower() == ".csv"):
         return io.read_csv(p)
     with open(p, "rb") as fh:

@@ -83,7 +83,6 @@ def run(args) -> int:
     from quadhinf.cli._common import Progress, out_dir
     from quadhinf.report import loops
     from quadhinf.report.serialize import write_models
-    from quadhinf.report.stages import need
 
     prog = Progress(args.quiet)
     if args.order < 1:
@@ -91,7 +90,7 @@ def run(args) -> int:
     if args.c and not args.out:
         raise ValueError("--c needs --out")
     G, W = load_plant(args)
-    design = need("design", "sensitivity_weight", "mixsyn", "tune_a", "reduce", "discretize")
+    from quadhinf import design
     if args.a is None:
         with prog.step("tune_a (largest a with gamma <= 1)"):
             a, d = design.tune_a(G, W=W, Wu=args.wu, ts=args.ts, overshoot=args.overshoot, gamma_max=1.0)
@@ -110,7 +109,7 @@ def run(args) -> int:
     omega = np.logspace(-2, 4, 600)
     pk = loops.weighted_peaks(G, K, Ws=Ws, Wu=args.wu, W=W, omega=omega)
     print(f"peaks: |WsS| {pk['WsS']:.3f}, |WuU| {pk['WuU']:.3f}, |WT| {pk['WT']:.3f} (at {pk['WT_peak_omega']:.3g} "
-          f"rad/s), stacked {pk['stacked']:.4f}")
+          f"rad/s), stacked {pk['total']:.4f}")
     for name, C in (("full order", K), (f"reduced ({K6.nstates})", K6), ("1 kHz discrete", Kd)):
         m = loops.metrics(loops.step(G, C))
         print(f"{name:<16} step: overshoot {m['overshoot']:.3g} %, settling {m['settling_time']:.3g} s, "
@@ -123,7 +122,7 @@ def run(args) -> int:
                             note="u = K (r - y); 'discrete' is the controller to run")
         print(f"wrote {path}")
         if args.c:
-            runtime = need("runtime", "Controller")
+            from quadhinf import runtime
             written = runtime.Controller(Kd).to_c(out / "controller", precision="f32")
             names = written if isinstance(written, (list, tuple)) else [written]
             print("wrote " + ", ".join(str(p) for p in names))

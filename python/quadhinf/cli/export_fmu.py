@@ -33,13 +33,12 @@ def run(args) -> int:
 
     from quadhinf.cli._common import out_dir
     from quadhinf.report.serialize import read_models
-    from quadhinf.report.stages import need
 
     models = read_models(args.controller)
     Kd = models.get("discrete")
     if Kd is None:
         raise ValueError(f"{args.controller} has no 'discrete' controller (write it with 'quadhinf design --out')")
-    fmu = need("fmu", "export_controller", "export_plant")
+    from quadhinf import fmu
     out = out_dir(args.out)
     lim = math.inf if args.u_limit is None else abs(args.u_limit)
     path = fmu.export_controller(Kd, out / f"{args.name}.fmu", u_min=-lim, u_max=lim, name=args.name)

@@ -50,8 +50,6 @@ def run(args) -> int:
     from quadhinf._validate import as_axis
     from quadhinf.cli._common import Progress, out_dir
     from quadhinf.report.pipeline import best_of
-    from quadhinf.report.pipeline import field_of as f
-    from quadhinf.report.stages import need
 
     prog = Progress(args.quiet)
     if args.embedded and args.files:
@@ -60,7 +58,7 @@ def run(args) -> int:
         raise ValueError("no flight records: give one or more files (with --axis) or --embedded AXIS")
     if args.embedded:
         axis = as_axis(args.embedded)
-        datasets = need("datasets", "paper_flights")
+        from quadhinf import datasets
         with prog.step(f"embedded {axis} campaign"):
             flights = list(datasets.paper_flights(axis, seed=args.seed))
     else:
@@ -71,7 +69,7 @@ def run(args) -> int:
         for name in args.files:
             with prog.step(f"read {name}"):
                 flights += _records(name, axis, args)
-    ident = need("ident", "estimate_frf", "fit_tf", "select_nominal")
+    from quadhinf import ident
     with prog.step(f"frequency responses of {len(flights)} record(s)"):
         frfs = [ident.estimate_frf(e) for e in flights]
     with prog.step(f"fits ({len(flights)} x 15 structures)"):
@@ -79,15 +77,15 @@ def run(args) -> int:
     rows, best = best_of(table)
     print(f"{'record':<44} {'poles':>5} {'zeros':>5} {'fit %':>7}  model")
     for e, r in zip(flights, rows, strict=True):
-        print(f"{(e.name or '-')[:44]:<44} {f(r, 'n_poles'):>5} {f(r, 'n_zeros'):>5} {f(r, 'fit_percent'):7.2f}  "
-              f"{_tf_str(f(r, 'model'))}")
+        print(f"{(e.name or '-')[:44]:<44} {r['n_poles']:>5} {r['n_zeros']:>5} {r['fit_percent']:7.2f}  "
+              f"{_tf_str(r['model'])}")
     idx, nominal = ident.select_nominal(best)
     print(f"nominal (record {idx + 1}): {_tf_str(nominal)}")
     models = {f"best_{i + 1}": m for i, m in enumerate(best)}
     models["nominal"] = nominal
     W = None
     if len(best) >= 2:
-        unc = need("uncertainty", "cover")
+        from quadhinf import uncertainty as unc
         with prog.step("uncertainty cover"):
             W = unc.cover(best, nominal, order=2, omega=np.logspace(-1, 3, 300))
         models["W"] = W
@@ -180,16 +178,15 @@ def _write_fits_csv(path, table, flights) -> None:
 
     import control as ct
 
-    from quadhinf.report.pipeline import field_of as f
 
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["record", "n_poles", "n_zeros", "fit_percent", "frf_error", "stable", "rhp_zeros", "status",
                     "poles"])
         for r in table.rows:
-            i = int(f(r, "index"))
-            m = f(r, "model")
-            w.writerow([flights[i].name or f"record {i + 1}", f(r, "n_poles"), f(r, "n_zeros"),
-                        f"{f(r, 'fit_percent'):.3f}", f"{f(r, 'frf_error', float('nan')):.4g}", f(r, "stable", ""),
-                        f(r, "rhp_zeros", ""), f(r, "status", ""),
+            i = int(r["index"])
+            m = r["model"]
+            w.writerow([flights[i].name or f"record {i + 1}", r["n_poles"], r["n_zeros"],
+                        f"{r['fit_percent']:.3f}", f"{r['frf_error']:.4g}", r["stable"],
+                        r["rhp_zeros"], r["status"],
                         "" if m is None else " ".join(f"{p:.4g}" for p in ct.poles(m))])

@@ -13,8 +13,7 @@ EPILOG = """examples:
 
 writes: index.html (figures embedded), results.json (every number), table.csv (against the paper),
         figures/*.png, controllers/*.json, c/*.{h,c}, fmu/*.fmu
-exit status: 0 when every stage ran; 1 when a stage failed (the report is still written and says which);
-             3 when stages were not available in this build (--strict only)"""
+exit status: 0 when every stage ran; 1 when a stage failed (the report is still written and says which)"""
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -34,7 +33,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--nl-flights", type=int, default=20, help="nonlinear Monte-Carlo flights (default 20)")
     p.add_argument("--no-fmu", action="store_true", help="skip the FMU export")
     p.add_argument("--no-musyn", action="store_true", help="skip the mu-synthesis comparator")
-    p.add_argument("--strict", action="store_true", help="exit 3 when a stage is not available in this build")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
     return p
 
@@ -66,10 +64,4 @@ def run(args) -> int:
         print(f"quadhinf reproduce: error: {len(failed)} stage(s) failed ({names}): {failed[0].note}",
               file=sys.stderr)
         return 1
-    unavailable = [r for r in results.stages if r.status == "unavailable"]
-    if unavailable:
-        print(f"quadhinf reproduce: warning: {len(unavailable)} stage(s) not available in this build "
-              f"({', '.join(sorted({r.key for r in unavailable}))})", file=sys.stderr)
-        if args.strict:
-            return 3
     return 0

@@ -43,7 +43,6 @@ def run(args) -> int:
 
     from quadhinf.cli._common import Progress
     from quadhinf.report.serialize import dumps, read_models
-    from quadhinf.report.stages import need
 
     prog = Progress(args.quiet)
     if args.runs <= 0:
@@ -57,14 +56,14 @@ def run(args) -> int:
 
         if args.axis is None:
             raise ValueError("--nonlinear needs --axis roll|pitch")
-        sim = need("sim", "monte_carlo_nonlinear")
+        from quadhinf import sim
         with prog.step(f"{args.runs} nonlinear flights"):
             r = sim.monte_carlo_nonlinear(Kd, axis=as_axis(args.axis), n=args.runs, seed=args.seed)
     else:
         G, W = models.get("G"), models.get("W")
         if G is None or W is None:
             raise ValueError(f"{args.controller} needs the plant 'G' and the weight 'W' beside the controller")
-        sim = need("sim", "monte_carlo")
+        from quadhinf import sim
         lim = None if args.u_limit is None else (-abs(args.u_limit), abs(args.u_limit))
         with prog.step(f"{args.runs} runs"):
             r = sim.monte_carlo(G, W, Kd, n=args.runs, horizon=args.horizon, dt=float(Kd.dt),

@@ -3,7 +3,7 @@ order reduction and discretisation."""
 
 from quadhinf.design.discretize import discretize
 from quadhinf.design.hinf import Design, SynthesisError, mixsyn, tune_a
-from quadhinf.design.musyn import MuDesign, musyn
+from quadhinf.design.musyn import MuDesign, largest_rp_gain, musyn
 from quadhinf.design.pid import cascade, pid
 from quadhinf.design.plant import GeneralizedPlant
 from quadhinf.design.reduce import reduce
@@ -12,5 +12,6 @@ from quadhinf.design.weights import control_weight, ideal_loop, sensitivity_weig
 
 __all__ = [
     "Design", "GeneralizedPlant", "HinfSolution", "MuDesign", "SynthesisError", "cascade", "control_weight",
-    "discretize", "hinfsyn", "ideal_loop", "mixsyn", "musyn", "pid", "reduce", "sensitivity_weight", "tune_a",
+    "discretize", "hinfsyn", "ideal_loop", "largest_rp_gain", "mixsyn", "musyn", "pid", "reduce",
+    "sensitivity_weight", "tune_a",
 ]

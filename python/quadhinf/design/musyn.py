@@ -29,7 +29,7 @@ from quadhinf._validate import as_1d_finite
 from quadhinf.analysis.mu import mu
 from quadhinf.analysis.norms import hinfnorm
 
-__all__ = ["MuDesign", "musyn", "fit_dscale"]
+__all__ = ["MuDesign", "fit_dscale", "largest_rp_gain", "musyn"]
 
 from quadhinf.design.hinf import Design, closed_loop_peaks
 from quadhinf.design.plant import GeneralizedPlant
@@ -502,3 +502,39 @@ def musyn(
         Wu=as_ss["Wu"], W=as_ss["W"], gamma_margin=gamma_margin, history=tuple(history), mu=res,
         d_scale=d_best,
     )
+
+
+def largest_rp_gain(G, *, W, Wu, ts: float = 0.3, overshoot: float = 1e-6, a_lo: float = 0.3, a_hi: float = 1.0,
+                    tol: float = 0.01, **musyn_kwargs) -> tuple[float, MuDesign]:
+    """Largest performance gain ``a`` of ``sensitivity_weight(ts, overshoot, a)`` for which D-K iteration reaches
+    robust performance (RP mu < 1), by bisection between ``a_lo`` (must reach it) and ``a_hi``, to ``tol``.
+
+    The mu counterpart of :func:`~quadhinf.design.tune_a`: with the paper's weights no controller reaches RP < 1,
+    so this is the performance a robust-performance design can promise. ``musyn_kwargs`` go to :func:`musyn`.
+    Returns ``(a, design)``; if the design at ``a_hi`` already reaches RP < 1, returns it.
+    """
+    from quadhinf.design.weights import sensitivity_weight
+
+    lo, hi = float(a_lo), float(a_hi)
+    if not 0 < lo < hi:
+        raise ValueError(f"need 0 < a_lo < a_hi, got a_lo={a_lo!r}, a_hi={a_hi!r}")
+    if not (isinstance(tol, numbers.Real) and 0 < tol < hi - lo):
+        raise ValueError(f"tol must be in (0, a_hi - a_lo), got {tol!r}")
+
+    def design(a: float) -> MuDesign:
+        return musyn(G, Ws=sensitivity_weight(ts=ts, overshoot=overshoot, a=a), Wu=Wu, W=W, **musyn_kwargs)
+
+    top = design(hi)
+    if top.mu["rp_peak"] < 1.0:
+        return hi, top
+    best = design(lo)
+    if best.mu["rp_peak"] >= 1.0:
+        raise ValueError(f"a_lo = {a_lo} does not reach RP mu < 1 either (peak {best.mu['rp_peak']:.4g}); lower it")
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        d = design(mid)
+        if d.mu["rp_peak"] < 1.0:
+            lo, best = mid, d
+        else:
+            hi = mid
+    return lo, best

@@ -34,7 +34,7 @@ def _e(x) -> str:
 
 
 def _status_class(status: str) -> str:
-    return {"ok": "ok", "unavailable": "warn", "skipped": "warn"}.get(status, "bad")
+    return {"ok": "ok", "skipped": "warn"}.get(status, "bad")
 
 
 def _g(d: dict, key: str, fmt: str = ".3g") -> str:

@@ -10,7 +10,9 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
-from quadhinf.report.stages import need
+from quadhinf._lti import is_discrete
+from quadhinf.analysis import hinfnorm, step_metrics
+from quadhinf.design.hinf import closed_loop_peaks, loop_stack
 
 
 def simulate(G, t, u) -> np.ndarray:
@@ -23,10 +25,6 @@ def simulate(G, t, u) -> np.ndarray:
     Gd = ct.c2d(ct.tf(G), dt, method="zoh")
     num, den = np.ravel(Gd.num[0][0]), np.ravel(Gd.den[0][0])
     return signal.lfilter(num / den[0], den / den[0], np.asarray(u, dtype=float))
-
-
-def is_discrete(sys) -> bool:
-    return sys.dt not in (None, 0, False)
 
 
 def closed_loop(G, K):
@@ -52,8 +50,7 @@ def step(G, K, *, horizon: float = 2.0, dt: float = 1e-3) -> dict:
 
 def metrics(resp: dict) -> dict:
     """quadhinf.analysis.step_metrics of a :func:`step` response, plus the peak command ``u_peak``."""
-    analysis = need("analysis", "step_metrics")
-    m = dict(analysis.step_metrics(resp["t"], resp["y"], reference=1.0))
+    m = dict(step_metrics(resp["t"], resp["y"], reference=1.0))
     m["u_peak"] = float(np.max(np.abs(resp["u"])))
     return {k: float(v) for k, v in m.items() if np.isscalar(v)}
 
@@ -66,43 +63,24 @@ def stable(G, K) -> bool:
 
 
 def hinf(sys) -> float:
-    """H-inf norm through quadhinf.analysis.hinfnorm (which may return the norm or (norm, frequency))."""
-    analysis = need("analysis", "hinfnorm")
-    value = analysis.hinfnorm(sys)
-    if isinstance(value, (tuple, list)):
-        value = value[0]
-    return float(value)
+    """H-inf norm (quadhinf.analysis.hinfnorm)."""
+    return float(hinfnorm(sys))
 
 
 def weighted(G, K, *, Ws, Wu, W) -> dict:
-    """The three weighted closed loops WsS, WuU (U = K S) and WT of a continuous loop (python-control objects)."""
-    Wu = Wu if isinstance(Wu, (ct.TransferFunction, ct.StateSpace)) else ct.tf([float(Wu)], [1.0])
-    S = ct.feedback(ct.tf([1.0], [1.0]), ct.series(K, G))
-    L = ct.series(K, G)
-    T = ct.feedback(L, 1)
-    return {"WsS": ct.series(S, Ws), "WuU": ct.series(ct.series(S, K), Wu), "WT": ct.series(T, W)}
+    """The three weighted closed loops WsS, WuU (U = K S) and WT of a continuous loop: the rows of the
+    mixed-sensitivity generalized plant closed by K (``design.hinf.loop_stack``)."""
+    stack = loop_stack(G, K, Ws, Wu, W)
+    return {name: stack[k, 0] for k, name in enumerate(("WsS", "WuU", "WT"))}
 
 
 def weighted_peaks(G, K, *, Ws, Wu, W, omega) -> dict:
-    """H-inf norms of WsS, WuU, WT and of the stacked [WsS; WuU; WT] (via hinfnorm), and where |WT| peaks (rad/s)."""
-    loops = weighted(G, K, Ws=Ws, Wu=Wu, W=W)
-    out = {name: hinf(ct.ss(sys)) for name, sys in loops.items()}
-    stacked = vstack(*(ct.ss(loops[k]) for k in ("WsS", "WuU", "WT")))
-    out["stacked"] = hinf(stacked)
-    mag = np.abs(ct.frequency_response(loops["WT"], omega).complex).ravel()
+    """H-inf norms of WsS, WuU, WT and of the stack ("total", ``design.hinf.closed_loop_peaks``), and where |WT|
+    peaks on ``omega`` (rad/s)."""
+    out = dict(closed_loop_peaks(G, K, Ws, Wu, W))
+    mag = magnitude(weighted(G, K, Ws=Ws, Wu=Wu, W=W)["WT"], omega)
     out["WT_peak_omega"] = float(omega[int(np.argmax(mag))])
     return out
-
-
-def vstack(*systems) -> ct.StateSpace:
-    """Stack SISO continuous systems that share one input into a one-input, many-output state-space model."""
-    from scipy.linalg import block_diag
-
-    A = block_diag(*(s.A for s in systems))
-    B = np.vstack([s.B for s in systems])
-    C = block_diag(*(s.C for s in systems))
-    D = np.vstack([s.D for s in systems])
-    return ct.ss(A, B, C, D)
 
 
 def magnitude(sys, omega) -> np.ndarray:

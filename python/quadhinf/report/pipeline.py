@@ -23,10 +23,13 @@ from typing import Any
 import control as ct
 import numpy as np
 
-from quadhinf import paper
+from quadhinf import analysis, datasets, design, fmu, ident, paper, runtime, sim
+from quadhinf import uncertainty as unc
 from quadhinf.report import loops
-from quadhinf.report.serialize import dumps, model_to_dict
-from quadhinf.report.stages import StageRecord, StageRunner, Unavailable, need
+from quadhinf.report.describe import describe_third_order, fastest_uncancelled_pole
+from quadhinf.report.serialize import dumps, model_to_dict, write_models
+from quadhinf.report.stages import StageRecord, StageRunner
+from quadhinf.report.table import build_table
 
 #: Design specification of the paper (inputs of the method): settling time (s), overshoot (fraction), effort weight.
 TS = 0.3
@@ -71,6 +74,20 @@ class Config:
         }
 
 
+class Numbers(dict):
+    """The scalars of a track or axis, by name. A name is written once: two stages writing the same name (a key
+    collision between string-built names) is a bug, raised here instead of silently keeping the last value."""
+
+    def __setitem__(self, key: str, value) -> None:
+        if key in self:
+            raise KeyError(f"report number {key!r} written twice (was {self[key]!r}, now {value!r})")
+        super().__setitem__(key, value)
+
+    def update(self, other=(), **kw) -> None:
+        for k, v in dict(other, **kw).items():
+            self[k] = v
+
+
 @dataclass
 class Track:
     """One design track of one axis: a plant ``G`` with its uncertainty weight ``W``, and everything designed on it.
@@ -102,7 +119,7 @@ class Track:
     disturbance: dict = field(default_factory=dict)
     mc: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
-    numbers: dict = field(default_factory=dict)
+    numbers: Numbers = field(default_factory=Numbers)
 
 
 @dataclass
@@ -124,7 +141,7 @@ class AxisResult:
     printed: Track | None = None
     nonlinear: Any = None
     artifacts: dict = field(default_factory=dict)
-    numbers: dict = field(default_factory=dict)
+    numbers: Numbers = field(default_factory=Numbers)
 
 
 @dataclass
@@ -150,8 +167,6 @@ class Results:
 
     def to_dict(self) -> dict:
         """Every number as plain JSON-able data (no arrays of time series; those are in the figures)."""
-        from quadhinf.report.table import build_table
-
         axes = {}
         for name, ar in self.axes.items():
             axes[name] = {
@@ -213,28 +228,16 @@ def _models_dict(ar: AxisResult) -> dict:
 
 
 def _flights(axis: str, seed: int) -> list:
-    datasets = need("datasets", "paper_flights")
     flights = datasets.paper_flights(axis, seed=seed)
     if not flights:
         raise RuntimeError(f"paper_flights({axis!r}) returned no flights")
     return list(flights)
 
 
-def field_of(row, key: str, default=None):
-    """A fit-table row's field, whether rows are dicts or objects."""
-    if isinstance(row, dict):
-        return row.get(key, default)
-    return getattr(row, key, default)
-
-
 def best_of(table) -> tuple[list, list]:
-    """(rows, models) of the selected fit of every data item (``FitTable.best_rows`` where it exists)."""
-    if hasattr(table, "best_rows"):
-        rows = list(table.best_rows())
-        return rows, [field_of(r, "model") for r in rows]
-    best = list(table.best())
-    by_model = {id(field_of(r, "model")): r for r in table.rows}
-    return [by_model.get(id(m)) for m in best], best
+    """(rows, models) of the selected fit of every data item."""
+    rows = list(table.best_rows())
+    return rows, [r["model"] for r in rows]
 
 
 def _checks(flights: list, frfs: list | None) -> dict:
@@ -244,32 +247,29 @@ def _checks(flights: list, frfs: list | None) -> dict:
     The coupling needs the other axis' angle recorded during the flight (``meta["other_output"]``); the band
     of each flight's FRF, when known, saves the checks from estimating it again.
     """
-    ident = need("ident", "estimate_delay", "coupling_ratio")
     out: dict = {"delay_s": [], "delay_significant": [], "coupling": [], "coupling_gain": []}
     for k, e in enumerate(flights):
-        band = getattr(frfs[k], "band_hz", None) if frfs else None
+        band = frfs[k].band_hz if frfs else None
         d = ident.estimate_delay(e, fmax_hz=band[1]) if band else ident.estimate_delay(e)
-        out["delay_s"].append(float(getattr(d, "delay", d)))
-        out["delay_significant"].append(bool(getattr(d, "significant", False)))
+        out["delay_s"].append(float(d.delay))
+        out["delay_significant"].append(bool(d.significant))
         cross = (e.meta or {}).get("other_output")
         if cross is not None:
             kw = {"fmin_hz": band[0], "fmax_hz": band[1]} if band else {}
             c = ident.coupling_ratio(e, cross, **kw)
-            out["coupling"].append(float(field_of(c, "rms_ratio")))
-            if field_of(c, "gain_ratio") is not None:
-                out["coupling_gain"].append(float(field_of(c, "gain_ratio")))
+            out["coupling"].append(float(c.rms_ratio))
+            if c.gain_ratio is not None:
+                out["coupling_gain"].append(float(c.gain_ratio))
     if not out["coupling"]:
         out["coupling_note"] = "the flights carry no record of the other axis"
     return out
 
 
 def _frfs(flights: list) -> list:
-    ident = need("ident", "estimate_frf")
     return [ident.estimate_frf(e) for e in flights]
 
 
 def _fits(ar: AxisResult):
-    ident = need("ident", "fit_tf", "select_nominal")
     t0 = time.perf_counter()
     table = ident.fit_tf(ar.flights)
     ar.numbers["fit_seconds_per_fit"] = (time.perf_counter() - t0) / max(len(table.rows), 1)
@@ -299,21 +299,21 @@ def _identification_numbers(ar: AxisResult) -> dict:
             n["coupling_gain_max"] = float(np.max(ar.checks["coupling_gain"]))
     if ar.fits is not None:
         rows = list(ar.fits.rows)
-        per = Counter(int(field_of(r, "index")) for r in rows)
+        per = Counter(int(r["index"]) for r in rows)
         n["fits_per_flight"] = int(max(per.values()))
         n["fits_total"] = len(rows)
-        n["fits_failed"] = int(sum(1 for r in rows if field_of(r, "model") is None))
-        n["fits_rhp_zero"] = int(sum(1 for r in rows if field_of(r, "rhp_zeros", 0)))
-        n["fits_unstable"] = int(sum(1 for r in rows if field_of(r, "model") is not None
-                                     and not field_of(r, "stable", True)))
-        structures = Counter((int(field_of(r, "n_poles")), int(field_of(r, "n_zeros")))
+        n["fits_failed"] = int(sum(1 for r in rows if r["model"] is None))
+        n["fits_rhp_zero"] = int(sum(1 for r in rows if r["rhp_zeros"]))
+        n["fits_unstable"] = int(sum(1 for r in rows if r["model"] is not None
+                                     and not r["stable"]))
+        structures = Counter((int(r["n_poles"]), int(r["n_zeros"]))
                              for r in ar.best_rows or [] if r is not None)
         if structures:
             (p, z), count = structures.most_common(1)[0]
             n["best_structure"] = f"{p} poles / {z} zeros"
             n["best_structure_share"] = count / sum(structures.values())
             n["best_structures"] = {f"{p}p{z}z": c for (p, z), c in sorted(structures.items())}
-        fitp = [float(field_of(r, "fit_percent")) for r in ar.best_rows or [] if r is not None]
+        fitp = [float(r["fit_percent"]) for r in ar.best_rows or [] if r is not None]
         if fitp:
             n["best_fit_percent_mean"], n["best_fit_percent_min"] = float(np.mean(fitp)), float(np.min(fitp))
         re = pole_real_parts(ar.fits)
@@ -344,33 +344,17 @@ def pole_real_parts(fits, n_poles: int = 3, n_zeros: int = 0) -> np.ndarray:
     """Real parts (rad/s) of the poles of every stable fit with the given structure (the paper's Fig. 2.6)."""
     out = []
     for r in fits.rows:
-        m = field_of(r, "model")
-        if (m is not None and int(field_of(r, "n_poles")) == n_poles and int(field_of(r, "n_zeros")) == n_zeros
-                and field_of(r, "stable", True)):
+        m = r["model"]
+        if (m is not None and int(r["n_poles"]) == n_poles and int(r["n_zeros"]) == n_zeros
+                and r["stable"]):
             out.extend(np.real(ct.poles(m)).tolist())
     return np.asarray(out, dtype=float)
-
-
-def describe_third_order(G, *, prefix: str = "") -> dict:
-    """DC gain, real pole and complex pair (natural frequency rad/s, damping) of a model, as the paper prints it."""
-    p = ct.poles(G)
-    out = {f"{prefix}dc_gain": float(np.real(ct.dcgain(G))), f"{prefix}order": int(p.size),
-           f"{prefix}n_zeros": int(ct.zeros(G).size)}
-    real = np.sort(p[np.abs(p.imag) < 1e-9].real)
-    cplx = p[p.imag > 1e-9]
-    if real.size:
-        out[f"{prefix}real_pole"] = float(-real[-1])  # the slowest real pole, as s + 5.373
-    if cplx.size:
-        c = cplx[np.argmin(np.abs(cplx))]
-        out[f"{prefix}wn"] = float(np.abs(c))
-        out[f"{prefix}zeta"] = float(-c.real / np.abs(c))
-    return out
 
 
 def _cover_grid(frfs: list | None, omega: np.ndarray) -> np.ndarray:
     """Grid (rad/s) for the cover: the band the chirps excited (union of the FRF bands), where the fitted
     models are measurements rather than extrapolations; ``omega`` when no FRF carries a band."""
-    bands = [f.band for f in (frfs or []) if getattr(f, "band", None) is not None]
+    bands = [f.band for f in (frfs or [])]
     if not bands:
         return omega
     lo, hi = min(b[0] for b in bands), max(b[1] for b in bands)
@@ -380,7 +364,6 @@ def _cover_grid(frfs: list | None, omega: np.ndarray) -> np.ndarray:
 def _uncertainty(ar: AxisResult, omega: np.ndarray):
     """Profiles on the report grid ``omega`` (figure), and W covering them over the excited band, with the
     cover's numbers computed on that band."""
-    unc = need("uncertainty", "profiles", "cover")
     prof = np.asarray(unc.profiles(ar.best, ar.nominal, omega), dtype=float)
     band = _cover_grid(ar.frfs, omega)
     W = unc.cover(ar.best, ar.nominal, order=2, omega=band)
@@ -412,7 +395,6 @@ def _crossing(omega, mag, level) -> float | None:
 
 
 def _weights(tr: Track) -> None:
-    design = need("design", "sensitivity_weight")
     tr.Ws_unit = design.sensitivity_weight(ts=TS, overshoot=OVERSHOOT, a=1.0)
     z = ct.zeros(tr.Ws_unit)
     z = z[np.argsort(np.abs(z))][:2]  # the ideal loop's pair, s^2 + 2 zeta wn s + wn^2
@@ -426,20 +408,12 @@ def _design_numbers(tr: Track, d, prefix: str = "") -> None:
     tr.numbers[f"{prefix}gamma"] = float(d.gamma)
     tr.numbers[f"{prefix}gamma_opt"] = None if d.gamma_opt is None else float(d.gamma_opt)
     tr.numbers[f"{prefix}K_order"] = int(ct.ss(d.controller).nstates)
-    if getattr(d, "gamma_margin", None) is not None:
-        tr.numbers[f"{prefix}gamma_margin"] = float(d.gamma_margin)
-    for k, v in dict(getattr(d, "peaks", {}) or {}).items():
+    tr.numbers[f"{prefix}gamma_margin"] = float(d.gamma_margin)
+    for k, v in d.peaks.items():
         tr.numbers[f"{prefix}peak_{k}"] = float(v)
 
 
-def fastest_uncancelled_pole(K) -> float:
-    from quadhinf.report.table import fastest_uncancelled_pole as f
-
-    return f(K)
-
-
 def _synthesis(tr: Track) -> None:
-    design = need("design", "tune_a", "sensitivity_weight", "mixsyn")
     a, d = design.tune_a(tr.G, W=tr.W, Wu=WU, ts=TS, overshoot=OVERSHOOT, gamma_max=1.0)
     tr.numbers["a_tuned"] = float(a)
     _design_numbers(tr, d, prefix="tuned_")
@@ -464,7 +438,6 @@ def _synthesis(tr: Track) -> None:
 
 def _printed_ws(tr: Track) -> None:
     """Eq. 3.18 exactly as printed (low-frequency gain lost): its gamma and what the controller does."""
-    design = need("design", "mixsyn")
     Ws = paper.sensitivity_weight_printed(paper.A_GAIN[tr.axis])
     d = design.mixsyn(tr.G, Ws=Ws, Wu=WU, W=tr.W)
     tr.extra["printed_ws_design"] = d
@@ -490,14 +463,13 @@ def _published(tr: Track, omega: np.ndarray) -> None:
         pk = loops.weighted_peaks(tr.G, K, Ws=Ws, Wu=WU, W=tr.W, omega=omega)
         for mk, mv in m.items():
             tr.numbers[f"{key}_{mk}"] = mv
-        tr.numbers[f"{key}_norm"] = pk["stacked"]
+        tr.numbers[f"{key}_norm"] = pk["total"]
         tr.numbers[f"{key}_max_WT"] = pk["WT"]
         tr.numbers[f"{key}_max_WsS"] = pk["WsS"]
         tr.numbers[f"{key}_max_WuU"] = pk["WuU"]
 
 
 def _reduce(tr: Track) -> None:
-    design = need("design", "reduce", "discretize")
     if tr.name == "printed":  # plain balanced truncation: it reproduces the paper's printed reduced controller
         tr.K6 = ct.ss(design.reduce(tr.K, REDUCED_ORDER))
         tr.numbers["K6_method"] = "balanced truncation"
@@ -520,7 +492,6 @@ def _reduce(tr: Track) -> None:
 
 def _runtime_speed(tr: Track, n: int = 200_000) -> None:
     """Time of one step of the compiled 1 kHz controller, from a whole-array ``run`` (s per step)."""
-    runtime = need("runtime", "Controller")
     ctrl = runtime.Controller(tr.Kd)
     r = np.ones(n)
     y = np.zeros(n)
@@ -532,7 +503,6 @@ def _runtime_speed(tr: Track, n: int = 200_000) -> None:
 
 
 def _pid(tr: Track) -> None:
-    design = need("design", "pid", "discretize")
     kp, ki, kd = paper.PID_GAINS[tr.axis]  # the paper's comparison PID (section 4.2): an input of the comparison
     tr.pid = design.pid(kp, ki, kd, n=100.0)
     tr.pid_d = design.discretize(tr.pid, dt=DT)
@@ -556,19 +526,25 @@ def _step_responses(tr: Track, horizon: float, omega: np.ndarray) -> None:
 
 
 def _musyn(tr: Track) -> None:
-    design = need("design", "musyn", "discretize")
     d = design.musyn(tr.G, Ws=tr.Ws, Wu=WU, W=tr.W)
     tr.mu_design = d
     tr.Kmu = ct.ss(d.controller)
     tr.Kmu_d = design.discretize(tr.Kmu, dt=DT)
     tr.numbers["mu_K_order"] = int(tr.Kmu.nstates)
-    hist = getattr(d, "history", None)
-    if hist is not None:
-        tr.numbers["mu_iterations"] = len(hist)
+    tr.numbers["mu_iterations"] = len(d.history)
+
+
+def _largest_rp_gain(tr: Track) -> None:
+    """The paper's section 4.2 question turned around: with its weights no controller reaches RP mu < 1, so the
+    largest performance gain ``a`` for which D-K iteration does (bisection on a, design.largest_rp_gain)."""
+    a, d = design.largest_rp_gain(tr.G, W=tr.W, Wu=WU, ts=TS, overshoot=OVERSHOOT, a_hi=tr.a, tol=0.02,
+                                  max_iter=3, omega=np.logspace(-3, 4, 200))
+    tr.extra["mu_rp_design"] = d
+    tr.numbers["rp_design_a"] = float(a)
+    tr.numbers["rp_design_rp_peak"] = float(d.mu["rp_peak"])
 
 
 def _mu_curves(tr: Track, omega: np.ndarray) -> None:
-    analysis = need("analysis", "mu")
     for name, K in (("hinf", tr.K), ("pid", tr.pid), ("mu", tr.Kmu)):
         if K is None:
             continue
@@ -586,7 +562,6 @@ def _discrete_controllers(tr: Track) -> dict:
 
 def _disturbance_test(tr: Track, seed: int, horizon: float) -> None:
     """Fig. 4.2: one uncertain plant (same Delta for every controller), step disturbance and sensor noise."""
-    sim = need("sim", "monte_carlo")
     for name, Kd in _discrete_controllers(tr).items():
         r = sim.monte_carlo(tr.G, tr.W, Kd, n=1, horizon=horizon, dt=DT, disturbance=DISTURBANCE, noise=NOISE,
                             seed=seed, keep=1)
@@ -598,7 +573,6 @@ def _disturbance_test(tr: Track, seed: int, horizon: float) -> None:
 
 def _uncertain_samples(tr: Track, n: int, seed: int, horizon: float) -> None:
     """Figs. 3.3/3.5: step responses and control effort of uncertain plants, no disturbance or noise."""
-    sim = need("sim", "monte_carlo")
     r = sim.monte_carlo(tr.G, tr.W, tr.Kd, n=n, horizon=horizon, dt=DT, disturbance=0.0, noise=0.0, seed=seed,
                         keep=n)
     tr.uncertain = [dict(x) for x in r.traces]
@@ -606,7 +580,6 @@ def _uncertain_samples(tr: Track, n: int, seed: int, horizon: float) -> None:
 
 
 def _monte_carlo(tr: Track, n: int, seed: int, horizon: float) -> None:
-    sim = need("sim", "monte_carlo")
     for name, Kd in _discrete_controllers(tr).items():
         t0 = time.perf_counter()
         r = sim.monte_carlo(tr.G, tr.W, Kd, n=n, horizon=horizon, dt=DT, disturbance=DISTURBANCE, noise=NOISE,
@@ -632,18 +605,16 @@ def mc_numbers(r, prefix: str) -> dict:
     if fin.size:
         out[f"{prefix}settling_median"] = float(np.median(fin))
         out[f"{prefix}settling_p95"] = float(np.percentile(fin, 95))
-    if hasattr(r, "disturbance_peak"):
-        dp = np.asarray(r.disturbance_peak, float)[st]
-        dp = dp[np.isfinite(dp)]
-        if dp.size:
-            out[f"{prefix}disturbance_peak_median"] = float(np.median(dp))
+    dp = np.asarray(r.disturbance_peak, float)[st]
+    dp = dp[np.isfinite(dp)]
+    if dp.size:
+        out[f"{prefix}disturbance_peak_median"] = float(np.median(dp))
     return out
 
 
 def _nonlinear(tr: Track, n: int, seed: int) -> Any:
     """The 1 kHz controller in cascade with the nonlinear attitude simulator (inner PD loop inside), randomised
     airframes; the simulator's own scenario (a 0.1 rad step, scaled disturbance and noise), metrics per step."""
-    sim = need("sim", "monte_carlo_nonlinear")
     r = sim.monte_carlo_nonlinear(tr.Kd, axis=tr.axis, n=n, seed=seed, keep=min(n, 20))
     tr.numbers.update(mc_numbers(r, "nl_"))
     return r
@@ -654,8 +625,6 @@ def _nonlinear(tr: Track, n: int, seed: int) -> Any:
 
 
 def _export_controllers(ar: AxisResult, tr: Track, out: pathlib.Path) -> dict:
-    from quadhinf.report.serialize import write_models
-
     files = {}
     models = {k: v for k, v in (("full", tr.K), ("reduced", tr.K6), ("discrete", tr.Kd), ("G", tr.G), ("W", tr.W),
                                 ("Ws", tr.Ws), ("pid", tr.pid), ("mu", tr.Kmu)) if v is not None}
@@ -668,10 +637,7 @@ def _export_controllers(ar: AxisResult, tr: Track, out: pathlib.Path) -> dict:
 
 
 def _export_c(ar: AxisResult, tr: Track, out: pathlib.Path) -> dict:
-    runtime = need("runtime", "Controller")
     ctrl = runtime.Controller(tr.Kd)
-    if not hasattr(ctrl, "to_c"):
-        raise Unavailable("quadhinf.runtime.Controller has no to_c in this build")
     base = out / "c" / f"{ar.axis}_{tr.name}_hinf"
     base.parent.mkdir(parents=True, exist_ok=True)
     written = ctrl.to_c(base, precision="f32")
@@ -681,7 +647,6 @@ def _export_c(ar: AxisResult, tr: Track, out: pathlib.Path) -> dict:
 
 
 def _export_fmus(ar: AxisResult, tr: Track, out: pathlib.Path) -> dict:
-    fmu = need("fmu", "export_controller", "export_plant")
     d = out / "fmu"
     d.mkdir(parents=True, exist_ok=True)
     kc = fmu.export_controller(tr.Kd, d / f"{ar.axis}_hinf_controller.fmu", name=f"{ar.axis}_hinf")
@@ -707,6 +672,8 @@ def _run_track(run: StageRunner, ar: AxisResult, tr: Track, cfg: Config) -> None
     run.run("pid", lambda: _pid(tr), **kw)
     if cfg.musyn:
         run.run("musyn", lambda: _musyn(tr), requires={"plant": tr.G, "W": tr.W, "Ws": tr.Ws}, **kw)
+        if nm == "printed":
+            run.run("largest_rp_gain", lambda: _largest_rp_gain(tr), requires={"a": tr.a}, **kw)
     run.run("step", lambda: _step_responses(tr, cfg.horizon, om), requires={"plant": tr.G}, **kw)
     run.run("mu", lambda: _mu_curves(tr, om), requires={"H-inf controller": tr.K, "Ws": tr.Ws}, **kw)
     run.run("disturbance", lambda: _disturbance_test(tr, cfg.seed, cfg.horizon),

@@ -1,13 +1,12 @@
 """Stage bookkeeping for the reproduce pipeline: timing, progress lines, and honest skips.
 
-A stage whose module is not in this build is recorded as ``unavailable`` (never replaced by a stand-in result); a
-stage whose input was not produced is ``skipped``; a stage that raised is ``failed`` with its one-line reason. The
-report shows all three, so a reader always knows which numbers were actually computed.
+A stage whose input was not produced is ``skipped``; a stage that raised is ``failed`` with its one-line reason
+(never replaced by a stand-in result). The report shows both, so a reader always knows which numbers were actually
+computed.
 """
 
 from __future__ import annotations
 
-import importlib
 import sys
 import time
 import traceback
@@ -16,29 +15,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 
-class Unavailable(RuntimeError):
-    """A module or function the stage needs is not in this build of quadhinf."""
-
-
-def need(module: str, *names: str):
-    """Import ``quadhinf.<module>`` and check it defines ``names``; raise :class:`Unavailable` otherwise."""
-    full = f"quadhinf.{module}"
-    try:
-        mod = importlib.import_module(full)
-    except ModuleNotFoundError as exc:
-        # only a missing quadhinf module means "not in this build"; a missing third-party import is a real failure
-        if exc.name and (exc.name == full or full.startswith(exc.name + ".") or exc.name.startswith(full)):
-            raise Unavailable(f"{full} is not available in this build") from None
-        raise
-    missing = [n for n in names if not hasattr(mod, n)]
-    if missing:
-        raise Unavailable(f"{full} has no {', '.join(missing)} in this build")
-    return mod
-
-
 @dataclass
 class StageRecord:
-    """What happened in one stage: ``status`` is ok, unavailable, skipped or failed; ``seconds`` of wall time."""
+    """What happened in one stage: ``status`` is ok, skipped or failed; ``seconds`` of wall time."""
 
     key: str
     axis: str | None
@@ -94,11 +73,6 @@ class StageRunner:
         t0, c0 = time.perf_counter(), time.process_time()
         try:
             value = fn()
-        except Unavailable as exc:
-            rec = StageRecord(key, axis, track, "unavailable", time.perf_counter() - t0, str(exc))
-            self.records.append(rec)
-            self.log(f"{label:<40} not available: {exc}")
-            return None
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # a failing stage must not hide the stages that do work; it is reported

@@ -16,49 +16,9 @@ import control as ct
 import numpy as np
 
 from quadhinf import paper
+from quadhinf.report.describe import describe_third_order, fastest_uncancelled_pole
 
-# Values that REFERENCE.md recomputed from the printed models with python-control 0.10.2 + slycot 0.7.1.
-RECOMPUTED = {
-    "gamma_corrected": {"pitch": 0.9926, "roll": 0.9925},
-    "gamma_printed_ws": {"pitch": 0.4231, "roll": 0.3268},
-    "W0T0_printed_ws": {"pitch": 0.418},
-    "printed_ws_sse": {"pitch": 0.25},
-    "printed_ws_settling": {"pitch": 5.0},
-    # REFERENCE.md gives these as ||[WsS; WuU; WT]||inf; they are the peaks of |Wu U| alone (the stack peaks at
-    # 0.9929 / 0.9927 at low frequency, the paper's gamma_opt): the table shows both
-    "published8_norm": {"pitch": 0.943, "roll": 0.988},
-    "published8_overshoot": {"pitch": 1.7, "roll": 0.56},
-    "published8_settling": {"pitch": 0.317, "roll": 0.322},
-    "published8_max_WT": {"pitch": 0.418, "roll": 0.319},
-    "published6_overshoot": {"pitch": 1.4, "roll": 0.41},
-    "published6_settling": {"pitch": 0.317, "roll": 0.322},
-    "pid_overshoot": {"pitch": 10.1, "roll": 4.1},
-    "pid_settling": {"pitch": 0.93, "roll": 0.70},
-    "pid_max_WT": {"pitch": 0.747},
-    "pid_max_WT_omega": {"pitch": 18.9},
-    "T_id_zeta": 0.9751,
-    "T_id_wn": 15.73,
-}
-# Printed in the paper's text (section 3 and 4.2) beyond quadhinf.paper's constants.
-PRINTED = {
-    "max_WT": {"pitch": 0.42},
-    "hinf_overshoot_sim": {"pitch": 1.0, "roll": 0.1},
-    "hinf_settling_sim": 0.35,
-    "comparator_overshoot_sim": 10.0,
-    "comparator_settling_sim": 1.0,
-    "T_id_wn2": 247.3,
-    "T_id_2zeta_wn": 30.67,
-    "K_order": 8,
-    "K6_order": 6,
-    "rate_hz": 1000.0,
-}
-# What a user would pick instead, same machine kind (REFERENCE.md, "Speed"): seconds per unit of work.
-SPEED = {
-    "forced_response_run_s": 9e-3,
-    "numpy_step_s": 2.9e-6,
-    "vectorfitting_fit_s": 13e-3,
-    "hinfsyn_s": 0.06,
-}
+RECOMPUTED, PRINTED, SPEED = paper.RECOMPUTED, paper.PRINTED, paper.SPEED
 
 
 @dataclass
@@ -175,8 +135,10 @@ class _Ctx:
         ar = self.axis(ax)
         if ar is None:
             return None
-        d = ar.numbers if track is None else getattr(getattr(ar, track) or object(), "numbers", {})
-        return d.get(key)
+        tr = None if track is None else {"identified": ar.identified, "printed": ar.printed}[track]
+        if track is not None and tr is None:
+            return None
+        return (ar.numbers if tr is None else tr.numbers).get(key)
 
     def why(self, ax: str, track: str | None, stages: tuple[str, ...]) -> str:
         for key in stages:
@@ -260,7 +222,7 @@ def build_table(results) -> list[Row]:
         add(S, "fit percent of the best models (mean)", ax, None, None, "best_fit_percent_mean", ("fits",), "%")
         add(S, "3-pole fits: real parts in [-7,-3] or [-10,-8]", ax, "> 50 (mostly)" if ax == "pitch" else None, None,
             "poles_3p0z_share_in_paper_bands", ("fits",), "%", transform=lambda v: 100 * v)
-        Gp = describe(paper.nominal_model(ax))
+        Gp = describe_third_order(paper.nominal_model(ax))
         for key, label, unit in (("dc_gain", "nominal model DC gain", ""), ("real_pole", "nominal real pole", "rad/s"),
                                  ("wn", "nominal complex pair, natural frequency", "rad/s"),
                                  ("zeta", "nominal complex pair, damping", "")):
@@ -294,27 +256,29 @@ def build_table(results) -> list[Row]:
         add(S, "H-inf settling time", ax, PRINTED["hinf_settling_sim"], "identified", "dist_hinf_settling_time",
             ("disturbance",), "s")
         for name, label in (("pid", "PID"), ("mu", "mu-synthesis")):
+            made = ("musyn",) if name == "mu" else ()
             add(S, f"{label} overshoot", ax, PRINTED["comparator_overshoot_sim"], "identified",
-                f"dist_{name}_overshoot", ("disturbance",), "%")
+                f"dist_{name}_overshoot", (*made, "disturbance"), "%")
             add(S, f"{label} settling time", ax, PRINTED["comparator_settling_sim"], "identified",
-                f"dist_{name}_settling_time", ("disturbance",), "s")
+                f"dist_{name}_settling_time", (*made, "disturbance"), "s")
         S = "Robust stability and performance (mu) on our identified model"
         for name, label in (("hinf", "H-inf"), ("pid", "PID"), ("mu", "mu-synthesis")):
-            add(S, f"{label}: peak RS mu", ax, "< 1", "identified", f"{name}_rs_peak", ("mu",))
+            made = ("musyn",) if name == "mu" else ()
+            add(S, f"{label}: peak RS mu", ax, "< 1", "identified", f"{name}_rs_peak", (*made, "mu"))
             add(S, f"{label}: peak RP mu", ax, "< 1" if name == "mu" else "> 1", "identified", f"{name}_rp_peak",
-                ("mu",))
+                (*made, "mu"))
         add(S, "PID: frequency of the RS peak", ax, 20.0, "identified", "pid_rs_peak_omega", ("mu",), "rad/s")
 
         S = "Monte-Carlo on uncertain identified plants (with disturbance and noise)"
         for name, label in (("hinf", "H-inf"), ("pid", "PID"), ("mu", "mu-synthesis")):
-            add(S, f"{label}: stable share", ax, None, "identified", f"mc_{name}_stable_share", ("monte_carlo",),
+            made = ("musyn", "monte_carlo") if name == "mu" else ("monte_carlo",)
+            add(S, f"{label}: stable share", ax, None, "identified", f"mc_{name}_stable_share", made,
                 "%", transform=lambda v: 100 * v)
-            add(S, f"{label}: median overshoot", ax, None, "identified", f"mc_{name}_overshoot_median",
-                ("monte_carlo",), "%")
-            add(S, f"{label}: 95th percentile overshoot", ax, None, "identified", f"mc_{name}_overshoot_p95",
-                ("monte_carlo",), "%")
-            add(S, f"{label}: median settling time", ax, None, "identified", f"mc_{name}_settling_median",
-                ("monte_carlo",), "s")
+            add(S, f"{label}: median overshoot", ax, None, "identified", f"mc_{name}_overshoot_median", made, "%")
+            add(S, f"{label}: 95th percentile overshoot", ax, None, "identified", f"mc_{name}_overshoot_p95", made,
+                "%")
+            add(S, f"{label}: median settling time", ax, None, "identified", f"mc_{name}_settling_median", made,
+                "s")
         add(S, "nonlinear flights: stable share", ax, None, "identified", "nl_stable_share", ("nonlinear",), "%",
             transform=lambda v: 100 * v)
         add(S, "nonlinear flights: median overshoot", ax, None, "identified", "nl_overshoot_median",
@@ -354,6 +318,11 @@ def build_table(results) -> list[Row]:
                 "printed", "hinf_settling_time", ("step",), "s")
             add(S, "our reduced H-inf: overshoot", ax, RECOMPUTED["published6_overshoot"][ax], "printed",
                 "hinf6_overshoot", ("step",), "%")
+            if results.config.musyn:
+                add(S, "largest a for which mu-synthesis reaches RP mu < 1 (paper: none at its a)", ax, None,
+                    "printed", "rp_design_a", ("largest_rp_gain",))
+                add(S, "RP mu peak of that mu-synthesis design", ax, "< 1", "printed", "rp_design_rp_peak",
+                    ("largest_rp_gain",))
             S = "The paper's published controllers on its printed model (recomputed)"
             add(S, "8th order: ||[WsS; WuU; WT]||inf (paper: its gamma_opt)", ax, paper.GAMMA_OPT[ax], "printed",
                 "published8_norm", ("published",))
@@ -393,25 +362,12 @@ def build_table(results) -> list[Row]:
     return rows
 
 
-def fastest_uncancelled_pole(K) -> float:
-    """|p| of the fastest pole of K with no zero within 0.1 % of it (cancelled pairs are the weights' poles)."""
-    p, z = np.asarray(ct.poles(K), complex), np.asarray(ct.zeros(K), complex)
-    keep = [abs(x) for x in p if not (z.size and np.min(np.abs(z - x)) <= 1e-3 * abs(x))]
-    return float(max(keep)) if keep else float("nan")
-
-
 def _pct(v):
     return None if v is None else 100 * v
 
 
 def _mag(sys, w: float) -> float:
     return float(np.abs(ct.dcgain(sys))) if w == 0 else float(np.abs(ct.frequency_response(sys, [w]).complex[0]))
-
-
-def describe(G) -> dict:
-    from quadhinf.report.pipeline import describe_third_order
-
-    return describe_third_order(G)
 
 
 def _root_rows(rows: list[Row], c: _Ctx, ax: str) -> None:
