@@ -39,3 +39,16 @@ def test_negative_step_and_bad_input():
         step_metrics(t[::-1], t)
     with pytest.raises(ValueError, match="non-finite"):
         step_metrics(t, np.full_like(t, np.nan))
+
+
+def test_metrics_are_a_record_with_mapping_access():
+    t = np.linspace(0, 2, 2001)
+    m = step_metrics(t, 1 - np.exp(-t / 0.1))
+    assert m.settling_time == m["settling_time"]
+    assert set(dict(m)) == {"overshoot", "settling_time", "rise_time", "steady_state_error", "peak", "peak_time",
+                            "final_value"}
+    assert "StepMetrics(overshoot=0" in repr(m)
+    with pytest.raises(KeyError):
+        m["nope"]
+    with pytest.raises(AttributeError):
+        m.overshoot = 1.0  # frozen

@@ -35,6 +35,17 @@ def as_positive(name: str, value, *, allow_zero: bool = False) -> float:
     return v
 
 
+def as_real(name: str, value) -> float:
+    """Return ``value`` as a float that is not NaN (infinities allowed: limits may be unbounded), or raise
+    naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
+    v = float(value)
+    if v != v:
+        raise ValueError(f"{name} must not be NaN")
+    return v
+
+
 def as_axis(axis) -> str:
     """Return the axis name ('roll' or 'pitch') or raise."""
     if not isinstance(axis, str):

@@ -10,7 +10,6 @@ push the unclipped output further past the active limit.
 from __future__ import annotations
 
 import math
-import numbers
 import pathlib
 import re
 
@@ -19,6 +18,7 @@ import numpy as np
 
 from quadhinf import _core
 from quadhinf._lti import as_ss, siso_arrays
+from quadhinf._validate import as_real
 
 __all__ = ["Controller", "as_discrete_siso", "ss_arrays"]
 
@@ -34,15 +34,6 @@ def ss_arrays(sys, name: str = "K") -> tuple[np.ndarray, np.ndarray, np.ndarray,
     """Flat float64 (A row-major, B, C) and scalar D of a SISO model, checked finite."""
     arr = siso_arrays(name, sys)
     return np.ascontiguousarray(arr.a.reshape(-1)), arr.b, arr.c, arr.d
-
-
-def _limit(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
-    v = float(value)
-    if math.isnan(v):
-        raise ValueError(f"{name} must not be NaN")
-    return v
 
 
 def _signal(name: str, value, n: int | None = None) -> np.ndarray:
@@ -72,7 +63,7 @@ class Controller:
 
     def __init__(self, K, *, u_min: float = -math.inf, u_max: float = math.inf, precision: str = "f64"):
         sys = as_discrete_siso(K)
-        lo, hi = _limit("u_min", u_min), _limit("u_max", u_max)
+        lo, hi = as_real("u_min", u_min), as_real("u_max", u_max)
         if lo > hi:
             raise ValueError(f"u_min ({lo}) must not exceed u_max ({hi})")
         if precision not in ("f32", "f64"):

@@ -2,6 +2,6 @@
 
 from quadhinf.analysis.mu import mu  # noqa: F401
 from quadhinf.analysis.norms import hinfnorm, sweep_peak
-from quadhinf.analysis.step import step_metrics
+from quadhinf.analysis.step import StepMetrics, step_metrics
 
-__all__ = ["hinfnorm", "mu", "step_metrics", "sweep_peak"]
+__all__ = ["StepMetrics", "hinfnorm", "mu", "step_metrics", "sweep_peak"]

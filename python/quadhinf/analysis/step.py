@@ -3,10 +3,31 @@
 from __future__ import annotations
 
 import numbers
+from dataclasses import dataclass
 
 import numpy as np
 
+from quadhinf._results import Record
 from quadhinf._validate import as_1d_finite
+
+__all__ = ["StepMetrics", "step_metrics"]
+
+
+@dataclass(frozen=True, repr=False)
+class StepMetrics(Record):
+    """Figures of merit of a step response (MATLAB ``stepinfo``), readable as attributes or dict keys.
+
+    ``overshoot`` percent; ``settling_time``, ``rise_time``, ``peak_time`` s; ``steady_state_error``, ``peak``
+    and ``final_value`` in the output's unit. nan where the response has no such value.
+    """
+
+    overshoot: float
+    settling_time: float
+    rise_time: float
+    steady_state_error: float
+    peak: float
+    peak_time: float
+    final_value: float
 
 
 def _crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
@@ -21,11 +42,12 @@ def _crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
     return float(t[k - 1] + (t[k] - t[k - 1]) * (level - y0) / (y1 - y0))
 
 
-def step_metrics(t, y, *, reference: float = 1.0, settling_band: float = 0.02) -> dict:
+def step_metrics(t, y, *, reference: float = 1.0, settling_band: float = 0.02) -> StepMetrics:
     """Overshoot, settling and rise times and steady-state error of a step response.
 
     ``t`` (s) and ``y`` are equal-length 1-D arrays with ``t`` strictly increasing; the response starts at
-    ``y[0]`` and its final value is taken as ``y[-1]`` (simulate long enough). Returns a dict:
+    ``y[0]`` and its final value is taken as ``y[-1]`` (simulate long enough). Returns a :class:`StepMetrics`
+    (also a read-only mapping with these keys):
 
     - ``overshoot``: percent, 100 (max y - y_final) / |y_final - y[0]| (0 if the response never exceeds it),
     - ``settling_time``: s from ``t[0]`` until |y - y_final| stays within ``settling_band`` (2 %) of
@@ -52,7 +74,7 @@ def step_metrics(t, y, *, reference: float = 1.0, settling_band: float = 0.02) -
     if span == 0 or not np.isfinite(span):
         out.update(overshoot=float("nan"), settling_time=float("nan"), rise_time=float("nan"),
                    peak=float(np.max(np.abs(y))), peak_time=float(t[int(np.argmax(np.abs(y)))]))
-        return out
+        return StepMetrics(**out)
     yn = (y - y0) / span
     k = int(np.argmax(yn))
     out["peak"] = float(y[k])
@@ -69,4 +91,4 @@ def step_metrics(t, y, *, reference: float = 1.0, settling_band: float = 0.02) -
         e0, e1 = abs(yn[j] - 1.0), abs(yn[j + 1] - 1.0)
         frac = (e0 - settling_band) / (e0 - e1) if e0 != e1 else 1.0
         out["settling_time"] = float(t[j] + frac * (t[j + 1] - t[j]) - t[0])
-    return out
+    return StepMetrics(**out)

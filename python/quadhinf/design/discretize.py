@@ -66,10 +66,10 @@ def discrete_loop(G, Kd) -> ct.StateSpace:
     return ct.feedback(ct.series(Ks, Gd), 1)
 
 
-def discrete_step(G, Kd, t_final: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+def discrete_step(G, Kd, horizon: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
     """Unit-step response (t, y) of :func:`discrete_loop`."""
     T = discrete_loop(G, Kd)
-    n = int(round(t_final / T.dt)) + 1
+    n = int(round(horizon / T.dt)) + 1
     t = np.arange(n) * T.dt
     y = ct.forced_response(T, t, np.ones(n)).outputs
     return t, np.asarray(y).ravel()

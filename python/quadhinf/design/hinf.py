@@ -81,18 +81,18 @@ class Design:
         stack = loop_stack(self.plant, self.controller, self.Ws, self.Wu, self.W)
         return {name: stack[k, 0] for k, name in enumerate(("WsS", "WuU", "WT"))}
 
-    def step(self, t_final: float = 2.0, dt: float = 1e-3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Unit-step response of the nominal loop: (t, y, u), t in s."""
-        t = np.arange(0.0, t_final + dt / 2, dt)
+    def step(self, horizon: float = 2.0, dt: float = 1e-3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit-step response of the nominal loop over ``horizon`` s: (t, y, u), t in s."""
+        t = np.arange(0.0, horizon + dt / 2, dt)
         y = ct.forced_response(self.complementary_sensitivity(), t, np.ones_like(t)).outputs
         u = ct.forced_response(self.control_sensitivity(), t, np.ones_like(t)).outputs
         return t, np.asarray(y).ravel(), np.asarray(u).ravel()
 
-    def step_metrics(self, t_final: float = 2.0) -> dict:
-        """``analysis.step_metrics`` of the nominal unit-step response."""
+    def step_metrics(self, horizon: float = 2.0):
+        """``analysis.step_metrics`` of the nominal unit-step response over ``horizon`` s."""
         from quadhinf.analysis.step import step_metrics
 
-        t, y, _ = self.step(t_final)
+        t, y, _ = self.step(horizon)
         return step_metrics(t, y)
 
     @property

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 
 import control as ct
 import numpy as np
 
 from quadhinf._lti import as_ss, is_discrete, sample_time
+from quadhinf._validate import as_real as as_float
 
 
 @dataclass(frozen=True)
@@ -32,15 +32,6 @@ def _ss(name: str, sys) -> ct.StateSpace:
     if not isinstance(sys, (ct.StateSpace, ct.TransferFunction)):
         raise TypeError(f"{name} must be a control.StateSpace or control.TransferFunction, got {type(sys).__name__}")
     return as_ss(name, sys)
-
-
-def as_float(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
-    v = float(value)
-    if math.isnan(v):
-        raise ValueError(f"{name} must not be NaN")
-    return v
 
 
 def controller_model(K) -> DiscreteModel:
