@@ -58,3 +58,14 @@ def test_random_systems_agree_with_ab13dd():
         if rng.random() < 0.3:
             sys = ct.sample_system(sys, 0.01)
         assert hinfnorm(sys, linf=True) == pytest.approx(ct.linfnorm(sys)[0], rel=1e-6)
+
+
+@pytest.mark.parametrize("wn", [1e80, 1e120])
+def test_extreme_magnitudes_return_the_scale_free_norm(wn):
+    # issue 13: these looped forever in the balancing once squared norms overflowed
+    assert hinfnorm(ct.ss([[-1e78]], [[1]], [[1e78]], [[0]])) == pytest.approx(1.0, rel=1e-9)
+    zeta = 0.1
+    res = ct.tf([wn**2], [1, 2 * zeta * wn, wn**2])
+    norm, w = hinfnorm(res, return_frequency=True)
+    assert norm == pytest.approx(1 / (2 * zeta * np.sqrt(1 - zeta**2)), rel=1e-7)
+    assert w == pytest.approx(wn * np.sqrt(1 - 2 * zeta**2), rel=1e-3)

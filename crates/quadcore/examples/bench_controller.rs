@@ -4,7 +4,7 @@
 //! from `control.c2d(control.ss(quadhinf.paper.reduced_controller("pitch")), 1e-3, "tustin")` would do as well;
 //! here it is built from its discrete poles/zeros to stay self-contained).
 
-use quadcore::runtime::roots::C64;
+use quadcore::linalg::C64;
 use quadcore::runtime::{Controller, Controller32};
 use std::hint::black_box;
 use std::time::Instant;

@@ -4,10 +4,14 @@
 //! - `ident`: frequency-response estimation and batch transfer-function fitting
 //! - `runtime`: the discrete controller that runs at 1 kHz
 //! - `analysis`: H-inf norms and structured singular values
+//! - `lti`: the one state-space model type every module takes
+//! - `linalg`: eigenvalues, balancing, the matrix exponential, the complex alias and the SIMD dispatch
 
 pub mod analysis;
 pub mod error;
 pub mod ident;
+pub mod linalg;
+pub mod lti;
 pub mod runtime;
 pub mod sim;
 

@@ -3,7 +3,8 @@
 use nalgebra::DMatrix;
 use numpy::PyReadonlyArray2;
 use pyo3::prelude::*;
-use quadcore::analysis::hinfnorm::{hinfnorm as core_hinfnorm, StateSpace};
+use quadcore::analysis::hinfnorm::hinfnorm as core_hinfnorm;
+use quadcore::lti::{StateSpace, TimeBase};
 
 use crate::errors::to_py;
 
@@ -37,10 +38,11 @@ fn hinfnorm(
         to_dmatrix("B", &b)?,
         to_dmatrix("C", &c)?,
         to_dmatrix("D", &d)?,
+        TimeBase::new(dt).map_err(to_py)?,
     )
     .map_err(to_py)?;
     let r = py
-        .allow_threads(|| core_hinfnorm(&sys, dt, tol))
+        .allow_threads(|| core_hinfnorm(&sys, tol))
         .map_err(to_py)?;
     Ok((r.norm, r.omega, r.stable))
 }

@@ -6,11 +6,11 @@
 //! Discrete systems are mapped to continuous ones by the bilinear map z = (1 + s) / (1 - s), which keeps the
 //! norm and maps the unit circle onto the imaginary axis (theta = 2 atan(omega)).
 
-use nalgebra::{Complex, DMatrix};
+use nalgebra::DMatrix;
 
 use crate::error::{invalid, QuadError, Result};
-
-type C64 = Complex<f64>;
+use crate::linalg::{self, eigenvalues, C64};
+use crate::lti::{StateSpace, TimeBase};
 
 /// The result of [`hinfnorm`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -22,85 +22,6 @@ pub struct HinfNorm {
     pub omega: f64,
     /// All poles strictly inside the stability region (then `norm` is the H-inf norm, else the L-inf norm).
     pub stable: bool,
-}
-
-/// A real state-space model x' = A x + B u, y = C x + D u (continuous) or x[k+1] = ... (discrete).
-#[derive(Debug, Clone)]
-pub struct StateSpace {
-    pub a: DMatrix<f64>,
-    pub b: DMatrix<f64>,
-    pub c: DMatrix<f64>,
-    pub d: DMatrix<f64>,
-}
-
-impl StateSpace {
-    /// Checks the shapes and finiteness of the four matrices.
-    pub fn new(a: DMatrix<f64>, b: DMatrix<f64>, c: DMatrix<f64>, d: DMatrix<f64>) -> Result<Self> {
-        let n = a.nrows();
-        if a.ncols() != n {
-            return invalid(format!("A must be square, got {}x{}", n, a.ncols()));
-        }
-        if b.nrows() != n {
-            return invalid(format!(
-                "B must have {n} rows (the order of A), got {}",
-                b.nrows()
-            ));
-        }
-        if c.ncols() != n {
-            return invalid(format!(
-                "C must have {n} columns (the order of A), got {}",
-                c.ncols()
-            ));
-        }
-        if d.nrows() != c.nrows() || d.ncols() != b.ncols() {
-            return invalid(format!(
-                "D must be {}x{} (outputs x inputs), got {}x{}",
-                c.nrows(),
-                b.ncols(),
-                d.nrows(),
-                d.ncols()
-            ));
-        }
-        if d.nrows() == 0 || d.ncols() == 0 {
-            return invalid("the system needs at least one input and one output");
-        }
-        for (name, m) in [("A", &a), ("B", &b), ("C", &c), ("D", &d)] {
-            if m.iter().any(|v| !v.is_finite()) {
-                return invalid(format!("{name} has a non-finite entry"));
-            }
-        }
-        Ok(Self { a, b, c, d })
-    }
-
-    fn order(&self) -> usize {
-        self.a.nrows()
-    }
-
-    /// G(s) = C (s I - A)^-1 B + D at a complex point.
-    pub fn eval(&self, s: C64) -> Result<DMatrix<C64>> {
-        let n = self.order();
-        let ca = self.c.map(|v| C64::new(v, 0.0));
-        let mut g = self.d.map(|v| C64::new(v, 0.0));
-        if n == 0 {
-            return Ok(g);
-        }
-        let mut m = self.a.map(|v| C64::new(-v, 0.0));
-        for i in 0..n {
-            m[(i, i)] += s;
-        }
-        let rhs = self.b.map(|v| C64::new(v, 0.0));
-        let x = m
-            .lu()
-            .solve(&rhs)
-            .ok_or_else(|| QuadError::Numerical(format!("s I - A is singular at s = {s}")))?;
-        g += ca * x;
-        Ok(g)
-    }
-
-    /// Largest singular value of G(j omega).
-    pub fn sigma_max(&self, omega: f64) -> Result<f64> {
-        largest_singular_value(&self.eval(C64::new(0.0, omega))?)
-    }
 }
 
 fn largest_singular_value(g: &DMatrix<C64>) -> Result<f64> {
@@ -119,225 +40,10 @@ fn real_largest_singular_value(d: &DMatrix<f64>) -> Result<f64> {
     largest_singular_value(&d.map(|v| C64::new(v, 0.0)))
 }
 
-/// Eigenvalues of a real square matrix: balancing, Hessenberg reduction, then the Francis double-shift QR
-/// iteration with exceptional shifts (EISPACK `hqr`). nalgebra's Schur iteration can stall on matrices with
-/// many exact zeros and repeated eigenvalues, which closed loops of weights and controllers often are.
-pub fn eigenvalues(m: &DMatrix<f64>) -> Result<Vec<C64>> {
-    let n = m.nrows();
-    if n == 0 {
-        return Ok(Vec::new());
-    }
-    if m.ncols() != n {
-        return invalid(format!(
-            "eigenvalues need a square matrix, got {}x{}",
-            n,
-            m.ncols()
-        ));
-    }
-    if m.iter().any(|v| !v.is_finite()) {
-        return invalid("the matrix has a non-finite entry");
-    }
-    let mut bal = m.clone();
-    nalgebra::linalg::balancing::balance_parlett_reinsch(&mut bal);
-    let mut h = bal.clone().hessenberg().h();
-    for j in 0..n {
-        for i in (j + 2)..n {
-            h[(i, j)] = 0.0;
-        }
-    }
-    match hqr(&mut h) {
-        Some(ev) => Ok(ev),
-        None => nalgebra::linalg::Schur::try_new(bal, f64::EPSILON, 20_000)
-            .map(|s| s.complex_eigenvalues().iter().cloned().collect())
-            .ok_or_else(|| {
-                QuadError::Numerical("the eigenvalue iteration did not converge".into())
-            }),
-    }
-}
-
-fn sign(a: f64, b: f64) -> f64 {
-    if b >= 0.0 {
-        a.abs()
-    } else {
-        -a.abs()
-    }
-}
-
-/// Eigenvalues of an upper Hessenberg matrix (destroyed), None if the iteration does not converge.
-fn hqr(a: &mut DMatrix<f64>) -> Option<Vec<C64>> {
-    let n = a.nrows();
-    let mut wr = vec![0.0; n];
-    let mut wi = vec![0.0; n];
-    let mut anorm = 0.0;
-    for i in 0..n {
-        for j in i.saturating_sub(1)..n {
-            anorm += a[(i, j)].abs();
-        }
-    }
-    let mut nn = n as isize - 1;
-    let mut t = 0.0;
-    while nn >= 0 {
-        let nu = nn as usize;
-        let mut its = 0;
-        loop {
-            let (mut p, mut q, mut r): (f64, f64, f64);
-            // a single small subdiagonal element splits the matrix
-            let mut l = nu;
-            while l >= 1 {
-                let mut s = a[(l - 1, l - 1)].abs() + a[(l, l)].abs();
-                if s == 0.0 {
-                    s = anorm;
-                }
-                if a[(l, l - 1)].abs() + s == s {
-                    a[(l, l - 1)] = 0.0;
-                    break;
-                }
-                l -= 1;
-            }
-            let mut x = a[(nu, nu)];
-            if l == nu {
-                wr[nu] = x + t;
-                wi[nu] = 0.0;
-                nn -= 1;
-                break;
-            }
-            let mut y = a[(nu - 1, nu - 1)];
-            let mut w = a[(nu, nu - 1)] * a[(nu - 1, nu)];
-            if l == nu - 1 {
-                p = 0.5 * (y - x);
-                q = p * p + w;
-                let mut z = q.abs().sqrt();
-                x += t;
-                if q >= 0.0 {
-                    z = p + sign(z, p);
-                    wr[nu - 1] = x + z;
-                    wr[nu] = x + z;
-                    if z != 0.0 {
-                        wr[nu] = x - w / z;
-                    }
-                    wi[nu - 1] = 0.0;
-                    wi[nu] = 0.0;
-                } else {
-                    wr[nu - 1] = x + p;
-                    wr[nu] = x + p;
-                    wi[nu - 1] = -z;
-                    wi[nu] = z;
-                }
-                nn -= 2;
-                break;
-            }
-            if its >= 200 {
-                return None;
-            }
-            if its > 0 && its % 10 == 0 {
-                // exceptional shift breaks cycles of the standard one
-                t += x;
-                for i in 0..=nu {
-                    a[(i, i)] -= x;
-                }
-                let s = a[(nu, nu - 1)].abs() + a[(nu - 1, nu - 2)].abs();
-                x = 0.75 * s;
-                y = x;
-                w = -0.4375 * s * s;
-            }
-            its += 1;
-            // form the shift and look for two consecutive small subdiagonal elements
-            let mut m = nu - 2;
-            loop {
-                let z = a[(m, m)];
-                let rr = x - z;
-                let ss = y - z;
-                p = (rr * ss - w) / a[(m + 1, m)] + a[(m, m + 1)];
-                q = a[(m + 1, m + 1)] - z - rr - ss;
-                r = a[(m + 2, m + 1)];
-                let s = p.abs() + q.abs() + r.abs();
-                p /= s;
-                q /= s;
-                r /= s;
-                if m == l {
-                    break;
-                }
-                let u = a[(m, m - 1)].abs() * (q.abs() + r.abs());
-                let v = p.abs() * (a[(m - 1, m - 1)].abs() + z.abs() + a[(m + 1, m + 1)].abs());
-                if u + v == v {
-                    break;
-                }
-                m -= 1;
-            }
-            for i in (m + 2)..=nu {
-                a[(i, i - 2)] = 0.0;
-                if i != m + 2 {
-                    a[(i, i - 3)] = 0.0;
-                }
-            }
-            // double QR step on rows l..nn and columns m..nn
-            let mut k = m;
-            while k < nu {
-                if k != m {
-                    p = a[(k, k - 1)];
-                    q = a[(k + 1, k - 1)];
-                    r = 0.0;
-                    if k != nu - 1 {
-                        r = a[(k + 2, k - 1)];
-                    }
-                    x = p.abs() + q.abs() + r.abs();
-                    if x != 0.0 {
-                        p /= x;
-                        q /= x;
-                        r /= x;
-                    }
-                }
-                let s = sign((p * p + q * q + r * r).sqrt(), p);
-                if s != 0.0 {
-                    if k == m {
-                        if l != m {
-                            a[(k, k - 1)] = -a[(k, k - 1)];
-                        }
-                    } else {
-                        a[(k, k - 1)] = -s * x;
-                    }
-                    p += s;
-                    x = p / s;
-                    y = q / s;
-                    let z = r / s;
-                    q /= p;
-                    r /= p;
-                    for j in k..=nu {
-                        let mut pp = a[(k, j)] + q * a[(k + 1, j)];
-                        if k != nu - 1 {
-                            pp += r * a[(k + 2, j)];
-                            a[(k + 2, j)] -= pp * z;
-                        }
-                        a[(k + 1, j)] -= pp * y;
-                        a[(k, j)] -= pp * x;
-                    }
-                    let mmin = if nu < k + 3 { nu } else { k + 3 };
-                    for i in l..=mmin {
-                        let mut pp = x * a[(i, k)] + y * a[(i, k + 1)];
-                        if k != nu - 1 {
-                            pp += z * a[(i, k + 2)];
-                            a[(i, k + 2)] -= pp * r;
-                        }
-                        a[(i, k + 1)] -= pp * q;
-                        a[(i, k)] -= pp;
-                    }
-                }
-                k += 1;
-            }
-        }
-    }
-    Some(
-        wr.into_iter()
-            .zip(wi)
-            .map(|(re, im)| C64::new(re, im))
-            .collect(),
-    )
-}
-
 /// The Hamiltonian whose imaginary eigenvalues j w are the frequencies where G(j w) has singular value gamma
 /// (gamma > sigma_max(D)).
 fn hamiltonian(sys: &StateSpace, gamma: f64) -> Result<DMatrix<f64>> {
-    let (a, b, c, d) = (&sys.a, &sys.b, &sys.c, &sys.d);
+    let (a, b, c, d) = (sys.a(), sys.b(), sys.c(), sys.d());
     let n = a.nrows();
     let g2 = gamma * gamma;
     let r = d.transpose() * d - DMatrix::identity(d.ncols(), d.ncols()) * g2;
@@ -374,13 +80,13 @@ impl FreqEval {
         let n = sys.order();
         if n == 0 {
             return Self {
-                h: sys.a.clone(),
-                b: sys.b.clone(),
-                c: sys.c.clone(),
-                d: sys.d.clone(),
+                h: sys.a().clone(),
+                b: sys.b().clone(),
+                c: sys.c().clone(),
+                d: sys.d().clone(),
             };
         }
-        let hess = sys.a.clone().hessenberg();
+        let hess = sys.a().clone().hessenberg();
         let (q, mut h) = hess.unpack();
         for j in 0..n {
             for i in (j + 2)..n {
@@ -388,10 +94,10 @@ impl FreqEval {
             }
         }
         Self {
-            b: q.transpose() * &sys.b,
-            c: &sys.c * &q,
+            b: q.transpose() * sys.b(),
+            c: sys.c() * &q,
             h,
-            d: sys.d.clone(),
+            d: sys.d().clone(),
         }
     }
 
@@ -485,7 +191,7 @@ fn golden_max(fe: &FreqEval, lo: f64, hi: f64) -> Result<(f64, f64)> {
 fn linf_continuous(sys: &StateSpace, poles: &[C64], tol: f64) -> Result<(f64, f64)> {
     // Initial lower bound: infinite frequency, DC, the pole frequencies and a coarse log sweep between them.
     let fe = FreqEval::new(sys);
-    let mut lb = real_largest_singular_value(&sys.d)?;
+    let mut lb = real_largest_singular_value(sys.d())?;
     let mut w_peak = f64::INFINITY;
     let mut candidates = vec![0.0];
     let mags: Vec<f64> = poles
@@ -576,21 +282,21 @@ fn linf_continuous(sys: &StateSpace, poles: &[C64], tol: f64) -> Result<(f64, f6
     ))
 }
 
-/// H-inf norm of a continuous (`dt` = None) or discrete (`dt` = Some(sample time, s)) system, to relative
-/// accuracy `tol` (the true norm lies in [norm, norm (1 + 2 tol)]).
-pub fn hinfnorm(sys: &StateSpace, dt: Option<f64>, tol: f64) -> Result<HinfNorm> {
+/// H-inf norm of a continuous or discrete system (its time base says which), to relative accuracy `tol` (the true
+/// norm lies in [norm, norm (1 + 2 tol)]).
+pub fn hinfnorm(sys: &StateSpace, tol: f64) -> Result<HinfNorm> {
     if !(tol.is_finite() && tol > 0.0 && tol < 0.1) {
         return invalid(format!("tol must be in (0, 0.1), got {tol}"));
     }
-    if let Some(h) = dt {
-        if !(h.is_finite() && h > 0.0) {
-            return invalid(format!("dt must be positive and finite, got {h}"));
-        }
-    }
-    let poles = eigenvalues(&sys.a)?;
-    let scale = 1.0 + sys.a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    match dt {
-        None => {
+    let poles = eigenvalues(sys.a())?;
+    // eigenvalues carry an error of about eps times the norm of the balanced A (they are computed from it), which
+    // is far below the norm of an extremely scaled realisation
+    let amax = |m: &DMatrix<f64>| m.iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
+    let mut balanced = sys.a().clone();
+    linalg::balance(&mut balanced);
+    let scale = 1.0 + amax(sys.a()).min(amax(&balanced));
+    match sys.time() {
+        TimeBase::Continuous => {
             let on_axis = poles.iter().any(|p| p.re.abs() <= 1e-13 * scale);
             if on_axis {
                 return Ok(HinfNorm {
@@ -603,14 +309,14 @@ pub fn hinfnorm(sys: &StateSpace, dt: Option<f64>, tol: f64) -> Result<HinfNorm>
                 });
             }
             let stable = poles.iter().all(|p| p.re < 0.0);
-            let (norm, omega) = linf_continuous(sys, &poles, tol)?;
+            let (norm, omega) = linf_rescaled(sys, poles, tol)?;
             Ok(HinfNorm {
                 norm,
                 omega,
                 stable,
             })
         }
-        Some(h) => {
+        TimeBase::Discrete(h) => {
             if let Some(p) = poles
                 .iter()
                 .find(|p| (p.norm() - 1.0).abs() <= 1e-13 * scale)
@@ -623,8 +329,8 @@ pub fn hinfnorm(sys: &StateSpace, dt: Option<f64>, tol: f64) -> Result<HinfNorm>
             }
             let stable = poles.iter().all(|p| p.norm() < 1.0);
             let cont = bilinear_to_continuous(sys)?;
-            let cpoles = eigenvalues(&cont.a)?;
-            let (norm, wc) = linf_continuous(&cont, &cpoles, tol)?;
+            let cpoles = eigenvalues(cont.a())?;
+            let (norm, wc) = linf_rescaled(&cont, cpoles, tol)?;
             Ok(HinfNorm {
                 norm,
                 omega: 2.0 * wc.atan() / h,
@@ -634,18 +340,74 @@ pub fn hinfnorm(sys: &StateSpace, dt: Option<f64>, tol: f64) -> Result<HinfNorm>
     }
 }
 
+/// Entries beyond this magnitude (or non-zero below its inverse) make the Hamiltonian's products (C' C, B B' ~
+/// entry^2) overflow (underflow): such models are rescaled first. Models inside it are used as given, so their results do not move by a rounding.
+const EXTREME: f64 = 1.2676506002282294e30; // 2^100
+
+/// [`linf_continuous`] of a model with extreme entries, through an equivalent one whose entries are moderate:
+/// a state balancing D^-1 A D, a time scale s = k s' (A/k, B/k; frequencies scale by k), an input/output balance
+/// (B beta, C / beta) and a common gain sigma (B, C by sigma^1/2, D by sigma; the norm scales by sigma), all by
+/// powers of two, so the scaled transfer function is exact.
+fn linf_rescaled(sys: &StateSpace, poles: Vec<C64>, tol: f64) -> Result<(f64, f64)> {
+    let moderate = |m: &DMatrix<f64>| {
+        m.iter()
+            .all(|v| *v == 0.0 || (v.abs() <= EXTREME && v.abs() >= 1.0 / EXTREME))
+    };
+    if sys.order() == 0
+        || [sys.a(), sys.b(), sys.c(), sys.d()]
+            .iter()
+            .all(|m| moderate(m))
+    {
+        return linf_continuous(sys, &poles, tol);
+    }
+    let amax = |m: &DMatrix<f64>| m.iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
+    let log2 = |m: &DMatrix<f64>| {
+        Some(amax(m))
+            .filter(|x| *x > 0.0 && x.is_finite())
+            .map(f64::log2)
+    };
+    let mut a = sys.a().clone();
+    let dscale = linalg::balance(&mut a);
+    let mut b = sys.b().clone();
+    let mut c = sys.c().clone();
+    let mut d = sys.d().clone();
+    for (i, f) in dscale.iter().enumerate() {
+        b.row_mut(i).unscale_mut(*f);
+        c.column_mut(i).scale_mut(*f);
+    }
+    let k = log2(&a).map_or(1.0, |e| 2f64.powi(e.round() as i32));
+    a.unscale_mut(k);
+    b.unscale_mut(k);
+    let mut gain_exponent = 0;
+    if let (Some(eb), Some(ec)) = (log2(&b), log2(&c)) {
+        // exponents, not ratios, which may overflow
+        let ed = log2(&d).unwrap_or(f64::NEG_INFINITY);
+        let g = -(0.5 * (eb + ec).max(ed)).round() as i32;
+        let half = (0.5 * (ec - eb)).round() as i32;
+        b.scale_mut(2f64.powi(half + g));
+        c.scale_mut(2f64.powi(g - half));
+        d.scale_mut(2f64.powi(g) * 2f64.powi(g));
+        gain_exponent = g;
+    }
+    let scaled = StateSpace::new(a, b, c, d, TimeBase::Continuous)?;
+    let poles: Vec<C64> = poles.into_iter().map(|p| p / k).collect();
+    let (norm, omega) = linf_continuous(&scaled, &poles, tol)?;
+    let unscale = 2f64.powi(-gain_exponent);
+    Ok((norm * unscale * unscale, omega * k))
+}
+
 /// The continuous system with G_c(s) = G_d((1 + s) / (1 - s)).
 fn bilinear_to_continuous(sys: &StateSpace) -> Result<StateSpace> {
     let n = sys.order();
-    let api = (&sys.a + DMatrix::identity(n, n))
+    let api = (sys.a() + DMatrix::identity(n, n))
         .try_inverse()
         .ok_or_else(|| QuadError::Numerical("A + I is singular (pole at z = -1)".into()))?;
     let r2 = std::f64::consts::SQRT_2;
-    let a = &api * (&sys.a - DMatrix::identity(n, n));
-    let b = &api * &sys.b * r2;
-    let c = &sys.c * &api * r2;
-    let d = &sys.d - &sys.c * &api * &sys.b;
-    StateSpace::new(a, b, c, d)
+    let a = &api * (sys.a() - DMatrix::identity(n, n));
+    let b = &api * sys.b() * r2;
+    let c = sys.c() * &api * r2;
+    let d = sys.d() - sys.c() * &api * sys.b();
+    StateSpace::new(a, b, c, d, TimeBase::Continuous)
 }
 
 #[cfg(test)]
@@ -653,14 +415,11 @@ mod tests {
     use super::*;
 
     fn ss(a: &[f64], b: &[f64], c: &[f64], d: f64) -> StateSpace {
-        let n = b.len();
-        StateSpace::new(
-            DMatrix::from_row_slice(n, n, a),
-            DMatrix::from_row_slice(n, 1, b),
-            DMatrix::from_row_slice(1, n, c),
-            DMatrix::from_element(1, 1, d),
-        )
-        .unwrap()
+        StateSpace::siso("sys", a, b, c, d, TimeBase::Continuous).unwrap()
+    }
+
+    fn ss_dt(a: &[f64], b: &[f64], c: &[f64], d: f64, dt: f64) -> StateSpace {
+        StateSpace::siso("sys", a, b, c, d, TimeBase::Discrete(dt)).unwrap()
     }
 
     #[test]
@@ -673,7 +432,7 @@ mod tests {
             &[wn * wn, 0.0],
             0.0,
         );
-        let r = hinfnorm(&sys, None, 1e-10).unwrap();
+        let r = hinfnorm(&sys, 1e-10).unwrap();
         let exact = 1.0 / (2.0 * z * (1.0 - z * z).sqrt());
         assert!(
             (r.norm - exact).abs() < 1e-8 * exact,
@@ -687,38 +446,36 @@ mod tests {
     #[test]
     fn first_order_peaks_at_dc_and_static_gain_at_infinity() {
         let lag = ss(&[-2.0], &[1.0], &[4.0], 0.0);
-        let r = hinfnorm(&lag, None, 1e-10).unwrap();
+        let r = hinfnorm(&lag, 1e-10).unwrap();
         assert!((r.norm - 2.0).abs() < 1e-9 && r.omega == 0.0);
         // (s + 10) / (s + 1) has |G(0)| = 10 > |G(inf)| = 1; (s + 1) / (s + 10) peaks at infinity.
         let hp = ss(&[-10.0], &[1.0], &[-9.0], 1.0);
-        let r = hinfnorm(&hp, None, 1e-10).unwrap();
+        let r = hinfnorm(&hp, 1e-10).unwrap();
         assert!((r.norm - 1.0).abs() < 1e-9 && r.omega.is_infinite());
     }
 
     #[test]
     fn unstable_and_marginal_systems() {
         let unstable = ss(&[1.0], &[1.0], &[1.0], 0.0);
-        let r = hinfnorm(&unstable, None, 1e-10).unwrap();
+        let r = hinfnorm(&unstable, 1e-10).unwrap();
         assert!(!r.stable && (r.norm - 1.0).abs() < 1e-9); // L-inf norm of 1/(s-1)
         let integrator = ss(&[0.0], &[1.0], &[1.0], 0.0);
-        assert!(hinfnorm(&integrator, None, 1e-10)
-            .unwrap()
-            .norm
-            .is_infinite());
+        assert!(hinfnorm(&integrator, 1e-10).unwrap().norm.is_infinite());
     }
 
     #[test]
     fn discrete_resonance_matches_dense_sweep() {
         // z-domain second-order resonance: poles at 0.95 e^{+-j 0.3}.
         let (r0, th) = (0.95f64, 0.3f64);
-        let sys = ss(
+        let dt = 0.01;
+        let sys = ss_dt(
             &[2.0 * r0 * th.cos(), -r0 * r0, 1.0, 0.0],
             &[1.0, 0.0],
             &[0.0, 1.0],
             0.0,
+            dt,
         );
-        let dt = 0.01;
-        let res = hinfnorm(&sys, Some(dt), 1e-10).unwrap();
+        let res = hinfnorm(&sys, 1e-10).unwrap();
         let mut best = (0.0, 0.0);
         for i in 0..200_000 {
             let t = std::f64::consts::PI * i as f64 / 200_000.0;
@@ -745,74 +502,47 @@ mod tests {
         let b = DMatrix::from_row_slice(3, 2, &[0.0, 0.0, 1.0, 0.0, 0.0, 1.0]);
         let c = DMatrix::from_row_slice(2, 3, &[1.0, 0.0, 0.0, 0.0, 0.0, 3.0]);
         let d = DMatrix::zeros(2, 2);
-        let sys = StateSpace::new(a, b, c, d).unwrap();
-        let r = hinfnorm(&sys, None, 1e-10).unwrap();
+        let sys = StateSpace::new(a, b, c, d, TimeBase::Continuous).unwrap();
+        let r = hinfnorm(&sys, 1e-10).unwrap();
         let exact = 1.0 / (2.0 * 0.1 * (1.0f64 - 0.01).sqrt());
         assert!((r.norm - exact).abs() < 1e-8 * exact);
     }
 
     #[test]
-    fn eigenvalues_of_a_hard_closed_loop_matrix() {
-        // companion matrix of (s + 1)^3 (s^2 + 4) (s + 1000)^2: a triple root, an imaginary pair, a wide range
-        let mut poly = vec![1.0f64];
-        for f in [
-            vec![1.0, 3.0, 3.0, 1.0],
-            vec![1.0, 0.0, 4.0],
-            vec![1.0, 2000.0, 1e6],
-        ] {
-            let mut out = vec![0.0; poly.len() + f.len() - 1];
-            for (i, a) in poly.iter().enumerate() {
-                for (j, b) in f.iter().enumerate() {
-                    out[i + j] += a * b;
-                }
-            }
-            poly = out;
-        }
-        let n = poly.len() - 1;
-        let mut m = DMatrix::zeros(n, n);
-        for j in 0..n {
-            m[(0, j)] = -poly[j + 1];
-        }
-        for i in 1..n {
-            m[(i, i - 1)] = 1.0;
-        }
-        let mut ev = eigenvalues(&m).unwrap();
-        ev.sort_by(|a, b| a.re.total_cmp(&b.re).then(a.im.total_cmp(&b.im)));
-        assert!((ev[0].re + 1000.0).abs() < 1e-3 && (ev[1].re + 1000.0).abs() < 1e-3);
-        assert!(ev[2..5]
-            .iter()
-            .all(|e| (e - C64::new(-1.0, 0.0)).norm() < 1e-3));
-        assert!(
-            (ev[5] - C64::new(0.0, -2.0)).norm() < 1e-8
-                && (ev[6] - C64::new(0.0, 2.0)).norm() < 1e-8
-        );
-        // exact zeros and a repeated block: the pattern that stalls nalgebra's Schur iteration
-        let mut z = DMatrix::zeros(6, 6);
-        z[(0, 1)] = 1.0;
-        for i in 2..6 {
-            z[(i, i)] = -1000.0;
-        }
-        z[(5, 1)] = -1000.0;
-        let ev = eigenvalues(&z).unwrap();
-        assert_eq!(ev.iter().filter(|e| e.norm() < 1e-9).count(), 2);
-        assert_eq!(
-            ev.iter().filter(|e| (e.re + 1000.0).abs() < 1e-9).count(),
-            4
-        );
+    fn bad_input_is_an_error() {
+        let sys = ss(&[-1.0], &[1.0], &[1.0], 0.0);
+        assert!(hinfnorm(&sys, 0.0).is_err());
+        assert!(hinfnorm(&sys, 0.5).is_err());
     }
 
     #[test]
-    fn bad_input_is_an_error() {
-        let a = DMatrix::from_row_slice(2, 1, &[1.0, 2.0]);
-        let e = StateSpace::new(
-            a,
-            DMatrix::zeros(2, 1),
-            DMatrix::zeros(1, 2),
-            DMatrix::zeros(1, 1),
+    fn extreme_magnitudes_finish_with_the_scale_free_answer() {
+        // issue 13: 1e78 / (s + 1e78) and wn = 1e80 resonances looped forever in the balancing
+        let r = hinfnorm(&ss(&[-1e78], &[1.0], &[1e78], 0.0), 1e-10).unwrap();
+        assert!(
+            (r.norm - 1.0).abs() < 1e-9 && r.omega == 0.0 && r.stable,
+            "{r:?}"
         );
-        assert!(matches!(e, Err(QuadError::InvalidInput(m)) if m.contains("A must be square")));
-        let sys = ss(&[-1.0], &[1.0], &[1.0], 0.0);
-        assert!(hinfnorm(&sys, None, 0.0).is_err());
-        assert!(hinfnorm(&sys, Some(-1.0), 1e-8).is_err());
+        // a gain so small that C' C underflows
+        let r = hinfnorm(&ss(&[-1.0], &[1.0], &[1e-170], 0.0), 1e-10).unwrap();
+        assert!(
+            (r.norm / 1e-170 - 1.0).abs() < 1e-9 && r.omega == 0.0,
+            "{r:?}"
+        );
+        let z = 0.1f64;
+        let exact = 1.0 / (2.0 * z * (1.0 - z * z).sqrt());
+        for wn in [1e80f64, 1e120] {
+            // python-control's realisation of wn^2 / (s^2 + 2 zeta wn s + wn^2)
+            let sys = ss(
+                &[-2.0 * z * wn, -wn * wn, 1.0, 0.0],
+                &[1.0, 0.0],
+                &[0.0, wn * wn],
+                0.0,
+            );
+            let r = hinfnorm(&sys, 1e-10).unwrap();
+            assert!((r.norm - exact).abs() < 1e-7 * exact, "wn {wn}: {r:?}");
+            let w_peak = wn * (1.0 - 2.0 * z * z).sqrt();
+            assert!((r.omega / w_peak - 1.0).abs() < 1e-3, "wn {wn}: {r:?}");
+        }
     }
 }

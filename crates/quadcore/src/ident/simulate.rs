@@ -118,7 +118,7 @@ pub fn discretize(num: &[f64], den: &[f64], dt: f64, hold: Hold) -> Result<Discr
         )));
     }
     // the core's own expm returns an error where nalgebra's `exp` would panic on a singular Pade denominator
-    let e = crate::sim::lti::expm(&big)?;
+    let e = crate::linalg::expm(&big)?;
     if e.iter().any(|v| !v.is_finite()) {
         return Err(crate::error::QuadError::Numerical(
             "matrix exponential overflowed (model too fast for dt?)".into(),

@@ -9,7 +9,9 @@
 //! as the error changes sign.
 
 use crate::error::{invalid, Result};
-use crate::runtime::roots::{zpk, Siso, C64};
+use crate::linalg::C64;
+use crate::lti::{StateSpace, TimeBase};
+use crate::runtime::roots::zpk;
 use crate::runtime::sections::{sections_from_zpk, Section};
 use std::fmt::Debug;
 use std::ops::{Add, Mul, Sub};
@@ -165,7 +167,18 @@ impl<F: Real> ControllerT<F> {
         u_max: f64,
     ) -> Result<Self> {
         check_common(dt, u_min, u_max)?;
-        let sys = Siso::new(a, b, c, d)?;
+        let sys = StateSpace::siso("K", a, b, c, d, TimeBase::Discrete(dt))?;
+        Self::from_model(&sys, u_min, u_max)
+    }
+
+    /// From a discrete SISO model (its sample time is the controller's).
+    pub fn from_model(sys: &StateSpace, u_min: f64, u_max: f64) -> Result<Self> {
+        sys.require_siso("K")?;
+        let dt = match sys.time() {
+            TimeBase::Discrete(dt) => dt,
+            TimeBase::Continuous => return invalid("K must be discrete (a sample time dt)"),
+        };
+        check_common(dt, u_min, u_max)?;
         if sys.order() > 2 * MAX_SECTIONS {
             return invalid(format!(
                 "controller order {} exceeds {}",
@@ -173,7 +186,7 @@ impl<F: Real> ControllerT<F> {
                 2 * MAX_SECTIONS
             ));
         }
-        let z = zpk(&sys)?;
+        let z = zpk(sys)?;
         Self::from_zpk(&z.zeros, &z.poles, z.gain, dt, u_min, u_max)
     }
 

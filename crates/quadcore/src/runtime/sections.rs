@@ -14,7 +14,7 @@
 //! cascade A = [[p1, 1], [0, p2]] that stays valid for repeated poles.
 
 use crate::error::{invalid, Result};
-use crate::runtime::roots::C64;
+use crate::linalg::C64;
 
 /// One section in f64, before casting to the run-time float type. `f` is A - I row-major.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]

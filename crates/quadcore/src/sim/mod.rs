@@ -1,8 +1,7 @@
-//! Nonlinear attitude simulation (`airframe`, `flight`) and its seeded random numbers (`rng`); LTI plants (`lti`).
+//! Nonlinear attitude simulation (`airframe`, `flight`) and its seeded random numbers (`rng`).
 
 pub mod airframe;
 pub mod flight;
-pub mod lti;
 pub mod monte_carlo;
 pub mod rng;
 pub mod stability;

@@ -20,10 +20,10 @@
 //! nonlinear: no divergence and |angle| < `blowup`). An unstable run has NaN metrics and `stable = false`.
 
 use crate::error::{invalid, QuadError, Result};
+use crate::lti::zoh;
 use crate::runtime::Controller;
 use crate::sim::airframe::{Airframe, Axis};
 use crate::sim::flight::FlightSim;
-use crate::sim::lti::zoh;
 use crate::sim::rng::Rng;
 use crate::sim::stability::is_schur_stable;
 use crate::sim::uncertainty_sampling::{Delta, DeltaSampler};

@@ -6,7 +6,7 @@
 //! (a pole at or near the unit circle, large transient growth, or a non-finite entry) the exact eigenvalues do.
 
 use crate::error::Result;
-use crate::runtime::roots::eigenvalues;
+use crate::linalg::eigenvalues;
 use nalgebra::DMatrix;
 
 /// Squarings tried before falling back to the eigenvalues (M^65536: decides poles with 1 - |z| >~ 1e-4).
