@@ -280,13 +280,11 @@ done(s_null=s_null, s_foreign=s_foreign, s_stale=s_stale, s_null_array=s_null_ar
     assert logged(res, "vr is NULL")
 
 
-def test_step_size_must_be_a_whole_number_of_ticks_and_points_must_match(fmus):
+def test_steps_must_be_positive_points_must_match_and_stop_time_holds(fmus):
     res = child(fmus["controller"], """
 f = load()
 init(f)
 f.setReal([0, 1], [1.0, 0.3])
-s_half = status(f.doStep, 0.0, 1.5e-3)
-f.reset(); init(f); f.setReal([0, 1], [1.0, 0.3])
 s_five = status(f.doStep, 0.0, 5e-3)
 u_five = f.getReal([2])[0]
 s_point = status(f.doStep, 0.0, 1e-3)          # the FMU is at 5 ms now
@@ -295,18 +293,24 @@ for k in range(5):
     f.doStep(k * 1e-3, 1e-3)
 u_ones = f.getReal([2])[0]
 s_zero = status(f.doStep, 5e-3, 0.0)
+f.reset(); init(f)
+s_negative = status(f.doStep, 0.0, -1e-3)
 f.reset()
-f.setupExperiment(startTime=0.0, stopTime=2e-3); f.enterInitializationMode(); f.exitInitializationMode()
-s_ok = status(f.doStep, 0.0, 2e-3)
-s_past = status(f.doStep, 2e-3, 1e-3)
+f.setupExperiment(startTime=0.0, stopTime=2.5e-3); f.enterInitializationMode(); f.exitInitializationMode()
+s_ok = status(f.doStep, 0.0, 1.5e-3)
+s_past = status(f.doStep, 1.5e-3, 1.5e-3)
+f.reset()
+f.setupExperiment(startTime=0.0, stopTime=2.5e-3); f.enterInitializationMode(); f.exitInitializationMode()
+f.doStep(0.0, 1.5e-3)
+s_to_stop = status(f.doStep, 1.5e-3, 1e-3)
 f.freeInstance()
-done(s_half=s_half, s_five=s_five, s_point=s_point, s_zero=s_zero, u_five=u_five, u_ones=u_ones,
-     s_ok=s_ok, s_past=s_past)
+done(s_five=s_five, s_point=s_point, s_zero=s_zero, s_negative=s_negative, u_five=u_five, u_ones=u_ones,
+     s_ok=s_ok, s_past=s_past, s_to_stop=s_to_stop)
 """)
-    assert (res["s_half"], res["s_five"], res["s_point"], res["s_zero"]) == (ERROR, 0, ERROR, ERROR)
-    assert (res["s_ok"], res["s_past"]) == (0, ERROR)
+    assert (res["s_five"], res["s_point"], res["s_zero"], res["s_negative"]) == (0, ERROR, ERROR, ERROR)
+    assert (res["s_ok"], res["s_past"], res["s_to_stop"]) == (0, ERROR, 0)
     assert res["u_five"] == res["u_ones"]  # one 5-tick step is five 1-tick steps, bit for bit
-    assert logged(res, "it must be a whole number of ticks")
+    assert logged(res, "communicationStepSize must be positive and finite, got 0")
     assert logged(res, "currentCommunicationPoint is 0 s but the FMU is at 0.005 s")
     assert logged(res, "past stopTime")
 

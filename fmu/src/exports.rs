@@ -1,4 +1,5 @@
-//! The 34 exported FMI 2.0 functions (25 common, 9 co-simulation). Each one runs inside `catch_unwind` so a
+//! The 44 exported FMI 2.0 functions (25 common, 9 co-simulation, and the 10 model-exchange ones, which refuse:
+//! this is a co-simulation FMU, but some importers bind every FMI 2.0 symbol when they load the library). Each one runs inside `catch_unwind` so a
 //! panic never crosses the C ABI, checks its component against the live-instance registry (a stale or foreign
 //! pointer is refused without being dereferenced), and checks the state machine before doing anything.
 #![allow(clippy::missing_safety_doc)]
@@ -620,6 +621,94 @@ pub unsafe extern "C" fn fmi2GetStringStatus(
 }
 
 // ---------------------------------------------------------------------------------------------------------------
+// Model exchange: not provided (modelDescription.xml has no ModelExchange element; fmi2Instantiate refuses the
+// type), exported so that importers resolving every FMI 2.0 symbol at load time can load the library.
+
+fn not_model_exchange(c: Fmi2Component, name: &str) -> Fmi2Status {
+    with_instance(c, name, Call::ModelExchange, |_| {
+        Err("a model-exchange function: this FMU is co-simulation only".into())
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2EnterEventMode(c: Fmi2Component) -> Fmi2Status {
+    not_model_exchange(c, "fmi2EnterEventMode")
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2NewDiscreteStates(
+    c: Fmi2Component,
+    _event_info: *mut std::ffi::c_void,
+) -> Fmi2Status {
+    not_model_exchange(c, "fmi2NewDiscreteStates")
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2EnterContinuousTimeMode(c: Fmi2Component) -> Fmi2Status {
+    not_model_exchange(c, "fmi2EnterContinuousTimeMode")
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2CompletedIntegratorStep(
+    c: Fmi2Component,
+    _no_set_fmu_state_prior: Fmi2Boolean,
+    _enter_event_mode: *mut Fmi2Boolean,
+    _terminate_simulation: *mut Fmi2Boolean,
+) -> Fmi2Status {
+    not_model_exchange(c, "fmi2CompletedIntegratorStep")
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2SetTime(c: Fmi2Component, _time: Fmi2Real) -> Fmi2Status {
+    not_model_exchange(c, "fmi2SetTime")
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2SetContinuousStates(
+    c: Fmi2Component,
+    _x: *const Fmi2Real,
+    _nx: usize,
+) -> Fmi2Status {
+    not_model_exchange(c, "fmi2SetContinuousStates")
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2GetDerivatives(
+    c: Fmi2Component,
+    _derivatives: *mut Fmi2Real,
+    _nx: usize,
+) -> Fmi2Status {
+    not_model_exchange(c, "fmi2GetDerivatives")
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2GetEventIndicators(
+    c: Fmi2Component,
+    _indicators: *mut Fmi2Real,
+    _ni: usize,
+) -> Fmi2Status {
+    not_model_exchange(c, "fmi2GetEventIndicators")
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2GetContinuousStates(
+    c: Fmi2Component,
+    _x: *mut Fmi2Real,
+    _nx: usize,
+) -> Fmi2Status {
+    not_model_exchange(c, "fmi2GetContinuousStates")
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi2GetNominalsOfContinuousStates(
+    c: Fmi2Component,
+    _x_nominal: *mut Fmi2Real,
+    _nx: usize,
+) -> Fmi2Status {
+    not_model_exchange(c, "fmi2GetNominalsOfContinuousStates")
+}
+
+// ---------------------------------------------------------------------------------------------------------------
 
 /// Panics are reported through the FMI logger by `with_instance`; keep the default hook from also printing to
 /// the host's stderr. Not in unit tests, where the default hook shows failing assertions.
@@ -642,7 +731,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(
             dir.join("model.txt"),
-            "quadfmu 1\nkind plant\nguid g\ndt 0.001\nstates 0\ninputs 2\na\nb\nc\nd 1 0\n",
+            "quadfmu 2\nkind plant\nguid g\ntime discrete\ndt 0.001\nstates 0\ninputs 2\na\nb\nc\nd 1 0\n",
         )
         .unwrap();
         let uri = CString::new(format!("file://{}", dir.display())).unwrap();

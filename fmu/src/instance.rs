@@ -2,24 +2,26 @@
 
 use crate::logging::Logger;
 use crate::model::{self, Model};
-use crate::resources::{Kind, ModelSpec};
+use crate::resources::{Kind, ModelSpec, Timing};
 use crate::state_machine::State;
 
-/// Tolerance, in ticks, for a communication step or point to count as a whole number of ticks. It only has to
-/// absorb the master's floating-point rounding of times (sums of steps), far below half a tick.
-const TICK_TOLERANCE: f64 = 1e-6;
+/// Tolerance, in ticks (of the communication step for continuous models), for two times to count as the same:
+/// it absorbs the master's floating-point rounding of times (sums of steps), far below a tick.
+const TIME_TOLERANCE: f64 = 1e-6;
 
 pub struct Instance {
     pub log: Logger,
     pub state: State,
     pub kind: Kind,
-    /// Internal tick (s).
-    pub dt: f64,
     pub model: Box<dyn Model>,
     pub start_time: f64,
     pub stop_time: Option<f64>,
-    /// Ticks done since the start time: the clock is `start_time + ticks * dt`, free of accumulated rounding.
-    pub ticks: u64,
+    /// Current simulation time (s): the end of the last step, as the master computed it.
+    now: f64,
+    /// Sampled models: the index j of the next tick not yet run; tick j is at `start_time + j * dt`.
+    next_tick: u64,
+    /// Sampled models: the output of the last tick run, held until the next tick.
+    held: Option<f64>,
     /// FMU states handed out by `fmi2GetFMUstate`/`fmi2DeSerializeFMUstate`, owned here so `fmi2FreeInstance`
     /// releases any the importer forgot. Boxed so each keeps its address (the handle) while the Vec grows.
     #[allow(clippy::vec_box)]
@@ -33,12 +35,14 @@ pub struct Snapshot {
     fsm: State,
     start_time: f64,
     stop_time: Option<f64>,
-    ticks: u64,
+    now: f64,
+    next_tick: u64,
+    held: Option<f64>,
     inputs: Vec<f64>,
     state: Vec<f64>,
 }
 
-const MAGIC: &[u8; 8] = b"QFMUST01";
+const MAGIC: &[u8; 8] = b"QFMUST02";
 
 impl Instance {
     pub fn new(spec: &ModelSpec, log: Logger) -> Result<Instance, String> {
@@ -46,18 +50,32 @@ impl Instance {
             log,
             state: State::Instantiated,
             kind: spec.kind,
-            dt: spec.dt,
             model: model::build(spec)?,
             start_time: 0.0,
             stop_time: None,
-            ticks: 0,
+            now: 0.0,
+            next_tick: 0,
+            held: None,
             saved: Vec::new(),
         })
     }
 
     /// Current simulation time (s).
     pub fn time(&self) -> f64 {
-        self.start_time + self.ticks as f64 * self.dt
+        self.now
+    }
+
+    /// The tick of a sampled model, None for a continuous one.
+    fn dt(&self) -> Option<f64> {
+        match self.model.timing() {
+            Timing::Sampled { dt } => Some(dt),
+            Timing::Continuous => None,
+        }
+    }
+
+    /// How far apart two times near `t` may be and still count as equal (s); `scale` is a tick or a step.
+    fn tolerance(scale: f64, t: f64) -> f64 {
+        TIME_TOLERANCE * scale + 8.0 * f64::EPSILON * t.abs()
     }
 
     /// Log an error and enter the error state (the standard's meaning of returning `fmi2Error`).
@@ -74,7 +92,9 @@ impl Instance {
         self.state = State::Instantiated;
         self.start_time = 0.0;
         self.stop_time = None;
-        self.ticks = 0;
+        self.now = 0.0;
+        self.next_tick = 0;
+        self.held = None;
     }
 
     pub fn setup_experiment(&mut self, start: f64, stop: Option<f64>) -> Result<(), String> {
@@ -90,6 +110,7 @@ impl Instance {
         }
         self.start_time = start;
         self.stop_time = stop;
+        self.now = start;
         Ok(())
     }
 
@@ -127,7 +148,11 @@ impl Instance {
         let n_in = self.model.n_inputs();
         match vr as usize {
             i if i < n_in => Ok(self.model.input(i)),
-            i if i == n_in => Ok(self.model.output()),
+            i if i == n_in => Ok(match self.held {
+                // A sampled model between ticks shows what its last tick computed.
+                Some(u) if !self.at_tick() => u,
+                _ => self.model.output(),
+            }),
             _ => Err(self.unknown_vr(vr)),
         }
     }
@@ -150,46 +175,62 @@ impl Instance {
         Ok(())
     }
 
-    /// `fmi2DoStep`: advance a whole number of ticks with the inputs held.
-    pub fn do_step(&mut self, t: f64, h: f64) -> Result<(), String> {
-        let now = self.time();
-        if !t.is_finite() || ((t - now) / self.dt).abs() > 1e-3 {
-            return Err(format!(
-                "currentCommunicationPoint is {t} s but the FMU is at {now} s"
-            ));
+    /// Whether the current time is the next tick of a sampled model (whose output then includes the inputs just
+    /// set); always true of a continuous model.
+    fn at_tick(&self) -> bool {
+        match self.dt() {
+            Some(dt) => {
+                let t = self.start_time + self.next_tick as f64 * dt;
+                t - self.now <= Self::tolerance(dt, t)
+            }
+            None => true,
         }
+    }
+
+    /// `fmi2DoStep`: advance from `t` to `t + h` with the inputs held. A sampled model runs every tick in
+    /// [t, t + h) (a tick at t + h is left for the next step, so inputs set there count), a continuous one is
+    /// integrated exactly over `h`.
+    pub fn do_step(&mut self, t: f64, h: f64) -> Result<(), String> {
         if !(h.is_finite() && h > 0.0) {
             return Err(format!(
                 "communicationStepSize must be positive and finite, got {h}"
             ));
         }
-        let ratio = h / self.dt;
-        let k = ratio.round();
-        if k < 1.0 || (ratio - k).abs() > TICK_TOLERANCE {
+        let now = self.now;
+        let scale = self.dt().unwrap_or(h);
+        if !t.is_finite() || (t - now).abs() > 1e3 * Self::tolerance(scale, now) {
             return Err(format!(
-                "communicationStepSize {h} s is {ratio} internal ticks of {} s; it must be a whole number of ticks",
-                self.dt
+                "currentCommunicationPoint is {t} s but the FMU is at {now} s"
             ));
         }
-        if k > u32::MAX as f64 {
-            return Err(format!(
-                "communicationStepSize {h} s is more than {} ticks",
-                u32::MAX
-            ));
-        }
-        let k = k as u64;
+        let end = t + h;
         if let Some(stop) = self.stop_time {
-            let end = self.start_time + (self.ticks + k) as f64 * self.dt;
-            if (end - stop) / self.dt > TICK_TOLERANCE {
+            if end - stop > Self::tolerance(scale, stop) {
                 return Err(format!(
                     "the step would end at {end} s, past stopTime {stop} s"
                 ));
             }
         }
-        for _ in 0..k {
-            self.model.tick();
+        match self.dt() {
+            Some(dt) => {
+                // Ticks j with start + j dt < end (beyond rounding): j < ceil((end - start - tol) / dt).
+                let due = ((end - self.start_time - Self::tolerance(dt, end)) / dt).ceil();
+                let due = due.max(0.0);
+                if due - self.next_tick as f64 > u32::MAX as f64 {
+                    return Err(format!(
+                        "communicationStepSize {h} s is more than {} ticks of {dt} s",
+                        u32::MAX
+                    ));
+                }
+                for _ in self.next_tick..due as u64 {
+                    self.held = Some(self.model.output());
+                    self.model.advance(dt)?;
+                }
+                self.next_tick = self.next_tick.max(due as u64);
+            }
+            None => self.model.advance(h)?,
         }
-        self.ticks += k;
+        self.now = end;
         Ok(())
     }
 
@@ -200,7 +241,9 @@ impl Instance {
             fsm: self.state,
             start_time: self.start_time,
             stop_time: self.stop_time,
-            ticks: self.ticks,
+            now: self.now,
+            next_tick: self.next_tick,
+            held: self.held,
             inputs: (0..n_in).map(|i| self.model.input(i)).collect(),
             state: self.model.state(),
         }
@@ -215,7 +258,9 @@ impl Instance {
         self.state = s.fsm;
         self.start_time = s.start_time;
         self.stop_time = s.stop_time;
-        self.ticks = s.ticks;
+        self.now = s.now;
+        self.next_tick = s.next_tick;
+        self.held = s.held;
         Ok(())
     }
 
@@ -301,8 +346,8 @@ fn state_from_code(c: u8) -> Option<State> {
 }
 
 impl Snapshot {
-    /// Layout (little endian): magic, kind u8, fsm u8, has_stop u8, 0 u8, n_inputs u32, n_state u32, ticks u64,
-    /// start f64, stop f64, inputs, state.
+    /// Layout (little endian): magic, kind u8, fsm u8, has_stop u8, has_held u8, n_inputs u32, n_state u32,
+    /// next_tick u64, start f64, stop f64, now f64, held f64, inputs, state.
     pub fn serialize(&self) -> Vec<u8> {
         let mut out = Vec::with_capacity(self.serialized_size());
         out.extend_from_slice(MAGIC);
@@ -312,12 +357,18 @@ impl Snapshot {
         });
         out.push(state_code(self.fsm));
         out.push(self.stop_time.is_some() as u8);
-        out.push(0);
+        out.push(self.held.is_some() as u8);
         out.extend_from_slice(&(self.inputs.len() as u32).to_le_bytes());
         out.extend_from_slice(&(self.state.len() as u32).to_le_bytes());
-        out.extend_from_slice(&self.ticks.to_le_bytes());
-        out.extend_from_slice(&self.start_time.to_le_bytes());
-        out.extend_from_slice(&self.stop_time.unwrap_or(0.0).to_le_bytes());
+        out.extend_from_slice(&self.next_tick.to_le_bytes());
+        for v in [
+            self.start_time,
+            self.stop_time.unwrap_or(0.0),
+            self.now,
+            self.held.unwrap_or(0.0),
+        ] {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
         for v in self.inputs.iter().chain(&self.state) {
             out.extend_from_slice(&v.to_le_bytes());
         }
@@ -325,11 +376,13 @@ impl Snapshot {
     }
 
     pub fn serialized_size(&self) -> usize {
-        MAGIC.len() + 4 + 8 + 8 + 16 + 8 * (self.inputs.len() + self.state.len())
+        Self::HEADER + 8 * (self.inputs.len() + self.state.len())
     }
 
+    const HEADER: usize = 8 + 4 + 8 + 8 + 32;
+
     pub fn deserialize(bytes: &[u8]) -> Result<Snapshot, String> {
-        const HEADER: usize = 8 + 4 + 8 + 8 + 16;
+        const HEADER: usize = Snapshot::HEADER;
         let bad = |what: &str| Err(format!("serialized FMU state rejected: {what}"));
         if bytes.len() < HEADER || &bytes[..8] != MAGIC {
             return bad("not made by this FMU (bad header)");
@@ -356,8 +409,12 @@ impl Snapshot {
             return bad("wrong length");
         }
         let values: Vec<f64> = (0..n_in + n_x).map(|i| f64_at(HEADER + 8 * i)).collect();
-        let (start, stop) = (f64_at(28), f64_at(36));
-        if values.iter().chain([&start, &stop]).any(|v| !v.is_finite()) {
+        let (start, stop, now, held) = (f64_at(28), f64_at(36), f64_at(44), f64_at(52));
+        if values
+            .iter()
+            .chain([&start, &stop, &now, &held])
+            .any(|v| !v.is_finite())
+        {
             return bad("non-finite value");
         }
         Ok(Snapshot {
@@ -365,7 +422,9 @@ impl Snapshot {
             fsm,
             start_time: start,
             stop_time: (bytes[10] != 0).then_some(stop),
-            ticks: u64_at(20),
+            now,
+            next_tick: u64_at(20),
+            held: (bytes[11] != 0).then_some(held),
             inputs: values[..n_in].to_vec(),
             state: values[n_in..].to_vec(),
         })
@@ -383,7 +442,9 @@ mod tests {
             fsm: State::StepComplete,
             start_time: 0.5,
             stop_time: Some(2.0),
-            ticks: 42,
+            now: 0.5425,
+            next_tick: 43,
+            held: Some(-0.125),
             inputs: vec![1.0, -0.25],
             state: vec![0.1, 0.2, 0.3],
         };

@@ -1,5 +1,5 @@
 //! quadfmu: one FMI 2.0 co-simulation library serving both quadhinf FMUs. Which model it runs (the discrete
-//! controller or the discretised plant) and its coefficients come from the FMU's `resources/model.txt`, so the
+//! controller or the continuous or discrete plant) and its coefficients come from the FMU's `resources/model.txt`, so the
 //! same binary is shipped as `binaries/<platform>/<modelIdentifier>.so` in every exported FMU.
 //!
 //! - `fmi2_types`: the C types of the standard headers
@@ -8,7 +8,7 @@
 //! - `model`, `model_controller`, `model_plant`: the models behind the FMI variables
 //! - `instance`: one instance's clock, variables and saved FMU states
 //! - `logging`: messages to the importer's logger
-//! - `exports`: the 34 `extern "C"` FMI functions
+//! - `exports`: the 44 `extern "C"` FMI functions (the model-exchange ones refuse)
 
 pub mod exports;
 pub mod fmi2_types;

@@ -1,10 +1,11 @@
-//! What the FMI layer needs from a model: held inputs, one output, a fixed internal tick, a copyable state.
+//! What the FMI layer needs from a model: held inputs, one output, its timing (sampled or continuous), a copyable
+//! state.
 
 use crate::model_controller::ControllerModel;
 use crate::model_plant::PlantModel;
-use crate::resources::{Kind, ModelSpec};
+use crate::resources::{Kind, ModelSpec, Timing};
 
-/// A single-output discrete model stepping at a fixed tick with its inputs held between ticks.
+/// A single-output model, sampled (ticking every `dt`) or continuous, with its inputs held over each step.
 ///
 /// Value references: `0..n_inputs()` are the inputs in order, `n_inputs()` is the output.
 pub trait Model: Send {
@@ -17,8 +18,11 @@ pub trait Model: Send {
     fn set_input(&mut self, i: usize, value: f64);
     /// The output at the current state and inputs (direct feedthrough included).
     fn output(&mut self) -> f64;
-    /// Advance one internal tick with the current inputs held.
-    fn tick(&mut self);
+    /// Sampled (the instance ticks it at start + j dt and holds its output between ticks) or continuous.
+    fn timing(&self) -> Timing;
+    /// Advance `h` seconds with the current inputs held: a sampled model by exactly one tick (the instance only
+    /// passes its `dt`), a continuous one by any `h > 0`.
+    fn advance(&mut self, h: f64) -> Result<(), String>;
     /// Back to the initial state with the inputs at their start values (0).
     fn reset(&mut self);
     /// The internal state (not the inputs), to save and restore FMU states.

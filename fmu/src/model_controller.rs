@@ -1,14 +1,15 @@
 //! The controller FMU: inputs `reference` and `measurement`, output `command`, stepping the runtime's discrete
 //! controller `quadcore::runtime::Controller` (u = K (reference - measurement), clamped to [u_min, u_max] with
-//! conditional-integration anti-windup) once per internal tick, so it computes exactly what
-//! `quadhinf.runtime.Controller` computes from the same matrices.
+//! conditional-integration anti-windup) once per tick, so it computes exactly what `quadhinf.runtime.Controller`
+//! computes from the same matrices.
 
 use crate::model::Model;
-use crate::resources::ModelSpec;
+use crate::resources::{ModelSpec, Timing};
 use quadcore::runtime::Controller;
 
 pub struct ControllerModel {
     ctrl: Controller,
+    dt: f64,
     r: f64,
     y: f64,
     /// Output at the current state and inputs, computed on first read after a change.
@@ -17,6 +18,9 @@ pub struct ControllerModel {
 
 impl ControllerModel {
     pub fn new(spec: &ModelSpec) -> Result<ControllerModel, String> {
+        let Timing::Sampled { dt } = spec.timing else {
+            return Err("a controller must be discrete".into());
+        };
         if spec.m != 1 || spec.d.len() != 1 {
             return Err(format!(
                 "a controller has one (error) input, got {}",
@@ -24,11 +28,12 @@ impl ControllerModel {
             ));
         }
         let ctrl = Controller::from_state_space(
-            &spec.a, &spec.b, &spec.c, spec.d[0], spec.dt, spec.u_min, spec.u_max,
+            &spec.a, &spec.b, &spec.c, spec.d[0], dt, spec.u_min, spec.u_max,
         )
         .map_err(|e| format!("controller coefficients rejected: {e}"))?;
         Ok(ControllerModel {
             ctrl,
+            dt,
             r: 0.0,
             y: 0.0,
             cached: None,
@@ -63,15 +68,21 @@ impl Model for ControllerModel {
             return u;
         }
         // `step` both returns u_k and advances the state: step a copy, so reading has no side effect and gives
-        // exactly what the next `tick` will apply (anti-windup included).
+        // exactly what the next tick will apply (anti-windup included).
         let u = self.ctrl.clone().step(self.r, self.y);
         self.cached = Some(u);
         u
     }
 
-    fn tick(&mut self) {
+    fn timing(&self) -> Timing {
+        Timing::Sampled { dt: self.dt }
+    }
+
+    /// One tick (`h` is always this controller's dt).
+    fn advance(&mut self, _h: f64) -> Result<(), String> {
         self.ctrl.step(self.r, self.y);
         self.cached = None;
+        Ok(())
     }
 
     fn reset(&mut self) {
@@ -103,7 +114,7 @@ mod tests {
     fn spec(u_max: f64) -> ModelSpec {
         // x+ = 0.5 x + e, u = 2 x + 0.5 e
         parse(&format!(
-            "quadfmu 1\nkind controller\nguid g\ndt 0.001\nstates 1\ninputs 1\na 0.5\nb 1\nc 2\nd 0.5\n\
+            "quadfmu 2\nkind controller\nguid g\ntime discrete\ndt 0.001\nstates 1\ninputs 1\na 0.5\nb 1\nc 2\nd 0.5\n\
              u_min -inf\nu_max {u_max}\n"
         ))
         .unwrap()
@@ -116,15 +127,15 @@ mod tests {
         m.set_input(1, 0.25); // e = 0.75
         assert_eq!(m.output(), 0.375);
         assert_eq!(m.output(), 0.375);
-        m.tick(); // x = 0.75
+        m.advance(1e-3).unwrap(); // x = 0.75
         assert_eq!(m.output(), 2.0 * 0.75 + 0.375);
-        m.tick(); // x = 0.375 + 0.75
+        m.advance(1e-3).unwrap(); // x = 0.375 + 0.75
         assert!((m.output() - (2.0 * 1.125 + 0.375)).abs() < 1e-12);
         let s = m.state();
-        m.tick();
+        m.advance(1e-3).unwrap();
         let after = m.output();
         m.set_state(&s).unwrap();
-        m.tick();
+        m.advance(1e-3).unwrap();
         assert_eq!(m.output(), after);
     }
 
@@ -133,7 +144,7 @@ mod tests {
         let mut m = ControllerModel::new(&spec(1.0)).unwrap();
         m.set_input(0, 10.0);
         assert_eq!(m.output(), 1.0);
-        m.tick();
+        m.advance(1e-3).unwrap();
         m.reset();
         assert_eq!((m.state(), m.input(0), m.output()), (vec![0.0], 0.0, 0.0));
         assert!(m.set_state(&[]).is_err());

@@ -1,15 +1,27 @@
-//! The plant FMU: an LTI plant already discretised exactly (zero-order hold at the tick) on the Python side,
-//! inputs `command` and `disturbance` (added to the command at the plant input by the exporter's B), output `angle`.
+//! The plant FMU: inputs `command` and `disturbance` (the exporter's B adds the disturbance at the plant input or
+//! output), output `angle`. A continuous plant (x' = A x + B u) is integrated exactly over each communication
+//! step with the inputs held: the zero-order-hold discretisation for that step length, computed on first use and
+//! cached. A discrete plant (x+ = A x + B u) is ticked by the instance like the controller.
 
 use crate::model::Model;
-use crate::resources::ModelSpec;
+use crate::resources::{ModelSpec, Timing};
+use nalgebra::DMatrix;
+use quadcore::sim::lti::expm;
+
+/// Step lengths whose discretisation is kept: a fixed-step master needs one, plus one for a shortened last step;
+/// masters that vary the step recompute (one small matrix exponential each).
+const CACHE_SIZE: usize = 8;
 
 pub struct PlantModel {
     n: usize,
+    timing: Timing,
+    /// Row-major n x n and n x 2: the discrete matrices (sampled) or the continuous ones.
     a: Vec<f64>,
     b: Vec<f64>,
     c: Vec<f64>,
     d: [f64; 2],
+    /// Continuous plants: (h bits, Phi(h), Gamma(h)), most recent last.
+    cache: Vec<(u64, Vec<f64>, Vec<f64>)>,
     x: Vec<f64>,
     x_next: Vec<f64>,
     u: [f64; 2],
@@ -25,14 +37,59 @@ impl PlantModel {
         }
         Ok(PlantModel {
             n: spec.n,
+            timing: spec.timing,
             a: spec.a.clone(),
             b: spec.b.clone(),
             c: spec.c.clone(),
             d: [spec.d[0], spec.d[1]],
+            cache: Vec::new(),
             x: vec![0.0; spec.n],
             x_next: vec![0.0; spec.n],
             u: [0.0; 2],
         })
+    }
+
+    /// Index into `cache` of the exact discretisation over `h` seconds, computing it if absent.
+    fn discretisation(&mut self, h: f64) -> Result<usize, String> {
+        let key = h.to_bits();
+        if let Some(i) = self.cache.iter().position(|(k, _, _)| *k == key) {
+            return Ok(i);
+        }
+        let n = self.n;
+        // e^{M h} with M = [[A, B], [0, 0]] is [[Phi, Gamma], [0, I]]: Phi = e^{A h}, Gamma = int_0^h e^{A s} ds B.
+        let mut m = DMatrix::<f64>::zeros(n + 2, n + 2);
+        for i in 0..n {
+            for j in 0..n {
+                m[(i, j)] = self.a[i * n + j] * h;
+            }
+            m[(i, n)] = self.b[2 * i] * h;
+            m[(i, n + 1)] = self.b[2 * i + 1] * h;
+        }
+        let e = expm(&m).map_err(|err| format!("cannot discretise the plant over {h} s: {err}"))?;
+        let phi: Vec<f64> = (0..n * n).map(|k| e[(k / n, k % n)]).collect();
+        let gamma: Vec<f64> = (0..2 * n).map(|k| e[(k / 2, n + k % 2)]).collect();
+        if phi.iter().chain(&gamma).any(|v| !v.is_finite()) {
+            return Err(format!(
+                "the plant's discretisation over {h} s overflows (an unstable plant over too long a step)"
+            ));
+        }
+        if self.cache.len() == CACHE_SIZE {
+            self.cache.remove(0);
+        }
+        self.cache.push((key, phi, gamma));
+        Ok(self.cache.len() - 1)
+    }
+
+    /// x <- a x + b u.
+    fn update(n: usize, a: &[f64], b: &[f64], x: &[f64], u: [f64; 2], out: &mut [f64]) {
+        for i in 0..n {
+            let ax: f64 = a[i * n..(i + 1) * n]
+                .iter()
+                .zip(x)
+                .map(|(a, x)| a * x)
+                .sum();
+            out[i] = ax + b[2 * i] * u[0] + b[2 * i + 1] * u[1];
+        }
     }
 }
 
@@ -54,14 +111,23 @@ impl Model for PlantModel {
         cx + self.d[0] * self.u[0] + self.d[1] * self.u[1]
     }
 
-    fn tick(&mut self) {
-        let n = self.n;
-        for i in 0..n {
-            let row = &self.a[i * n..(i + 1) * n];
-            let ax: f64 = row.iter().zip(&self.x).map(|(a, x)| a * x).sum();
-            self.x_next[i] = ax + self.b[2 * i] * self.u[0] + self.b[2 * i + 1] * self.u[1];
+    fn timing(&self) -> Timing {
+        self.timing
+    }
+
+    fn advance(&mut self, h: f64) -> Result<(), String> {
+        match self.timing {
+            Timing::Sampled { .. } => {
+                Self::update(self.n, &self.a, &self.b, &self.x, self.u, &mut self.x_next)
+            }
+            Timing::Continuous => {
+                let i = self.discretisation(h)?;
+                let (_, phi, gamma) = &self.cache[i];
+                Self::update(self.n, phi, gamma, &self.x, self.u, &mut self.x_next);
+            }
         }
         std::mem::swap(&mut self.x, &mut self.x_next);
+        Ok(())
     }
 
     fn reset(&mut self) {
@@ -98,15 +164,15 @@ mod tests {
     #[test]
     fn steps_a_first_order_plant() {
         // x+ = 0.5 x + u + 2 d, y = 3 x
-        let spec = parse("quadfmu 1\nkind plant\nguid g\ndt 0.001\nstates 1\ninputs 2\na 0.5\nb 1 2\nc 3\nd 0 0\n")
+        let spec = parse("quadfmu 2\nkind plant\nguid g\ntime discrete\ndt 0.001\nstates 1\ninputs 2\na 0.5\nb 1 2\nc 3\nd 0 0\n")
             .unwrap();
         let mut p = PlantModel::new(&spec).unwrap();
         p.set_input(0, 1.0);
         p.set_input(1, 0.25);
         assert_eq!(p.output(), 0.0);
-        p.tick();
+        p.advance(1e-3).unwrap();
         assert_eq!(p.output(), 3.0 * 1.5);
-        p.tick();
+        p.advance(1e-3).unwrap();
         assert_eq!(p.output(), 3.0 * (0.75 + 1.5));
         let s = p.state();
         p.reset();
@@ -114,5 +180,39 @@ mod tests {
         p.set_state(&s).unwrap();
         assert_eq!(p.output(), 3.0 * 2.25);
         assert!(p.set_state(&[1.0, 2.0]).is_err());
+    }
+
+    #[test]
+    fn integrates_a_continuous_plant_exactly_over_any_step() {
+        // x' = -2 x + u + 3 d, y = x: x(h) = e^{-2h} x0 + (1 - e^{-2h}) / 2 (u + 3 d)
+        let spec = parse(
+            "quadfmu 2\nkind plant\nguid g\ntime continuous\nstates 1\ninputs 2\na -2\nb 1 3\nc 1\nd 0 0\n",
+        )
+        .unwrap();
+        let mut p = PlantModel::new(&spec).unwrap();
+        p.set_input(0, 1.0);
+        p.set_input(1, 0.5);
+        let mut x = 0.0f64;
+        for h in [1e-3, 0.25, 1.5e-3, 1e-3, 0.0105, 0.25] {
+            p.advance(h).unwrap();
+            x = (-2.0 * h).exp() * x + (1.0 - (-2.0 * h).exp()) / 2.0 * 2.5;
+            assert!((p.output() - x).abs() < 1e-14, "h = {h}");
+        }
+        assert_eq!(p.cache.len(), 4); // each distinct step length discretised once
+        for k in 0..2 * CACHE_SIZE {
+            p.advance(1e-3 * (k + 2) as f64).unwrap();
+        }
+        assert_eq!(p.cache.len(), CACHE_SIZE);
+    }
+
+    #[test]
+    fn an_overflowing_discretisation_is_an_error() {
+        let spec = parse(
+            "quadfmu 2\nkind plant\nguid g\ntime continuous\nstates 1\ninputs 2\na 50\nb 1 1\nc 1\nd 0 0\n",
+        )
+        .unwrap();
+        let mut p = PlantModel::new(&spec).unwrap();
+        assert!(p.advance(1e-3).is_ok());
+        assert!(p.advance(1e3).unwrap_err().contains("overflows"));
     }
 }

@@ -4,10 +4,11 @@
 //! `model.txt` is line oriented, `#` starts a comment, each line is a key followed by whitespace-separated values:
 //!
 //! ```text
-//! quadfmu 1
+//! quadfmu 2
 //! kind controller        # or: plant
 //! guid {8c4e...}
-//! dt 0.001               # internal tick (s)
+//! time discrete          # x+ = a x + b u every dt; or (plants only) continuous: x' = a x + b u, no dt
+//! dt 0.001               # discrete only: the tick (s)
 //! states 6               # n
 //! inputs 1               # m: 1 for a controller (error), 2 for a plant (command, disturbance)
 //! a ...                  # n*n, row-major
@@ -24,7 +25,7 @@ use std::path::PathBuf;
 /// Name of the model file inside `resources/`.
 pub const MODEL_FILE: &str = "model.txt";
 /// Version of the model-file format this binary reads.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Kind {
@@ -41,13 +42,21 @@ impl Kind {
     }
 }
 
-/// A discrete state space model read from `model.txt`.
+/// How a model moves in time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Timing {
+    /// x+ = a x + b u once per tick of `dt` seconds, at start + j dt; the output is held between ticks.
+    Sampled { dt: f64 },
+    /// x' = a x + b u, integrated exactly over any step with the inputs held (zero-order hold).
+    Continuous,
+}
+
+/// A state space model read from `model.txt`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ModelSpec {
     pub kind: Kind,
     pub guid: String,
-    /// Internal tick (s).
-    pub dt: f64,
+    pub timing: Timing,
     pub n: usize,
     pub m: usize,
     pub a: Vec<f64>,
@@ -187,9 +196,9 @@ pub fn parse(text: &str) -> Result<ModelSpec, String> {
         ));
     }
     for (key, _, lineno) in &fields {
-        const KNOWN: [&str; 12] = [
-            "quadfmu", "kind", "guid", "dt", "states", "inputs", "a", "b", "c", "d", "u_min",
-            "u_max",
+        const KNOWN: [&str; 13] = [
+            "quadfmu", "kind", "guid", "time", "dt", "states", "inputs", "a", "b", "c", "d",
+            "u_min", "u_max",
         ];
         if !KNOWN.contains(key) {
             return Err(format!("line {lineno}: unknown key {key:?}"));
@@ -201,10 +210,29 @@ pub fn parse(text: &str) -> Result<ModelSpec, String> {
         k => return Err(format!("kind must be 'controller' or 'plant', got {k:?}")),
     };
     let guid = one("guid")?.to_string();
-    let dt = num("dt")?;
-    if !(dt.is_finite() && dt > 0.0) {
-        return Err(format!("dt must be positive and finite, got {dt}"));
-    }
+    let timing = match (one("time")?, kind) {
+        ("discrete", _) => {
+            let dt = num("dt")?;
+            if !(dt.is_finite() && dt > 0.0) {
+                return Err(format!("dt must be positive and finite, got {dt}"));
+            }
+            Timing::Sampled { dt }
+        }
+        ("continuous", Kind::Plant) => {
+            if get("dt").is_ok() {
+                return Err("dt is for discrete models only".into());
+            }
+            Timing::Continuous
+        }
+        ("continuous", Kind::Controller) => {
+            return Err("a controller must be discrete ('time discrete')".into())
+        }
+        (t, _) => {
+            return Err(format!(
+                "time must be 'discrete' or 'continuous', got {t:?}"
+            ))
+        }
+    };
     let n = count("states")?;
     let m = count("inputs")?;
     let want_m = match kind {
@@ -234,7 +262,7 @@ pub fn parse(text: &str) -> Result<ModelSpec, String> {
     Ok(ModelSpec {
         kind,
         guid,
-        dt,
+        timing,
         n,
         m,
         a: vector("a", n * n)?,
@@ -251,7 +279,7 @@ mod tests {
     use super::*;
 
     const CONTROLLER: &str =
-        "quadfmu 1\nkind controller\nguid {abc}\ndt 0.001\nstates 2\ninputs 1\n\
+        "quadfmu 2\nkind controller\nguid {abc}\ntime discrete\ndt 0.001\nstates 2\ninputs 1\n\
         a 0.5 0.1 0 0.25 # comment\nb 1 0\nc 0.1 0.2\nd 0.3\nu_min -inf\nu_max 2.5\n";
 
     #[test]
@@ -259,10 +287,21 @@ mod tests {
         let m = parse(CONTROLLER).unwrap();
         assert_eq!(m.kind, Kind::Controller);
         assert_eq!((m.n, m.m), (2, 1));
+        assert_eq!(m.timing, Timing::Sampled { dt: 0.001 });
         assert_eq!(m.a, vec![0.5, 0.1, 0.0, 0.25]);
         assert_eq!(m.u_min, f64::NEG_INFINITY);
         assert_eq!(m.u_max, 2.5);
         assert_eq!(m.guid, "{abc}");
+    }
+
+    #[test]
+    fn parses_a_continuous_plant() {
+        let p = "quadfmu 2\nkind plant\nguid g\ntime continuous\nstates 1\ninputs 2\na -2\nb 1 1\nc 1\nd 0 0\n";
+        assert_eq!(parse(p).unwrap().timing, Timing::Continuous);
+        let with_dt = p.replace("states", "dt 0.001\nstates");
+        assert!(parse(&with_dt)
+            .unwrap_err()
+            .contains("discrete models only"));
     }
 
     #[test]
@@ -277,7 +316,7 @@ mod tests {
         for (bad, what) in [
             (CONTROLLER.replace("b 1 0", "b 1"), "needs 2 values"),
             (
-                CONTROLLER.replace("quadfmu 1", "quadfmu 2"),
+                CONTROLLER.replace("quadfmu 2", "quadfmu 1"),
                 "format version",
             ),
             (
@@ -285,6 +324,14 @@ mod tests {
                 "dt must be positive",
             ),
             (CONTROLLER.replace("c 0.1 0.2", "c 0.1 nan"), "not a finite"),
+            (
+                CONTROLLER.replace("time discrete", "time continuous"),
+                "must be discrete",
+            ),
+            (
+                CONTROLLER.replace("time discrete", "time later"),
+                "time must be",
+            ),
             (
                 CONTROLLER.replace("kind controller", "kind robot"),
                 "kind must be",

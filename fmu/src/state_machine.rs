@@ -56,6 +56,8 @@ pub enum Call {
     DoStep,
     CancelStep,
     GetStatus,
+    /// A model-exchange function: exported for importers that bind every FMI 2.0 symbol, always refused.
+    ModelExchange,
 }
 
 use State::*;
@@ -95,7 +97,7 @@ impl Call {
     fn allowed(self) -> u16 {
         match self {
             Call::SetDebugLogging => ALL_BUT_FATAL,
-            Call::FreeInstance | Call::Reset | Call::FmuState => LIVE,
+            Call::FreeInstance | Call::Reset | Call::FmuState | Call::ModelExchange => LIVE,
             Call::SetupExperiment | Call::EnterInitializationMode | Call::SetInstantiated => {
                 mask(&[Instantiated])
             }

@@ -30,8 +30,9 @@ def export_controller(
 
     The FMU has inputs ``reference`` and ``measurement`` (rad) and output ``command`` = K (reference -
     measurement), clamped to [u_min, u_max], exactly as ``quadhinf.runtime.Controller``. It ticks at K's sample
-    time (1 ms for the 1 kHz controllers) inside ``fmi2DoStep``, which accepts any communication step that is a
-    whole number of ticks.
+    time (1 ms for the 1 kHz controllers) whenever ``fmi2DoStep`` crosses a tick, sampling the inputs held there,
+    and holds its output between ticks, so any positive communication step works (shorter or longer than a tick,
+    or not a multiple of it).
 
     Parameters
     ----------
@@ -86,19 +87,22 @@ def export_plant(
     disturbance: str = "input",
     stop_time: float = 2.0,
 ) -> pathlib.Path:
-    """Write an FMI 2.0 co-simulation FMU of the plant ``G`` discretised exactly (zero-order hold) at ``dt``.
+    """Write an FMI 2.0 co-simulation FMU of the plant ``G``.
 
     Inputs ``command`` and ``disturbance`` (rad), output ``angle`` (rad). With ``disturbance="input"`` (default)
-    the disturbance adds to the command at the plant input, with ``"output"`` to the angle.
+    the disturbance adds to the command at the plant input, with ``"output"`` to the angle. A continuous ``G`` is
+    integrated exactly over each communication step of any length with the inputs held (the zero-order-hold
+    discretisation for that step length, computed once per length); a discrete ``G`` ticks every ``dt`` like the
+    controller FMU.
 
     Parameters
     ----------
     G : control.StateSpace or control.TransferFunction
-        SISO plant, continuous (discretised here) or discrete with sample time ``dt``.
+        SISO plant, continuous or discrete with sample time ``dt``.
     path : str or pathlib.Path
         Target ``.fmu`` file, or an existing directory to write ``<name>.fmu`` into.
     dt : float
-        Internal tick (s); each ``fmi2DoStep`` must be a whole number of ticks.
+        The default communication step (s) of the FMU's DefaultExperiment; for a discrete ``G`` also its tick.
     name : str, optional
         modelIdentifier (a C identifier); default ``"QuadhinfPlant"``.
     stop_time : float
@@ -118,8 +122,9 @@ def export_plant(
         Variable("disturbance", "input", "continuous", "rad", f"Disturbance added at the plant {disturbance}"),
         Variable("angle", "output", "continuous", "rad", "Attitude angle y"),
     ]
-    summary = (f"Linear attitude plant of order {model.n}, discretised exactly (zero-order hold) at {model.dt!r} s; "
-               f"disturbance at the plant {disturbance}.")
+    timing = ("integrated exactly (zero-order hold) over each communication step" if model.continuous
+              else f"discrete, ticking every {model.dt!r} s")
+    summary = f"Linear attitude plant of order {model.n}, {timing}; disturbance at the plant {disturbance}."
     xml = model_description(
         model_identifier=ident, model_name=ident, guid=guid, description=summary, variables=variables,
         output_depends_on_inputs=bool((model.d != 0.0).any()), dt=model.dt, stop_time=stop_time,

@@ -1,4 +1,4 @@
-"""Turn python-control models into the discrete matrices the FMU library steps."""
+"""Turn python-control models into the matrices the FMU library runs."""
 
 from __future__ import annotations
 
@@ -13,14 +13,16 @@ from quadhinf._validate import as_real as as_float
 
 
 @dataclass(frozen=True)
-class DiscreteModel:
-    """x+ = a x + b u, y = c x + d u, stepping every ``dt`` seconds (single output)."""
+class FmuModel:
+    """x+ = a x + b u (discrete, one tick every ``dt`` s) or x' = a x + b u (``continuous``; ``dt`` is then only
+    the default communication step), y = c x + d u (single output)."""
 
     a: np.ndarray  # (n, n)
     b: np.ndarray  # (n, m)
     c: np.ndarray  # (n,)
     d: np.ndarray  # (m,)
     dt: float
+    continuous: bool = False
 
     @property
     def n(self) -> int:
@@ -34,7 +36,7 @@ def _ss(name: str, sys) -> ct.StateSpace:
     return as_ss(name, sys)
 
 
-def controller_model(K) -> DiscreteModel:
+def controller_model(K) -> FmuModel:
     """The controller's discrete realisation: input the error r - y, output the command."""
     if isinstance(K, (ct.StateSpace, ct.TransferFunction)) and not is_discrete(K):
         raise ValueError(
@@ -43,7 +45,7 @@ def controller_model(K) -> DiscreteModel:
         )
     ss = _ss("K", K)
     dt = sample_time("K", K)
-    return DiscreteModel(
+    return FmuModel(
         a=np.array(ss.A, dtype=float).reshape(ss.nstates, ss.nstates),
         b=np.array(ss.B, dtype=float).reshape(ss.nstates, 1),
         c=np.array(ss.C, dtype=float).reshape(ss.nstates),
@@ -52,8 +54,9 @@ def controller_model(K) -> DiscreteModel:
     )
 
 
-def plant_model(G, dt: float, disturbance: str) -> DiscreteModel:
-    """The plant discretised exactly at ``dt`` (zero-order hold) with inputs (command, disturbance).
+def plant_model(G, dt: float, disturbance: str) -> FmuModel:
+    """The plant with inputs (command, disturbance): continuous as given (the FMU integrates it exactly over each
+    communication step), or discrete with sample time ``dt``.
 
     ``disturbance="input"`` adds the disturbance to the command at the plant input, ``"output"`` to the angle.
     """
@@ -64,9 +67,7 @@ def plant_model(G, dt: float, disturbance: str) -> DiscreteModel:
     if disturbance not in ("input", "output"):
         raise ValueError(f"disturbance must be 'input' or 'output', got {disturbance!r}")
     g_dt = sample_time("G", G) or None
-    if g_dt is None:
-        ss = ct.sample_system(ss, dt, "zoh")
-    elif not math.isclose(g_dt, dt, rel_tol=1e-12):
+    if g_dt is not None and not math.isclose(g_dt, dt, rel_tol=1e-12):
         raise ValueError(f"G is discrete with dt={g_dt} s but dt={dt} s was asked; pass a continuous G or dt={g_dt}")
     n = ss.nstates
     a = np.array(ss.A, dtype=float).reshape(n, n)
@@ -77,6 +78,4 @@ def plant_model(G, dt: float, disturbance: str) -> DiscreteModel:
         b2, d2 = np.hstack([b, b]), np.array([d, d])
     else:
         b2, d2 = np.hstack([b, np.zeros((n, 1))]), np.array([d, 1.0])
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b2))):
-        raise ValueError("G could not be discretised (non-finite matrices)")
-    return DiscreteModel(a=a, b=b2, c=c, d=d2, dt=dt)
+    return FmuModel(a=a, b=b2, c=c, d=d2, dt=dt, continuous=g_dt is None)
