@@ -105,3 +105,17 @@ def test_bad_input_is_a_value_error():
         fit_tf(e, delay=-1.0)
     with pytest.raises(ValueError, match="non-finite"):
         fit_frequency_response([1.0, 2.0, 3.0, 4.0, 5.0], [1, 1, np.nan, 1, 1], n_poles=1)
+
+
+def test_compare_scores_like_the_fit_table():
+    # ident.compare is the fit table's own fit percent (MATLAB compare), usable on any model and record
+    import quadhinf as qh
+
+    e = qh.datasets.paper_flights("pitch", seed=0)[0]
+    table = qh.ident.fit_tf([e], poles=3, zeros=0)
+    row = table.rows[0]
+    cmp = qh.ident.compare(row["model"], e)
+    assert cmp.fit_percent == pytest.approx(row["fit_percent"], abs=0.05)
+    assert cmp["y_hat"].shape == e.output.shape
+    with pytest.raises(TypeError, match="experiment"):
+        qh.ident.compare(row["model"], e.output)

@@ -38,25 +38,8 @@ def read_experiment(path: str, axis: str, *, fmt: str = "auto", t0: float | None
     if not hasattr(rec, "experiment"):
         if rec.axis != axis:
             raise ValueError(f"{pathlib.Path(path).name} holds the {rec.axis} axis, not {axis}")
-        return _segment(rec, t0, t1)
+        return rec if t0 is None and t1 is None else rec.segment(t0, t1)
     return rec.experiment(axis, signal, t0=t0, t1=t1)
-
-
-def _segment(e, t0, t1):
-    """The part of ``e`` between t0 and t1 (s), for readers without their own segment selection."""
-    if t0 is None and t1 is None:
-        return e
-    import numpy as np
-
-    from quadhinf import Experiment
-
-    lo = -np.inf if t0 is None else t0
-    hi = np.inf if t1 is None else t1
-    sel = (e.t >= lo) & (e.t <= hi)
-    if sel.sum() < 64:
-        raise ValueError(f"the segment t0={t0}, t1={t1} keeps {int(sel.sum())} samples (need at least 64)")
-    return Experiment(e.t[sel], e.reference[sel], e.output[sel], axis=e.axis,
-                      input=None if e.input is None else e.input[sel], name=e.name, meta=e.meta)
 
 
 class Progress:

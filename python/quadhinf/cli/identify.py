@@ -127,13 +127,13 @@ def _records(name: str, axis: str, args) -> list:
 def _records_of(name: str, axis: str, args) -> list:
     import pathlib
 
-    from quadhinf.cli._common import _segment, open_record
+    from quadhinf.cli._common import open_record
 
     rec = open_record(name, fmt=args.format, log_index=args.log_index)
     if not hasattr(rec, "experiment"):  # a CSV record
         if rec.axis != axis:
             raise ValueError(f"{pathlib.Path(name).name} holds the {rec.axis} axis, not {axis}")
-        return [_segment(rec, args.t0, args.t1)]
+        return [rec if args.t0 is None and args.t1 is None else rec.segment(args.t0, args.t1)]
     signal = args.signal or ("angle" if "angle" in rec.signals else "rate")
     if args.t0 is not None or args.t1 is not None:
         return [rec.experiment(axis, signal, t0=args.t0, t1=args.t1)]

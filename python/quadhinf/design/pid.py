@@ -82,20 +82,19 @@ class Cascade:
         if not lo < hi:
             raise ValueError(f"limits must be (low, high) with low < high, got {limits!r}")
         self.limits = (lo, hi)
-        self._A, self._B = np.asarray(self.K.A, float), np.asarray(self.K.B, float).ravel()
-        self._C, self._D = np.asarray(self.K.C, float).ravel(), float(np.asarray(self.K.D).ravel()[0])
-        self.reset()
+        # the compiled 1 kHz runtime steps the controller (the same code the C export and the FMU run)
+        from quadhinf.runtime import Controller
+
+        self._ctrl = Controller(self.K, u_min=lo, u_max=hi)
 
     def reset(self) -> None:
         """Zero the controller state."""
-        self._x = np.zeros(self._A.shape[0])
+        self._ctrl.reset()
 
     def step(self, reference: float, measurement: float) -> float:
-        """One controller period: the inner-loop angle set-point (rad) for the error reference - measurement."""
-        e = float(reference) - float(measurement)
-        u = float(self._C @ self._x + self._D * e)
-        self._x = self._A @ self._x + self._B * e
-        return min(max(u, self.limits[0]), self.limits[1])
+        """One controller period: the inner-loop angle set-point (rad) for the error reference - measurement,
+        clamped to ``limits`` (anti-windup by conditional integration, as the runtime does)."""
+        return self._ctrl.step(reference, measurement)
 
     def run(self, plant_step: Callable[[float, float], float], reference, *, y0: float = 0.0) -> dict:
         """Closed-loop run: returns dict of arrays ``t``, ``r``, ``y`` (measured angle), ``u`` (set-point)."""

@@ -2,10 +2,12 @@
 
 ``estimate_frf`` (H1 with period/Welch averaging, coherence, automatic band), ``fit_tf`` (every structure for
 every flight in one parallel Rust call; a :class:`FitTable`), ``select_nominal`` (the model nearest the median
-response), ``estimate_delay``/``coupling_ratio`` (the paper's pre-identification checks).
+response), ``compare`` (MATLAB ``compare``: simulated fit percent), ``estimate_delay``/``coupling_ratio``
+(the paper's pre-identification checks).
 """
 
 from quadhinf.ident.checks import Coupling, DelayEstimate, coupling_ratio, estimate_delay
+from quadhinf.ident.compare import Comparison, compare
 from quadhinf.ident.fitting import FIT_TIE_POINTS, FitTable, fit_frequency_response, fit_tf
 from quadhinf.ident.frf import FRF, estimate_frf
 from quadhinf.ident.selection import (
@@ -17,7 +19,8 @@ from quadhinf.ident.selection import (
 )
 
 __all__ = [
-    "FIT_TIE_POINTS", "FRF", "Coupling", "DelayEstimate", "FitTable", "cancellation_report", "coupling_ratio",
+    "FIT_TIE_POINTS", "FRF", "Comparison", "Coupling", "DelayEstimate", "FitTable", "cancellation_report", "compare",
+    "coupling_ratio",
     "estimate_delay", "estimate_frf", "fit_frequency_response", "fit_tf", "median_response",
     "near_cancellations", "pole_distribution", "select_nominal",
 ]

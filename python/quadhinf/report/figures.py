@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from quadhinf import paper  # noqa: E402
+from quadhinf import ident, paper  # noqa: E402
 from quadhinf.report import loops  # noqa: E402
 
 RAD2DEG = 180.0 / np.pi
@@ -230,8 +230,8 @@ def fig_fit_vs_data(results) -> Figure:
         picks = [0, len(ar.flights) - 1] if len(ar.flights) > 1 else [0]
         for i, k in enumerate(picks):
             e = ar.flights[k]
-            yhat = loops.simulate(ar.nominal, e.t, e.reference)
-            fitp = _fit_percent(e.output, yhat)  # over the whole flight
+            cmp = ident.compare(ar.nominal, e)  # the fit table's own fit percent, over the whole flight
+            yhat, fitp = cmp.y_hat, cmp.fit_percent
             win = e.t <= e.t[0] + FIT_WINDOW_S  # a window, so the two curves can be told apart
             th = np.flatnonzero(win)[_thin(int(win.sum()))]
             ax[i, j].plot(e.t[th], e.output[th] * RAD2DEG, "--", color="0.3", lw=1.0, label="measured")
@@ -243,11 +243,6 @@ def fig_fit_vs_data(results) -> Figure:
                                "(fit % over the whole flight)")
             ax[i, j].legend(loc="upper right")
     return _finish(fig, "Nominal model against flight data, same input (paper Fig. 2.8)")
-
-
-def _fit_percent(y, yhat) -> float:
-    y, yhat = np.ravel(y), np.ravel(yhat)
-    return float(100 * (1 - np.linalg.norm(y - yhat) / np.linalg.norm(y - y.mean())))
 
 
 def fig_uncertainty(results) -> Figure:
@@ -530,12 +525,12 @@ def fig_identification(experiments: list, models: list, frfs: list | None = None
     ax[0, 0].legend(loc="lower left", ncol=2)
     for i in range(n_time):
         e, G = experiments[i], models[i]
-        yhat = loops.simulate(G, e.t, e.reference)
+        cmp = ident.compare(G, e)
+        yhat, fitp = cmp.y_hat, cmp.fit_percent
         a = ax[1 + i, 0]
         th = _thin(e.t.size)
         a.plot(e.t[th], e.reference[th] * RAD2DEG, color="0.6", lw=0.8, label="reference")
         a.plot(e.t[th], e.output[th] * RAD2DEG, "--", color="0.2", lw=1.0, label="measured")
-        fitp = _fit_percent(e.output, yhat)
         a.plot(e.t[th], yhat[th] * RAD2DEG, color="tab:red", lw=1.0, label=f"model ({fitp:.1f} % fit)")
         a.set_xlabel("time (s)")
         a.set_ylabel(f"{e.axis} angle (deg)")

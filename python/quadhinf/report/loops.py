@@ -15,18 +15,6 @@ from quadhinf.analysis import hinfnorm, step_metrics
 from quadhinf.design.hinf import closed_loop_peaks, loop_stack
 
 
-def simulate(G, t, u) -> np.ndarray:
-    """Response of continuous SISO ``G`` to ``u`` held between the uniform samples ``t`` (s): ZOH-exact,
-    C-speed (scipy ``lfilter`` on the ZOH discretisation) for whole flight records."""
-    from scipy import signal
-
-    t = np.asarray(t, dtype=float)
-    dt = float((t[-1] - t[0]) / (t.size - 1))
-    Gd = ct.c2d(ct.tf(G), dt, method="zoh")
-    num, den = np.ravel(Gd.num[0][0]), np.ravel(Gd.den[0][0])
-    return signal.lfilter(num / den[0], den / den[0], np.asarray(u, dtype=float))
-
-
 def closed_loop(G, K):
     """(T, U): reference -> output and reference -> command of the unity-feedback loop, in K's time domain."""
     if is_discrete(K):

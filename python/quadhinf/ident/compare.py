@@ -1,0 +1,44 @@
+"""MATLAB ``compare``: a model simulated on an experiment's input, and its NRMSE fit percent (compiled core)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from quadhinf import _core
+from quadhinf._lti import as_ss
+from quadhinf._results import Record
+from quadhinf.experiment import Experiment
+
+__all__ = ["Comparison", "compare"]
+
+
+@dataclass(frozen=True, repr=False)
+class Comparison(Record):
+    """``fit_percent``: 100 (1 - |y - y_hat| / |y - mean(y)|) with the initial state estimated (as the fit
+    table's); ``y_hat``: the model's response from rest on the experiment's clock (rad)."""
+
+    fit_percent: float
+    y_hat: np.ndarray
+
+
+def compare(model, experiment: Experiment, *, hold: str = "foh", estimate_initial: bool = True) -> Comparison:
+    """Simulate the continuous SISO ``model`` (reference -> output) on ``experiment`` and score it.
+
+    ``hold`` is the inter-sample behaviour of the reference ("foh" linear, "zoh" held), as in ``fit_tf``;
+    ``estimate_initial`` fits the initial state before scoring (MATLAB ``compare``'s default), so a record that
+    does not start at rest is not penalised. The same computation gives ``FitTable`` rows their ``fit_percent``.
+    """
+    if not isinstance(experiment, Experiment):
+        raise TypeError(f"experiment must be a quadhinf.Experiment, got {type(experiment).__name__}")
+    if hold not in ("foh", "zoh"):
+        raise ValueError(f"hold must be 'foh' or 'zoh', got {hold!r}")
+    tf = ct.tf(as_ss("model", model, time="continuous"))
+    num = np.ascontiguousarray(np.ravel(tf.num[0][0]), dtype=float)
+    den = np.ascontiguousarray(np.ravel(tf.den[0][0]), dtype=float)
+    u, y = np.ascontiguousarray(experiment.reference), np.ascontiguousarray(experiment.output)
+    fit = _core.ident_fit_percent(num, den, u, y, experiment.dt, hold=hold, estimate_initial=bool(estimate_initial))
+    y_hat = _core.ident_simulate_tf(num, den, u, experiment.dt, hold=hold)
+    return Comparison(float(fit), np.asarray(y_hat))
