@@ -212,15 +212,23 @@ def cover_result(models, nominal, *, order: int = 2, omega=None) -> CoverResult:
     return result
 
 
-def cover(models, nominal, *, order: int = 2, omega=None) -> ct.TransferFunction:
-    """A stable, minimum-phase W of ``order`` with |W(jw)| >= |G_i(jw)/G0(jw) - 1| for every model at every grid
-    frequency (rad/s; default a log grid spanning the models' dynamics), as tight as the order allows.
+class CoverWeight(ct.TransferFunction):
+    """The cover W (a python-control TransferFunction) with what the cover computation knows about it:
+    ``cover`` (the :class:`CoverResult`) and ``tightness`` (dB, the largest overbound on the grid). Arithmetic
+    on it gives plain transfer functions."""
 
-    The returned transfer function carries ``W.tightness`` (dB, the largest overbound on the grid) and
-    ``W.cover`` (the full :class:`CoverResult`).
+    def __init__(self, result: CoverResult):
+        super().__init__(result.W.num, result.W.den)
+        self.cover = result
+
+    @property
+    def tightness(self) -> float:
+        return self.cover.tightness_db
+
+
+def cover(models, nominal, *, order: int = 2, omega=None) -> CoverWeight:
+    """A stable, minimum-phase W of ``order`` with |W(jw)| >= |G_i(jw)/G0(jw) - 1| for every model at every grid
+    frequency (rad/s; default a log grid spanning the models' dynamics), as tight as the order allows (MATLAB
+    ``ucover``). Returns a :class:`CoverWeight`: a TransferFunction with ``tightness`` and ``cover``.
     """
-    res = cover_result(models, nominal, order=order, omega=omega)
-    W = res.W
-    W.tightness = res.tightness_db
-    W.cover = res
-    return W
+    return CoverWeight(cover_result(models, nominal, order=order, omega=omega))
