@@ -6,7 +6,7 @@
 use crate::model::Model;
 use crate::resources::{ModelSpec, Timing};
 use nalgebra::DMatrix;
-use quadcore::sim::lti::expm;
+use quadcore::lti::zoh_matrices;
 
 /// Step lengths whose discretisation is kept: a fixed-step master needs one, plus one for a shortened last step;
 /// masters that vary the step recompute (one small matrix exponential each).
@@ -56,18 +56,13 @@ impl PlantModel {
             return Ok(i);
         }
         let n = self.n;
-        // e^{M h} with M = [[A, B], [0, 0]] is [[Phi, Gamma], [0, I]]: Phi = e^{A h}, Gamma = int_0^h e^{A s} ds B.
-        let mut m = DMatrix::<f64>::zeros(n + 2, n + 2);
-        for i in 0..n {
-            for j in 0..n {
-                m[(i, j)] = self.a[i * n + j] * h;
-            }
-            m[(i, n)] = self.b[2 * i] * h;
-            m[(i, n + 1)] = self.b[2 * i + 1] * h;
-        }
-        let e = expm(&m).map_err(|err| format!("cannot discretise the plant over {h} s: {err}"))?;
-        let phi: Vec<f64> = (0..n * n).map(|k| e[(k / n, k % n)]).collect();
-        let gamma: Vec<f64> = (0..2 * n).map(|k| e[(k / 2, n + k % 2)]).collect();
+        let a = DMatrix::from_row_slice(n, n, &self.a);
+        let b = DMatrix::from_row_slice(n, 2, &self.b);
+        let (phi, gamma) = zoh_matrices(&a, &b, h)
+            .map_err(|err| format!("cannot discretise the plant over {h} s: {err}"))?;
+        // row-major, the layout `update` reads
+        let phi: Vec<f64> = phi.transpose().iter().copied().collect();
+        let gamma: Vec<f64> = gamma.transpose().iter().copied().collect();
         if phi.iter().chain(&gamma).any(|v| !v.is_finite()) {
             return Err(format!(
                 "the plant's discretisation over {h} s overflows (an unstable plant over too long a step)"
