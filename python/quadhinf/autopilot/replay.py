@@ -70,6 +70,45 @@ def closed_loop(ctrl: FirmwareController, G, *, delay: float = 0.0, angle: bool 
     return ct.interconnect([Ka, K, Gd], inplist=["asp"], outlist=["angle", "rate", "u", "rsp"], name="angle_loop")
 
 
+def rate_response(ctrl: FirmwareController, G, t, r, *, delay: float = 0.0) -> np.ndarray | None:
+    """The rate (rad/s) the closed rate loop answers to the setpoint ``r`` (rad/s, sampled at ``t``), computed as
+    one SISO filter ``T = G Cr / (1 + G Cy)`` in second-order sections at the loop rate (fast and well
+    conditioned at 8 kHz); ``None`` when that closed loop is unstable."""
+    from scipy.signal import sosfilt, zpk2sos
+
+    dt = ctrl.dt
+    Gd = ct.sample_system(ct.tf(G), dt, method="zoh")
+    ng, dg = np.atleast_1d(Gd.num[0][0]), np.atleast_1d(Gd.den[0][0])
+    k = int(round(max(0.0, float(delay)) / dt))
+    dg = np.concatenate([dg, np.zeros(k)])
+    (nr, ny), dc = _combine_paths(ctrl)
+    num = np.polymul(ng, nr)
+    den = np.polyadd(np.polymul(dg, dc), np.polymul(ng, ny))
+    poles = np.roots(den)
+    if poles.size and np.max(np.abs(poles)) >= 1.0:
+        return None
+    zeros = np.roots(num) if len(np.trim_zeros(num, "f")) > 1 else np.array([])
+    gain = np.trim_zeros(num, "f")[0] / den[0]
+    # numerator degree below the denominator's: the response is delayed by the difference (zpk2sos keeps that)
+    t, r = np.asarray(t, float), np.asarray(r, float)
+    n = int(math.floor((t[-1] - t[0]) / dt)) + 1
+    tl = t[0] + dt * np.arange(n)
+    rl = np.interp(tl, t, r)
+    delay_samples = len(den) - len(np.trim_zeros(num, "f"))
+    sos = zpk2sos(zeros, poles, gain)
+    yl = sosfilt(sos, rl)
+    if delay_samples:
+        yl = np.concatenate([np.zeros(delay_samples), yl[:-delay_samples]])
+    return np.interp(t, tl, yl)
+
+
+def _combine_paths(ctrl: FirmwareController):
+    from quadhinf.autopilot.model import _combine
+
+    r, y = ctrl.rate._paths()
+    return _combine([r, y])
+
+
 def simulate(loop: ct.StateSpace, t, r) -> np.ndarray:
     """Run the discrete ``loop`` on the setpoint ``r`` sampled at ``t`` (linear interpolation onto the loop's clock,
     zero initial state); every output resampled back onto ``t``, shape (n_outputs, len(t))."""
@@ -107,7 +146,13 @@ class Replay:
     t, measured, predicted : ndarray
         The rate experiment's clock (s), logged and predicted rate (rad/s).
     candidates : list of dict
-        Every plant tried: ``n_poles``, ``n_zeros``, ``plant_fit_percent``, ``fit_percent``.
+        Every plant tried: ``from`` ("direct", "instrument", "closed-loop"), ``n_poles``, ``n_zeros``,
+        ``plant_fit_percent`` (its own fit on the actuator record), ``closed_loop_stable``,
+        ``train_fit_percent`` (the replay fit on the part of the window used for choosing).
+    validation_fit_percent : float or None
+        The chosen plant's replay fit on the rest of the window.
+    chosen : str
+        Where the chosen plant came from.
     """
 
     controller: FirmwareController
@@ -120,6 +165,8 @@ class Replay:
     measured: np.ndarray = field(repr=False)
     predicted: np.ndarray = field(repr=False)
     candidates: list = field(default_factory=list, repr=False)
+    validation_fit_percent: float | None = None
+    chosen: str = ""
 
     def trusted(self, threshold: float = DEFAULT_THRESHOLD) -> bool:
         """Whether the rate-loop replay fit reaches ``threshold`` percent."""
@@ -128,8 +175,14 @@ class Replay:
     def verdict(self, threshold: float = DEFAULT_THRESHOLD) -> str:
         """One line saying what the replay found."""
         ang = "" if self.angle_fit_percent is None else f", angle {self.angle_fit_percent:.1f} %"
-        head = (f"replay of the logged {self.controller.firmware} gains around the identified airframe: rate "
-                f"{self.fit_percent:.1f} %{ang} fit")
+        if self.validation_fit_percent is not None:
+            ang += f" (rate {self.validation_fit_percent:.1f} % on the part not used to identify)"
+        head = (f"replay of the logged {self.controller.firmware} gains around the identified airframe "
+                f"({self.chosen}): rate {self.fit_percent:.1f} %{ang} fit")
+        if not any(c.get("closed_loop_stable", True) for c in self.candidates):
+            return (f"replay of the logged {self.controller.firmware} gains: the closed loop around every "
+                    f"identified airframe is unstable, yet the aircraft flew: the logged gains' model does not "
+                    "describe this flight (a different or adaptive controller?), so it cannot be trusted to retune it")
         if self.trusted(threshold):
             return head
         return (f"{head}, below {threshold:g} %: the model does not reproduce this flight, so it cannot be "
@@ -177,26 +230,76 @@ def instrument_frf(actuator: Experiment):
     return FRF(w, t_yr.response[ia] / t_ur.response[ib], coh, averaging="given", experiment=actuator)
 
 
-def replay(ctrl: FirmwareController, actuator: Experiment, rate: Experiment, *, angle: Experiment | None = None,
-           poles=range(1, 4), zeros=range(0, 2), actuator_scale: float = 1.0, max_candidates: int = 6) -> Replay:
-    """Identify the airframe from ``actuator`` and replay the logged closed loop(s) with ``ctrl``.
+def _lag_plant(x: np.ndarray) -> ct.TransferFunction:
+    """``b / (s (t1 s + 1)(t2 s + 1))`` from ``x = log(b, t1, t2)``: torque -> rate with motor and sensing lags."""
+    b, t1, t2 = np.exp(x)
+    return ct.tf([b], np.polymul(np.polymul([t1, 1.0], [t2, 1.0]), [1.0, 0.0]))
+
+
+def fit_closed_loop(ctrl: FirmwareController, rate: Experiment, *, t_end: float | None = None,
+                    b0: float | None = None) -> ct.TransferFunction:
+    """Closed-loop output-error identification of the airframe ``b / (s (t1 s + 1)(t2 s + 1))``: the firmware
+    model closed around it, driven by the logged rate setpoint, fitted (least squares on log-parameters) to the
+    logged rate up to ``t_end`` (s, default the whole record). The controller is known exactly, so unlike a
+    direct fit of rate over controller output this has no closed-loop bias; judge it on data it was not fitted on.
+    """
+    from scipy.optimize import least_squares
+
+    t, r, y = np.asarray(rate.t), np.asarray(rate.reference), np.asarray(rate.output)
+    sel = t <= (t[-1] if t_end is None else t_end)
+    t, r, y = t[sel], r[sel], y[sel]
+    scale = float(np.linalg.norm(y - y.mean())) or 1.0
+
+    def residual(x):
+        y_hat = rate_response(ctrl, _lag_plant(x), t, r)
+        if y_hat is None:
+            return np.full(y.size, 10.0 * scale / np.sqrt(y.size))
+        return (y_hat - y) / scale
+
+    kp = abs(ctrl.gains.get("kp", 0.0)) or 0.1
+    starts = [b0] if b0 else [w / kp for w in (10.0, 30.0, 100.0)]  # crossover guesses (rad/s)
+    best = None
+    for b in starts:
+        x0 = np.log([b, 0.02, 0.005])
+        res = least_squares(residual, x0, bounds=(np.log([1e-3, 1e-4, 1e-4]), np.log([1e7, 1.0, 0.2])),
+                            x_scale=1.0, max_nfev=60)
+        if best is None or res.cost < best.cost:
+            best = res
+    return _lag_plant(best.x)
+
+
+def replay(ctrl: FirmwareController, actuator: Experiment | None, rate: Experiment, *,
+           angle: Experiment | None = None, poles=range(1, 4), zeros=range(0, 2), actuator_scale: float = 1.0,
+           max_candidates: int = 4, train: float = 0.6, closed_loop_fit: bool = True) -> Replay:
+    """Identify the airframe and replay the logged closed loop(s) with the firmware model ``ctrl``.
+
+    Candidate airframes: ``ident.fit_tf`` on the ``actuator`` record (controller output -> rate) directly and
+    with the rate setpoint as instrument (:func:`instrument_frf`), and the closed-loop output-error fit
+    (:func:`fit_closed_loop`). Each is judged by what it is for: closed with the firmware model and driven by the
+    logged rate setpoint, how well it predicts the logged rate. Candidates are ranked on the first ``train``
+    fraction of the window (where the closed-loop fit is fitted) and the chosen one is also scored on the rest,
+    which none of them saw (``validation_fit_percent``).
 
     Parameters
     ----------
     ctrl : FirmwareController
         The firmware model with the gains the log was flown with.
-    actuator, rate : Experiment
-        The log's ``actuator`` (controller output -> rate) and ``rate`` (rate setpoint -> rate) experiments of
-        the same window and axis.
+    actuator : Experiment or None
+        The log's ``actuator`` experiment of the same window (None: closed-loop fit only).
+    rate : Experiment
+        The ``rate`` experiment (rate setpoint -> rate, rad/s).
     angle : Experiment, optional
-        The ``angle`` experiment (angle setpoint -> angle), replayed too when given and the model has an angle loop.
+        The ``angle`` experiment (angle setpoint -> angle, rad), replayed too when the model has an angle loop.
     poles, zeros : iterable of int
-        Plant structures tried (``ident.fit_tf``).
+        Structures ``fit_tf`` tries (strictly proper ones are kept).
     actuator_scale : float
-        Logged controller-output unit -> normalised command (Betaflight: 1/1000).
+        Logged controller-output unit -> normalised command (Betaflight's PID sum: 1/1000).
     max_candidates : int
-        How many of the best-fitting minimum-phase plants (stable, or with an integrator) are replayed; the one whose closed loop
-        reproduces the rate log best is kept (the plant is judged by what it is used for).
+        How many of the best ``fit_tf`` models (by their own fit) are replayed.
+    train : float
+        Fraction of the window used to choose (and fit) the airframe, in (0, 1].
+    closed_loop_fit : bool
+        Include the closed-loop output-error candidate.
 
     Returns
     -------
@@ -206,43 +309,67 @@ def replay(ctrl: FirmwareController, actuator: Experiment, rate: Experiment, *, 
 
     if not isinstance(ctrl, FirmwareController):
         raise TypeError(f"ctrl must be a FirmwareController, got {type(ctrl).__name__}")
-    for name, e in (("actuator", actuator), ("rate", rate)) + ((("angle", angle),) if angle is not None else ()):
-        if not isinstance(e, Experiment):
+    for name, e in (("actuator", actuator), ("rate", rate), ("angle", angle)):
+        if e is not None and not isinstance(e, Experiment):
             raise TypeError(f"{name} must be an Experiment, got {type(e).__name__}")
+    if not isinstance(rate, Experiment):
+        raise TypeError("rate must be an Experiment")
     if not (math.isfinite(actuator_scale) and actuator_scale > 0):
         raise ValueError(f"actuator_scale must be a positive number, got {actuator_scale}")
-    act = scaled_actuator(actuator, actuator_scale)
-    data: list = [act]
-    inst = instrument_frf(act)
-    if inst is not None:
-        data.append(inst)
-    table = fit_tf(data, poles=poles, zeros=zeros)
-    rows = [r for r in table.rows if r.get("model") is not None and not r.get("rhp_zeros")
-            and np.isfinite(r.get("fit_percent", np.nan)) and _at_most_integrating(r["model"])]
-    if not rows:
-        raise ValueError("actuator: no stable (or integrating), minimum-phase airframe model fits the actuator -> "
-                         "rate record")
-    rows.sort(key=lambda r: -float(r["fit_percent"]))
+    if not (0.0 < float(train) <= 1.0):
+        raise ValueError(f"train must be a fraction in (0, 1], got {train}")
+    t, y = np.asarray(rate.t), np.asarray(rate.output)
+    t_split = t[0] + float(train) * (t[-1] - t[0])
+    fit_part = t <= t_split
+    held = ~fit_part
+
+    found: list[tuple[str, int, int, float, ct.TransferFunction, float]] = []
+    if actuator is not None:
+        act = scaled_actuator(actuator, actuator_scale)
+        data: list = [act]
+        inst = instrument_frf(act)
+        if inst is not None:
+            data.append(inst)
+        try:
+            table = fit_tf(data, poles=poles, zeros=zeros)
+        except ValueError:
+            table = None
+        # strictly proper (torque does not reach the rate instantly), minimum phase, at most integrating
+        rows = [] if table is None else [
+            r for r in table.rows if r.get("model") is not None and not r.get("rhp_zeros")
+            and int(r["n_zeros"]) < int(r["n_poles"]) and np.isfinite(r.get("fit_percent", np.nan))
+            and _at_most_integrating(r["model"])]
+        for src in (0, 1):
+            mine = sorted((r for r in rows if int(r["index"]) == src), key=lambda r: -float(r["fit_percent"]))
+            for r in mine[:max_candidates]:
+                found.append(("direct" if src == 0 else "instrument", int(r["n_poles"]), int(r["n_zeros"]),
+                              float(r["fit_percent"]), r["model"], float(r.get("delay", 0.0) or 0.0)))
+    if closed_loop_fit:
+        G = fit_closed_loop(ctrl, rate, t_end=t_split)
+        found.append(("closed-loop", 3, 0, float("nan"), G, 0.0))
+    if not found:
+        raise ValueError("actuator: no strictly proper, minimum-phase airframe model fits the record, and the "
+                         "closed-loop fit is off")
+
     best = None
     candidates = []
-    for r in rows[:max_candidates]:
-        G, d = r["model"], float(r.get("delay", 0.0) or 0.0)
-        try:
-            y_hat = predict(ctrl, G, rate, delay=d)
-        except (ValueError, np.linalg.LinAlgError):
-            continue
-        fp = fit_percent(rate.output, y_hat)
-        candidates.append({"from": "direct" if int(r["index"]) == 0 else "instrument",
-                           "n_poles": int(r["n_poles"]), "n_zeros": int(r["n_zeros"]),
-                           "plant_fit_percent": float(r["fit_percent"]), "fit_percent": fp})
-        if np.isfinite(fp) and (best is None or fp > best[0]):
-            best = (fp, r, y_hat)
-    if best is None:
-        raise ValueError("rate: no identified airframe model could be closed with the firmware model")
-    fp, r, y_hat = best
-    G, d = r["model"], float(r.get("delay", 0.0) or 0.0)
-    afp = None
-    if angle is not None and ctrl.angle is not None:
-        afp = fit_percent(angle.output, predict(ctrl, G, angle, delay=d, angle=True))
-    return Replay(ctrl, G, d, float(r["fit_percent"]), fp, afp, np.asarray(rate.t), np.asarray(rate.output),
-                  y_hat, candidates)
+    for src, n_p, n_z, own_fit, G, d in found:
+        y_hat = rate_response(ctrl, G, t, rate.reference, delay=d)
+        stable = y_hat is not None
+        f_fit = fit_percent(y[fit_part], y_hat[fit_part]) if stable else -math.inf
+        candidates.append({"from": src, "n_poles": n_p, "n_zeros": n_z, "plant_fit_percent": own_fit,
+                           "closed_loop_stable": stable, "train_fit_percent": f_fit})
+        if best is None or f_fit > best[0]:
+            best = (f_fit, G, d, y_hat, len(candidates) - 1)
+    _, G, d, y_hat, i = best
+    if y_hat is None:
+        fp, vfp, afp = -math.inf, None, None
+        y_hat = np.full(t.size, np.nan)
+    else:
+        fp = fit_percent(y, y_hat)
+        vfp = fit_percent(y[held], y_hat[held]) if held.sum() >= 16 else None
+        afp = None
+        if angle is not None and ctrl.angle is not None:
+            afp = fit_percent(angle.output, predict(ctrl, G, angle, delay=d, angle=True))
+    return Replay(ctrl, G, d, candidates[i]["plant_fit_percent"], fp, afp, t, y, y_hat, candidates,
+                  validation_fit_percent=vfp, chosen=candidates[i]["from"])
