@@ -19,6 +19,33 @@ from quadhinf.autopilot.model import FirmwareController
 from quadhinf.experiment import Experiment
 
 DEFAULT_THRESHOLD = 50.0  # percent; below it the replay is not trusted
+# the logged controller output must follow the model's (from the logged setpoint and rate) at least this closely
+CONTROLLER_CORRELATION_MIN = 0.5
+
+
+def controller_output(ctrl: FirmwareController, t, r, y) -> np.ndarray:
+    """What the firmware model outputs (normalised) given the logged rate setpoint ``r`` and rate ``y`` (rad/s,
+    sampled at ``t``, interpolated onto the loop clock), resampled onto ``t``. No plant is involved: compared with
+    the logged controller output it tests whether the logged gains are the controller that ran."""
+    K = ctrl.rate.controller()
+    t = np.asarray(t, float)
+    n = int(math.floor((t[-1] - t[0]) / ctrl.dt)) + 1
+    tl = t[0] + ctrl.dt * np.arange(n)
+    u = ct.forced_response(K, U=np.vstack([np.interp(tl, t, r), np.interp(tl, t, y)])).outputs
+    return np.interp(t, tl, np.ravel(u))
+
+
+def controller_correlation(ctrl: FirmwareController, actuator: Experiment, scale: float = 1.0) -> float:
+    """Correlation of the logged controller output (``actuator.reference`` times ``scale``) with the model's output
+    from the logged setpoint (``actuator.input``) and rate; NaN without a logged setpoint. The integrator's unknown
+    starting value only offsets the two, which a correlation ignores."""
+    if actuator.input is None:
+        return float("nan")
+    u_hat = controller_output(ctrl, actuator.t, actuator.input, actuator.output)
+    u = np.asarray(actuator.reference) * scale
+    if np.std(u) == 0 or np.std(u_hat) == 0:
+        return float("nan")
+    return float(np.corrcoef(u, u_hat)[0, 1])
 
 
 def fit_percent(y, y_hat) -> float:
@@ -153,6 +180,8 @@ class Replay:
         The chosen plant's replay fit on the rest of the window.
     chosen : str
         Where the chosen plant came from.
+    controller_correlation : float
+        :func:`controller_correlation` of the logged controller output with the model's (NaN when not logged).
     """
 
     controller: FirmwareController
@@ -167,10 +196,17 @@ class Replay:
     candidates: list = field(default_factory=list, repr=False)
     validation_fit_percent: float | None = None
     chosen: str = ""
+    controller_correlation: float = float("nan")
+
+    def controller_consistent(self) -> bool:
+        """Whether the logged controller output follows the model's (True when it was not logged)."""
+        c = self.controller_correlation
+        return bool(not np.isfinite(c) or c >= CONTROLLER_CORRELATION_MIN)
 
     def trusted(self, threshold: float = DEFAULT_THRESHOLD) -> bool:
-        """Whether the rate-loop replay fit reaches ``threshold`` percent."""
-        return bool(np.isfinite(self.fit_percent) and self.fit_percent >= threshold)
+        """Whether the rate-loop replay fit reaches ``threshold`` percent and the logged controller output is the
+        model's."""
+        return bool(np.isfinite(self.fit_percent) and self.fit_percent >= threshold and self.controller_consistent())
 
     def verdict(self, threshold: float = DEFAULT_THRESHOLD) -> str:
         """One line saying what the replay found."""
@@ -183,8 +219,14 @@ class Replay:
             return (f"replay of the logged {self.controller.firmware} gains: the closed loop around every "
                     f"identified airframe is unstable, yet the aircraft flew: the logged gains' model does not "
                     "describe this flight (a different or adaptive controller?), so it cannot be trusted to retune it")
+        cc = self.controller_correlation
+        if np.isfinite(cc):
+            head += f"; logged controller output vs the model's: correlation {cc:.2f}"
         if self.trusted(threshold):
             return head
+        if not self.controller_consistent():
+            return (f"{head}, below {CONTROLLER_CORRELATION_MIN}: the logged gains are not the controller that flew "
+                    "(adaptive or different firmware?), so the model cannot be trusted to retune it")
         return (f"{head}, below {threshold:g} %: the model does not reproduce this flight, so it cannot be "
                 "trusted to retune it")
 
@@ -257,14 +299,11 @@ def fit_closed_loop(ctrl: FirmwareController, rate: Experiment, *, t_end: float 
         return (y_hat - y) / scale
 
     kp = abs(ctrl.gains.get("kp", 0.0)) or 0.1
-    starts = [b0] if b0 else [w / kp for w in (10.0, 30.0, 100.0)]  # crossover guesses (rad/s)
-    best = None
-    for b in starts:
-        x0 = np.log([b, 0.02, 0.005])
-        res = least_squares(residual, x0, bounds=(np.log([1e-3, 1e-4, 1e-4]), np.log([1e7, 1.0, 0.2])),
-                            x_scale=1.0, max_nfev=60)
-        if best is None or res.cost < best.cost:
-            best = res
+    # start from the best of a few crossover guesses (rad/s), then refine that one
+    starts = [np.log([b0, 0.02, 0.005])] if b0 else [np.log([w / kp, 0.02, 0.005]) for w in (10.0, 30.0, 100.0)]
+    x0 = min(starts, key=lambda x: float(np.sum(residual(x) ** 2)))
+    best = least_squares(residual, x0, bounds=(np.log([1e-3, 1e-4, 1e-4]), np.log([1e7, 1.0, 0.2])),
+                         max_nfev=60)
     return _lag_plant(best.x)
 
 
@@ -371,5 +410,6 @@ def replay(ctrl: FirmwareController, actuator: Experiment | None, rate: Experime
         afp = None
         if angle is not None and ctrl.angle is not None:
             afp = fit_percent(angle.output, predict(ctrl, G, angle, delay=d, angle=True))
+    cc = controller_correlation(ctrl, actuator, actuator_scale) if actuator is not None else float("nan")
     return Replay(ctrl, G, d, candidates[i]["plant_fit_percent"], fp, afp, t, y, y_hat, candidates,
-                  validation_fit_percent=vfp, chosen=candidates[i]["from"])
+                  validation_fit_percent=vfp, chosen=candidates[i]["from"], controller_correlation=cc)
