@@ -2,8 +2,9 @@
 //! H-inf controller, Tustin at 1 kHz), without Python: `cargo run --release -p quadcore --example mc_throughput`.
 //! The full benchmark with the python-control ratio is `bench/bench_monte_carlo.py`.
 
+use quadcore::lti::{StateSpace, TimeBase};
 use quadcore::runtime::Controller;
-use quadcore::sim::monte_carlo::{ContinuousSiso, LinearMc, RunMetrics, Scenario};
+use quadcore::sim::monte_carlo::{LinearMc, RunMetrics, Scenario};
 use quadcore::sim::uncertainty_sampling::DeltaSampler;
 use std::time::Instant;
 
@@ -36,7 +37,7 @@ const K_C: [f64; 6] = [
 ];
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let g = ContinuousSiso::new(
+    let g = StateSpace::siso(
         "G",
         &[
             -15.493, 44.477476, -20.976192, -10.0, 0.0, 0.0, 0.0, -10.0, 0.0,
@@ -44,13 +45,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &[-1.0, 0.0, 0.0],
         &[0.0, 0.0, -15.474],
         0.0,
+        TimeBase::Continuous,
     )?;
-    let w = ContinuousSiso::new(
+    let w = StateSpace::siso(
         "W",
         &[-24779.678, 239.72406, -1000.0, 0.0],
         &[10000.0, 0.0],
         &[-4111.9593876, 39.77457437519992],
         1659.6,
+        TimeBase::Continuous,
     )?;
     let k = Controller::from_state_space(
         &K_A,

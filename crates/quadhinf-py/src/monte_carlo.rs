@@ -5,8 +5,9 @@ use numpy::{IntoPyArray, PyReadonlyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
+use quadcore::lti::{StateSpace, TimeBase};
 use quadcore::sim::monte_carlo::{
-    drive, AirframeSampler, ContinuousSiso, LinearMc, NonlinearMc, RunMetrics, Scenario, Trace,
+    drive, AirframeSampler, LinearMc, NonlinearMc, RunMetrics, Scenario, Trace,
 };
 use quadcore::sim::uncertainty_sampling::DeltaSampler;
 use quadcore::sim::Axis;
@@ -23,9 +24,17 @@ type SsArgs<'py> = (
     f64,
 );
 
-fn siso(name: &str, m: &SsArgs<'_>) -> PyResult<ContinuousSiso> {
+fn siso(name: &str, m: &SsArgs<'_>) -> PyResult<StateSpace> {
     let s = |a: &PyReadonlyArray1<'_, f64>| -> PyResult<Vec<f64>> { Ok(a.as_array().to_vec()) };
-    ContinuousSiso::new(name, &s(&m.0)?, &s(&m.1)?, &s(&m.2)?, m.3).map_err(to_py)
+    StateSpace::siso(
+        name,
+        &s(&m.0)?,
+        &s(&m.1)?,
+        &s(&m.2)?,
+        m.3,
+        TimeBase::Continuous,
+    )
+    .map_err(to_py)
 }
 
 /// Per-run result columns, filled batch by batch (no n x steps arrays).

@@ -20,7 +20,7 @@
 //! nonlinear: no divergence and |angle| < `blowup`). An unstable run has NaN metrics and `stable = false`.
 
 use crate::error::{invalid, QuadError, Result};
-use crate::lti::zoh;
+use crate::lti::{zoh, StateSpace, TimeBase};
 use crate::runtime::Controller;
 use crate::sim::airframe::{Airframe, Axis};
 use crate::sim::flight::FlightSim;
@@ -31,44 +31,6 @@ use rayon::prelude::*;
 
 mod lanes;
 use lanes::LANES;
-
-/// A continuous SISO state-space model x' = A x + B u, y = C x + D u (A row-major).
-#[derive(Clone, Debug, PartialEq)]
-pub struct ContinuousSiso {
-    pub a: Vec<f64>,
-    pub b: Vec<f64>,
-    pub c: Vec<f64>,
-    pub d: f64,
-}
-
-impl ContinuousSiso {
-    pub fn new(name: &str, a: &[f64], b: &[f64], c: &[f64], d: f64) -> Result<Self> {
-        let n = b.len();
-        if a.len() != n * n || c.len() != n {
-            return invalid(format!(
-                "{name}: inconsistent state-space sizes (a {}, b {}, c {})",
-                a.len(),
-                b.len(),
-                c.len()
-            ));
-        }
-        for (part, v) in [("a", a), ("b", b), ("c", c), ("d", &[d][..])] {
-            if v.iter().any(|x| !x.is_finite()) {
-                return invalid(format!("{name} has a non-finite entry in {part}"));
-            }
-        }
-        Ok(Self {
-            a: a.to_vec(),
-            b: b.to_vec(),
-            c: c.to_vec(),
-            d,
-        })
-    }
-
-    pub fn order(&self) -> usize {
-        self.b.len()
-    }
-}
 
 /// Scenario settings shared by the linear and nonlinear runs.
 #[derive(Clone, Debug, PartialEq)]
@@ -306,8 +268,8 @@ pub const MAX_PLANT_ORDER: usize = 24;
 /// The linear Monte-Carlo: n runs of the controller against G0 (1 + W Delta).
 #[derive(Clone, Debug)]
 pub struct LinearMc {
-    g: ContinuousSiso,
-    w: ContinuousSiso,
+    g: StateSpace,
+    w: StateSpace,
     k: Controller,
     k_ss: (Vec<f64>, Vec<f64>, Vec<f64>, f64),
     sc: Scenario,
@@ -317,20 +279,27 @@ pub struct LinearMc {
 }
 
 impl LinearMc {
-    /// `k` is used with its own limits replaced by `sc.u_limits` (so its anti-windup sees the actuator limits).
+    /// `g`, `w`: continuous SISO models. `k` is used with its own limits replaced by `sc.u_limits` (so its
+    /// anti-windup sees the actuator limits).
     pub fn new(
-        g: ContinuousSiso,
-        w: ContinuousSiso,
+        g: StateSpace,
+        w: StateSpace,
         k: &Controller,
         sc: Scenario,
         sampler: DeltaSampler,
         nominal: bool,
     ) -> Result<Self> {
         let n_steps = sc.validate(k.dt())?;
+        for (name, m) in [("G", &g), ("W", &w)] {
+            m.require_siso(name)?;
+            if m.time() != TimeBase::Continuous {
+                return invalid(format!("{name} must be continuous"));
+            }
+        }
         if g.order() == 0 {
             return invalid("G must have at least one state");
         }
-        if g.d != 0.0 {
+        if g.feedthrough() != 0.0 {
             return invalid("G must be strictly proper (D = 0): the loop would be algebraic");
         }
         if g.order() + w.order() + 1 > MAX_PLANT_ORDER {
@@ -375,7 +344,7 @@ impl LinearMc {
     pub fn perturbed(&self, delta: &Delta) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         let (g, w) = (&self.g, &self.w);
         if delta.gain == 0.0 {
-            return (g.a.clone(), g.b.clone(), g.c.clone());
+            return (g.a_row_major(), g.b_column(), g.c_row());
         }
         let (dx, dd) = delta.ss();
         // A static Delta keeps a decoupled dummy state (pole -1, no output) so that every perturbed plant has
@@ -383,6 +352,8 @@ impl LinearMc {
         let (ad, bd, cd) = dx.unwrap_or((-1.0, 1.0, 0.0));
         let nd = 1;
         let (nw, ng) = (w.order(), g.order());
+        let (wb, wc, wd) = (w.b(), w.c(), w.feedthrough());
+        let gb = g.b();
         let n = nd + nw + ng;
         let mut a = vec![0.0; n * n];
         let mut b = vec![0.0; n];
@@ -393,25 +364,25 @@ impl LinearMc {
         b[0] = bd;
         for i in 0..nw {
             for j in 0..nw {
-                a[(ow + i) * n + ow + j] = w.a[i * nw + j];
+                a[(ow + i) * n + ow + j] = w.a()[(i, j)];
             }
-            a[(ow + i) * n + od] = w.b[i] * cd;
-            b[ow + i] = w.b[i] * dd;
+            a[(ow + i) * n + od] = wb[i] * cd;
+            b[ow + i] = wb[i] * dd;
         }
         for i in 0..ng {
             for j in 0..ng {
-                a[(og + i) * n + og + j] = g.a[i * ng + j];
+                a[(og + i) * n + og + j] = g.a()[(i, j)];
             }
             // v = u + Cw xw + Dw (cd xd + dd u)
             for j in 0..nw {
-                a[(og + i) * n + ow + j] = g.b[i] * w.c[j];
+                a[(og + i) * n + ow + j] = gb[i] * wc[j];
             }
             if nd == 1 {
-                a[(og + i) * n + od] = g.b[i] * w.d * cd;
+                a[(og + i) * n + od] = gb[i] * wd * cd;
             }
-            b[og + i] = g.b[i] * (1.0 + w.d * dd);
+            b[og + i] = gb[i] * (1.0 + wd * dd);
         }
-        c[og..og + ng].copy_from_slice(&g.c);
+        c[og..og + ng].copy_from_slice(&g.c_row());
         (a, b, c)
     }
 
@@ -773,6 +744,10 @@ pub fn interrupted() -> QuadError {
 mod tests {
     use super::*;
 
+    fn siso(name: &str, a: &[f64], b: &[f64], c: &[f64], d: f64) -> Result<StateSpace> {
+        StateSpace::siso(name, a, b, c, d, TimeBase::Continuous)
+    }
+
     /// G = 10 / (s + 10) (first order), W = 0.2, PI controller at 1 kHz.
     fn setup(nominal: bool, sc: Scenario) -> LinearMc {
         setup_w(0.2, nominal, sc)
@@ -780,8 +755,8 @@ mod tests {
 
     /// The same loop with a static weight W = `w_gain`.
     fn setup_w(w_gain: f64, nominal: bool, sc: Scenario) -> LinearMc {
-        let g = ContinuousSiso::new("G", &[-10.0], &[1.0], &[10.0], 0.0).unwrap();
-        let w = ContinuousSiso::new("W", &[], &[], &[], w_gain).unwrap();
+        let g = siso("G", &[-10.0], &[1.0], &[10.0], 0.0).unwrap();
+        let w = siso("W", &[], &[], &[], w_gain).unwrap();
         // PI: u = 2 e + 20 int e (forward Euler): x+ = x + dt e, u = 20 x + 2 e.
         let k = Controller::from_state_space(
             &[1.0],
@@ -898,8 +873,8 @@ mod tests {
     #[test]
     fn unstable_loop_is_flagged() {
         // A huge integral gain destabilises the loop: flagged, NaN metrics, no panic.
-        let g = ContinuousSiso::new("G", &[-10.0], &[1.0], &[10.0], 0.0).unwrap();
-        let w = ContinuousSiso::new("W", &[], &[], &[], 0.2).unwrap();
+        let g = siso("G", &[-10.0], &[1.0], &[10.0], 0.0).unwrap();
+        let w = siso("W", &[], &[], &[], 0.2).unwrap();
         let k = Controller::from_state_space(
             &[1.0],
             &[1e-3],
@@ -918,8 +893,8 @@ mod tests {
 
     #[test]
     fn bad_scenarios_rejected() {
-        let g = ContinuousSiso::new("G", &[-10.0], &[1.0], &[10.0], 0.0).unwrap();
-        let w = ContinuousSiso::new("W", &[], &[], &[], 0.2).unwrap();
+        let g = siso("G", &[-10.0], &[1.0], &[10.0], 0.0).unwrap();
+        let w = siso("W", &[], &[], &[], 0.2).unwrap();
         let k = Controller::from_state_space(
             &[0.5],
             &[1.0],
@@ -954,6 +929,6 @@ mod tests {
         })
         .is_err());
         assert!(drive(0, 10, |_, _| {}, |_, _| Ok(())).is_err());
-        assert!(ContinuousSiso::new("G", &[f64::NAN], &[1.0], &[1.0], 0.0).is_err());
+        assert!(siso("G", &[f64::NAN], &[1.0], &[1.0], 0.0).is_err());
     }
 }

@@ -39,20 +39,7 @@ pub fn spectral_radius(m: &DMatrix<f64>) -> Result<f64> {
 
 /// `Some(true)` when a power of `m` certifies rho < 1; `None` when the powers do not decide.
 fn power_certificate(m: &[f64], n: usize) -> Option<bool> {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked just above).
-            return unsafe { power_certificate_avx2(m, n) };
-        }
-    }
-    power_certificate_kernel(m, n)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn power_certificate_avx2(m: &[f64], n: usize) -> Option<bool> {
-    power_certificate_kernel(m, n)
+    crate::linalg::vectorised(|| power_certificate_kernel(m, n))
 }
 
 #[inline(always)]

@@ -228,20 +228,7 @@ impl<const N: usize> LaneState<'_, N> {
 impl LinearMc {
     /// LANES prepared runs of plant order N; `p.len() == LANES`.
     pub(super) fn simulate_lanes<const N: usize>(&self, p: &mut [Prepared]) -> [RunMetrics; L] {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU supports AVX2 (checked just above).
-                return unsafe { self.lanes_avx2::<N>(p) };
-            }
-        }
-        self.lanes_kernel::<N>(p)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn lanes_avx2<const N: usize>(&self, p: &mut [Prepared]) -> [RunMetrics; L] {
-        self.lanes_kernel::<N>(p)
+        crate::linalg::vectorised(|| self.lanes_kernel::<N>(p))
     }
 
     #[inline(always)]
