@@ -42,6 +42,8 @@ CONVERSION_X = 0.9
 # FRAME (3.3) / FRAME_TYPE (3.4+): 0 plus, 1 X, 2 V, 3 H, ...; the X-like mixers scale roll/pitch by cos 45 deg
 _X_LIKE = {1, 2, 3}
 DEFAULT_LOOP_RATE_HZ = 400.0
+# RATE.ROut (and PIDR/PIDP sums) are the normalised command the model outputs
+LOGGED_ACTUATOR_SCALE = 1.0
 
 # Parameter ranges from the firmware's @Range docs (AC_AttitudeControl_Multi.cpp; 3.3 AC_PID/ArduCopter docs)
 RANGES_NEW = {"P": (0.01, 0.5), "I": (0.01, 2.0), "D": (0.0, 0.05), "FF": (0.0, 0.5), "ANG_P": (3.0, 12.0)}

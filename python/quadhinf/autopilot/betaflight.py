@@ -36,6 +36,8 @@ ITERM_SCALE = 0.244381
 DTERM_SCALE = 0.000529
 FEEDFORWARD_SCALE = 0.013754
 PID_MIXER_SCALING = 1000.0
+# the blackbox logs the PID sum (axisP+I+D+F) in the firmware's units; the model outputs pidSum / 1000
+LOGGED_ACTUATOR_SCALE = 1.0 / PID_MIXER_SCALING
 # pid.h PID_GAIN_MAX 250 for P/I/D, F_GAIN_MAX 2000 (4.2); integers
 RANGES = {"P": (0.0, 250.0), "I": (0.0, 250.0), "D": (0.0, 250.0), "F": (0.0, 2000.0)}
 _AXIS_INDEX = {"roll": 0, "pitch": 1}

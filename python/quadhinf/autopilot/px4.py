@@ -29,6 +29,8 @@ from quadhinf.autopilot.model import FirmwareController, Term, TwoDof, check_par
 NAME = "px4"
 _AX = {"roll": "ROLL", "pitch": "PITCH"}
 DEFAULT_LOOP_RATE_HZ = 1000.0
+# actuator_controls_0 / the torque setpoint are the normalised command the model outputs
+LOGGED_ACTUATOR_SCALE = 1.0
 # parameter metadata (@min/@max in mc_rate_control_params.c / mc_att_control_params.c); I and FF have no
 # documented maximum: bounded here at values far above any multicopter's
 RANGES = {"P": (0.01, 0.5), "I": (0.0, 2.0), "D": (0.0, 0.01), "FF": (0.0, 1.0), "ANG_P": (0.0, 12.0)}

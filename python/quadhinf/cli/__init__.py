@@ -14,6 +14,7 @@ _COMMANDS: dict[str, str] = {
     "simulate": "simulate",
     "export-fmu": "export_fmu",
     "flights": "flights",
+    "tune": "tune",
 }
 
 
