@@ -21,6 +21,14 @@ class CannotTune(ValueError):
         self.results = results
 
 
+def _thirds(e) -> list:
+    """``e`` cut into three equal windows (none when a third would be shorter than 3 s or 64 samples)."""
+    third = (e.t[-1] - e.t[0]) / 3.0
+    if third < 3.0 or len(e) < 3 * 64:
+        return []
+    return [e.segment(e.t[0] + i * third, e.t[0] + (i + 1) * third) for i in range(3)]
+
+
 def tune_log(path, axis: str, *, autopilot: str = "auto", out=None, specs: Specs | None = None,
              threshold: float = DEFAULT_THRESHOLD, t0: float | None = None, t1: float | None = None,
              progress=None) -> dict:
@@ -96,6 +104,9 @@ def tune_log(path, axis: str, *, autopilot: str = "auto", out=None, specs: Specs
                 others.append(log.experiment(axis, signal="rate", t0=a, t1=b))
             except ValueError:
                 continue
+        if len(others) < 2:
+            # one excitation window: its thirds give the spread of the airframe across the flight
+            others += _thirds(rate)
     rep = replay(ctrl, act, rate, angle=ang, actuator_scale=mod.LOGGED_ACTUATOR_SCALE)
     say(rep.verdict(threshold))
     if not rep.trusted(threshold):

@@ -1,0 +1,41 @@
+"""``quadhinf tune`` on the shared real logs where it must refuse (quick); the ArduPilot and Betaflight retunes
+run about a minute each and are measured by hand (docs/autopilot.md)."""
+
+import json
+import pathlib
+
+import pytest
+from quadhinf.cli import main
+
+LOGS = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "flightlogs"
+if not LOGS.is_dir():
+    LOGS = pathlib.Path("/work/shared/flightlogs")
+ULG = LOGS / "px4_testflight1.ulg"
+BENCH = LOGS / "betaflight_4.2.11_bench_2logs.bbl"
+
+
+@pytest.mark.skipif(not BENCH.is_file(), reason="shared bench blackbox log absent")
+def test_bench_log_has_no_excitation(tmp_path, capsys):
+    pytest.importorskip("orangebox")
+    assert main(["tune", str(BENCH), "--axis", "roll", "--out", str(tmp_path), "-q"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no excitation" in err[0]
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.skipif(not ULG.is_file(), reason="shared PX4 log absent")
+def test_px4_log_is_not_trusted(tmp_path, capsys):
+    assert main(["tune", str(ULG), "--axis", "roll", "--out", str(tmp_path), "-q"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot be trusted" in err[0]
+    res = json.loads((tmp_path / "results.json").read_text())
+    assert res["firmware"] == "px4" and res["new_gains"] is None and res["robust_stability"] is False
+    assert res["replay_controller_correlation"] < 0.5
+    assert not list(tmp_path.glob("*.params"))
+
+
+def test_wrong_autopilot(tmp_path, capsys):
+    if not ULG.is_file():
+        pytest.skip("shared PX4 log absent")
+    assert main(["tune", str(ULG), "--axis", "roll", "--autopilot", "betaflight", "--out", str(tmp_path)]) == 1
+    assert "not betaflight" in capsys.readouterr().err

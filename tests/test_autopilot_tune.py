@@ -1,0 +1,84 @@
+"""End to end on synthetic logs: a known airframe (the nonlinear simulator's hover linearisation) flown by a
+firmware's controller model -> replay -> retune -> verify; the tuned gains must meet the specs on the truth."""
+
+import json
+import math
+
+import control as ct
+import numpy as np
+import pytest
+from quadhinf.autopilot import ardupilot, betaflight, paramfile, replay, report, tune
+from quadhinf.sim import Airframe
+from test_autopilot_replay import AP, BF, synthetic_log
+
+
+def _truth(axis="roll") -> ct.TransferFunction:
+    """Axis command -> body rate of the simulator's airframe at hover: A / (s (s + T2)) (Airframe.linear_model)."""
+    af = Airframe()
+    t2 = 0.5 * (af.rotor_pole[1] + af.rotor_pole[3])
+    a = 4.0 * af.arm_length * af.thrust_factor * af.hover_command * af.omega_max * t2 * af.omega_max / af.inertia[0]
+    return ct.tf([a], [1.0, t2, 0.0])
+
+
+@pytest.mark.parametrize("firmware", ["ardupilot", "betaflight"])
+def test_end_to_end_on_synthetic_logs(firmware, tmp_path):
+    G = _truth()
+    if firmware == "ardupilot":
+        c = ardupilot.controller(AP, "roll")
+    else:
+        c = betaflight.controller({**BF, "rollPID": "20,40,12"}, "roll")
+    logs = [synthetic_log(c, G, duration=8.0, seed=s) for s in (0, 1)]
+    rep = replay.replay(c, logs[0]["actuator"], logs[0]["rate"], angle=logs[0].get("angle"))
+    assert rep.trusted() and rep.fit_percent > 85
+    specs = tune.Specs(max_change=2.0)
+    res = tune.retune(rep, [logs[1]["rate"]], specs=specs, n_grid=4)
+    assert res.accepted, res.reason
+    new = res.new
+    # within the firmware's ranges and a factor 2 of the old gains
+    for name, v in res.new_params.items():
+        lo, hi = c.tunable[name]
+        old = c.params[name]
+        assert lo <= v <= hi and old / 2 - 1e-9 <= v <= 2 * old + 1e-9
+    # the specs hold on the true airframe
+    m = tune.disk_margin(G, new)
+    assert m["gain_margin_db"] >= specs.min_gain_margin_db and m["phase_margin_deg"] >= specs.min_phase_margin_deg
+    cur = tune.loop_metrics(c, G)
+    got = tune.loop_metrics(new, G)
+    assert got["overshoot"] <= max(cur["overshoot"], 100 * specs.overshoot) + 2.0
+    assert math.isfinite(got["settling_time"])
+    # the truth lies inside the uncertain set the gains were verified on
+    prof = np.abs(ct.frequency_response(G / res.plants[0] - 1, np.logspace(0, 2, 50)).complex)
+    assert np.all(prof <= np.abs(ct.frequency_response(res.W, np.logspace(0, 2, 50)).complex) * 1.05)
+    assert res.checks["new"]["rs_peak"] < 1.0
+    assert res.checks["new"]["monte_carlo"]["stable_fraction"] == 1.0
+    # outputs
+    out = report.write_outputs(tmp_path, rep, res, log="synthetic", axis="roll")
+    assert out["robust_stability"] is True
+    assert json.loads((tmp_path / "results.json").read_text())["replay_fit_percent"] == pytest.approx(
+        rep.fit_percent)
+    written = paramfile.read(tmp_path / out["parameter_file"])
+    assert written == pytest.approx(res.new_params, rel=1e-6)
+    assert (tmp_path / "report.html").read_text().count("<img") == 2
+
+
+def test_refuses_unverified_gains(tmp_path):
+    c = ardupilot.controller(AP, "roll")
+    log = synthetic_log(c, _truth(), duration=6.0)
+    rep = replay.replay(c, log["actuator"], log["rate"])
+    # margins no PID can give: nothing accepted, nothing written
+    res = tune.retune(rep, [], specs=tune.Specs(min_gain_margin_db=40.0), n_grid=3)
+    assert not res.accepted and "robustly stable" in res.reason
+    with pytest.raises(ValueError, match="refusing to write"):
+        report.write_params(tmp_path / "x.param", res, log="synthetic")
+    out = report.write_outputs(tmp_path, rep, res, log="synthetic", axis="roll")
+    assert out["robust_stability"] is False and out["parameter_file"] is None
+    assert not list(tmp_path.glob("*.param"))
+
+
+def test_specs_validation():
+    with pytest.raises(ValueError, match="max_change"):
+        tune.Specs(max_change=1.0)
+    with pytest.raises(ValueError, match="overshoot"):
+        tune.Specs(overshoot=5.0)
+    with pytest.raises(ValueError, match="settling_time"):
+        tune.Specs(settling_time=-1.0)
