@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import pathlib
 import sys
 import time
@@ -40,6 +41,13 @@ def read_experiment(path: str, axis: str, *, fmt: str = "auto", t0: float | None
             raise ValueError(f"{pathlib.Path(path).name} holds the {rec.axis} axis, not {axis}")
         return rec if t0 is None and t1 is None else rec.segment(t0, t1)
     return rec.experiment(axis, signal, t0=t0, t1=t1)
+
+
+def subcommand(subparsers, name: str, *, help: str, description: str, epilog: str) -> argparse.ArgumentParser:
+    """A subcommand's parser with the shared layout: one-line help, a description, and an examples epilog kept
+    as written."""
+    return subparsers.add_parser(name, help=help, description=description, epilog=epilog,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
 class Progress:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from quadhinf.cli._common import subcommand
+
 EPILOG = """examples:
   quadhinf design ident/model.json                      # nominal + W from 'quadhinf identify', a by tune_a
   quadhinf design ident/model.json --a 0.8 --out ctrl   # a fixed performance gain
@@ -15,14 +17,13 @@ writes (with --out): controller.json (full, reduced and 1 kHz controllers with G
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "design",
+    p = subcommand(
+        subparsers, "design",
         help="H-inf mixed-sensitivity design from a model and an uncertainty weight",
         description="Sensitivity weight from the specs (ts, overshoot, gain a; low-frequency gain a/|S_id| kept), "
         "Wu constant, W from the model file; H-inf synthesis (a by tune_a unless --a), balanced reduction, Tustin "
         "discretisation, nominal step metrics and weighted-loop peaks.",
         epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("model", nargs="?", help="model file (JSON, as written by 'quadhinf identify')")
     p.add_argument("--paper", metavar="AXIS", help="design on the paper's printed model and weight of AXIS instead")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from quadhinf.cli._common import subcommand
+
 EPILOG = """examples:
   quadhinf export-fmu ctrl/controller.json --out fmu          # fmu/controller.fmu and fmu/plant.fmu
   quadhinf export-fmu ctrl/controller.json --u-limit 0.35 --no-plant
@@ -12,13 +14,12 @@ the FMUs run in any FMI 2.0 importer (fmpy, OpenModelica, Simulink, Dymola) on l
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "export-fmu",
+    p = subcommand(
+        subparsers, "export-fmu",
         help="write FMI 2.0 co-simulation FMUs of the controller and the plant",
         description="The 'discrete' controller of a controller file (inputs reference and measurement, output "
         "command) and its plant 'G' (inputs command and disturbance, output angle), as FMI 2.0 co-simulation FMUs.",
         epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("controller", help="controller file (JSON from 'quadhinf design')")
     p.add_argument("--out", default=".", help="output directory (default: .)")

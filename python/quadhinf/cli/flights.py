@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import pathlib
 
+from quadhinf.cli._common import subcommand
+
 EPILOG = """examples:
   quadhinf flights --out flights                # 8 pitch + 9 roll flights: CSV files and two PNG figures
   quadhinf flights --axis roll --seed 3 --out f3
@@ -14,14 +16,13 @@ quadhinf.io.read_csv."""
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "flights",
+    p = subcommand(
+        subparsers, "flights",
         help="write the embedded simulated chirp campaign (CSV + figures)",
         description="Fly the paper's identification campaign on the nonlinear simulator (8 pitch and 9 roll "
         "periodic chirps, 0.05..5 Hz, 5..11 deg) and write each flight as CSV plus a figure per axis of every "
         "flight's reference and response.",
         epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--axis", default="both", choices=["roll", "pitch", "both"], help="axis to fly (default both)")
     p.add_argument("--out", default="flights", help="output folder (created; default ./flights)")

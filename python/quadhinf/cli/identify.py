@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from quadhinf.cli._common import subcommand
+
 EPILOG = """examples:
   quadhinf identify flight.ulg --axis roll --t0 10 --t1 50        # PX4 ULog, one segment
   quadhinf identify log.BIN --axis pitch                          # ArduPilot DataFlash, excitation found
@@ -17,14 +19,13 @@ weight W; read by 'quadhinf design'), fits.csv (every fit), identify.png (Bode a
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "identify",
+    p = subcommand(
+        subparsers, "identify",
         help="fit transfer functions to flight logs or CSV files",
         description="Frequency response and 15 continuous-time fits (poles 2..5, zeros 0..3) per flight record; the "
         "best stable, minimum-phase model per flight by simulated fit percent; the nominal model over several "
         "flights and, with two or more, a 2nd-order multiplicative uncertainty cover.",
         epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("files", nargs="*", help="flight records: PX4 ULog, ArduPilot DataFlash, Betaflight/INAV "
                    "blackbox (told from the content) or quadhinf .csv")

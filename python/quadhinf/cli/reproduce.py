@@ -6,6 +6,8 @@ import argparse
 import sys
 import time
 
+from quadhinf.cli._common import subcommand
+
 EPILOG = """examples:
   quadhinf reproduce                         # both axes, report in ./quadhinf-report/index.html
   quadhinf reproduce --axis pitch --out rep  # one axis, into ./rep
@@ -17,14 +19,13 @@ exit status: 0 when every stage ran; 1 when a stage failed (the report is still 
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "reproduce",
+    p = subcommand(
+        subparsers, "reproduce",
         help="run the paper end to end on the embedded flights and write a report",
         description="Embedded chirp flights -> identification -> uncertainty -> H-inf design (tune_a, 6th order, "
         "1 kHz) -> PID and mu comparators -> Monte-Carlo -> controllers (JSON, C) and FMUs, with an HTML report "
         "comparing every number with the paper.",
         epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--axis", default="both", help="roll, pitch or both (default: both)")
     p.add_argument("--out", default="quadhinf-report", help="output directory (default: ./quadhinf-report)")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from quadhinf.cli._common import subcommand
+
 EPILOG = """examples:
   quadhinf simulate ctrl/controller.json                       # 1000 uncertain plants, disturbance + noise
   quadhinf simulate ctrl/controller.json -n 100000 --seed 2    # a large run
@@ -14,14 +16,13 @@ the controller file is what 'quadhinf design' writes: the 'discrete' controller,
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "simulate",
+    p = subcommand(
+        subparsers, "simulate",
         help="Monte-Carlo of the closed loop on uncertain plants",
         description="n unit-step runs of G (1 + W Delta) with random stable Delta, ||Delta|| <= 1, the controller "
         "at its sample time, a step disturbance and uniform sensor noise; prints the distribution of overshoot, "
         "settling time and peak command.",
         epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("controller", help="controller file (JSON from 'quadhinf design')")
     p.add_argument("-n", "--runs", type=int, default=1000, help="number of runs (default 1000)")

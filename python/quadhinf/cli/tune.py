@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from quadhinf.cli._common import subcommand
+
 EPILOG = """examples:
   quadhinf tune flight.BIN --axis roll --out tune        # ArduPilot: tune/tuned_roll.param
   quadhinf tune LOG00037.BFL --axis roll --out tune      # Betaflight: tune/tuned_roll.txt (CLI 'set' lines)
@@ -16,13 +18,12 @@ writes (with --out): the parameter file, results.json, report.html, replay.png, 
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "tune",
+    p = subcommand(
+        subparsers, "tune",
         help="retune an autopilot's rate loop from its own flight log, robustly verified",
         description="From a log of your own aircraft to the firmware's parameter file: ArduPilot (.param), "
         "PX4 (.params) or Betaflight (CLI set lines).",
         epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("log", help="DataFlash .bin (ArduPilot), ULog .ulg (PX4) or blackbox .bbl/.bfl (Betaflight)")
     p.add_argument("--axis", required=True, choices=["roll", "pitch"])
