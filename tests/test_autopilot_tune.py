@@ -82,3 +82,25 @@ def test_specs_validation():
         tune.Specs(overshoot=5.0)
     with pytest.raises(ValueError, match="settling_time"):
         tune.Specs(settling_time=-1.0)
+
+
+@pytest.mark.parametrize("make", [
+    lambda: ardupilot.controller(AP, "roll"),
+    lambda: ardupilot.controller({k.replace("FILT", "FLTD"): v for k, v in AP.items()}
+                                 | {"ATC_RAT_RLL_FLTT": 20.0, "ATC_RAT_RLL_FLTE": 10.0, "ATC_RAT_RLL_FF": 0.02},
+                                 "roll"),
+    lambda: betaflight.controller({**BF, "feedforward_weight": "100,0,0", "d_min": "20,0,0"}, "roll"),
+])
+def test_linear_block_is_the_controller(make):
+    c = make()
+    blk = tune.linear_block(c, max_change=2.0)
+    w = np.logspace(-1, np.log10(0.9 * np.pi / c.dt), 40)
+    want = ct.frequency_response(c.rate.controller(), w).complex
+    got = ct.frequency_response(blk.controller(), w).complex
+    np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-10)
+    # and at other gains it is the model rebuilt with those parameters
+    p = blk.init * 1.5
+    other = c.with_params(dict(zip(blk.names, p, strict=True)))
+    np.testing.assert_allclose(ct.frequency_response(blk.controller(p), w).complex,
+                               ct.frequency_response(other.rate.controller(), w).complex, rtol=1e-7, atol=1e-10)
+    assert np.all(blk.lower <= blk.init) and np.all(blk.init <= blk.upper)

@@ -361,3 +361,105 @@ def monte_carlo_check(ctrl: FirmwareController, G, W, *, n: int = 100, seed: int
     s = res.summary()
     return {"n": int(s["n"]), "stable_fraction": float(s["stable_fraction"]),
             "overshoot_p95": float(s["overshoot"]["p95"]), "settling_time_p95": float(s["settling_time"]["p95"])}
+
+
+# ------------------------------------------------------------------ the firmware's structure as a tunable block
+
+
+@dataclass(frozen=True)
+class LinearBlock:
+    """The firmware's rate controller as a state-space model linear in its tunable gain parameters:
+    ``x+ = A x + B [r; y]``, ``u = (C0 + sum_i p_i C_i) x + (D0 + sum_i p_i D_i) [r; y]``, ``p`` the firmware
+    parameters ``names`` (raw values, e.g. ``ATC_RAT_RLL_P`` or Betaflight's ``p_roll``) with their ranges.
+
+    The filters and integrators are fixed (A, B); the gains only scale outputs. This is the user-defined tunable
+    block a fixed-structure H-inf tuner (``design.hinfstruct``) takes: entries of C and D are affine in ``p``.
+    """
+
+    dt: float
+    A: np.ndarray
+    B: np.ndarray
+    C0: np.ndarray
+    D0: np.ndarray
+    C: tuple
+    D: tuple
+    names: tuple
+    init: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def controller(self, p=None) -> ct.StateSpace:
+        """The controller (inputs ``[r, y]``) at parameters ``p`` (default ``init``)."""
+        p = self.init if p is None else np.asarray(p, float)
+        C = self.C0 + sum(pi * Ci for pi, Ci in zip(p, self.C, strict=True))
+        D = self.D0 + sum(pi * Di for pi, Di in zip(p, self.D, strict=True))
+        return ct.ss(self.A, self.B, C, D, self.dt)
+
+
+def _factors_ss(factors, dt: float):
+    """A realisation of the product of ``factors`` (each (num, den) in z)."""
+    from quadhinf.autopilot.filters import cascade
+
+    num, den = cascade(*factors) if factors else (np.array([1.0]), np.array([1.0]))
+    return ct.ss(ct.tf(num, den, dt))
+
+
+def linear_block(ctrl: FirmwareController, max_change: float | None = None) -> LinearBlock:
+    """:class:`LinearBlock` of ``ctrl``'s rate loop; bounds are the firmware ranges, narrowed to a factor
+    ``max_change`` of the current values when given."""
+    roles = {"P": "P", "I": "I", "D": "D"}
+    units: dict[str, tuple[str, float]] = {}
+    for name in ctrl.tunable:
+        # the slope of the term's gain in the parameter, probed locally (Betaflight's D-min switches regime at D)
+        p0 = float(ctrl.params[name])
+        step = 0.01 * p0 if p0 > 0 else 1e-3
+        probe = ctrl.with_params({name: p0 + step})
+        for term, t in probe.rate.terms.items():
+            dg = t.gain - ctrl.rate.terms[term].gain
+            if term in roles and abs(dg) > 0:
+                units[name] = (term, dg / step)
+    blocks = []  # (A, B (n x 2), C (1 x n), D (1 x 2), owner param or None)
+    for term, t in ctrl.rate.terms.items():
+        owner = next((n for n, (tm, _) in units.items() if tm == term), None)
+        scale = units[owner][1] if owner else t.gain
+        if owner is not None:
+            # the part of the gain not proportional to the parameter stays constant
+            offset = t.gain - scale * float(ctrl.params[owner])
+            if abs(offset) > 1e-12 * max(1.0, abs(t.gain)):
+                raise ValueError(f"{owner} does not scale the {term} gain proportionally")
+        for col, factors, sign in ((0, t.setpoint, 1.0), (1, t.measurement, -1.0)):
+            if factors is None or scale == 0.0:
+                continue
+            s = _factors_ss(factors, ctrl.dt)
+            B = np.zeros((s.nstates, 2))
+            B[:, col] = np.ravel(s.B)
+            D = np.zeros((1, 2))
+            D[0, col] = float(np.ravel(s.D)[0])
+            blocks.append((s.A, B, sign * scale * np.atleast_2d(s.C), sign * scale * D, owner))
+    n = sum(b[0].shape[0] for b in blocks)
+    A = np.zeros((n, n))
+    B = np.zeros((n, 2))
+    names = tuple(units)
+    C0, D0 = np.zeros((1, n)), np.zeros((1, 2))
+    C = [np.zeros((1, n)) for _ in names]
+    Dp = [np.zeros((1, 2)) for _ in names]
+    i = 0
+    for a, b, c, d, owner in blocks:
+        k = a.shape[0]
+        A[i:i + k, i:i + k] = a
+        B[i:i + k] = b
+        if owner is None:
+            C0[:, i:i + k] += c
+            D0 += d
+        else:
+            j = names.index(owner)
+            C[j][:, i:i + k] += c
+            Dp[j] += d
+        i += k
+    init = np.array([float(ctrl.params[nm]) for nm in names])
+    lo = np.array([ctrl.tunable[nm][0] for nm in names])
+    hi = np.array([ctrl.tunable[nm][1] for nm in names])
+    if max_change is not None:
+        lo = np.where(init > 0, np.maximum(lo, init / max_change), lo)
+        hi = np.where(init > 0, np.minimum(hi, init * max_change), hi)
+    return LinearBlock(ctrl.dt, A, B, C0, D0, tuple(C), tuple(Dp), names, init, lo, hi)
