@@ -6,8 +6,10 @@
 //! - `analysis`: H-inf norms and structured singular values
 //! - `lti`: the one state-space model type every module takes
 //! - `linalg`: eigenvalues, balancing, the matrix exponential, the complex alias and the SIMD dispatch
+//! - `blackbox`: the Betaflight / INAV / Cleanflight blackbox log decoder
 
 pub mod analysis;
+pub mod blackbox;
 pub mod error;
 pub mod ident;
 pub mod linalg;

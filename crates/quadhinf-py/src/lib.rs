@@ -2,6 +2,7 @@
 
 use pyo3::prelude::*;
 
+mod blackbox;
 mod errors;
 mod flight;
 mod fmu;
@@ -14,6 +15,7 @@ mod runtime;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    blackbox::register(m)?;
     flight::register(m)?;
     fmu::register(m)?;
     hinfnorm::register(m)?;

@@ -1,4 +1,4 @@
-"""Betaflight / INAV / Cleanflight blackbox logs (.bbl, .bfl, .txt), decoded with ``orangebox``.
+"""Betaflight / INAV / Cleanflight blackbox logs (.bbl, .bfl, .txt), decoded in Rust (``quadcore::blackbox``).
 
 A blackbox file may hold several logs (one per arming); ``log_index`` picks one, 1-based as Betaflight's own
 tools count. Per frame the reader takes ``time`` (us), ``setpoint[0..1]`` (the rate setpoint, deg/s),
@@ -10,9 +10,6 @@ The headers (``rollPID``, ``looptime``, ``dterm_lowpass_hz``, ...) are ``meta["p
 
 from __future__ import annotations
 
-import contextlib
-import io
-import logging
 import re
 import struct
 import warnings
@@ -27,17 +24,8 @@ _DEG = np.pi / 180.0
 _LAYOUT = ("Product", "Data version", "I interval", "P interval", "P ratio", "Log start datetime")
 
 
-def _decoder():
-    try:
-        import orangebox
-    except ImportError:
-        raise ImportError("reading blackbox logs needs the 'orangebox' package (pip install 'orangebox>=0.4,<0.5')")\
-            from None
-    return orangebox
-
-
 def _float_bits(v) -> float:
-    """A header float logged as the hex of its IEEE bits (orangebox gives the integer)."""
+    """A header float logged as the hex of its IEEE bits (read as that integer)."""
     try:
         return struct.unpack("<f", struct.pack("<I", int(v) & 0xFFFFFFFF))[0]
     except (TypeError, ValueError, struct.error):
@@ -71,15 +59,46 @@ def _firmware(headers: dict, t: np.ndarray) -> dict:
     return fw
 
 
-def _pick_log(reader, path) -> int:
-    n = reader.log_count
+def _header_value(text: str):
+    """A header value as the firmware wrote it: int, float, hex int, a list of numbers, or the text."""
+    t = text.strip()
+    for conv in (int, float):
+        try:
+            return conv(t)
+        except ValueError:
+            pass
+    if t.lower().startswith("0x"):
+        try:
+            return int(t, 16)
+        except ValueError:
+            return t
+    if "," in t:
+        items = [_header_value(x) for x in t.split(",")]
+        if all(isinstance(x, (int, float)) for x in items):
+            return items
+    return t
+
+
+def _headers(data: bytes, start: int, end: int) -> dict:
+    """The ``H name:value`` lines at the start of one log (the field definitions left out)."""
+    out: dict = {}
+    pos = start
+    while pos < end and data[pos:pos + 2] == b"H ":
+        nl = data.find(b"\n", pos, end)
+        nl = end if nl < 0 else nl
+        line = data[pos + 2:nl].decode("latin-1").rstrip("\r")
+        pos = nl + 1
+        key, sep, value = line.partition(":")
+        if sep and not key.startswith("Field "):
+            out[key] = _header_value(value)
+    return out
+
+
+def _pick_log(starts: list[int], size: int, path) -> int:
+    n = len(starts)
     if n == 1:
         return 1
-    ptrs = list(getattr(reader, "_log_pointers", []))
-    if len(ptrs) != n:
-        return 1
-    size = path.stat().st_size
-    lengths = [b - a for a, b in zip(ptrs, ptrs[1:] + [size], strict=True)]
+    lengths = [b - a for a, b in zip(starts, starts[1:] + [size], strict=True)]
     best = int(np.argmax(lengths)) + 1
     warnings.warn(f"{path}: the file holds {n} logs ({', '.join(f'#{i + 1}: {s} bytes' for i, s in enumerate(lengths))}"
                   f"); using #{best}, the longest; pass log_index= to choose", LogWarning, stacklevel=4)
@@ -87,69 +106,40 @@ def _pick_log(reader, path) -> int:
 
 
 def parse_log(p, data: bytes, *, log_index: int | None = None):
-    """A :class:`quadhinf.io.log.Log` of one log of the blackbox file ``p``."""
+    """A :class:`quadhinf.io.log.Log` of one log of the blackbox file ``p`` (decoded by ``quadcore::blackbox``,
+    a port of Betaflight's reference decoder)."""
+    from quadhinf import _core
     from quadhinf.io.log import Log, Loop
 
-    ob = _decoder()
-    # orangebox logs its findings (unknown event types, bad frames); collect them instead of printing them
-    records: list[logging.LogRecord] = []
-    handler = logging.Handler(logging.WARNING)
-    handler.emit = records.append
-    quiet = logging.getLogger("orangebox")
-    level, propagate = quiet.level, quiet.propagate
-    quiet.setLevel(logging.WARNING)
-    quiet.propagate = False
-    quiet.addHandler(handler)
+    starts = list(_core.blackbox_log_starts(data))
+    if not starts:
+        raise ValueError(f"{p}: no blackbox log in the file (no 'H Product:Blackbox' header)")
+    if log_index is None:
+        log_index = _pick_log(starts, len(data), p)
+    if not 1 <= log_index <= len(starts):
+        raise ValueError(f"log_index must be in 1..{len(starts)} for {p} (it holds {len(starts)} log(s)), "
+                         f"got {log_index}")
     try:
-        with contextlib.redirect_stdout(io.StringIO()):
-            try:
-                reader = ob.reader.Reader(str(p))
-            except Exception as exc:
-                raise ValueError(f"{p} is not a readable blackbox log ({type(exc).__name__}: {exc})") from None
-            if reader.log_count < 1:
-                raise ValueError(f"{p}: no blackbox log in the file (no 'H Product:Blackbox' header)")
-            if log_index is None:
-                log_index = _pick_log(reader, p)
-            if not 1 <= log_index <= reader.log_count:
-                raise ValueError(f"log_index must be in 1..{reader.log_count} for {p} "
-                                 f"(it holds {reader.log_count} log(s)), got {log_index}")
-            try:
-                reader.set_log_index(log_index)
-                parser = ob.Parser(reader)
-                names = list(parser.field_names)
-                frames = [f.data for f in parser.frames()]
-            except ValueError:
-                raise
-            except Exception as exc:
-                raise ValueError(f"{p}: log #{log_index} cannot be decoded ({type(exc).__name__}: {exc})") from None
-    finally:
-        quiet.removeHandler(handler)
-        quiet.setLevel(level)
-        quiet.propagate = propagate
-    headers = dict(parser.headers)
-    col = {n: i for i, n in enumerate(names)}
-    if "time" not in col or not frames:
-        raise ValueError(f"{p}: log #{log_index} holds no decodable frames (truncated or corrupt)")
-    ended = getattr(parser, "_end_of_log", True)
-    ctx = getattr(parser, "_ctx", None)
-    # orangebox counts event frames of types it does not know (Betaflight's newer events) as invalid: not data lost
-    unknown_events = sum("Unknown event type" in r.getMessage() for r in records)
-    invalid = max(int(getattr(ctx, "invalid_frame_count", 0) or 0) - unknown_events, 0)
-    want = [n for n in names if n == "time" or n.startswith(("setpoint[", "gyroADC[", "axisP[", "axisI[", "axisD[",
-                                                                 "axisF["))]
-    arr = np.array([[fr[col[n]] for n in want] for fr in frames], dtype=float)
-    c = {n: arr[:, i] for i, n in enumerate(want)}
-    t_raw = c["time"] * 1e-6
-    t_origin = float(np.nanmin(t_raw))
-    t = t_raw - t_origin
+        dec = _core.blackbox_decode(data, log_index - 1)
+    except ValueError as exc:
+        raise ValueError(f"{p}: {exc}") from None
+    end = starts[log_index] if log_index < len(starts) else len(data)
+    headers = _headers(data, starts[log_index - 1], end)
+    names = list(dec["names"])
+    values = np.asarray(dec["values"], dtype=float)
+    if values.shape[0] < 2:
+        raise ValueError(f"{p}: log #{log_index} holds {values.shape[0]} decodable frame(s) (truncated or corrupt)")
+    c = {n: values[:, i] for i, n in enumerate(names)}
+    t_origin = float(c["time"][0]) * 1e-6
+    t = c["time"] * 1e-6 - t_origin
     warn_time_jumps(t, str(p), "frame")
-    if not ended:
-        warnings.warn(f"{p}: log #{log_index} is cut short (no end-of-log event): read {len(frames)} frames, "
-                      f"{t.max():.3f} s", LogWarning, stacklevel=3)
-    if invalid:
-        warnings.warn(f"{p}: log #{log_index}: {invalid} corrupt or inconsistent frame(s) skipped", LogWarning,
-                      stacklevel=3)
-    scale = _float_bits(headers.get("gyro_scale", 0x3F800000))
+    if not dec["ended"]:
+        warnings.warn(f"{p}: log #{log_index} is cut short (no end-of-log event): read {values.shape[0]} frames, "
+                      f"{t.max():.3f} s, {dec['bytes_read']} of {dec['bytes_total']} bytes", LogWarning, stacklevel=3)
+    if dec["corrupt_frames"]:
+        warnings.warn(f"{p}: log #{log_index}: {dec['corrupt_frames']} corrupt or out-of-sequence frame(s) skipped",
+                      LogWarning, stacklevel=3)
+    scale = _float_bits(headers.get("gyro_scale", headers.get("gyro.scale", 0x3F800000)))
     if not np.isfinite(scale) or scale <= 0:
         scale = 1.0
     kind = str(headers.get("Firmware type", ""))
@@ -173,8 +163,8 @@ def parse_log(p, data: bytes, *, log_index: int | None = None):
         raise ValueError(f"{p}: log #{log_index} has no gyroADC/setpoint fields (fields: {', '.join(names[:20])})")
     params = {k: v for k, v in headers.items() if k not in _LAYOUT}
     log = Log(path=str(p), format="blackbox", firmware=_firmware(headers, t), params=params, loops=loops)
-    log.info.update({"log_index": int(log_index), "log_count": int(reader.log_count), "time_origin_s": t_origin,
-                     "frames": len(frames)})
+    log.info.update({"log_index": int(log_index), "log_count": len(starts), "time_origin_s": t_origin,
+                     "frames": int(values.shape[0])})
     return log
 
 

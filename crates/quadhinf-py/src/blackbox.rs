@@ -1,0 +1,49 @@
+//! Blackbox log frames (`quadcore::blackbox`) for `quadhinf.io.blackbox`: the Python side reads the text
+//! headers itself and applies the units.
+
+use crate::errors::to_py;
+use numpy::ndarray::Array2;
+use numpy::IntoPyArray;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use quadcore::blackbox;
+
+/// Byte offsets of the logs (one per arming) in a blackbox file's bytes.
+#[pyfunction]
+fn blackbox_log_starts(data: &[u8]) -> Vec<usize> {
+    blackbox::log_starts(data)
+}
+
+/// Decode log `index` (0-based) of a blackbox file: a dict with `names` (`time` in us first, then the main-frame
+/// fields), `values` (frames x fields, float64, raw firmware units), `ended` (an end-of-log event closed it),
+/// `corrupt_frames`, `bytes_read`, `bytes_total` (of the log's data section) and `resumes`.
+#[pyfunction]
+fn blackbox_decode<'py>(
+    py: Python<'py>,
+    data: &[u8],
+    index: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let log = py
+        .allow_threads(|| blackbox::decode(data, index))
+        .map_err(to_py)?;
+    let width = log.names.len();
+    let values: Vec<f64> = log.values.iter().map(|&v| v as f64).collect();
+    let values = Array2::from_shape_vec((log.frames, width), values)
+        .map_err(|e| PyValueError::new_err(format!("blackbox frames: {e}")))?;
+    let out = PyDict::new(py);
+    out.set_item("names", log.names)?;
+    out.set_item("values", values.into_pyarray(py))?;
+    out.set_item("ended", log.ended)?;
+    out.set_item("corrupt_frames", log.corrupt_frames)?;
+    out.set_item("bytes_read", log.bytes_read)?;
+    out.set_item("bytes_total", log.bytes_total)?;
+    out.set_item("resumes", log.resumes)?;
+    Ok(out)
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(blackbox_log_starts, m)?)?;
+    m.add_function(wrap_pyfunction!(blackbox_decode, m)?)?;
+    Ok(())
+}
