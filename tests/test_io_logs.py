@@ -285,3 +285,50 @@ def test_corrupt_timestamp_dropped_with_warning(tmp_path):
     with pytest.warns(LogWarning, match=r"ATT.DesRoll: 1 sample\(s\) with timestamps out of sequence dropped"):
         log = open_log(p)
     assert log.experiment("roll").duration == pytest.approx(40, abs=0.1)
+
+
+def _flipped_reads(data: bytes, suffix: str, tmp_path, n: int, signal: str):
+    """Open ``data`` with one bit flipped at n seeded positions: (duration or None, warned, error text)."""
+    from quadhinf.io.log import _CACHE
+
+    rng = np.random.default_rng(7)
+    out = []
+    for k in range(n):
+        b = bytearray(data)
+        pos = int(rng.integers(len(b)))
+        b[pos] ^= 1 << int(rng.integers(8))
+        p = tmp_path / f"flip{k}{suffix}"
+        p.write_bytes(bytes(b))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                e = open_log(p).experiment("roll", signal)
+                out.append((e.duration, any(issubclass(w.category, LogWarning) for w in caught), ""))
+            except ValueError as exc:
+                assert p.name in str(exc) or "signal" in str(exc)
+                out.append((None, True, str(exc)))
+        _CACHE.clear()
+    return out
+
+
+@pytest.mark.parametrize("kind", ["dataflash", "blackbox"])
+def test_flipped_bits_never_lose_data_silently(tmp_path, kind):
+    if kind == "dataflash":
+        data, signal, suffix = copter4_log(sysid=None)[0], "angle", ".bin"
+    else:
+        from blackbox_synth import flight, write_log
+
+        t, sp, gyro, err = flight(n=1000)
+        data = write_log(t, {"axisP[0]": err, "axisP[1]": err, "axisI[0]": err, "axisI[1]": err,
+                             "setpoint[0]": sp, "setpoint[1]": sp, "setpoint[2]": sp, "gyroADC[0]": gyro,
+                             "gyroADC[1]": gyro}, version=2, firmware={"Firmware revision": "Betaflight 4.3.0"})
+        signal, suffix = "rate", ".bbl"
+    full = quiet_cut(open_log(_write(tmp_path / f"full{suffix}", data)), "roll", signal).duration
+    for duration, warned, _ in _flipped_reads(data, suffix, tmp_path, 25, signal):
+        if duration is not None and not warned:
+            assert duration > 0.95 * full
+
+
+def _write(p, data):
+    p.write_bytes(data)
+    return p
