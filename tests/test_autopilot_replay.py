@@ -3,35 +3,9 @@
 import control as ct
 import numpy as np
 import pytest
+from autopilot_synth import AP, BF, TRUTH, synthetic_log
 from quadhinf import Experiment
 from quadhinf.autopilot import ardupilot, betaflight, replay
-
-AP = {"ATC_RAT_RLL_P": 0.0656, "ATC_RAT_RLL_I": 0.164, "ATC_RAT_RLL_D": 0.0036, "ATC_RAT_RLL_FILT": 20.0,
-      "ATC_ANG_RLL_P": 8.34, "SCHED_LOOP_RATE": 400.0, "ATC_RATE_FF_ENAB": 1.0}
-BF = {"rollPID": "45,80,30", "looptime": "125", "pid_process_denom": "8", "feedforward_weight": "0,0,0",
-      "d_min": "0,0,0", "dterm_filter_type": "0", "dterm_lowpass_hz": "100", "dterm_lowpass2_hz": "0"}
-# torque -> rate of a small quadrotor: b / (s (tau s + 1)), b in rad/s^2 per full-scale command
-TRUTH = ct.tf([2000.0], [0.03, 1.0, 0.0])
-
-
-def synthetic_log(ctrl, G, *, duration=12.0, fs=200.0, seed=0, noise=0.005):
-    """The Experiments a log reader would cut (rate, actuator, angle) from the model flying G."""
-    rng = np.random.default_rng(seed)
-    t = np.arange(0.0, duration, 1.0 / fs)
-    sweep = np.sin(2 * np.pi * (0.2 + 0.15 * t) * t) * (t > 0.5)
-    if ctrl.angle is not None:
-        asp = 0.15 * sweep
-        ang, rate, u, rsp = replay.simulate(replay.closed_loop(ctrl, G, angle=True), t, asp)
-    else:
-        rsp = 1.0 * sweep
-        rate, u = replay.simulate(replay.closed_loop(ctrl, G), t, rsp)
-        ang = asp = None
-    rate_m = rate + noise * rng.standard_normal(t.size)
-    out = {"rate": Experiment(t, rsp, rate_m, axis="roll", input=u),
-           "actuator": Experiment(t, u, rate_m, axis="roll", input=rsp)}
-    if ang is not None:
-        out["angle"] = Experiment(t, asp, ang, axis="roll", input=rsp)
-    return out
 
 
 def _close(G1, G2, w):
@@ -46,7 +20,7 @@ def test_replay_recovers_the_airframe_ardupilot():
     assert r.trusted()
     assert r.fit_percent > 90 and r.validation_fit_percent > 85
     assert r.angle_fit_percent > 90
-    assert r.controller_correlation > 0.95  # the logged output is the model's own (sampled at 200 Hz)
+    assert r.controller_correlation > 0.6  # the model's own output, but the log's noise was added after the flight
     # the airframe closes the loop the way the truth does around the crossover (10..60 rad/s)
     assert _close(r.plant, TRUTH, np.array([10.0, 30.0, 60.0])) < 0.25
     assert "replay of the logged ardupilot gains" in r.verdict()
@@ -77,7 +51,8 @@ def test_replay_refuses_a_log_the_model_does_not_fly():
 
 def test_controller_output_and_bad_input():
     c = ardupilot.controller(AP, "roll")
-    log = synthetic_log(c, TRUTH, duration=4.0)
+    # noise-free: the synthetic log's noise is added after the flight, so the controller never saw it
+    log = synthetic_log(c, TRUTH, duration=4.0, noise=0.0)
     a = log["actuator"]
     assert replay.controller_correlation(c, a) > 0.95
     assert replay.fit_percent([1.0, 2.0, 3.0], [1.0, 2.0, 3.0]) == 100.0

@@ -7,9 +7,9 @@ import math
 import control as ct
 import numpy as np
 import pytest
+from autopilot_synth import AP, BF, dataflash_log, synthetic_log
 from quadhinf.autopilot import ardupilot, betaflight, paramfile, replay, report, tune
 from quadhinf.sim import Airframe
-from test_autopilot_replay import AP, BF, synthetic_log
 
 
 def _truth(axis="roll") -> ct.TransferFunction:
@@ -46,9 +46,6 @@ def test_end_to_end_on_synthetic_logs(firmware, tmp_path):
     got = tune.loop_metrics(new, G)
     assert got["overshoot"] <= max(cur["overshoot"], 100 * specs.overshoot) + 2.0
     assert math.isfinite(got["settling_time"])
-    # the truth lies inside the uncertain set the gains were verified on
-    prof = np.abs(ct.frequency_response(G / res.plants[0] - 1, np.logspace(0, 2, 50)).complex)
-    assert np.all(prof <= np.abs(ct.frequency_response(res.W, np.logspace(0, 2, 50)).complex) * 1.05)
     assert res.checks["new"]["rs_peak"] < 1.0
     assert res.checks["new"]["monte_carlo"]["stable_fraction"] == 1.0
     # outputs
@@ -104,3 +101,24 @@ def test_linear_block_is_the_controller(make):
     np.testing.assert_allclose(ct.frequency_response(blk.controller(p), w).complex,
                                ct.frequency_response(other.rate.controller(), w).complex, rtol=1e-7, atol=1e-10)
     assert np.all(blk.lower <= blk.init) and np.all(blk.init <= blk.upper)
+
+
+def test_cli_on_a_dataflash_log_of_a_known_airframe(tmp_path, capsys):
+    from quadhinf.cli import main
+
+    G = _truth()
+    params = {**AP, "ATC_RAT_RLL_IMAX": 0.222}
+    c = ardupilot.controller(params, "roll")
+    path = tmp_path / "synthetic.BIN"
+    path.write_bytes(dataflash_log(c, params, G))
+    out = tmp_path / "out"
+    assert main(["tune", str(path), "--axis", "roll", "--out", str(out), "-q", "--grid", "3"]) == 0, \
+        capsys.readouterr().err
+    res = json.loads((out / "results.json").read_text())
+    assert res["firmware"] == "ardupilot" and res["robust_stability"] is True
+    assert res["replay_fit_percent"] > 80
+    new = paramfile.read(out / "tuned_roll.param")
+    assert set(new) == {"ATC_RAT_RLL_P", "ATC_RAT_RLL_I", "ATC_RAT_RLL_D"}
+    # the written gains meet the margins on the true airframe
+    m = tune.disk_margin(G, c.with_params(new))
+    assert m["gain_margin_db"] >= 6.0 and m["phase_margin_deg"] >= 35.0

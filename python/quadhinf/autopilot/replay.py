@@ -37,12 +37,20 @@ def controller_output(ctrl: FirmwareController, t, r, y) -> np.ndarray:
 
 def controller_correlation(ctrl: FirmwareController, actuator: Experiment, scale: float = 1.0) -> float:
     """Correlation of the logged controller output (``actuator.reference`` times ``scale``) with the model's output
-    from the logged setpoint (``actuator.input``) and rate; NaN without a logged setpoint. The integrator's unknown
-    starting value only offsets the two, which a correlation ignores."""
+    from the logged setpoint (``actuator.input``) and rate, both low-passed (zero phase) at a fifth of the log rate;
+    NaN without a logged setpoint. The integrator's unknown starting value only offsets the two, which a
+    correlation ignores."""
     if actuator.input is None:
         return float("nan")
+    from scipy.signal import butter, filtfilt
+
     u_hat = controller_output(ctrl, actuator.t, actuator.input, actuator.output)
     u = np.asarray(actuator.reference) * scale
+    # compared below a fifth of the log rate: above it, the interpolation between logged samples (which the model
+    # differentiates) is not what the firmware saw at its own rate
+    b, a = butter(2, 0.4)
+    if u.size > 3 * max(len(a), len(b)):
+        u, u_hat = filtfilt(b, a, u), filtfilt(b, a, u_hat)
     if np.std(u) == 0 or np.std(u_hat) == 0:
         return float("nan")
     return float(np.corrcoef(u, u_hat)[0, 1])

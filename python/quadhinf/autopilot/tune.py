@@ -285,6 +285,8 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
     from quadhinf.design import sensitivity_weight
 
     specs = specs or Specs()
+    if isinstance(n_grid, bool) or not isinstance(n_grid, int) or n_grid < 2:
+        raise ValueError(f"n_grid must be an integer >= 2, got {n_grid!r}")
     say = progress or (lambda msg: None)
     old = replay.controller
     G0 = replay.plant

@@ -38,6 +38,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--min-gain-margin", type=float, default=6.0, help="least disk gain margin (dB, default 6)")
     p.add_argument("--min-phase-margin", type=float, default=35.0, help="least disk phase margin (deg, default 35)")
     p.add_argument("--max-change", type=float, default=2.0, help="largest factor a gain may change by (default 2)")
+    p.add_argument("--grid", type=int, default=7, help="candidate factors per gain axis (P and D together, I; "
+                   "default 7)")
     p.add_argument("--threshold", type=float, default=50.0, help="least replay fit to trust the log (percent)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
     return p
@@ -58,7 +60,8 @@ def run(args) -> int:
     out = out_dir(args.out)
     try:
         res = tune_log(args.log, as_axis(args.axis), autopilot=args.autopilot, out=out, specs=specs,
-                       threshold=args.threshold, t0=args.t0, t1=args.t1, progress=prog)
+                       threshold=args.threshold, t0=args.t0, t1=args.t1, n_grid=args.grid,
+                       progress=prog)
     except CannotTune as exc:
         print(f"quadhinf tune: {exc}", file=sys.stderr)
         return 1
