@@ -7,12 +7,14 @@
 //! - `lti`: the one state-space model type every module takes
 //! - `linalg`: eigenvalues, balancing, the matrix exponential, the complex alias and the SIMD dispatch
 //! - `blackbox`: the Betaflight / INAV / Cleanflight blackbox log decoder
+//! - `logscan`: the message walks of DataFlash and ULog logs
 
 pub mod analysis;
 pub mod blackbox;
 pub mod error;
 pub mod ident;
 pub mod linalg;
+pub mod logscan;
 pub mod lti;
 pub mod runtime;
 pub mod sim;

@@ -2,12 +2,12 @@
 
 use pyo3::prelude::*;
 
-mod blackbox;
 mod errors;
 mod flight;
 mod fmu;
 mod hinfnorm;
 mod ident;
+mod logs;
 mod monte_carlo;
 mod mu;
 mod runtime;
@@ -15,11 +15,11 @@ mod runtime;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
-    blackbox::register(m)?;
     flight::register(m)?;
     fmu::register(m)?;
     hinfnorm::register(m)?;
     ident::register(m)?;
+    logs::register(m)?;
     monte_carlo::register(m)?;
     mu::register(m)?;
     runtime::register(m)?;

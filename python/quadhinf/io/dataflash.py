@@ -6,10 +6,10 @@ logs stamp ``TimeMS`` (ms, 32 bit), 3.3 and later ``TimeUS`` (us, 64 bit); both 
 instance column (4.x ``IMU`` with ``I``, marked ``#`` in FMTU) are split by instance; older logs name instances
 ``IMU2``, ``IMU3``.
 
-The file is walked once (message lengths come from the FMT table), then every message type is decoded in one
-vectorised numpy step. Bytes that do not start a known message (corruption, a zeroed block) are skipped to the
-next plausible header, and the log says how many were skipped; a last message cut short is dropped with a
-warning saying how much was read.
+The file is walked once in Rust (``quadcore::logscan``; message lengths come from the FMT table), then every
+message type is decoded in one vectorised numpy step. Bytes that do not start a known message (corruption, a
+zeroed block) are skipped to the next plausible header, and the log says how many were skipped; a last message
+cut short is dropped with a warning saying how much was read.
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ import numpy as np
 from quadhinf.experiment import Experiment
 from quadhinf.io._common import LogWarning, Stream, warn_time_jumps
 
-HEAD = b"\xa3\x95"
 FMT_TYPE = 128
 FMT_LEN = 89  # 3 header + Type B, Length B, Name 4s, Format 16s, Columns 64s
 
@@ -54,7 +53,7 @@ class DataFlashFile:
         self.skip_places = 0
         self.first_skip = None
         self.cut_short = None
-        self._offsets: dict[int, list[int]] = {}
+        self._offsets: dict[int, np.ndarray] = {}
         self._tables: dict[str, dict] = {}
         self._walk()
 
@@ -70,57 +69,25 @@ class DataFlashFile:
         self.by_name[name] = typ
 
     def _walk(self) -> None:
-        d, n = self.data, len(self.data)
-        lengths = {FMT_TYPE: FMT_LEN}
-        offsets = self._offsets
-        off = 0
-        while off + 3 <= n:
-            if d[off] == 0xA3 and d[off + 1] == 0x95:
-                typ = d[off + 2]
-                length = lengths.get(typ)
-                if length is not None:
-                    if off + length > n:
-                        name = "FMT" if typ == FMT_TYPE else self.formats.get(typ, ("?",))[0]
-                        self.cut_short = (off, n, name, length)
-                        break
-                    if typ == FMT_TYPE:
-                        self._register_fmt(off)
-                        t_new = d[off + 3]
-                        if t_new in self.formats:
-                            lengths[t_new] = self.formats[t_new][3]
-                    lst = offsets.get(typ)
-                    if lst is None:
-                        lst = offsets[typ] = []
-                    lst.append(off)
-                    off += length
-                    continue
-            off = self._resync(off, lengths)
-        if self.cut_short is None and 0 < n - off < 3:
-            self.cut_short = (off, n, "?", 3)
+        """One pass over the messages (in Rust: the walk is serial), then the offsets grouped by type."""
+        from quadhinf import _core
 
-    def _resync(self, off: int, lengths: dict) -> int:
-        """The offset of the next plausible message after the bad byte at ``off``: a header of a known type
-        whose end is followed by another header (or the end of the file)."""
-        d, n = self.data, len(self.data)
-        start = off
-        pos = off + 1
-        while True:
-            pos = d.find(HEAD, pos)
-            if pos < 0 or pos + 3 > n:
-                pos = n
-                break
-            length = lengths.get(d[pos + 2])
-            if length is not None and (pos + length == n or d[pos + length:pos + length + 2] == HEAD):
-                break
-            pos += 1
-        self.skipped += pos - start
-        self.skip_places += 1
-        if self.first_skip is None:
-            self.first_skip = start
-        return pos
+        w = _core.dataflash_walk(self.data)
+        offsets, types = np.asarray(w["offsets"], dtype=np.int64), np.asarray(w["types"])
+        for off in offsets[types == FMT_TYPE]:  # in file order: a later FMT for a type overrides an earlier one
+            self._register_fmt(int(off))
+        order = np.argsort(types, kind="stable")
+        bounds = np.flatnonzero(np.diff(types[order])) + 1
+        for chunk in np.split(order, bounds) if order.size else []:
+            self._offsets[int(types[chunk[0]])] = offsets[chunk]
+        self.skipped, self.skip_places, self.first_skip = w["skipped"], w["skip_places"], w["first_skip"]
+        if w["cut_short"] is not None:
+            off, typ, length = w["cut_short"]
+            name = "FMT" if typ == FMT_TYPE else self.formats.get(typ, ("?",))[0]
+            self.cut_short = (off, len(self.data), name, length)
 
     def names(self) -> list[str]:
-        return sorted(name for t, (name, *_rest) in self.formats.items() if self._offsets.get(t))
+        return sorted(name for t, (name, *_rest) in self.formats.items() if len(self._offsets.get(t, ())))
 
     def table(self, name: str) -> dict[str, np.ndarray] | None:
         """Columns of every ``name`` message (numbers as float64 in the logged unit, text as str arrays), with
@@ -129,7 +96,7 @@ class DataFlashFile:
             return self._tables[name]
         typ = self.by_name.get(name)
         offs = self._offsets.get(typ) if typ is not None else None
-        if not offs:
+        if offs is None or len(offs) == 0:
             self._tables[name] = None
             return None
         _, fmt, cols, length = self.formats[typ]
@@ -147,8 +114,10 @@ class DataFlashFile:
             self._tables[name] = None
             return None
         buf = np.frombuffer(self.data, dtype=np.uint8)
-        idx = np.asarray(offs, dtype=np.int64)[:, None] + 3 + np.arange(dtype.itemsize)
-        rec = buf[idx].view(dtype).reshape(-1)
+        # every byte position as the start of a payload-sized row (a view, no copy), then the rows wanted
+        rows = np.lib.stride_tricks.as_strided(buf, shape=(buf.size - dtype.itemsize + 1, dtype.itemsize),
+                                               strides=(1, 1), writeable=False)
+        rec = rows[np.asarray(offs, dtype=np.int64) + 3].view(dtype).reshape(-1)
         out: dict[str, np.ndarray] = {}
         for (col, *_), scale in zip(fields, scales, strict=True):
             v = rec[col]

@@ -21,7 +21,6 @@ from quadhinf.io._common import LogWarning, Stream
 
 _TOPICS = ["vehicle_attitude_setpoint", "vehicle_attitude", "vehicle_rates_setpoint", "vehicle_angular_velocity",
            "actuator_controls_0", "vehicle_torque_setpoint"]
-_HEADER = 16
 # No ULog message is longer than 3 + 65535 bytes and none has an all-zero header, so a zero run longer than this
 # is not log data (an erased or preallocated block): cut it out before pyulog, whose byte-wise resync is slow.
 _ZERO_RUN = 70_000
@@ -59,21 +58,6 @@ def _strip_zero_runs(data: bytes) -> tuple[bytes, int, int | None]:
         pos = data.find(probe, end)
     parts.append(data[start:])
     return b"".join(parts), removed, first
-
-
-def _walk(data: bytes) -> tuple[int, str | None]:
-    """Follow message headers from the end of the file header: the offset reached and why it stopped
-    (None: the end of the file; 'cut' a message running past the end; 'bad' an impossible header)."""
-    off, n = _HEADER, len(data)
-    while off + 3 <= n:
-        size = data[off] | (data[off + 1] << 8)
-        typ = data[off + 2]
-        if typ not in b"FIMPQABDLCSOR" or (size == 0 and typ != ord("S")):
-            return off, "bad"
-        if off + 3 + size > n:
-            return off, "cut"
-        off += 3 + size
-    return off, (None if off == n else "cut")
 
 
 def _topic(log, name: str):
@@ -162,7 +146,9 @@ def parse_log(p, data: bytes):
     if removed:
         warnings.warn(f"{p}: skipped {removed} bytes of zeros (an erased or unwritten block) from byte {first}",
                       LogWarning, stacklevel=3)
-    reached, why = _walk(clean)
+    from quadhinf import _core
+
+    reached, why = _core.ulog_walk(clean)
     try:
         with contextlib.redirect_stdout(io.StringIO()):  # pyulog prints its corruption warnings
             log = ULog(io.BytesIO(clean), _TOPICS)
@@ -171,7 +157,7 @@ def parse_log(p, data: bytes):
     if why == "cut":
         warnings.warn(f"{p}: the log is cut short: its last message is incomplete; read {reached} of "
                       f"{len(clean)} bytes ({100 * reached / max(len(clean), 1):.1f} %)", LogWarning, stacklevel=3)
-    elif why == "bad" or log.file_corruption:
+    elif why == "corrupt" or log.file_corruption:
         warnings.warn(f"{p}: corrupt data from byte {reached} on; the reader resynchronised and the messages in "
                       "between are lost", LogWarning, stacklevel=3)
     if log.dropouts:

@@ -1,5 +1,5 @@
-//! Blackbox log frames (`quadcore::blackbox`) for `quadhinf.io.blackbox`: the Python side reads the text
-//! headers itself and applies the units.
+//! Flight-log decoding for `quadhinf.io`: blackbox frames (`quadcore::blackbox`; the Python side reads the text
+//! headers itself and applies the units) and the DataFlash / ULog message walks (`quadcore::logscan`).
 
 use crate::errors::to_py;
 use numpy::ndarray::Array2;
@@ -7,7 +7,7 @@ use numpy::IntoPyArray;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use quadcore::blackbox;
+use quadcore::{blackbox, logscan};
 
 /// Byte offsets of the logs (one per arming) in a blackbox file's bytes.
 #[pyfunction]
@@ -42,7 +42,37 @@ fn blackbox_decode<'py>(
     Ok(out)
 }
 
+/// Walk a DataFlash log: a dict with `offsets` (uint64) and `types` (uint8) of every message, `skipped` bytes,
+/// `skip_places`, `first_skip` (or None) and `cut_short` (`(offset, type, length)` of a last message running
+/// past the end, or None).
+#[pyfunction]
+fn dataflash_walk<'py>(py: Python<'py>, data: &[u8]) -> PyResult<Bound<'py, PyDict>> {
+    let w = py.allow_threads(|| logscan::dataflash_walk(data));
+    let out = PyDict::new(py);
+    out.set_item("offsets", w.offsets.into_pyarray(py))?;
+    out.set_item("types", w.types.into_pyarray(py))?;
+    out.set_item("skipped", w.skipped)?;
+    out.set_item("skip_places", w.skip_places)?;
+    out.set_item("first_skip", w.first_skip)?;
+    out.set_item("cut_short", w.cut_short)?;
+    Ok(out)
+}
+
+/// Follow a ULog's message headers: `(offset reached, how)` with how one of "complete", "cut", "corrupt".
+#[pyfunction]
+fn ulog_walk(py: Python<'_>, data: &[u8]) -> (usize, &'static str) {
+    let (off, end) = py.allow_threads(|| logscan::ulog_walk(data));
+    let how = match end {
+        logscan::UlogEnd::Complete => "complete",
+        logscan::UlogEnd::CutShort => "cut",
+        logscan::UlogEnd::Corrupt => "corrupt",
+    };
+    (off, how)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(dataflash_walk, m)?)?;
+    m.add_function(wrap_pyfunction!(ulog_walk, m)?)?;
     m.add_function(wrap_pyfunction!(blackbox_log_starts, m)?)?;
     m.add_function(wrap_pyfunction!(blackbox_decode, m)?)?;
     Ok(())
