@@ -332,3 +332,18 @@ def test_flipped_bits_never_lose_data_silently(tmp_path, kind):
 def _write(p, data):
     p.write_bytes(data)
     return p
+
+
+@need(ULG)
+def test_ulog_zeroed_block_named_not_bridged_silently(tmp_path):
+    raw = ULG.read_bytes()
+    a = len(raw) // 3
+    p = tmp_path / "zeroed.ulg"
+    p.write_bytes(raw[:a] + bytes(600_000) + raw[a + 600_000:])
+    with pytest.warns(LogWarning, match="skipped 600008 bytes of zeros"):
+        log = open_log(p)
+    with pytest.warns(LogWarning, match=r"gap\(s\) in the data.*19\.0\d*\.\.33\.2\d* s"):
+        e = log.experiment("roll")
+    assert any(b - a > 10 for a, b in e.meta["gaps"])
+    with pytest.raises(ValueError, match="falls in a gap"):
+        quiet_cut(log, "roll", t0=22, t1=30)

@@ -101,7 +101,7 @@ def _pick_log(starts: list[int], size: int, path) -> int:
     lengths = [b - a for a, b in zip(starts, starts[1:] + [size], strict=True)]
     best = int(np.argmax(lengths)) + 1
     warnings.warn(f"{path}: the file holds {n} logs ({', '.join(f'#{i + 1}: {s} bytes' for i, s in enumerate(lengths))}"
-                  f"); using #{best}, the longest; pass log_index= to choose", LogWarning, stacklevel=4)
+                  f"); using #{best}, the longest; pass log_index= (--log-index) to choose", LogWarning, stacklevel=4)
     return best
 
 

@@ -158,7 +158,8 @@ def parse_log(p, data: bytes):
         warnings.warn(f"{p}: the log is cut short: its last message is incomplete; read {reached} of "
                       f"{len(clean)} bytes ({100 * reached / max(len(clean), 1):.1f} %)", LogWarning, stacklevel=3)
     elif why == "corrupt" or log.file_corruption:
-        warnings.warn(f"{p}: corrupt data from byte {reached} on; the reader resynchronised and the messages in "
+        where = f"byte {reached}" + (" (counted without the skipped zeros)" if removed else "")
+        warnings.warn(f"{p}: corrupt data from {where} on; the reader resynchronised and the messages in "
                       "between are lost", LogWarning, stacklevel=3)
     if log.dropouts:
         lost = sum(d.duration for d in log.dropouts)
