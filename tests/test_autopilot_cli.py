@@ -16,7 +16,6 @@ BENCH = LOGS / "betaflight_4.2.11_bench_2logs.bbl"
 
 @pytest.mark.skipif(not BENCH.is_file(), reason="shared bench blackbox log absent")
 def test_bench_log_has_no_excitation(tmp_path, capsys):
-    pytest.importorskip("orangebox")
     assert main(["tune", str(BENCH), "--axis", "roll", "--out", str(tmp_path), "-q"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no excitation" in err[0]
