@@ -31,9 +31,10 @@ def as_discrete_siso(K, name: str = "K") -> ct.StateSpace:
 
 
 def ss_arrays(sys, name: str = "K") -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """Flat float64 (A row-major, B, C) and scalar D of a SISO model, checked finite."""
+    """``(A (n, n), B (n,), C (n,), D)`` of a SISO model as float64, checked finite: the model tuple of
+    ``quadhinf._core``."""
     arr = siso_arrays(name, sys)
-    return np.ascontiguousarray(arr.a.reshape(-1)), arr.b, arr.c, arr.d
+    return arr.a, arr.b, arr.c, arr.d
 
 
 def _signal(name: str, value, n: int | None = None) -> np.ndarray:
@@ -68,8 +69,7 @@ class Controller:
             raise ValueError(f"u_min ({lo}) must not exceed u_max ({hi})")
         if precision not in ("f32", "f64"):
             raise ValueError(f"precision must be 'f32' or 'f64', got {precision!r}")
-        a, b, c, d = ss_arrays(sys)
-        self._k = _core.RuntimeController(a, b, c, d, float(sys.dt), lo, hi, precision)
+        self._k = _core.RuntimeController(ss_arrays(sys), float(sys.dt), lo, hi, precision)
         self.K = K
 
     @property

@@ -1,12 +1,13 @@
 //! Binding of the nonlinear attitude simulator (`quadcore::sim`): parameters cross as a flat dict of floats
 //! (arrays as lists), flights come back as a dict of numpy arrays.
 
-use numpy::{IntoPyArray, PyArray2, PyArrayMethods, PyReadonlyArray1};
+use numpy::{IntoPyArray, PyArray2, PyArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use quadcore::sim::{self, Airframe, Axis};
 
+use crate::conversion::Wrap;
 use crate::errors::to_py;
 
 /// Scalar fields: (name, getter, setter).
@@ -139,20 +140,14 @@ fn airframe_validate(params: Option<&Bound<'_, PyDict>>) -> PyResult<()> {
 fn simulate_flight<'py>(
     py: Python<'py>,
     t_end: f64,
-    ref_roll: PyReadonlyArray1<'py, f64>,
-    ref_pitch: PyReadonlyArray1<'py, f64>,
+    ref_roll: Wrap<Vec<f64>>,
+    ref_pitch: Wrap<Vec<f64>>,
     params: Option<&Bound<'py, PyDict>>,
     seed: u64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let p = airframe_from_dict(params)?;
-    let rr = ref_roll
-        .as_slice()
-        .map_err(|_| PyValueError::new_err("ref_roll must be contiguous"))?;
-    let rp = ref_pitch
-        .as_slice()
-        .map_err(|_| PyValueError::new_err("ref_pitch must be contiguous"))?;
     let f = py
-        .allow_threads(|| sim::simulate(&p, t_end, rr, rp, seed))
+        .allow_threads(|| sim::simulate(&p, t_end, &ref_roll, &ref_pitch, seed))
         .map_err(to_py)?;
     let out = PyDict::new(py);
     let n = f.t.len();
@@ -181,18 +176,14 @@ fn simulate_flight<'py>(
 #[pyo3(signature = (axis, omega, params=None, amplitude=0.01))]
 fn linear_frf<'py>(
     py: Python<'py>,
-    axis: &str,
-    omega: PyReadonlyArray1<'py, f64>,
+    axis: Wrap<Axis>,
+    omega: Wrap<Vec<f64>>,
     params: Option<&Bound<'py, PyDict>>,
     amplitude: f64,
 ) -> PyResult<Bound<'py, numpy::PyArray1<numpy::Complex64>>> {
     let p = airframe_from_dict(params)?;
-    let axis = Axis::parse(axis).map_err(to_py)?;
-    let w = omega
-        .as_slice()
-        .map_err(|_| PyValueError::new_err("omega must be contiguous"))?;
     let h = py
-        .allow_threads(|| sim::linear_frf(&p, axis, w, amplitude))
+        .allow_threads(|| sim::linear_frf(&p, axis.0, &omega, amplitude))
         .map_err(to_py)?;
     let v: Vec<numpy::Complex64> = h
         .into_iter()

@@ -1,44 +1,15 @@
 //! Identification bindings: FRF estimation, transfer-function fitting (single and batch), simulation,
 //! fit percent, delay. Heavy work runs with the GIL released.
 
+use crate::conversion::{complex_from_parts, Wrap};
 use crate::errors::to_py;
-use numpy::{Complex64, PyArray1, PyReadonlyArray1};
+use numpy::PyArray1;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use quadcore::ident::{
     self, Averaging, FitItem, FitOptions, FitRow, Frf, FrfOptions, Hold, Record, SimOptions, TfFit,
 };
-
-fn vec1(a: &PyReadonlyArray1<f64>) -> Vec<f64> {
-    a.as_array().iter().cloned().collect()
-}
-
-fn hold_of(hold: &str) -> PyResult<Hold> {
-    match hold {
-        "zoh" => Ok(Hold::Zoh),
-        "foh" => Ok(Hold::Foh),
-        other => Err(PyValueError::new_err(format!(
-            "hold must be 'zoh' or 'foh', got {other:?}"
-        ))),
-    }
-}
-
-fn complex_vec(re: &PyReadonlyArray1<f64>, im: &PyReadonlyArray1<f64>) -> PyResult<Vec<Complex64>> {
-    let (re, im) = (re.as_array(), im.as_array());
-    if re.len() != im.len() {
-        return Err(PyValueError::new_err(format!(
-            "response real and imaginary parts differ in length ({} vs {})",
-            re.len(),
-            im.len()
-        )));
-    }
-    Ok(re
-        .iter()
-        .zip(im.iter())
-        .map(|(a, b)| Complex64::new(*a, *b))
-        .collect())
-}
 
 fn frf_dict<'py>(py: Python<'py>, f: &Frf) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
@@ -134,8 +105,8 @@ fn fit_options(
 #[allow(clippy::too_many_arguments)]
 fn estimate_frf<'py>(
     py: Python<'py>,
-    u: PyReadonlyArray1<f64>,
-    y: PyReadonlyArray1<f64>,
+    u: Wrap<Vec<f64>>,
+    y: Wrap<Vec<f64>>,
     dt: f64,
     fmin_hz: Option<f64>,
     fmax_hz: Option<f64>,
@@ -144,7 +115,6 @@ fn estimate_frf<'py>(
     coherence_min: f64,
     excitation_rel: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let (u, y) = (vec1(&u), vec1(&y));
     let opts = FrfOptions {
         fmin_hz,
         fmax_hz,
@@ -167,10 +137,10 @@ fn estimate_frf<'py>(
 #[allow(clippy::too_many_arguments)]
 fn fit_frequency_response<'py>(
     py: Python<'py>,
-    omega: PyReadonlyArray1<f64>,
-    re: PyReadonlyArray1<f64>,
-    im: PyReadonlyArray1<f64>,
-    weights: PyReadonlyArray1<f64>,
+    omega: Wrap<Vec<f64>>,
+    re: Wrap<Vec<f64>>,
+    im: Wrap<Vec<f64>>,
+    weights: Wrap<Vec<f64>>,
     n_poles: usize,
     n_zeros: usize,
     delay: f64,
@@ -178,28 +148,23 @@ fn fit_frequency_response<'py>(
     lm_iterations: usize,
     tolerance: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let h = complex_vec(&re, &im)?;
-    let (w, wt) = (vec1(&omega), vec1(&weights));
+    let h = complex_from_parts(&re, &im)?;
     let opts = fit_options(vf_iterations, lm_iterations, tolerance, delay, 0, false)?;
     let f = py
-        .allow_threads(|| ident::fit_frequency_response(&w, &h, &wt, n_poles, n_zeros, &opts))
+        .allow_threads(|| {
+            ident::fit_frequency_response(&omega, &h, &weights, n_poles, n_zeros, &opts)
+        })
         .map_err(to_py)?;
     let d = PyDict::new(py);
     fit_dict(py, &f, &d)?;
     Ok(d)
 }
 
-type RecordArg<'py> = (PyReadonlyArray1<'py, f64>, PyReadonlyArray1<'py, f64>, f64);
+/// A record `(u, y, dt)`: input and output samples and the sample time (s).
+type RecordArg = (Wrap<Vec<f64>>, Wrap<Vec<f64>>, f64);
 
-fn records_of(records: &[RecordArg]) -> Vec<Record> {
-    records
-        .iter()
-        .map(|(u, y, dt)| Record {
-            u: vec1(u),
-            y: vec1(y),
-            dt: *dt,
-        })
-        .collect()
+fn record_of((Wrap(u), Wrap(y), dt): RecordArg) -> Record {
+    Record { u, y, dt }
 }
 
 fn structures_checked(structures: &[(usize, usize)]) -> PyResult<Vec<(usize, usize)>> {
@@ -220,16 +185,16 @@ fn structures_checked(structures: &[(usize, usize)]) -> PyResult<Vec<(usize, usi
 /// percent on the record, all in parallel. `frf_options` is one dict per record (keys as `estimate_frf`).
 #[pyfunction]
 #[pyo3(name = "ident_identify")]
-#[pyo3(signature = (records, structures, *, frf_options=None, delays=None, hold="foh", estimate_initial=true,
+#[pyo3(signature = (records, structures, *, frf_options=None, delays=None, hold=Wrap(Hold::Foh), estimate_initial=true,
                     vf_iterations=30, lm_iterations=100, tolerance=1e-9, refine_time=0, refine_delay=false))]
 #[allow(clippy::too_many_arguments)]
 fn identify<'py>(
     py: Python<'py>,
-    records: Vec<RecordArg<'py>>,
+    records: Vec<RecordArg>,
     structures: Vec<(usize, usize)>,
     frf_options: Option<Vec<Bound<'py, PyDict>>>,
     delays: Option<Vec<f64>>,
-    hold: &str,
+    hold: Wrap<Hold>,
     estimate_initial: bool,
     vf_iterations: usize,
     lm_iterations: usize,
@@ -237,7 +202,7 @@ fn identify<'py>(
     refine_time: usize,
     refine_delay: bool,
 ) -> PyResult<(Bound<'py, PyList>, Bound<'py, PyList>)> {
-    let recs = records_of(&records);
+    let recs: Vec<Record> = records.into_iter().map(record_of).collect();
     let structs = structures_checked(&structures)?;
     let n = recs.len();
     let mut fopts = Vec::with_capacity(n);
@@ -282,7 +247,7 @@ fn identify<'py>(
         refine_delay,
     )?;
     let sim = SimOptions {
-        hold: hold_of(hold)?,
+        hold: hold.0,
         estimate_initial,
     };
     let (frfs, rows) = py
@@ -299,26 +264,26 @@ fn identify<'py>(
     Ok((fl, rl))
 }
 
-type ItemArg<'py> = (
-    PyReadonlyArray1<'py, f64>,
-    PyReadonlyArray1<'py, f64>,
-    PyReadonlyArray1<'py, f64>,
-    PyReadonlyArray1<'py, f64>,
-    Option<RecordArg<'py>>,
+type ItemArg = (
+    Wrap<Vec<f64>>,
+    Wrap<Vec<f64>>,
+    Wrap<Vec<f64>>,
+    Wrap<Vec<f64>>,
+    Option<RecordArg>,
     f64,
 );
 
 /// Batch fit of frequency data items `(omega, re, im, weights, record_or_None, delay)`.
 #[pyfunction]
 #[pyo3(name = "ident_fit_batch")]
-#[pyo3(signature = (items, structures, *, hold="foh", estimate_initial=true, vf_iterations=30,
+#[pyo3(signature = (items, structures, *, hold=Wrap(Hold::Foh), estimate_initial=true, vf_iterations=30,
                     lm_iterations=100, tolerance=1e-9, refine_time=0, refine_delay=false))]
 #[allow(clippy::too_many_arguments)]
 fn fit_batch<'py>(
     py: Python<'py>,
-    items: Vec<ItemArg<'py>>,
+    items: Vec<ItemArg>,
     structures: Vec<(usize, usize)>,
-    hold: &str,
+    hold: Wrap<Hold>,
     estimate_initial: bool,
     vf_iterations: usize,
     lm_iterations: usize,
@@ -328,17 +293,13 @@ fn fit_batch<'py>(
 ) -> PyResult<Bound<'py, PyList>> {
     let structs = structures_checked(&structures)?;
     let mut its = Vec::with_capacity(items.len());
-    for (omega, re, im, w, rec, delay) in &items {
+    for (Wrap(omega), Wrap(re), Wrap(im), Wrap(weights), rec, delay) in items {
         its.push(FitItem {
-            omega: vec1(omega),
-            response: complex_vec(re, im)?,
-            weights: vec1(w),
-            record: rec.as_ref().map(|(u, y, dt)| Record {
-                u: vec1(u),
-                y: vec1(y),
-                dt: *dt,
-            }),
-            delay: *delay,
+            omega,
+            response: complex_from_parts(&re, &im)?,
+            weights,
+            record: rec.map(record_of),
+            delay,
         });
     }
     let fit = fit_options(
@@ -350,7 +311,7 @@ fn fit_batch<'py>(
         refine_delay,
     )?;
     let sim = SimOptions {
-        hold: hold_of(hold)?,
+        hold: hold.0,
         estimate_initial,
     };
     let rows = py.allow_threads(|| ident::fit_batch(&its, &structs, &fit, &sim));
@@ -364,20 +325,18 @@ fn fit_batch<'py>(
 /// Simulates num/den (descending powers of s) with input delay on `u` sampled every `dt` s, from rest.
 #[pyfunction]
 #[pyo3(name = "ident_simulate_tf")]
-#[pyo3(signature = (num, den, u, dt, *, delay=0.0, hold="foh"))]
+#[pyo3(signature = (num, den, u, dt, *, delay=0.0, hold=Wrap(Hold::Foh)))]
 fn simulate_tf<'py>(
     py: Python<'py>,
-    num: PyReadonlyArray1<f64>,
-    den: PyReadonlyArray1<f64>,
-    u: PyReadonlyArray1<f64>,
+    num: Wrap<Vec<f64>>,
+    den: Wrap<Vec<f64>>,
+    u: Wrap<Vec<f64>>,
     dt: f64,
     delay: f64,
-    hold: &str,
+    hold: Wrap<Hold>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let (num, den, u) = (vec1(&num), vec1(&den), vec1(&u));
-    let h = hold_of(hold)?;
     let y = py
-        .allow_threads(|| ident::simulate_tf(&num, &den, delay, &u, dt, h))
+        .allow_threads(|| ident::simulate_tf(&num, &den, delay, &u, dt, hold.0))
         .map_err(to_py)?;
     Ok(PyArray1::from_vec(py, y))
 }
@@ -385,22 +344,21 @@ fn simulate_tf<'py>(
 /// NRMSE fit percent of num/den simulated on `u` against `y` (MATLAB `compare`).
 #[pyfunction]
 #[pyo3(name = "ident_fit_percent")]
-#[pyo3(signature = (num, den, u, y, dt, *, delay=0.0, hold="foh", estimate_initial=true))]
+#[pyo3(signature = (num, den, u, y, dt, *, delay=0.0, hold=Wrap(Hold::Foh), estimate_initial=true))]
 #[allow(clippy::too_many_arguments)]
 fn fit_percent(
     py: Python<'_>,
-    num: PyReadonlyArray1<f64>,
-    den: PyReadonlyArray1<f64>,
-    u: PyReadonlyArray1<f64>,
-    y: PyReadonlyArray1<f64>,
+    num: Wrap<Vec<f64>>,
+    den: Wrap<Vec<f64>>,
+    u: Wrap<Vec<f64>>,
+    y: Wrap<Vec<f64>>,
     dt: f64,
     delay: f64,
-    hold: &str,
+    hold: Wrap<Hold>,
     estimate_initial: bool,
 ) -> PyResult<f64> {
-    let (num, den, u, y) = (vec1(&num), vec1(&den), vec1(&u), vec1(&y));
     let sim = SimOptions {
-        hold: hold_of(hold)?,
+        hold: hold.0,
         estimate_initial,
     };
     py.allow_threads(|| ident::fit_percent(&num, &den, delay, &u, &y, dt, &sim))
@@ -414,14 +372,13 @@ fn fit_percent(
 #[allow(clippy::too_many_arguments)]
 fn estimate_delay<'py>(
     py: Python<'py>,
-    u: PyReadonlyArray1<f64>,
-    y: PyReadonlyArray1<f64>,
+    u: Wrap<Vec<f64>>,
+    y: Wrap<Vec<f64>>,
     dt: f64,
     decimate: usize,
     max_lag: usize,
     ar_order: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let (u, y) = (vec1(&u), vec1(&y));
     let e = py
         .allow_threads(|| ident::estimate_delay(&u, &y, dt, decimate, max_lag, ar_order))
         .map_err(to_py)?;
@@ -441,23 +398,24 @@ fn estimate_delay<'py>(
 #[allow(clippy::too_many_arguments)]
 fn estimate_delay_frf<'py>(
     py: Python<'py>,
-    omega: PyReadonlyArray1<f64>,
-    re: PyReadonlyArray1<f64>,
-    im: PyReadonlyArray1<f64>,
-    weights: PyReadonlyArray1<f64>,
+    omega: Wrap<Vec<f64>>,
+    re: Wrap<Vec<f64>>,
+    im: Wrap<Vec<f64>>,
+    weights: Wrap<Vec<f64>>,
     max_delay: f64,
     step: f64,
     structures: Option<Vec<(usize, usize)>>,
     tie: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let h = complex_vec(&re, &im)?;
-    let (w, wt) = (vec1(&omega), vec1(&weights));
+    let h = complex_from_parts(&re, &im)?;
     let structs = match structures {
         Some(s) => structures_checked(&s)?,
         None => ident::DELAY_STRUCTURES.to_vec(),
     };
     let e = py
-        .allow_threads(|| ident::estimate_delay_frf(&w, &h, &wt, max_delay, step, &structs, tie))
+        .allow_threads(|| {
+            ident::estimate_delay_frf(&omega, &h, &weights, max_delay, step, &structs, tie)
+        })
         .map_err(to_py)?;
     let d = PyDict::new(py);
     d.set_item("delay", e.delay)?;

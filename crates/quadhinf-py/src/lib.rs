@@ -1,7 +1,10 @@
 //! `quadhinf._core`: thin pyo3 wrappers over quadcore. One file per area; each registers its own functions.
+//! Arguments become core values in `conversion` (no hand marshalling); the stub `python/quadhinf/_core.pyi`
+//! documents every name and result schema (checked by `tests/test_core_stub.py`).
 
 use pyo3::prelude::*;
 
+mod conversion;
 mod errors;
 mod flight;
 mod fmu;

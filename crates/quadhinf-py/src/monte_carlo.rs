@@ -1,11 +1,10 @@
 //! Binding of the Monte-Carlo runs (`quadcore::sim::monte_carlo`): runs in parallel with the GIL released,
 //! checks Ctrl-C and reports progress between batches, returns per-run numpy columns and the kept traces.
 
-use numpy::{IntoPyArray, PyReadonlyArray1};
+use numpy::IntoPyArray;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use quadcore::lti::{StateSpace, TimeBase};
 use quadcore::sim::monte_carlo::{
     drive, AirframeSampler, LinearMc, NonlinearMc, RunMetrics, Scenario, Trace,
 };
@@ -13,29 +12,10 @@ use quadcore::sim::uncertainty_sampling::DeltaSampler;
 use quadcore::sim::Axis;
 use quadcore::QuadError;
 
+use crate::conversion::{ModelArg, Wrap};
 use crate::errors::to_py;
 use crate::flight::airframe_from_dict;
 use crate::runtime::PyController;
-
-type SsArgs<'py> = (
-    PyReadonlyArray1<'py, f64>,
-    PyReadonlyArray1<'py, f64>,
-    PyReadonlyArray1<'py, f64>,
-    f64,
-);
-
-fn siso(name: &str, m: &SsArgs<'_>) -> PyResult<StateSpace> {
-    let s = |a: &PyReadonlyArray1<'_, f64>| -> PyResult<Vec<f64>> { Ok(a.as_array().to_vec()) };
-    StateSpace::siso(
-        name,
-        &s(&m.0)?,
-        &s(&m.1)?,
-        &s(&m.2)?,
-        m.3,
-        TimeBase::Continuous,
-    )
-    .map_err(to_py)
-}
 
 /// Per-run result columns, filled batch by batch (no n x steps arrays).
 struct Columns {
@@ -214,8 +194,8 @@ fn check_n(n: i64, start: i64, keep: i64) -> PyResult<(usize, usize, usize)> {
 #[allow(clippy::too_many_arguments)]
 fn monte_carlo_linear<'py>(
     py: Python<'py>,
-    g: SsArgs<'py>,
-    w: SsArgs<'py>,
+    g: ModelArg,
+    w: ModelArg,
     k: &PyController,
     n: i64,
     horizon: f64,
@@ -247,8 +227,8 @@ fn monte_carlo_linear<'py>(
     sc.check_poles = check_poles;
     let sampler = DeltaSampler::new(corner.0, corner.1).map_err(to_py)?;
     let mc = LinearMc::new(
-        siso("G", &g)?,
-        siso("W", &w)?,
+        g.siso("G", None)?,
+        w.siso("W", None)?,
         k.base(),
         sc,
         sampler,
@@ -273,7 +253,7 @@ fn monte_carlo_linear<'py>(
 fn monte_carlo_nonlinear<'py>(
     py: Python<'py>,
     k: &PyController,
-    axis: &str,
+    axis: Wrap<Axis>,
     n: i64,
     airframe: Option<&Bound<'py, PyDict>>,
     spread: f64,
@@ -292,7 +272,6 @@ fn monte_carlo_nonlinear<'py>(
     disturbance_time: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (n, start, keep) = check_n(n, start, keep)?;
-    let axis = Axis::parse(axis).map_err(to_py)?;
     let base = airframe_from_dict(airframe)?;
     let sc = scenario(
         horizon,
@@ -304,7 +283,7 @@ fn monte_carlo_nonlinear<'py>(
         seed,
         u_limits,
     );
-    let mc = NonlinearMc::new(k.base(), axis, AirframeSampler { base, spread, cog }, sc)
+    let mc = NonlinearMc::new(k.base(), axis.0, AirframeSampler { base, spread, cog }, sc)
         .map_err(to_py)?;
     run_and_trace(
         py,

@@ -1,5 +1,6 @@
 //! Structured singular value of the SISO uncertain loop (`quadcore::analysis::mu`).
 
+use crate::conversion::Wrap;
 use crate::errors::to_py;
 use numpy::{Complex64, PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
@@ -29,10 +30,6 @@ fn to_siso(name: &str, s: &SsArg<'_>) -> PyResult<Siso> {
     Siso::new(name, &a_rows, &b, &cc, s.3).map_err(to_py)
 }
 
-fn to_vec(a: &PyReadonlyArray1<'_, f64>) -> Vec<f64> {
-    a.as_array().iter().copied().collect()
-}
-
 /// mu curves of the loop (G, K) with uncertainty weight W and performance weights Ws, Wu, each a state-space
 /// tuple `(A, B, C, D)`, on `omega` (rad/s); `dt` for discrete-time models (all on one sample time).
 /// Returns a dict of arrays: `robust_stability`, `rp_upper`, `rp_lower`, `d_scale`, `nominal_performance`.
@@ -46,7 +43,7 @@ fn mu_loop<'py>(
     w: SsArg<'py>,
     ws: SsArg<'py>,
     wu: SsArg<'py>,
-    omega: PyReadonlyArray1<'py, f64>,
+    omega: Wrap<Vec<f64>>,
     dt: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let tb = TimeBase::new(dt).map_err(to_py)?;
@@ -57,9 +54,8 @@ fn mu_loop<'py>(
         to_siso("Ws", &ws)?,
         to_siso("Wu", &wu)?,
     ];
-    let om = to_vec(&omega);
     let r = py
-        .allow_threads(|| mu::mu_loop(&sys[0], &sys[1], &sys[2], &sys[3], &sys[4], &om, tb))
+        .allow_threads(|| mu::mu_loop(&sys[0], &sys[1], &sys[2], &sys[3], &sys[4], &omega, tb))
         .map_err(to_py)?;
     let out = PyDict::new(py);
     out.set_item(
@@ -74,25 +70,6 @@ fn mu_loop<'py>(
         PyArray1::from_vec(py, r.nominal_performance),
     )?;
     Ok(out)
-}
-
-/// Frequency response of a SISO state-space tuple `(A, B, C, D)` on `omega` (rad/s), as a complex array.
-#[pyfunction]
-#[pyo3(signature = (sys, omega, dt=None, name="sys"))]
-fn freqresp_siso<'py>(
-    py: Python<'py>,
-    sys: SsArg<'py>,
-    omega: PyReadonlyArray1<'py, f64>,
-    dt: Option<f64>,
-    name: &str,
-) -> PyResult<Bound<'py, PyArray1<Complex64>>> {
-    let tb = TimeBase::new(dt).map_err(to_py)?;
-    let s = to_siso(name, &sys)?;
-    let om = to_vec(&omega);
-    let h = py
-        .allow_threads(|| mu::freqresp(name, &s, &om, tb))
-        .map_err(to_py)?;
-    Ok(PyArray1::from_vec(py, h))
 }
 
 /// Closed-loop poles of `u = K (r - y)`, `y = G u`, as a complex array.
@@ -111,7 +88,6 @@ fn closed_loop_poles<'py>(
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mu_loop, m)?)?;
-    m.add_function(wrap_pyfunction!(freqresp_siso, m)?)?;
     m.add_function(wrap_pyfunction!(closed_loop_poles, m)?)?;
     Ok(())
 }

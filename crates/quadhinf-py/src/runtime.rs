@@ -1,10 +1,11 @@
 //! Binding of the discrete controller runtime (`quadcore::runtime`) and the embedded C export.
 
-use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1};
+use numpy::{IntoPyArray, PyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use quadcore::runtime::{c_export, Controller, Controller32};
 
+use crate::conversion::{ModelArg, Wrap};
 use crate::errors::to_py;
 
 /// The controller in either precision.
@@ -22,11 +23,6 @@ pub struct PyController {
     base: Controller,
 }
 
-fn slice<'a>(name: &str, a: &'a PyReadonlyArray1<'_, f64>) -> PyResult<&'a [f64]> {
-    a.as_slice()
-        .map_err(|_| PyValueError::new_err(format!("{name} must be a contiguous float64 array")))
-}
-
 impl PyController {
     /// The f64 controller (the Monte-Carlo runs use it).
     pub fn base(&self) -> &Controller {
@@ -36,30 +32,11 @@ impl PyController {
 
 #[pymethods]
 impl PyController {
-    /// From discrete state-space matrices: a (row-major n*n), b, c (n), d, sample time dt (s), output limits.
+    /// From a discrete SISO model `k` = (A, B, C, D) with sample time `dt` (s) and output limits.
     #[new]
-    #[pyo3(signature = (a, b, c, d, dt, u_min, u_max, precision = "f64"))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        a: PyReadonlyArray1<'_, f64>,
-        b: PyReadonlyArray1<'_, f64>,
-        c: PyReadonlyArray1<'_, f64>,
-        d: f64,
-        dt: f64,
-        u_min: f64,
-        u_max: f64,
-        precision: &str,
-    ) -> PyResult<Self> {
-        let base = Controller::from_state_space(
-            slice("a", &a)?,
-            slice("b", &b)?,
-            slice("c", &c)?,
-            d,
-            dt,
-            u_min,
-            u_max,
-        )
-        .map_err(to_py)?;
+    #[pyo3(signature = (k, dt, u_min, u_max, precision = "f64"))]
+    fn new(k: ModelArg, dt: f64, u_min: f64, u_max: f64, precision: &str) -> PyResult<Self> {
+        let base = Controller::from_model(&k.siso("K", Some(dt))?, u_min, u_max).map_err(to_py)?;
         let inner = match precision {
             "f64" => Inner::F64(base.clone()),
             "f32" => Inner::F32(base.cast()),
@@ -84,11 +61,10 @@ impl PyController {
     fn run<'py>(
         &mut self,
         py: Python<'py>,
-        reference: PyReadonlyArray1<'_, f64>,
-        measurement: PyReadonlyArray1<'_, f64>,
+        reference: Wrap<Vec<f64>>,
+        measurement: Wrap<Vec<f64>>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let r = slice("reference", &reference)?;
-        let y = slice("measurement", &measurement)?;
+        let (r, y) = (&reference[..], &measurement[..]);
         if r.len() != y.len() {
             return Err(PyValueError::new_err(format!(
                 "reference ({}) and measurement ({}) must have the same length",
@@ -128,11 +104,10 @@ impl PyController {
         .into_pyarray(py)
     }
 
-    fn set_state(&mut self, state: PyReadonlyArray1<'_, f64>) -> PyResult<()> {
-        let s = slice("state", &state)?;
+    fn set_state(&mut self, state: Wrap<Vec<f64>>) -> PyResult<()> {
         match &mut self.inner {
-            Inner::F64(k) => k.set_state(s),
-            Inner::F32(k) => k.set_state(s),
+            Inner::F64(k) => k.set_state(&state),
+            Inner::F32(k) => k.set_state(&state),
         }
         .map_err(to_py)
     }

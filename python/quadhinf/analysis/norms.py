@@ -24,7 +24,7 @@ def hinfnorm(sys, *, tol: float = 1e-10, return_frequency: bool = False, linf: b
     if not (isinstance(tol, float | int) and 0 < tol < 0.1):
         raise ValueError(f"tol must be in (0, 0.1), got {tol!r}")
     A, B, C, D = matrices(ss)
-    norm, omega, stable = _core.hinfnorm(A, B, C, D, dt if dt > 0 else None, float(tol))
+    norm, omega, stable = _core.hinfnorm((A, B, C, D), dt if dt > 0 else None, float(tol))
     if not stable and not linf:
         norm = math.inf
     return (norm, omega) if return_frequency else norm

@@ -194,14 +194,14 @@ def _progress(progress):
 # ---------------------------------------------------------------------------------------------------- shard runners
 
 def _linear_shard(g, w, karr, params: dict, start: int, count: int, progress=None) -> dict:
-    a, b, c, d, kdt = karr
-    k = _core.RuntimeController(a, b, c, d, kdt, -math.inf, math.inf)
+    *model, kdt = karr
+    k = _core.RuntimeController(tuple(model), kdt, -math.inf, math.inf)
     return _core.monte_carlo_linear(g, w, k, n=count, start=start, progress=progress, **params)
 
 
 def _nonlinear_shard(karr, params: dict, start: int, count: int, progress=None) -> dict:
-    a, b, c, d, kdt = karr
-    k = _core.RuntimeController(a, b, c, d, kdt, -math.inf, math.inf)
+    *model, kdt = karr
+    k = _core.RuntimeController(tuple(model), kdt, -math.inf, math.inf)
     return _core.monte_carlo_nonlinear(k, n=count, start=start, progress=progress, **params)
 
 

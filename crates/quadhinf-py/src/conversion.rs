@@ -1,0 +1,166 @@
+//! The one place Python values become core values (in the style of polars' `conversion` module): `Wrap<T>` carries
+//! a core type through pyo3's `FromPyObject`, so a binding function declares what it takes (`Wrap<Vec<f64>>`,
+//! `Wrap<Hold>`, a [`ModelArg`]) and none marshals by hand. A wrong type is a `TypeError` naming the argument
+//! (pyo3 adds the name); a wrong value a `ValueError` (via `errors::to_py`).
+//!
+//! A model crosses one way everywhere: the tuple `(A, B, C, D)` of float64 arrays that `quadhinf._lti` builds,
+//! A (n, n); B (n,) or (n, m); C (n,) or (p, n); D a number or (p, m). Its time base is a separate `dt` argument
+//! (None: continuous).
+
+use nalgebra::DMatrix;
+use numpy::{Complex64, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use quadcore::ident::Hold;
+use quadcore::lti::{StateSpace, TimeBase};
+use quadcore::sim::Axis;
+use quadcore::QuadError;
+
+use crate::errors::to_py;
+
+/// A core value extracted from a Python object; derefs to the value.
+pub struct Wrap<T>(pub T);
+
+impl<T> std::ops::Deref for Wrap<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        &self.0
+    }
+}
+
+/// A 1-D float64 array (or any sequence of numbers) as a vector.
+impl<'py> FromPyObject<'py> for Wrap<Vec<f64>> {
+    fn extract_bound(ob: &Bound<'py, PyAny>) -> PyResult<Self> {
+        if let Ok(a) = ob.extract::<PyReadonlyArray1<'py, f64>>() {
+            return Ok(Wrap(a.as_array().iter().copied().collect()));
+        }
+        ob.extract::<Vec<f64>>().map(Wrap).map_err(|_| {
+            PyTypeError::new_err(format!(
+                "expected a 1-D float64 array, got {}",
+                type_name(ob)
+            ))
+        })
+    }
+}
+
+/// A 2-D float64 array as a matrix (numpy's logical row-major order is kept).
+impl<'py> FromPyObject<'py> for Wrap<DMatrix<f64>> {
+    fn extract_bound(ob: &Bound<'py, PyAny>) -> PyResult<Self> {
+        let a = ob.extract::<PyReadonlyArray2<'py, f64>>().map_err(|_| {
+            PyTypeError::new_err(format!(
+                "expected a 2-D float64 array, got {}",
+                type_name(ob)
+            ))
+        })?;
+        let v = a.as_array();
+        let (r, c) = v.dim();
+        Ok(Wrap(DMatrix::from_fn(r, c, |i, j| v[[i, j]])))
+    }
+}
+
+/// The input hold of a simulation: "zoh" or "foh".
+impl<'py> FromPyObject<'py> for Wrap<Hold> {
+    fn extract_bound(ob: &Bound<'py, PyAny>) -> PyResult<Self> {
+        match ob.extract::<String>()?.as_str() {
+            "zoh" => Ok(Wrap(Hold::Zoh)),
+            "foh" => Ok(Wrap(Hold::Foh)),
+            other => Err(PyValueError::new_err(format!(
+                "hold must be 'zoh' or 'foh', got {other:?}"
+            ))),
+        }
+    }
+}
+
+/// An attitude axis by name ("roll", "pitch").
+impl<'py> FromPyObject<'py> for Wrap<Axis> {
+    fn extract_bound(ob: &Bound<'py, PyAny>) -> PyResult<Self> {
+        Axis::parse(&ob.extract::<String>()?)
+            .map(Wrap)
+            .map_err(to_py)
+    }
+}
+
+/// The matrices `(A, B, C, D)` of a model as passed from Python; [`ModelArg::model`] validates them.
+pub struct ModelArg {
+    a: DMatrix<f64>,
+    b: DMatrix<f64>,
+    c: DMatrix<f64>,
+    d: DMatrix<f64>,
+}
+
+impl<'py> FromPyObject<'py> for ModelArg {
+    fn extract_bound(ob: &Bound<'py, PyAny>) -> PyResult<Self> {
+        let (a, b, c, d): (
+            Bound<'py, PyAny>,
+            Bound<'py, PyAny>,
+            Bound<'py, PyAny>,
+            Bound<'py, PyAny>,
+        ) = ob.extract().map_err(|_| {
+            PyTypeError::new_err(format!(
+                "expected a model tuple (A, B, C, D) of float64 arrays, got {}",
+                type_name(ob)
+            ))
+        })?;
+        let Wrap(a) = a.extract::<Wrap<DMatrix<f64>>>()?;
+        // a SISO model's B and C may come as 1-D arrays: B a column, C a row
+        let b = match b.extract::<Wrap<Vec<f64>>>() {
+            Ok(Wrap(v)) => DMatrix::from_column_slice(v.len(), 1, &v),
+            Err(_) => b.extract::<Wrap<DMatrix<f64>>>()?.0,
+        };
+        let c = match c.extract::<Wrap<Vec<f64>>>() {
+            Ok(Wrap(v)) => DMatrix::from_row_slice(1, v.len(), &v),
+            Err(_) => c.extract::<Wrap<DMatrix<f64>>>()?.0,
+        };
+        let d = match d.extract::<f64>() {
+            Ok(v) => DMatrix::from_element(1, 1, v),
+            Err(_) => d.extract::<Wrap<DMatrix<f64>>>()?.0,
+        };
+        Ok(ModelArg { a, b, c, d })
+    }
+}
+
+impl ModelArg {
+    /// The validated model on time base `dt` (None: continuous); error messages start with `name`.
+    pub fn model(self, name: &str, dt: Option<f64>) -> PyResult<StateSpace> {
+        let time = TimeBase::new(dt).map_err(to_py)?;
+        StateSpace::new(self.a, self.b, self.c, self.d, time).map_err(|e| to_py(named(name, e)))
+    }
+
+    /// As [`ModelArg::model`], and it must have one input and one output.
+    pub fn siso(self, name: &str, dt: Option<f64>) -> PyResult<StateSpace> {
+        let m = self.model(name, dt)?;
+        m.require_siso(name).map_err(to_py)?;
+        Ok(m)
+    }
+}
+
+/// The error with `name: ` before an invalid-input message (the argument it came from).
+fn named(name: &str, e: QuadError) -> QuadError {
+    match e {
+        QuadError::InvalidInput(m) => QuadError::InvalidInput(format!("{name}: {m}")),
+        other => other,
+    }
+}
+
+/// A complex response from its real and imaginary parts (of one length).
+pub fn complex_from_parts(re: &[f64], im: &[f64]) -> PyResult<Vec<Complex64>> {
+    if re.len() != im.len() {
+        return Err(PyValueError::new_err(format!(
+            "response real and imaginary parts differ in length ({} vs {})",
+            re.len(),
+            im.len()
+        )));
+    }
+    Ok(re
+        .iter()
+        .zip(im)
+        .map(|(a, b)| Complex64::new(*a, *b))
+        .collect())
+}
+
+fn type_name(ob: &Bound<'_, PyAny>) -> String {
+    ob.get_type()
+        .name()
+        .map(|n| n.to_string())
+        .unwrap_or_else(|_| "an unknown type".into())
+}
