@@ -153,3 +153,16 @@ def test_models_cross_one_way_and_errors_name_the_argument():
         _core.hinfnorm("not a model")
     with pytest.raises(ValueError, match="hold must be 'zoh' or 'foh'"):
         _core.ident_simulate_tf([1.0], [1.0, 1.0], np.zeros(4), 1e-3, hold="linear")
+
+
+def test_blackbox_result_follows_its_schema():
+    logs = Path(__file__).resolve().parents[2] / "shared" / "flightlogs"
+    if not logs.is_dir():
+        logs = Path("/work/shared/flightlogs")
+    log = logs / "betaflight_4.2.11_bench_2logs.bbl"
+    if not log.exists():
+        pytest.skip("the shared flight logs are not present")
+    data = log.read_bytes()
+    starts = _core.blackbox_log_starts(data)
+    assert len(starts) == 2
+    _check_schema(_core.blackbox_decode(data, 0), "BlackboxLog")

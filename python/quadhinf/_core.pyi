@@ -124,6 +124,15 @@ class Flight(TypedDict):
     cmd_roll: NDArray[np.float64]
     cmd_pitch: NDArray[np.float64]
 
+class BlackboxLog(TypedDict):
+    names: list[str]  # "time" (us) first, then the main-frame fields
+    values: NDArray[np.float64]  # (frames, fields), raw firmware units
+    ended: bool
+    corrupt_frames: int
+    bytes_read: int
+    bytes_total: int
+    resumes: int
+
 Progress = Callable[[int, int], object]
 Params = dict[str, float | Sequence[float]]  # airframe parameter overrides (see airframe_defaults)
 Record = tuple[Array, Array, float]  # (u, y, dt)
@@ -314,6 +323,11 @@ def monte_carlo_nonlinear(
     batch: int = 256,
     disturbance_time: float | None = None,
 ) -> McColumns: ...
+
+# ------------------------------------------------------------------------------------------------------------ logs
+
+def blackbox_log_starts(data: bytes) -> list[int]: ...
+def blackbox_decode(data: bytes, index: int) -> BlackboxLog: ...
 
 # ------------------------------------------------------------------------------------------------------------- fmu
 
