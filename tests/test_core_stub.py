@@ -166,3 +166,4 @@ def test_blackbox_result_follows_its_schema():
     starts = _core.blackbox_log_starts(data)
     assert len(starts) == 2
     _check_schema(_core.blackbox_decode(data, 0), "BlackboxLog")
+    _check_schema(_core.dataflash_walk((logs / "ardupilot_erle_brain3.BIN").read_bytes()[:65536]), "DataflashWalk")

@@ -133,6 +133,14 @@ class BlackboxLog(TypedDict):
     bytes_total: int
     resumes: int
 
+class DataflashWalk(TypedDict):
+    offsets: NDArray[np.uint64]  # byte offset of every message
+    types: NDArray[np.uint8]
+    skipped: int  # bytes
+    skip_places: int
+    first_skip: int | None
+    cut_short: tuple[int, int, int] | None  # (offset, type, length) of a last message past the end
+
 Progress = Callable[[int, int], object]
 Params = dict[str, float | Sequence[float]]  # airframe parameter overrides (see airframe_defaults)
 Record = tuple[Array, Array, float]  # (u, y, dt)
@@ -328,6 +336,8 @@ def monte_carlo_nonlinear(
 
 def blackbox_log_starts(data: bytes) -> list[int]: ...
 def blackbox_decode(data: bytes, index: int) -> BlackboxLog: ...
+def dataflash_walk(data: bytes) -> DataflashWalk: ...
+def ulog_walk(data: bytes) -> tuple[int, Literal["complete", "cut", "corrupt"]]: ...
 
 # ------------------------------------------------------------------------------------------------------------- fmu
 
