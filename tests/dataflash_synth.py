@@ -90,13 +90,14 @@ def copter4_log(duration: float = 40.0, rate_hz: float = 50.0, sysid: tuple[floa
     t = 5.0 + np.arange(int(duration * rate_hz)) / rate_hz
     sp, y = manoeuvre(t - 5.0)
     rdes = np.gradient(sp, t) + 4.5 * (sp - y)
+    rate = np.gradient(y, t)
     for k in range(t.size):
         us = int(round(t[k] * 1e6))
         w.write("ATT", us, sp[k], y[k], 0, 0, 0, 0, 0, 0)
-        w.write("RATE", us, rdes[k], np.gradient(y, t)[k], 0.01 * rdes[k], 0, 0, 0, 0, 0, 0, 0, 0, 0)
-        w.write("PIDR", us, rdes[k], np.gradient(y, t)[k], 0, 0.01 * rdes[k], 0, 0, 0, 0, 0, 0, 0)
+        w.write("RATE", us, rdes[k], rate[k], 0.01 * rdes[k], 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        w.write("PIDR", us, rdes[k], rate[k], 0, 0.01 * rdes[k], 0, 0, 0, 0, 0, 0, 0)
         for inst in (0, 1):
-            w.write("IMU", us, inst, np.radians(np.gradient(y, t)[k]) + inst, 0, 0)
+            w.write("IMU", us, inst, np.radians(rate[k]) + inst, 0, 0)
         if sysid is not None and sysid[0] <= t[k] - 5.0 <= sysid[1]:
             if abs(t[k] - 5.0 - sysid[0]) < 0.5 / rate_hz:
                 w.write("SIDS", us, 1, 10, 0.1, 5, 15, 1, 1, 1)
