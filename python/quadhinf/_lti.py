@@ -57,7 +57,9 @@ def _check_time(name: str, sys, time: str | None) -> None:
 
 def check_coefficients(name: str, sys) -> None:
     """Raise ``ValueError`` naming ``name`` when a TransferFunction's or StateSpace's raw coefficients are not
-    finite float64 numbers (checked before python-control sees them)."""
+    finite float64 numbers, or a transfer function's are not representable once normalised (python-control and
+    SLICOT divide by the leading denominator coefficient: 1e300 / 1e-300 overflows, a zero denominator has none).
+    Checked before python-control sees them."""
     if isinstance(sys, ct.TransferFunction):
         parts = [("numerator", c) for row in sys.num for c in row]
         parts += [("denominator", c) for row in sys.den for c in row]
@@ -71,6 +73,19 @@ def check_coefficients(name: str, sys) -> None:
             vals = arr.astype(float)
         if not np.all(np.isfinite(vals)):
             raise ValueError(f"{name} has a non-finite {part} coefficient ({vals[~np.isfinite(vals)].flat[0]})")
+    if isinstance(sys, ct.TransferFunction):
+        for i, (nrow, drow) in enumerate(zip(sys.num, sys.den, strict=True)):
+            for j, (num, den) in enumerate(zip(nrow, drow, strict=True)):
+                where = name if sys.noutputs == sys.ninputs == 1 else f"{name}[{i}, {j}]"
+                den = np.atleast_1d(np.asarray(den, dtype=float))
+                nz = np.flatnonzero(den)
+                if nz.size == 0:
+                    raise ValueError(f"{where} has a zero denominator")
+                with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+                    scaled = np.concatenate([np.atleast_1d(np.asarray(num, dtype=float)), den]) / den[nz[0]]
+                if not np.all(np.isfinite(scaled)):
+                    raise ValueError(f"{where}'s coefficients are not representable in float64 once divided by the "
+                                     f"leading denominator coefficient {den[nz[0]]:g}: rescale the model")
 
 
 def as_ss(name: str, sys, *, siso: bool = True, time: str | None = None, balance: bool = True) -> ct.StateSpace:

@@ -29,14 +29,14 @@ class Experiment:
     meta: dict = field(default_factory=dict)
 
     def __init__(self, t, reference, output, *, axis, input=None, name: str = "", meta: dict | None = None):
-        t = as_1d_finite("t", t, min_len=64)
-        reference = as_1d_finite("reference", reference, min_len=64)
-        output = as_1d_finite("output", output, min_len=64)
+        t = as_1d_finite("t", t, min_len=64, copy=True)
+        reference = as_1d_finite("reference", reference, min_len=64, copy=True)
+        output = as_1d_finite("output", output, min_len=64, copy=True)
         for nm, arr in (("reference", reference), ("output", output)):
             if arr.size != t.size:
                 raise ValueError(f"{nm} has {arr.size} samples but t has {t.size}")
         if input is not None:
-            input = as_1d_finite("input", input, min_len=64)
+            input = as_1d_finite("input", input, min_len=64, copy=True)
             if input.size != t.size:
                 raise ValueError(f"input has {input.size} samples but t has {t.size}")
         d = np.diff(t)
@@ -53,6 +53,7 @@ class Experiment:
             raise TypeError(f"name must be a str, got {type(name).__name__}")
         if meta is not None and not isinstance(meta, dict):
             raise TypeError(f"meta must be a dict, got {type(meta).__name__}")
+        # Own copies, read-only: the record cannot change under a fit, and the caller's arrays stay writable.
         for arr in (t, reference, output) + ((input,) if input is not None else ()):
             arr.flags.writeable = False
         object.__setattr__(self, "t", t)

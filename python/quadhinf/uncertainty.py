@@ -57,7 +57,15 @@ def _models(models, nominal) -> tuple[list, ct.TransferFunction]:
         raise TypeError("models must be a list of transfer functions")
     if len(models) == 0:
         raise ValueError("models is empty: give the identified models (the nominal may be among them)")
-    return [_tf(f"models[{i}]", g) for i, g in enumerate(models)], _tf("nominal", nominal)
+    models, nominal = [_tf(f"models[{i}]", g) for i, g in enumerate(models)], _tf("nominal", nominal)
+    p0 = np.atleast_1d(nominal.poles())
+    for i, g in enumerate(models):
+        for p in np.atleast_1d(g.poles()):
+            # G_i = G0 (1 + W Delta) with a stable Delta cannot add an unstable pole the nominal does not have
+            if p.real >= 0 and not np.any(np.abs(p0 - p) <= 1e-6 * max(1.0, abs(p))):
+                raise ValueError(f"models[{i}] has the unstable pole {complex(p):.6g} that the nominal lacks: no "
+                                 "stable multiplicative uncertainty covers it; drop the model or refit it")
+    return models, nominal
 
 
 def default_grid(models, nominal) -> np.ndarray:

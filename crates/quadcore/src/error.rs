@@ -29,3 +29,23 @@ pub fn check_finite(name: &str, values: &[f64]) -> Result<()> {
         None => Ok(()),
     }
 }
+
+/// An empty vector with room for `n` elements, or an `InvalidInput` error naming `what` when that memory cannot
+/// be had (`Vec::with_capacity` would abort the process or panic with "capacity overflow" instead).
+pub fn try_with_capacity<T>(what: &str, n: usize) -> Result<Vec<T>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(n).map_err(|_| {
+        let bytes = (n as f64) * (std::mem::size_of::<T>() as f64);
+        QuadError::InvalidInput(format!(
+            "{what} needs {bytes:.4e} bytes ({n} elements), which cannot be allocated"
+        ))
+    })?;
+    Ok(v)
+}
+
+/// `vec![value; n]` that reports an allocation failure as an `InvalidInput` error naming `what`.
+pub fn try_filled<T: Clone>(what: &str, n: usize, value: T) -> Result<Vec<T>> {
+    let mut v = try_with_capacity(what, n)?;
+    v.resize(n, value);
+    Ok(v)
+}

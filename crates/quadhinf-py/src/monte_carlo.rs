@@ -5,6 +5,7 @@ use numpy::IntoPyArray;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
+use quadcore::error::try_with_capacity;
 use quadcore::sim::monte_carlo::{
     drive, AirframeSampler, LinearMc, NonlinearMc, RunMetrics, Scenario, Trace,
 };
@@ -33,18 +34,19 @@ struct Columns {
 }
 
 impl Columns {
-    fn new(n: usize) -> Self {
-        Self {
-            overshoot: Vec::with_capacity(n),
-            settling: Vec::with_capacity(n),
-            iae: Vec::with_capacity(n),
-            u_peak: Vec::with_capacity(n),
-            d_peak: Vec::with_capacity(n),
-            stable: Vec::with_capacity(n),
-            kind: Vec::with_capacity(n),
-            gain: Vec::with_capacity(n),
-            corner: Vec::with_capacity(n),
-        }
+    fn new(n: usize) -> quadcore::Result<Self> {
+        const W: &str = "the per-run results of n runs";
+        Ok(Self {
+            overshoot: try_with_capacity(W, n)?,
+            settling: try_with_capacity(W, n)?,
+            iae: try_with_capacity(W, n)?,
+            u_peak: try_with_capacity(W, n)?,
+            d_peak: try_with_capacity(W, n)?,
+            stable: try_with_capacity(W, n)?,
+            kind: try_with_capacity(W, n)?,
+            gain: try_with_capacity(W, n)?,
+            corner: try_with_capacity(W, n)?,
+        })
     }
 
     fn push(&mut self, rs: &[RunMetrics]) {
@@ -100,7 +102,7 @@ fn execute(
     progress: Option<PyObject>,
     run_batch: &(dyn Fn(usize, &mut [RunMetrics]) + Sync),
 ) -> PyResult<Columns> {
-    let mut cols = Columns::new(n);
+    let mut cols = Columns::new(n).map_err(to_py)?;
     let mut py_err: Option<PyErr> = None;
     let res = py.allow_threads(|| {
         drive(
@@ -161,17 +163,20 @@ fn run_and_trace<'py>(
     progress: Option<PyObject>,
     run_batch: &(dyn Fn(usize, &mut [RunMetrics]) + Sync),
     run: &(dyn Fn(usize, Option<&mut Trace>) -> RunMetrics + Sync),
+    steps: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let cols = execute(py, n, batch, start, progress, run_batch)?;
-    let traces = py.allow_threads(|| {
-        (start..(start + n).min(keep))
-            .map(|i| {
-                let mut t = Trace::default();
-                run(i, Some(&mut t));
-                (i, t)
-            })
-            .collect::<Vec<_>>()
-    });
+    let traces = py
+        .allow_threads(|| {
+            (start..(start + n).min(keep))
+                .map(|i| {
+                    let mut t = Trace::with_steps(steps)?;
+                    run(i, Some(&mut t));
+                    Ok((i, t))
+                })
+                .collect::<quadcore::Result<Vec<_>>>()
+        })
+        .map_err(to_py)?;
     cols.into_dict(py, traces)
 }
 
@@ -241,6 +246,7 @@ fn monte_carlo_linear<'py>(
         progress,
         &|s, out| mc.run_batch(s, out),
         &|i, t| mc.run(i, t),
+        mc.n_steps(),
     )
 }
 
@@ -291,6 +297,7 @@ fn monte_carlo_nonlinear<'py>(
         progress,
         &|s, out| mc.run_batch(s, out),
         &|i, t| mc.run(i, t),
+        mc.n_steps(),
     )
 }
 

@@ -23,6 +23,15 @@ pub struct PyController {
     base: Controller,
 }
 
+/// The error for a non-finite controller output or state (`at`: by which step of a `run`).
+fn diverged(at: Option<usize>) -> PyErr {
+    let when = at.map_or(String::new(), |i| format!(" by step {i}"));
+    PyValueError::new_err(format!(
+        "the controller output or state became non-finite{when}: the controller is unstable or \
+         overflowed (check K's poles, its scaling, and the precision)"
+    ))
+}
+
 impl PyController {
     /// The f64 controller (the Monte-Carlo runs use it).
     pub fn base(&self) -> &Controller {
@@ -39,7 +48,7 @@ impl PyController {
         let base = Controller::from_model(&k.siso("K", Some(dt))?, u_min, u_max).map_err(to_py)?;
         let inner = match precision {
             "f64" => Inner::F64(base.clone()),
-            "f32" => Inner::F32(base.cast()),
+            "f32" => Inner::F32(base.try_cast().map_err(to_py)?),
             other => {
                 return Err(PyValueError::new_err(format!(
                     "precision must be 'f32' or 'f64', got {other:?}"
@@ -49,11 +58,17 @@ impl PyController {
         Ok(Self { inner, base })
     }
 
-    /// One step: returns u for reference r and measurement y.
-    fn step(&mut self, r: f64, y: f64) -> f64 {
-        match &mut self.inner {
-            Inner::F64(k) => k.step(r, y),
-            Inner::F32(k) => k.step(r as f32, y as f32) as f64,
+    /// One step: returns u for reference r and measurement y; an error once the output is not finite (an
+    /// unstable controller diverging, or an overflow), never a NaN command.
+    fn step(&mut self, r: f64, y: f64) -> PyResult<f64> {
+        let (u, ok) = match &mut self.inner {
+            Inner::F64(k) => (k.step(r, y), k.state_is_finite()),
+            Inner::F32(k) => (k.step(r as f32, y as f32) as f64, k.state_is_finite()),
+        };
+        if u.is_finite() && ok {
+            Ok(u)
+        } else {
+            Err(diverged(None))
         }
     }
 
@@ -85,7 +100,18 @@ impl PyController {
             }
             Ok(out)
         });
-        Ok(out.map_err(to_py)?.into_pyarray(py))
+        let out = out.map_err(to_py)?;
+        if let Some(i) = out.iter().position(|u| !u.is_finite()) {
+            return Err(diverged(Some(i)));
+        }
+        let ok = match &self.inner {
+            Inner::F64(k) => k.state_is_finite(),
+            Inner::F32(k) => k.state_is_finite(),
+        };
+        if !ok {
+            return Err(diverged(Some(out.len())));
+        }
+        Ok(out.into_pyarray(py))
     }
 
     fn reset(&mut self) {
@@ -161,7 +187,7 @@ impl PyController {
     fn c_code(&self, name: &str, precision: &str) -> PyResult<(String, String)> {
         let code = match precision {
             "f64" => c_export::generate(&self.base, name),
-            "f32" => c_export::generate(&self.base.cast::<f32>(), name),
+            "f32" => c_export::generate(&self.base.try_cast::<f32>().map_err(to_py)?, name),
             other => {
                 return Err(PyValueError::new_err(format!(
                     "precision must be 'f32' or 'f64', got {other:?}"

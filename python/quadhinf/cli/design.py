@@ -81,11 +81,13 @@ def run(args) -> int:
     import control as ct
     import numpy as np
 
+    from quadhinf._validate import as_positive
     from quadhinf.cli._common import Progress, out_dir
     from quadhinf.report import loops
     from quadhinf.report.serialize import write_models
 
     prog = Progress(args.quiet)
+    as_positive("--dt", args.dt)
     if args.order < 1:
         raise ValueError(f"--order must be >= 1, got {args.order}")
     if args.c and not args.out:
@@ -104,7 +106,8 @@ def run(args) -> int:
     K = ct.ss(d.controller)
     with prog.step(f"reduce to order {args.order} and discretise at {1 / args.dt:g} Hz"):
         K6 = ct.ss(design.reduce(K, args.order)) if args.order < K.nstates else K
-        Kd = design.discretize(K6, dt=args.dt)
+        # with the plant: an unstable discrete loop (dt too coarse for the design) is refused, not written
+        Kd = design.discretize(K6, dt=args.dt, plant=G)
     print(f"a = {a:.4g}, gamma_opt = {d.gamma_opt:.4g}, gamma = {d.gamma:.4g}, controller order {K.nstates} -> "
           f"{K6.nstates}, dt = {Kd.dt:g} s")
     omega = np.logspace(-2, 4, 600)

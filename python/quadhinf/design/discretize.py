@@ -16,7 +16,8 @@ _METHODS = {"tustin": "bilinear", "bilinear": "bilinear", "zoh": "zoh", "foh": "
 def discretize(K, dt: float = 1e-3, method: str = "tustin", prewarp: float | None = None, *,
                plant=None) -> ct.StateSpace:
     """Discrete-time ``K`` with sample time ``dt`` (s): ``method`` "tustin" (optionally pre-warped at
-    ``prewarp`` rad/s, which must lie below Nyquist), "zoh", "foh" or "matched".
+    ``prewarp`` rad/s, which must lie below Nyquist), "zoh", "foh" or "matched" (SISO: poles and zeros mapped by
+    z = exp(s dt), zeros at infinity to z = -1, low-frequency gain kept, integrators included).
 
     With ``plant`` (the continuous model the controller is for), the discrete loop with the ZOH-discretised
     plant is checked and a ``ValueError`` raised if it is unstable.
@@ -36,7 +37,7 @@ def discretize(K, dt: float = 1e-3, method: str = "tustin", prewarp: float | Non
         if isinstance(prewarp, bool) or not isinstance(prewarp, numbers.Real) or not 0 < prewarp < math.pi / dt:
             raise ValueError(f"prewarp must be in (0, pi/dt) = (0, {math.pi / dt:.4g}) rad/s, got {prewarp!r}")
         kw["prewarp_frequency"] = float(prewarp)
-    Kd = ct.sample_system(Ks, float(dt), method=m, **kw)
+    Kd = _matched(Ks, float(dt)) if m == "matched" else ct.sample_system(Ks, float(dt), method=m, **kw)
     if plant is not None:
         T = discrete_loop(plant, Kd)
         if not is_stable(T):
@@ -46,6 +47,42 @@ def discretize(K, dt: float = 1e-3, method: str = "tustin", prewarp: float | Non
                 "use a smaller dt or reduce/prewarp the controller"
             )
     return Kd
+
+
+def _matched(Ks: ct.StateSpace, dt: float) -> ct.StateSpace:
+    """Matched pole-zero discretisation of a SISO ``Ks``: poles and finite zeros mapped by z = exp(s dt), zeros
+    at infinity to z = -1 (a proper discrete controller), the gain matched at low frequency: that of
+    s^m K(s) at s = 0 against ((z - 1) / dt)^m Kd(z) at z = 1, m the net number of poles at the origin (so an
+    integrator keeps its integral gain; python-control's 'matched' divides by an infinite DC gain there)."""
+    if Ks.ninputs != 1 or Ks.noutputs != 1:
+        raise ValueError(f"method='matched' needs a SISO K, got {Ks.noutputs}x{Ks.ninputs}")
+    if Ks.nstates == 0:
+        return ct.ss([], [], [], np.asarray(Ks.D, float).reshape(1, 1), dt)
+    tf = ct.tf(Ks)
+    num = np.trim_zeros(np.atleast_1d(np.squeeze(tf.num_array[0, 0])).astype(float), "f")
+    den = np.trim_zeros(np.atleast_1d(np.squeeze(tf.den_array[0, 0])).astype(float), "f")
+    if num.size == 0:
+        return ct.ss([], [], [], [[0.0]], dt)
+    zs, ps = np.roots(num), np.roots(den)
+    scale = max(1.0, float(np.max(np.abs(ps)))) if ps.size else 1.0
+    origin = 1e-9 * scale  # roots this close to s = 0 are integrators / differentiators
+    zo, po = zs[np.abs(zs) <= origin], ps[np.abs(ps) <= origin]
+    zs, ps = zs[np.abs(zs) > origin], ps[np.abs(ps) > origin]
+    m = po.size - zo.size
+    n_inf = ps.size + po.size - zs.size - zo.size
+    # s^m K(s) at s = 0 (k prod(-z) / prod(-p) over the roots off the origin) equals
+    # ((z - 1) / dt)^m Kd(z) at z = 1, i.e. g dt^-m prod(1 - zd) 2^n_inf / prod(1 - pd)
+    k_c = num[0] / den[0] * np.prod(-zs) / np.prod(-ps)
+    zd_f, pd_f = np.exp(zs * dt), np.exp(ps * dt)
+    gain = float(np.real(k_c * dt**m * np.prod(1 - pd_f) / (np.prod(1 - zd_f) * 2.0**n_inf)))
+    zd = np.concatenate([zd_f, np.ones(zo.size), -np.ones(n_inf)])
+    pd = np.concatenate([pd_f, np.ones(po.size)])
+    numd = gain * np.real(np.poly(zd))
+    dend = np.real(np.poly(pd))
+    out = ct.ss(ct.tf(numd, dend, dt))
+    if not (np.all(np.isfinite(out.A)) and np.all(np.isfinite(out.C))):
+        raise ValueError(f"K cannot be matched-discretised at dt={dt} s (non-finite result); use method='tustin'")
+    return out
 
 
 def discrete_loop(G, Kd) -> ct.StateSpace:

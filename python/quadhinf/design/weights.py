@@ -33,7 +33,10 @@ def ideal_loop(*, ts: float, overshoot: float) -> ct.TransferFunction:
     ts = as_positive("ts", ts)
     zeta = damping_from_overshoot(overshoot)
     wn = math.log(100.0) / (zeta * ts)
-    return ct.tf([wn**2], [1.0, 2.0 * zeta * wn, wn**2])
+    if not wn * wn < 1e300:  # wn**2 would overflow (OverflowError) or the weight's coefficients would
+        raise ValueError(f"ts={ts} s is too short: the ideal loop's natural frequency {wn:.3g} rad/s is not "
+                         "representable")
+    return ct.tf([wn * wn], [1.0, 2.0 * zeta * wn, wn * wn])
 
 
 def sensitivity_weight(

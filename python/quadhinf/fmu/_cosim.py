@@ -5,9 +5,13 @@ from __future__ import annotations
 import math
 import pathlib
 import shutil
+import sys
 import tempfile
 
 import numpy as np
+
+from quadhinf._validate import require_memory
+from quadhinf.fmu._library import check_library
 
 
 def _signal(name: str, value, n: int) -> np.ndarray:
@@ -40,6 +44,8 @@ class _Slave:
         self.vr = {n: variables[n].valueReference for n in names}
         self.feedthrough = any(u.dependencies for u in self.md.outputs)
         unzipped = extract(str(path), unzipdir=str(workdir / role))
+        check_library(pathlib.Path(unzipped), self.md.coSimulation.modelIdentifier, role)
+        self.role = role
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=unzipped,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=role)
         self.alive = False
@@ -51,11 +57,22 @@ class _Slave:
         self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
 
-    def close(self) -> None:
+    def step(self, t: float, h: float) -> None:
+        try:
+            self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        except Exception as exc:  # fmpy's FMICallException: say which FMU failed, where
+            raise RuntimeError(f"the {self.role} FMU failed its step at t = {t:g} s (step {h:g} s): {exc}") from exc
+
+    def close(self, *, quiet: bool = False) -> None:
+        """Terminate and free the instance; ``quiet`` (an error is already on its way) keeps a failing
+        fmi2Terminate from hiding it."""
         if self.alive:
             self.alive = False
             try:
                 self.fmu.terminate()
+            except Exception:
+                if not quiet:
+                    raise
             finally:
                 self.fmu.freeInstance()
 
@@ -108,6 +125,7 @@ def cosimulate(
         if not (math.isfinite(horizon) and horizon >= h):
             raise ValueError(f"horizon must be finite and at least one step ({h} s), got {horizon}")
         n = int(round(horizon / h))
+        require_memory("horizon", horizon, n * 5 * 8.0, f"{n} co-simulation steps of {h:g} s")
         r = _signal("reference", reference, n)
         d = _signal("disturbance", disturbance, n)
         y = np.empty(n)
@@ -130,11 +148,12 @@ def cosimulate(
                 c.setReal(c_in, [r[k], y[k]])
                 u[k] = c.getReal(c_out)[0]
                 p.setReal(p_in, [u[k], d[k]])
-            c.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-            p.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+            ctrl.step(t, h)
+            plant.step(t, h)
         return {"t": np.arange(n) * h, "r": r, "y": y, "u": u, "d": d}
     finally:
+        failing = sys.exc_info()[1] is not None
         for s in (ctrl, plant):
             if s is not None:
-                s.close()
+                s.close(quiet=failing)
         shutil.rmtree(workdir, ignore_errors=True)

@@ -57,6 +57,7 @@ def export_controller(
         raise ValueError(f"u_min ({u_min}) must not exceed u_max ({u_max})")
     ident = check_identifier("QuadhinfController" if name is None else name)
     stop_time = _stop_time(stop_time)
+    _check_instantiates(model, u_min, u_max)
     out = output_path(path, ident)
     body = model_text("controller", model, "{}", u_min=u_min, u_max=u_max)
     guid = make_guid(ident, body)
@@ -76,6 +77,19 @@ def export_controller(
                         {"command limits": f"[{u_min}, {u_max}] rad", "direct feedthrough D": repr(float(model.d[0]))})
     return write_fmu(out, model_identifier=ident, xml=xml,
                      model_txt=model_text("controller", model, guid, u_min=u_min, u_max=u_max), doc_html=doc)
+
+
+def _check_instantiates(model, u_min: float, u_max: float) -> None:
+    """Build the runtime controller the FMU builds at instantiation (same core code, same coefficients), so a
+    controller it would reject (order beyond the runtime's, coefficients it cannot realise) is an error here,
+    not an FMU that fails in the importing tool."""
+    from quadhinf import _core
+
+    try:
+        _core.RuntimeController(model.a.reshape(-1).copy(), model.b.reshape(-1).copy(), model.c.copy(),
+                                float(model.d[0]), model.dt, u_min, u_max)
+    except ValueError as exc:
+        raise ValueError(f"K cannot be exported: the FMU's runtime would reject it ({exc})") from None
 
 
 def export_plant(

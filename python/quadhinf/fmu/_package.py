@@ -10,6 +10,7 @@ import zipfile
 
 import numpy as np
 
+from quadhinf.fmu._library import MANIFEST, manifest_line
 from quadhinf.fmu._lti import FmuModel
 
 #: Version of resources/model.txt this package writes (fmu/src/resources.rs reads it).
@@ -127,9 +128,11 @@ def write_fmu(path: pathlib.Path, *, model_identifier: str, xml: bytes, model_tx
             info.external_attr = (0o100000 | mode) << 16
             zf.writestr(info, data)
 
+        member = f"binaries/{platform}/{model_identifier}{suffix}"
         add("modelDescription.xml", xml)
-        add(f"binaries/{platform}/{model_identifier}{suffix}", binary, 0o755)
+        add(member, binary, 0o755)
         add("resources/model.txt", model_txt.encode())
+        add(MANIFEST, manifest_line(member, binary).encode())
         add("documentation/index.html", doc_html.encode())
     tmp.replace(path)
     return path

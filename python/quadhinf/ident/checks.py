@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadhinf import _core
-from quadhinf._validate import as_1d_finite
+from quadhinf._validate import as_1d_finite, as_positive
 from quadhinf.experiment import Experiment
 
 #: A delay counts as significant when it adds at least this much phase lag (rad) at the top of the band.
@@ -42,6 +42,10 @@ class DelayEstimate:
         return float(self.delay)
 
 
+#: Most delay grid points of :func:`estimate_delay` (each costs one fit per structure).
+_MAX_DELAY_GRID = 1000
+
+
 def estimate_delay(experiment, *, fmax_hz: float | None = None, max_delay: float = 0.25,
                    ar_order: int = 10) -> DelayEstimate:
     """Input-output delay of ``experiment`` (an Experiment, or an FRF) as the phase excess over minimum-phase
@@ -63,10 +67,9 @@ def estimate_delay(experiment, *, fmax_hz: float | None = None, max_delay: float
         frf, exp = None, experiment
     else:
         raise TypeError(f"experiment must be a quadhinf.Experiment or an FRF, got {type(experiment).__name__}")
-    if fmax_hz is not None and (not np.isfinite(fmax_hz) or fmax_hz <= 0):
-        raise ValueError(f"fmax_hz must be positive, got {fmax_hz}")
-    if not np.isfinite(max_delay) or max_delay < 0:
-        raise ValueError(f"max_delay must be a non-negative number of seconds, got {max_delay}")
+    if fmax_hz is not None:
+        fmax_hz = as_positive("fmax_hz", fmax_hz)
+    max_delay = as_positive("max_delay", max_delay, allow_zero=True)
     if frf is None:
         frf = estimate_frf(exp, fmax_hz=fmax_hz)
     elif fmax_hz is not None:
@@ -75,6 +78,17 @@ def estimate_delay(experiment, *, fmax_hz: float | None = None, max_delay: float
     wmax = float(frf.omega[-1])
     # Grid step: half a radian of phase at the band's top; each structure is then refined to a quarter of it.
     step = max(0.5 / wmax, 1e-5)
+    # Bounded work: every grid delay costs a fit of every structure, and a delay beyond the record (or beyond
+    # what the frequency spacing resolves without phase aliasing) cannot be estimated anyway.
+    limit = _MAX_DELAY_GRID * step
+    if frf.omega.size > 1:
+        limit = min(limit, np.pi / float(np.min(np.diff(frf.omega))))
+    if exp is not None:
+        limit = min(limit, exp.duration / 2)
+    if max_delay > limit:
+        raise ValueError(f"max_delay={max_delay:g} s is beyond what this record resolves (at most {limit:.4g} s: "
+                         f"{_MAX_DELAY_GRID} grid delays at the band's phase step, the frequency spacing, half the "
+                         "record)")
     d = _core.ident_estimate_delay_frf(frf.omega, frf.response.real.copy(), frf.response.imag.copy(),
                                        frf.weights(), max_delay=float(max_delay), step=step)
     delay = float(d["delay"])

@@ -10,6 +10,7 @@ import control as ct
 import numpy as np
 
 from quadhinf import _core
+from quadhinf._validate import as_1d_finite, as_int
 from quadhinf.experiment import Experiment
 from quadhinf.ident.frf import FRF, _from_core, _options
 
@@ -375,12 +376,14 @@ def fit_frequency_response(omega, response, *, n_poles: int, n_zeros: int = 0, w
     """One stable fit of ``n_poles``/``n_zeros`` to complex ``response`` at ``omega`` (rad/s), minimising
     sum |weights (G - response)|^2 (default weights 1/|response|: relative error). Returns the model and the
     core's report (``converged``, ``reason``, ``cost``, ``poles``, ``zeros``, iterations)."""
-    omega = np.asarray(omega, float)
+    n_poles = as_int("n_poles", n_poles, minimum=1)
+    n_zeros = as_int("n_zeros", n_zeros, minimum=0, maximum=n_poles)
+    omega = as_1d_finite("omega", omega)
     response = np.asarray(response, complex)
     if weights is None:
         with np.errstate(divide="ignore"):
             weights = np.where(np.abs(response) > 0, 1.0 / np.abs(response), 0.0)
     weights = np.asarray(weights, float)
     d = _core.ident_fit_frequency_response(omega, response.real.copy(), response.imag.copy(), weights,
-                                           int(n_poles), int(n_zeros), delay=float(delay))
+                                           n_poles, n_zeros, delay=float(delay))
     return ct.tf(np.asarray(d["num"]), np.asarray(d["den"])), d

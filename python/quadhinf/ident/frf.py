@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from quadhinf import _core
+from quadhinf._validate import as_positive
 from quadhinf.experiment import Experiment
 
 _COH_CLIP = 0.999
@@ -111,14 +112,11 @@ def _options(fmin_hz, fmax_hz, segment_s, dt) -> dict:
     opts: dict = {}
     for name, v in (("fmin_hz", fmin_hz), ("fmax_hz", fmax_hz)):
         if v is not None:
-            if isinstance(v, bool) or not np.isscalar(v) or not np.isfinite(v) or v <= 0:
-                raise ValueError(f"{name} must be a positive number (Hz), got {v!r}")
-            opts[name] = float(v)
+            opts[name] = as_positive(name, v)
     if fmin_hz is not None and fmax_hz is not None and fmin_hz >= fmax_hz:
         raise ValueError(f"fmin_hz ({fmin_hz}) must be less than fmax_hz ({fmax_hz})")
     if segment_s is not None:
-        if not np.isscalar(segment_s) or not np.isfinite(segment_s) or segment_s <= 0:
-            raise ValueError(f"segment_s must be a positive duration (s), got {segment_s!r}")
+        segment_s = as_positive("segment_s", segment_s)
         opts["segment"] = max(8, int(round(segment_s / dt)))
     return opts
 

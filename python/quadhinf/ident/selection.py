@@ -7,6 +7,8 @@ from collections.abc import Sequence
 import control as ct
 import numpy as np
 
+from quadhinf._lti import check_coefficients
+
 
 def _as_tf_list(models) -> list[ct.TransferFunction]:
     if isinstance(models, ct.TransferFunction):
@@ -21,6 +23,7 @@ def _as_tf_list(models) -> list[ct.TransferFunction]:
             raise ValueError(f"models[{i}] must be SISO")
         if m.isdtime(strict=True):
             raise ValueError(f"models[{i}] must be continuous-time")
+        check_coefficients(f"models[{i}]", m)
     return models
 
 
@@ -58,8 +61,14 @@ def select_nominal(models, *, omega=None) -> tuple[int, ct.TransferFunction]:
     omega = default_grid(models) if omega is None else np.asarray(omega, float)
     if omega.ndim != 1 or omega.size == 0 or np.any(~np.isfinite(omega)) or np.any(omega <= 0):
         raise ValueError("omega must be a non-empty 1-D array of positive frequencies (rad/s)")
+    r = _responses(models, omega)
+    bad = np.flatnonzero(~np.all(np.isfinite(r) & (r != 0), axis=1))
+    if bad.size:
+        # a pole (or zero) on the grid has no distance to the median: never pick or weigh it silently
+        raise ValueError(f"models[{int(bad[0])}] has a non-finite or zero frequency response on omega; "
+                         "drop it or give an omega that avoids its poles and zeros")
     med = median_response(models, omega)
-    d = np.sqrt(np.mean(np.abs(_responses(models, omega) / med - 1.0) ** 2, axis=1))
+    d = np.sqrt(np.mean(np.abs(r / med - 1.0) ** 2, axis=1))
     i = int(np.argmin(d))
     return i, models[i]
 

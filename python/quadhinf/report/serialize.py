@@ -16,6 +16,8 @@ from typing import Any
 import control as ct
 import numpy as np
 
+from quadhinf._lti import check_coefficients
+
 
 def _roots(values) -> list[list[float]]:
     return [[float(np.real(v)), float(np.imag(v))] for v in np.atleast_1d(values)]
@@ -59,9 +61,15 @@ def model_from_dict(d: dict, *, name: str = "model"):
         dt = True
     try:
         if d["kind"] == "tf":
-            return ct.tf(np.asarray(d["num"], dtype=float), np.asarray(d["den"], dtype=float), dt)
+            sys = ct.tf(np.asarray(d["num"], dtype=float), np.asarray(d["den"], dtype=float), dt)
+            check_coefficients(name, sys)  # JSON's 1e400 reads as inf, on which control.ss never returns
+            return sys
         if d["kind"] == "ss":
-            return ct.ss(*(np.atleast_2d(np.asarray(d[k], dtype=float)) for k in "ABCD"), dt)
+            mats = [np.atleast_2d(np.asarray(d[k], dtype=float)) for k in "ABCD"]
+            for k, m in zip("ABCD", mats, strict=True):
+                if not np.all(np.isfinite(m)):
+                    raise ValueError(f"{name}.{k} has a non-finite entry")
+            return ct.ss(*mats, dt)
     except KeyError as exc:
         raise ValueError(f"{name}: missing field {exc}") from None
     except (TypeError, ValueError) as exc:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from quadhinf import _core
-from quadhinf._validate import as_1d_finite, as_axis, as_positive
+from quadhinf._validate import as_1d_finite, as_axis, as_positive, as_seed, require_memory
 from quadhinf.experiment import Experiment
 
 _D = _core.airframe_defaults()
@@ -152,12 +152,6 @@ class Wind:
         as_positive("wind tau", self.tau)
 
 
-def _seed(seed) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < 2**64:
-        raise ValueError(f"seed must be an integer in [0, 2**64), got {seed!r}")
-    return int(seed)
-
-
 def _params(params) -> Airframe:
     if params is None:
         return Airframe()
@@ -168,13 +162,20 @@ def _params(params) -> Airframe:
     raise TypeError(f"params must be an Airframe, a dict or None, got {type(params).__name__}")
 
 
+#: Bytes per inner-loop tick of a simulated flight: the core's 14 float64 records and this module's tick
+#: reference, index and Experiment copies.
+_TICK_BYTES = 14 * 8 + 10 * 8
+
+
 def _tick_reference(reference, fs: float, duration: float | None, rate: float) -> np.ndarray:
     """The reference (rad) sampled at each inner-loop tick (zero-order hold of the samples at ``fs``)."""
     if callable(reference):
         if duration is None:
             raise ValueError("duration (s) is required when reference is a callable")
         duration = as_positive("duration", duration)
-        t = np.arange(int(round(duration * rate))) / rate
+        ticks = duration * rate
+        require_memory("duration", duration, ticks * _TICK_BYTES, f"a {duration:g} s flight at {rate:g} Hz")
+        t = np.arange(int(round(ticks))) / rate
         try:
             r = reference(t)
         except Exception as exc:  # the user's function: report which argument failed
@@ -187,7 +188,10 @@ def _tick_reference(reference, fs: float, duration: float | None, rate: float) -
     r = as_1d_finite("reference", reference, min_len=2)
     if duration is not None:
         raise ValueError("duration is only used with a callable reference; an array sets its own length")
-    n = int(round(r.size / fs * rate))
+    ticks = r.size / fs * rate
+    require_memory("fs", fs, ticks * _TICK_BYTES,
+                   f"a {r.size / fs:g} s flight ({r.size} reference samples at fs = {fs:g} Hz) at {rate:g} Hz")
+    n = int(round(ticks))
     idx = np.minimum(np.floor(np.arange(n) / rate * fs + 1e-9).astype(int), r.size - 1)
     return np.ascontiguousarray(r[idx])
 
@@ -227,7 +231,7 @@ def simulate_flight(
     """
     axis = as_axis(axis)
     fs = as_positive("fs", fs)
-    seed = _seed(seed)
+    seed = as_seed(seed)
     if not isinstance(noise, bool):
         raise TypeError(f"noise must be a bool, got {type(noise).__name__}")
     p = _params(params)
@@ -295,7 +299,7 @@ class FlightSim:
     """
 
     def __init__(self, params: Airframe | dict | None = None, seed: int = 0):
-        seed = _seed(seed)
+        seed = as_seed(seed)
         self.params = _params(params)
         self._sim = _core.FlightSim(self.params.to_dict(), int(seed))
 

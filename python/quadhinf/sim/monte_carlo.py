@@ -26,6 +26,7 @@ import numpy as np
 
 from quadhinf import _core
 from quadhinf._lti import as_ss
+from quadhinf._validate import as_pair, as_seed, require_memory
 from quadhinf.runtime import Controller, as_discrete_siso, ss_arrays
 
 __all__ = ["DELTA_KINDS", "MonteCarloResult", "monte_carlo", "monte_carlo_nonlinear"]
@@ -161,19 +162,54 @@ def _limits(u_limits) -> tuple[float, float] | None:
     return lo, hi
 
 
+def _corner(corner) -> tuple[float, float]:
+    lo, hi = as_pair("corner", corner)
+    if not 0 < lo <= hi:
+        raise ValueError(f"corner must be (min, max) rad/s with 0 < min <= max, got {corner!r}")
+    return lo, hi
+
+
 def _continuous(name: str, sys_) -> tuple:
     if not isinstance(sys_, (ct.TransferFunction, ct.StateSpace)):
         raise TypeError(f"{name} must be a control.TransferFunction or control.StateSpace, got {type(sys_).__name__}")
     return ss_arrays(as_ss(name, sys_, time="continuous", balance=False), name)
 
 
-def _controller_arrays(K) -> tuple:
-    """(a, b, c, d, dt) of the controller (a Controller or a discrete python-control system)."""
+def _controller_arrays(K, u_limits: tuple[float, float] | None) -> tuple[tuple, tuple[float, float] | None]:
+    """(a, b, c, d, dt) of the controller (a Controller or a discrete python-control system) and the actuator
+    limits of the runs: a Controller's own output limits, unless ``u_limits`` says otherwise (a conflict is an
+    error). The campaign steps the controller in float64, so an f32 Controller is refused rather than run in the
+    wrong arithmetic."""
     if isinstance(K, Controller):
+        if K.precision != "f64":
+            raise ValueError(f"K is a Controller with precision={K.precision!r}, but Monte-Carlo runs step the "
+                             "controller in float64; pass a Controller(..., precision='f64') or the model K.K")
+        lo, hi = K.limits
+        if math.isfinite(lo) or math.isfinite(hi):
+            if u_limits is not None and u_limits != (lo, hi):
+                raise ValueError(f"u_limits {u_limits} conflict with the Controller's own limits ({lo}, {hi}); "
+                                 "give one of them")
+            u_limits = (lo, hi)
         K = K.K
     sys_ = as_discrete_siso(K)
     a, b, c, d = ss_arrays(sys_)
-    return a, b, c, d, float(sys_.dt)
+    return (a, b, c, d, float(sys_.dt)), u_limits
+
+
+#: Bytes per run of the result columns (five float64 metrics, stable and kind bytes, two float32 draws).
+_RUN_BYTES = 5 * 8 + 1 + 1 + 2 * 4
+#: Bytes per step of a kept trace (r, y, u from the core and the t axis added here, float64).
+_TRACE_STEP_BYTES = 4 * 8
+
+
+def _check_memory(n: int, keep: int, horizon: float, dt: float) -> None:
+    """Refuse, before anything is allocated, a campaign whose results or kept traces do not fit in memory."""
+    require_memory("n", n, float(n) * _RUN_BYTES, f"the per-run results of {n} runs")
+    steps = round(horizon / dt)
+    kept = min(keep, n)
+    if kept:
+        require_memory("keep", keep, float(kept) * steps * _TRACE_STEP_BYTES,
+                       f"{kept} kept traces of {steps} steps each (horizon {horizon} s at dt {dt} s)")
 
 
 def _progress(progress):
@@ -244,11 +280,13 @@ def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, dist
     Parameters
     ----------
     G, W : continuous SISO python-control systems (nominal plant, strictly proper; multiplicative weight, stable).
-    K : discrete controller (python-control system with ``dt``, or a ``quadhinf.runtime.Controller``).
+    K : discrete controller (python-control system with ``dt``, or a ``quadhinf.runtime.Controller``, whose
+        output limits become the actuator limits; only ``precision='f64'``, the arithmetic of the runs).
     n : number of runs (> 0). horizon, dt : s (dt must equal K.dt). disturbance : output step from
     ``disturbance_time`` (s, default horizon/2).
-    noise : half-width of the uniform sensor noise. seed : int >= 0. u_limits : (u_min, u_max) or None.
+    noise : half-width of the uniform sensor noise. seed : int in [0, 2**64). u_limits : (u_min, u_max) or None.
     keep : number of runs whose traces are kept. nominal : Delta = 0 on every run.
+    (n and keep x horizon / dt are checked against the available memory before anything is allocated.)
     corner : (min, max) corner frequency of the dynamic Delta draws (rad/s).
     backend : "local" (rayon threads) or "dask" (shards over ``client``, or a 2-worker LocalCluster).
     progress : True (stderr), False, or a callable(done, total) called between batches (local backend).
@@ -256,7 +294,7 @@ def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, dist
         exact eigenvalues where it does not decide); False keeps only the bounded-trajectory test (|y| < 1e6).
     """
     n = _int("n", n, minimum=1)
-    seed = _int("seed", seed, minimum=0)
+    seed = as_seed(seed)
     keep = _int("keep", keep, minimum=0)
     params = {
         "horizon": _real("horizon", horizon, positive=True),
@@ -269,15 +307,16 @@ def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, dist
         "keep": keep,
         "nominal": bool(nominal),
         "check_poles": bool(check_poles),
-        "corner": (_real("corner[0]", corner[0], positive=True), _real("corner[1]", corner[1], positive=True)),
+        "corner": _corner(corner),
     }
     g = _continuous("G", G)
     w = _continuous("W", W)
     if np.any(np.real(ct.poles(W)) >= 0):
         raise ValueError("W must be stable (all poles in the open left half-plane)")
-    karr = _controller_arrays(K)
+    karr, params["u_limits"] = _controller_arrays(K, params["u_limits"])
     if abs(karr[4] - params["dt"]) > 1e-9 * params["dt"]:
         raise ValueError(f"dt ({params['dt']}) does not match the controller's sample time K.dt ({karr[4]})")
+    _check_memory(n, keep, params["horizon"], params["dt"])
     parts = _dispatch(_linear_shard, (g, w, karr, params), n, backend, client, n_shards, _progress(progress))
     return MonteCarloResult._from_parts(parts, params["dt"], seed, label)
 
@@ -298,7 +337,7 @@ def monte_carlo_nonlinear(K, *, axis: str = "pitch", n: int, airframe=None, spre
     from quadhinf._validate import as_axis
 
     n = _int("n", n, minimum=1)
-    seed = _int("seed", seed, minimum=0)
+    seed = as_seed(seed)
     keep = _int("keep", keep, minimum=0)
     if airframe is None:
         frame = None
@@ -325,8 +364,9 @@ def monte_carlo_nonlinear(K, *, axis: str = "pitch", n: int, airframe=None, spre
     }
     if params["spread"] >= 1:
         raise ValueError(f"spread must be < 1, got {params['spread']}")
-    karr = _controller_arrays(K)
+    karr, params["u_limits"] = _controller_arrays(K, params["u_limits"])
     if abs(karr[4] - params["dt"]) > 1e-9 * params["dt"]:
         raise ValueError(f"dt ({params['dt']}) does not match the controller's sample time K.dt ({karr[4]})")
+    _check_memory(n, keep, params["horizon"], params["dt"])
     parts = _dispatch(_nonlinear_shard, (karr, params), n, backend, client, n_shards, _progress(progress))
     return MonteCarloResult._from_parts(parts, params["dt"], seed, label)

@@ -379,6 +379,44 @@ impl<F: Real> ControllerT<F> {
     }
 
     /// The same controller (same f64 design) in another float type, state reset.
+    /// True while every state is finite: an unstable controller diverges to inf/NaN, which its clipped
+    /// output alone would not show once limits are set.
+    pub fn state_is_finite(&self) -> bool {
+        self.x
+            .iter()
+            .all(|s| s[0].to_f64().is_finite() && s[1].to_f64().is_finite())
+    }
+
+    /// [`Self::cast`], refusing a controller whose gain or section coefficients are not representable in `G`
+    /// (beyond its range: f32 turns 1e39 into inf and the controller outputs NaN; or a non-zero gain that
+    /// underflows to zero and silences it).
+    pub fn try_cast<G: Real>(&self) -> Result<ControllerT<G>> {
+        let k = self.cast::<G>();
+        let g = k.gain.to_f64();
+        if !g.is_finite() || (g == 0.0 && self.gain_f64 != 0.0) {
+            return invalid(format!(
+                "the controller gain {:e} is not representable in {}",
+                self.gain_f64,
+                G::C_TYPE
+            ));
+        }
+        for (i, c) in k.secs.iter().enumerate() {
+            let all =
+                c.f.iter()
+                    .chain(&c.g)
+                    .chain(&c.h)
+                    .chain(std::iter::once(&c.d));
+            if all.map(|v| v.to_f64()).any(|v| !v.is_finite()) {
+                return invalid(format!(
+                    "section {i} of the controller has coefficients beyond the range of {} \
+                     (rescale the controller or use precision 'f64')",
+                    G::C_TYPE
+                ));
+            }
+        }
+        Ok(k)
+    }
+
     pub fn cast<G: Real>(&self) -> ControllerT<G> {
         ControllerT {
             gain: G::from_f64(self.gain_f64),

@@ -7,7 +7,7 @@
 
 use super::airframe::{Airframe, Axis, GRAVITY};
 use super::rng::Rng;
-use crate::error::{invalid, Result};
+use crate::error::{invalid, try_with_capacity, Result};
 
 /// State: roll, pitch, yaw (rad), their rates (rad/s), rotor speeds W1..W4 (rad/s).
 type State = [f64; 10];
@@ -340,9 +340,20 @@ pub fn simulate(
     }
     let mut sim = FlightSim::new(params, seed)?;
     let ts = sim.control_period();
+    // Every record reserved up front (fallibly): a duration beyond memory is an error, not an abort.
+    let what = "the flight record";
     let mut f = Flight {
-        motors: Vec::with_capacity(4 * n),
-        ..Default::default()
+        t: try_with_capacity(what, n)?,
+        ref_roll: try_with_capacity(what, n)?,
+        ref_pitch: try_with_capacity(what, n)?,
+        roll: try_with_capacity(what, n)?,
+        pitch: try_with_capacity(what, n)?,
+        yaw: try_with_capacity(what, n)?,
+        true_roll: try_with_capacity(what, n)?,
+        true_pitch: try_with_capacity(what, n)?,
+        cmd_roll: try_with_capacity(what, n)?,
+        cmd_pitch: try_with_capacity(what, n)?,
+        motors: try_with_capacity(what, n.saturating_mul(4))?,
     };
     for k in 0..n {
         let rr = ref_roll.get(k).copied().unwrap_or(0.0);

@@ -19,7 +19,7 @@
 //! and a bounded trajectory;
 //! nonlinear: no divergence and |angle| < `blowup`). An unstable run has NaN metrics and `stable = false`.
 
-use crate::error::{invalid, QuadError, Result};
+use crate::error::{invalid, try_filled, try_with_capacity, QuadError, Result};
 use crate::lti::{zoh, StateSpace, TimeBase};
 use crate::runtime::Controller;
 use crate::sim::airframe::{Airframe, Axis};
@@ -183,6 +183,24 @@ pub struct Trace {
     pub r: Vec<f64>,
     pub y: Vec<f64>,
     pub u: Vec<f64>,
+}
+
+impl Trace {
+    /// An empty trace with room for `steps` samples, or an error when that memory cannot be had.
+    pub fn with_steps(steps: usize) -> Result<Self> {
+        Ok(Self {
+            r: try_with_capacity("a kept trace", steps)?,
+            y: try_with_capacity("a kept trace", steps)?,
+            u: try_with_capacity("a kept trace", steps)?,
+        })
+    }
+
+    /// Empties the trace, keeping its allocation.
+    pub fn clear(&mut self) {
+        self.r.clear();
+        self.y.clear();
+        self.u.clear();
+    }
 }
 
 /// Running metrics of one run.
@@ -527,11 +545,7 @@ impl LinearMc {
         let k_dist = sc.k_dist(n);
         let mut acc = Acc::new(sc, k_dist);
         if let Some(t) = trace.as_deref_mut() {
-            *t = Trace {
-                r: Vec::with_capacity(n),
-                y: Vec::with_capacity(n),
-                u: Vec::with_capacity(n),
-            };
+            t.clear(); // keeps the room the caller reserved (`Trace::with_steps`)
         }
         for step in 0..n {
             // Even/odd partial sums halve the dependency chain (the lanes kernel sums the same way).
@@ -671,7 +685,7 @@ impl NonlinearMc {
         let mut acc = Acc::new(sc, k_dist);
         let mut k = self.k.clone();
         if let Some(t) = trace.as_deref_mut() {
-            *t = Trace::default();
+            t.clear(); // keeps the room the caller reserved (`Trace::with_steps`)
         }
         let pick = |a: (f64, f64)| if self.axis == Axis::Roll { a.0 } else { a.1 };
         for step in 0..n {
@@ -724,7 +738,7 @@ pub fn drive(
         return invalid("n must be a positive number of runs");
     }
     let batch = batch.max(1);
-    let mut buf = vec![RunMetrics::default(); batch.min(n)];
+    let mut buf = try_filled("the Monte-Carlo batch", batch.min(n), RunMetrics::default())?;
     let mut start = 0;
     while start < n {
         let m = batch.min(n - start);

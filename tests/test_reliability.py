@@ -1,0 +1,303 @@
+"""Regression tests of issue 13: every hostile call that crashed, hung or silently returned a wrong number now ends
+in a clear error naming the argument (or a correct result), within seconds and bounded memory.
+
+Calls that used to abort, hang or allocate without bound run in a child process (``guarded.run_guarded``) with an
+address-space limit and a timeout, so a regression fails the test instead of killing the session.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import zipfile
+
+import control as ct
+import numpy as np
+import pytest
+import quadhinf as qh
+from guarded import assert_clean_error, run_guarded, run_guarded_many
+from quadhinf import datasets, design, fmu, ident, runtime, sim, uncertainty
+
+GIB = 1 << 30
+
+# The loop of the Monte-Carlo snippets: a second-order plant, a static weight, a PI controller at 1 kHz.
+LOOP = """
+import numpy as np, control as ct
+from quadhinf import sim, runtime
+G = ct.tf([100.0], [1.0, 10.0, 100.0])
+W = ct.tf([0.2], [1.0])
+Kd = ct.sample_system(ct.tf([2.0, 20.0], [1.0, 0.0]), 1e-3, "tustin")
+"""
+
+
+def _loop():
+    G = ct.tf([100.0], [1.0, 10.0, 100.0])
+    W = ct.tf([0.2], [1.0])
+    Kd = ct.sample_system(ct.tf([2.0, 20.0], [1.0, 0.0]), 1e-3, "tustin")
+    return G, W, Kd
+
+
+# ------------------------------------------------------------------------------------------- bounded resources
+
+# case -> (snippet, words the ValueError must contain); all in one child limited to 2 GiB of address space.
+MEMORY_CASES = {
+    "mc_n_1e12": ("sim.monte_carlo(G, W, Kd, n=10**12, horizon=0.002)", ("n=", "bytes")),
+    "mc_n_2e62": ("sim.monte_carlo(G, W, Kd, n=2**62, horizon=0.002)", ("n=", "bytes")),
+    "mc_keep": ("sim.monte_carlo(G, W, Kd, n=1, keep=1, horizon=1e5)", ("keep=", "bytes")),
+    "mc_nonlinear_n": ("sim.monte_carlo_nonlinear(Kd, n=2**62, horizon=0.01)", ("n=",)),
+    # past the Python check, the binding itself turns the allocation failure into a ValueError (no panic)
+    "core_alloc": ("""
+from quadhinf import _core
+from quadhinf.sim.monte_carlo import _controller_arrays, _continuous
+(a, b, c, d, dt), _ = _controller_arrays(Kd, None)
+k = _core.RuntimeController(a, b, c, d, dt, -np.inf, np.inf)
+_core.monte_carlo_linear(_continuous("G", G), _continuous("W", W), k, n=2**62, horizon=0.002, dt=1e-3,
+                         disturbance=0.0, noise=0.0, seed=0, u_limits=None, keep=0, nominal=False)
+""", ("cannot be allocated",)),
+    "flight_fs": ("sim.simulate_flight(np.zeros(100), fs=1e-3)", ("fs=", "bytes")),
+    "flight_duration": ("sim.simulate_flight(lambda t: 0 * t, duration=1e9)", ("duration=",)),
+}
+
+
+@pytest.fixture(scope="module")
+def memory_outcomes():
+    return run_guarded_many({k: v[0] for k, v in MEMORY_CASES.items()}, setup=LOOP, timeout=120, mem_bytes=2 * GIB)
+
+
+@pytest.mark.parametrize("case", sorted(MEMORY_CASES))
+def test_sizes_beyond_memory_are_a_value_error_naming_the_argument(memory_outcomes, case):
+    assert_clean_error(memory_outcomes[case], *MEMORY_CASES[case][1], kinds=("ValueError",))
+
+
+def test_cosimulate_horizon_beyond_memory_names_horizon(tmp_path):
+    G, _, Kd = _loop()
+    c = fmu.export_controller(Kd, tmp_path / "c.fmu")
+    p = fmu.export_plant(G, tmp_path / "p.fmu", dt=1e-3)
+    with pytest.raises(ValueError, match="horizon="):
+        fmu.cosimulate(c, p, horizon=1e15)
+
+
+# ------------------------------------------------------------------------------------------------- hang-proof
+
+# Each call hung inside control.ss / slycot on the NaN (or overflowing) coefficients: case -> (call, name).
+COEFF_CASES = {
+    "controller": ("runtime.Controller(K)", "K"),
+    "mc_controller": ("sim.monte_carlo(G, W, K, n=1, dt=0.01)", "K"),
+    "mc_plant": ("sim.monte_carlo(ct.tf([np.inf], [1, 1]), W, Kd, n=1)", "G"),
+    "mc_weight": ("sim.monte_carlo(G, ct.tf([1], [1, np.nan]), Kd, n=1)", "W"),
+    "fmu_controller": ("fmu.export_controller(K, 'k.fmu')", "K"),
+    "fmu_plant": ("fmu.export_plant(ct.tf([np.nan], [1, 1]), 'g.fmu')", "G"),
+    "musyn": ("design.musyn(G, Ws=ct.tf([np.nan], [1, 1]), Wu=0.05, W=W)", "Ws"),
+    "mixsyn": ("design.mixsyn(G, Ws=ct.tf([1], [1, 1]), Wu=0.05, W=ct.tf([np.inf, 1], [1, 1]))", "W"),
+    "hinfnorm": ("analysis.hinfnorm(ct.tf([1], [1, np.nan]))", "sys"),
+    "overflow": ("runtime.Controller(ct.tf([1e300], [1e-300, 1], 0.01))", "K"),
+}
+
+
+@pytest.fixture(scope="module")
+def coefficient_outcomes(tmp_path_factory):
+    cwd = tmp_path_factory.mktemp("coeff")
+    return run_guarded_many({k: v[0] for k, v in COEFF_CASES.items()}, timeout=120, cwd=str(cwd),
+                            setup=LOOP + "from quadhinf import fmu, design, analysis\n"
+                                         "K = ct.tf([np.nan], [1, -0.5], 0.01)\n")
+
+
+@pytest.mark.parametrize("case", sorted(COEFF_CASES))
+def test_non_finite_coefficients_are_refused_before_python_control_converts(coefficient_outcomes, case):
+    assert_clean_error(coefficient_outcomes[case], COEFF_CASES[case][1])
+
+
+def test_cli_simulate_on_a_json_holding_1e400_fails_with_one_line(tmp_path):
+    G, W, Kd = _loop()
+    from quadhinf.report.serialize import write_models
+
+    path = write_models(tmp_path / "controller.json", {"discrete": Kd, "G": G, "W": W})
+    text = path.read_text()
+    doc = json.loads(text)
+    doc["models"]["G"]["num"] = ["__BIG__"]
+    path.write_text(json.dumps(doc).replace('"__BIG__"', "1e400"))
+    p = subprocess.run([sys.executable, "-m", "quadhinf.cli", "simulate", str(path), "--runs", "2"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode != 0
+    assert "non-finite" in p.stderr and "Traceback" not in p.stderr, p.stderr
+
+
+def test_estimate_delay_refuses_a_max_delay_beyond_the_record_quickly():
+    e = datasets.paper_flights("pitch", seed=0)[0]
+    frf = ident.estimate_frf(e)
+    for md in (1e4, 100.0):
+        with pytest.raises(ValueError, match="max_delay"):
+            ident.estimate_delay(frf, max_delay=md)
+    with pytest.raises(ValueError, match="max_delay"):
+        ident.estimate_delay(e, max_delay=e.duration)
+
+
+# ------------------------------------------------------------------------------------------ no silent wrong
+
+def test_monte_carlo_honours_a_controllers_limits():
+    G, W, Kd = _loop()
+    k = runtime.Controller(Kd, u_min=-0.35, u_max=0.35)
+    r = sim.monte_carlo(G, W, k, n=8, horizon=0.5, seed=1)
+    free = sim.monte_carlo(G, W, Kd, n=8, horizon=0.5, seed=1)
+    assert np.nanmax(free.u_peak) > 0.35
+    assert np.nanmax(r.u_peak) <= 0.35 + 1e-12
+    same = sim.monte_carlo(G, W, Kd, n=8, horizon=0.5, seed=1, u_limits=(-0.35, 0.35))
+    np.testing.assert_array_equal(r.u_peak, same.u_peak)
+    with pytest.raises(ValueError, match="u_limits"):
+        sim.monte_carlo(G, W, k, n=8, horizon=0.5, u_limits=(-1.0, 1.0))
+
+
+def test_monte_carlo_refuses_an_f32_controller_rather_than_running_it_in_f64():
+    G, W, Kd = _loop()
+    with pytest.raises(ValueError, match="precision"):
+        sim.monte_carlo(G, W, runtime.Controller(Kd, precision="f32"), n=2, horizon=0.1)
+
+
+def test_f32_controller_with_coefficients_beyond_float_range_is_refused():
+    K = ct.tf([1e39, -0.5e39], [1, -0.5], 1e-3)
+    runtime.Controller(K)  # representable in f64
+    with pytest.raises(ValueError, match="float"):
+        runtime.Controller(K, precision="f32")
+    with pytest.raises(ValueError, match="float"):
+        runtime.Controller(K).to_c("/nonexistent/never_written", precision="f32")
+
+
+def test_unstable_controller_diverging_is_an_error_not_nan():
+    k = runtime.Controller(ct.tf([1.0], [1.0, -2.0], 1e-3))
+    with pytest.raises(ValueError, match="non-finite"):
+        k.run(np.ones(5000), np.zeros(5000))
+    k.reset()
+    with pytest.raises(ValueError, match="non-finite"):
+        for _ in range(5000):
+            k.step(1.0, 0.0)
+
+
+def test_select_nominal_refuses_a_nan_model():
+    models = [ct.tf([1.0], [1.0, 1.0]), ct.tf([np.nan], [1.0, 1.0]), ct.tf([1.1], [1.0, 1.0])]
+    with pytest.raises(ValueError, match=r"models\[1\]"):
+        ident.select_nominal(models)
+
+
+def test_select_nominal_refuses_a_model_with_a_pole_on_the_grid():
+    models = [ct.tf([1.0], [1.0, 1.0]), ct.tf([1.0], [1.0, 0.0, 1.0]), ct.tf([1.1], [1.0, 1.0])]
+    with pytest.raises(ValueError, match=r"models\[1\]"):
+        ident.select_nominal(models, omega=np.array([0.5, 1.0, 2.0]))
+
+
+def test_cover_refuses_an_unstable_model():
+    G0 = ct.tf([10.0], [1.0, 10.0])
+    with pytest.raises(ValueError, match=r"models\[1\].*unstable"):
+        uncertainty.cover([G0, ct.tf([10.0], [1.0, -1.0])], G0)
+
+
+def test_cli_design_refuses_dt_zero_and_an_unstable_discrete_loop():
+    for dt, what in (("0", "--dt"), ("0.5", "unstable")):
+        args = ["design", "--paper", "pitch", "--a", "0.8", "--dt", dt, "-q"]
+        p = subprocess.run([sys.executable, "-m", "quadhinf.cli", *args], capture_output=True, text=True, timeout=120)
+        assert p.returncode != 0, p.stdout
+        assert what in p.stderr and "Traceback" not in p.stderr, p.stderr
+        assert len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
+def test_experiment_copies_its_inputs_and_rejects_complex():
+    t = np.arange(100) * 0.01
+    r = np.sin(t)
+    y = 0.5 * np.sin(t)
+    e = qh.Experiment(t, r, y, axis="pitch")
+    assert r.flags.writeable and t.flags.writeable
+    r[0] = 42.0
+    assert e.reference[0] == 0.0
+    assert not e.reference.flags.writeable
+    assert not np.shares_memory(e.output, y)
+    with pytest.raises(TypeError, match="output.*complex"):
+        qh.Experiment(t, r, y + 1j * y, axis="pitch")
+
+
+def test_discretize_matched_maps_poles_and_keeps_the_low_frequency_gain():
+    K = ct.tf([10.0, 50.0], [1.0, 30.0, 0.0])  # PI-like: integrator, a zero at -5, a pole at -30
+    dt = 1e-3
+    Kd = design.discretize(K, dt=dt, method="matched")
+    assert Kd.dt == dt
+    np.testing.assert_allclose(np.sort(np.abs(Kd.poles())), np.sort(np.abs(np.exp(np.array([0.0, -30.0]) * dt))),
+                               rtol=1e-9)
+    assert np.any(np.isclose(Kd.zeros(), np.exp(-5.0 * dt), rtol=1e-9))
+    for w in (0.01, 0.1, 1.0):
+        kc = complex(K(1j * w))
+        kd = complex(Kd(np.exp(1j * w * dt)))
+        assert abs(kd / kc - 1) < 2e-3, (w, kc, kd)
+    # a lag without integrator: DC gain equal
+    L = ct.tf([2.0], [0.1, 1.0])
+    Ld = design.discretize(L, dt=dt, method="matched")
+    assert abs(complex(Ld(1.0)) - 2.0) < 1e-9
+
+
+def _truncated_fmu(src, dst, keep: float):
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info)
+            if info.filename.startswith("binaries/"):
+                data = data[: int(len(data) * keep)]
+            zout.writestr(info, data)
+    return dst
+
+
+def test_cosimulate_refuses_a_truncated_library_before_loading_it(tmp_path):
+    G, _, Kd = _loop()
+    c = fmu.export_controller(Kd, tmp_path / "c.fmu")
+    p = fmu.export_plant(G, tmp_path / "p.fmu", dt=1e-3)
+    bad = _truncated_fmu(p, tmp_path / "bad.fmu", 0.6)
+    out = run_guarded(f"from quadhinf import fmu\nfmu.cosimulate({str(c)!r}, {str(bad)!r}, horizon=0.01)",
+                      timeout=60)
+    assert_clean_error(out, "plant_fmu", kinds=("ValueError",))
+
+
+def test_library_check_sees_truncation_without_a_manifest(tmp_path):
+    from quadhinf import _core
+    from quadhinf.fmu._library import _elf_problem
+
+    lib = _core.fmu_binary()
+    assert _elf_problem(lib) is None
+    assert "truncated" in _elf_problem(lib[: len(lib) // 2])
+    assert _elf_problem(b"not a library" * 10) is not None
+
+
+def test_cosimulate_reports_the_failing_step_not_terminate(tmp_path):
+    # A plant that diverges past float range: the step that fails is what the error must say.
+    c = fmu.export_controller(ct.tf([0.0], [1.0], 1e-3), tmp_path / "c.fmu")
+    p = fmu.export_plant(ct.tf([1.0], [1.0, -800.0]), tmp_path / "p.fmu", dt=1e-3)
+    with pytest.raises(Exception) as exc:
+        fmu.cosimulate(c, p, horizon=2.0, disturbance=1.0)
+    assert "fmi2Terminate" not in str(exc.value)
+
+
+def test_export_controller_refuses_an_order_the_fmu_cannot_instantiate(tmp_path):
+    poles = np.linspace(0.1, 0.9, 65)
+    K = ct.tf([1.0], np.poly(poles), 1e-3)
+    with pytest.raises(ValueError, match="order"):
+        fmu.export_controller(K, tmp_path / "k.fmu")
+    assert not (tmp_path / "k.fmu").exists()
+
+
+# ------------------------------------------------------------------------------------ arguments named, minor
+
+@pytest.mark.parametrize(("call", "name"), [
+    (lambda e: ident.fit_frequency_response([1.0, 2.0, 3.0], [1, 1, 1], n_poles=-1), "n_poles"),
+    (lambda e: ident.fit_frequency_response(np.arange(1.0, 20.0), np.ones(19), n_poles=1.9), "n_poles"),
+    (lambda e: ident.estimate_frf(e, fmax_hz="x"), "fmax_hz"),
+    (lambda e: ident.estimate_delay(e, fmax_hz="x"), "fmax_hz"),
+    (lambda e: design.sensitivity_weight(ts=1e-300, overshoot=1e-6), "ts"),
+    (lambda e: sim.simulate_flight(np.zeros(1000), seed=2**64), "seed"),
+])
+def test_minor_cases_name_the_argument(call, name):
+    e = datasets.paper_flights("pitch", seed=0)[0]
+    with pytest.raises((ValueError, TypeError), match=name):
+        call(e)
+
+
+@pytest.mark.parametrize(("kw", "name"), [({"seed": 2**64}, "seed"), ({"corner": (1,)}, "corner"),
+                                          ({"corner": (10.0, 1.0)}, "corner"), ({"seed": -1}, "seed")])
+def test_monte_carlo_minor_cases_name_the_argument(kw, name):
+    G, W, Kd = _loop()
+    with pytest.raises((ValueError, TypeError), match=name):
+        sim.monte_carlo(G, W, Kd, n=1, horizon=0.1, **kw)
