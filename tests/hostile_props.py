@@ -11,7 +11,7 @@ import warnings
 
 import control as ct
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 CLEAN = (ValueError, TypeError)
@@ -140,16 +140,16 @@ def prop_simulate_flight(ref, fs, seed):
         assert np.all(np.isfinite(e.output))
 
 
-# Magnitudes up to 1e6 plus NaN/inf: the balancing of the Rust norm with entries near 1e78 is being made to
-# terminate in the core (issue 13, helper core); its extreme cases join this property when that lands.
-moderate_float = st.one_of(st.floats(-1e3, 1e3), st.sampled_from([0.0, 1e-9, np.nan, np.inf]))
-
-
+# Entries from 1e-300 to 1e300 (and NaN/inf): the norm's balancing used to loop forever once squared norms
+# overflowed (1e78 and up).
 @SETTINGS
-@given(a=st.lists(moderate_float, min_size=1, max_size=9), b=st.lists(moderate_float, min_size=1, max_size=3),
-       c=st.lists(moderate_float, min_size=1, max_size=3), d=moderate_float, scale=st.sampled_from([1.0, 1e-3, 1e3]))
+@given(a=st.lists(hostile_float, min_size=1, max_size=9), b=_coeffs(1, 3), c=_coeffs(1, 3), d=hostile_float,
+       scale=st.sampled_from([1.0, 1e-6, 1e6, 1e78, 1e150]))
 def prop_hinfnorm(a, b, c, d, scale):
     from quadhinf import analysis
+
+    # known: a feedthrough below ~1e-140 breaks the core's norm (test_reliability's xfail pins it until fixed)
+    assume(not 0 < abs(d) < 1e-100)
 
     n = int(np.sqrt(len(a)))
     A = np.asarray(a[: n * n]).reshape(n, n) * scale

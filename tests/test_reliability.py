@@ -95,10 +95,21 @@ COEFF_CASES = {
 }
 
 
+# Calls that hung in the Rust balancing once squared norms overflowed: now a correct, scale-free result.
+RESULT_CASES = {
+    "hinfnorm_1e78": "assert abs(analysis.hinfnorm(ct.ss([[-1e78]], [[1]], [[1e78]], [[0]])) - 1.0) < 1e-9",
+    "hinfnorm_wn_1e80": "wn = 1e80\nn = analysis.hinfnorm(ct.tf([wn**2], [1, 0.2 * wn, wn**2]))\n"
+                        "assert abs(n - 1 / (0.2 * (1 - 0.01) ** 0.5)) < 1e-6 * n",
+    "hinfnorm_wn_1e150": "wn = 1e150\nn = analysis.hinfnorm(ct.ss([[0, 1], [-wn * wn, -0.2 * wn]], [[0], [wn * wn]], "
+                         "[[1, 0]], [[0]]))\nassert abs(n - 1 / (0.2 * (1 - 0.01) ** 0.5)) < 1e-6 * n",
+}
+
+
 @pytest.fixture(scope="module")
 def coefficient_outcomes(tmp_path_factory):
     cwd = tmp_path_factory.mktemp("coeff")
-    return run_guarded_many({k: v[0] for k, v in COEFF_CASES.items()}, timeout=120, cwd=str(cwd),
+    cases = {k: v[0] for k, v in COEFF_CASES.items()} | RESULT_CASES
+    return run_guarded_many(cases, timeout=120, cwd=str(cwd),
                             setup=LOOP + "from quadhinf import fmu, design, analysis\n"
                                          "K = ct.tf([np.nan], [1, -0.5], 0.01)\n")
 
@@ -106,6 +117,20 @@ def coefficient_outcomes(tmp_path_factory):
 @pytest.mark.parametrize("case", sorted(COEFF_CASES))
 def test_non_finite_coefficients_are_refused_before_python_control_converts(coefficient_outcomes, case):
     assert_clean_error(coefficient_outcomes[case], COEFF_CASES[case][1])
+
+
+@pytest.mark.xfail(strict=True, raises=RuntimeError,
+                   reason="the core's hinfnorm breaks down on a feedthrough below ~1e-140 (found by test_hostile)")
+def test_tiny_feedthrough_norm():
+    from quadhinf import analysis
+
+    assert analysis.hinfnorm(ct.ss([[-1.0]], [[0.0]], [[0.0]], [[1e-300]])) == pytest.approx(1e-300)
+
+
+@pytest.mark.parametrize("case", sorted(RESULT_CASES))
+def test_extreme_magnitudes_give_the_norm_without_hanging(coefficient_outcomes, case):
+    out = coefficient_outcomes[case]
+    assert out.raised is None and out.returncode == 0, out.describe()
 
 
 def test_cli_simulate_on_a_json_holding_1e400_fails_with_one_line(tmp_path):
@@ -285,6 +310,7 @@ def test_export_controller_refuses_an_order_the_fmu_cannot_instantiate(tmp_path)
     (lambda e: ident.fit_frequency_response([1.0, 2.0, 3.0], [1, 1, 1], n_poles=-1), "n_poles"),
     (lambda e: ident.fit_frequency_response(np.arange(1.0, 20.0), np.ones(19), n_poles=1.9), "n_poles"),
     (lambda e: ident.estimate_frf(e, fmax_hz="x"), "fmax_hz"),
+    (lambda e: ident.estimate_frf(e, segment_s=1e9), "segment_s"),
     (lambda e: ident.estimate_delay(e, fmax_hz="x"), "fmax_hz"),
     (lambda e: design.sensitivity_weight(ts=1e-300, overshoot=1e-6), "ts"),
     (lambda e: sim.simulate_flight(np.zeros(1000), seed=2**64), "seed"),

@@ -142,6 +142,8 @@ def estimate_frf(experiment: Experiment, *, fmin_hz: float | None = None, fmax_h
     if not isinstance(experiment, Experiment):
         raise TypeError(f"experiment must be a quadhinf.Experiment, got {type(experiment).__name__}")
     opts = _options(fmin_hz, fmax_hz, segment_s, experiment.dt)
+    if opts.get("segment", 0) > experiment.t.size:
+        raise ValueError(f"segment_s={segment_s} s is longer than the record ({experiment.duration:.4g} s)")
     d = _core.ident_estimate_frf(np.asarray(experiment.reference), np.asarray(experiment.output), experiment.dt,
                                  **opts)
     return _from_core(d, experiment)

@@ -61,7 +61,8 @@ def select_nominal(models, *, omega=None) -> tuple[int, ct.TransferFunction]:
     omega = default_grid(models) if omega is None else np.asarray(omega, float)
     if omega.ndim != 1 or omega.size == 0 or np.any(~np.isfinite(omega)) or np.any(omega <= 0):
         raise ValueError("omega must be a non-empty 1-D array of positive frequencies (rad/s)")
-    r = _responses(models, omega)
+    with np.errstate(divide="ignore", invalid="ignore"):  # a pole on the grid is reported just below
+        r = _responses(models, omega)
     bad = np.flatnonzero(~np.all(np.isfinite(r) & (r != 0), axis=1))
     if bad.size:
         # a pole (or zero) on the grid has no distance to the median: never pick or weigh it silently
