@@ -49,3 +49,19 @@ pub fn try_filled<T: Clone>(what: &str, n: usize, value: T) -> Result<Vec<T>> {
     v.resize(n, value);
     Ok(v)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn impossible_allocations_are_errors_not_aborts() {
+        for n in [usize::MAX, 1 << 62, 1 << 50] {
+            match try_with_capacity::<f64>("the thing", n) {
+                Err(QuadError::InvalidInput(m)) => assert!(m.contains("the thing"), "{m}"),
+                other => panic!("expected an allocation error, got {other:?}"),
+            }
+        }
+        assert_eq!(try_filled("small", 3, 1.5).unwrap(), vec![1.5; 3]);
+    }
+}

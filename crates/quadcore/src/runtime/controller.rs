@@ -493,6 +493,49 @@ fn quad_roots(c0: f64, c1: f64, c2: f64) -> (Vec<C64>, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::error::QuadError;
+
+    #[test]
+    fn f32_cast_refuses_coefficients_beyond_its_range() {
+        // x+ = 0.5 x + e, u = 1e39 x: fine in f64, inf in f32
+        let k = Controller::from_state_space(
+            &[0.5],
+            &[1.0],
+            &[1e39],
+            0.0,
+            1e-3,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+        )
+        .unwrap();
+        assert!(k.try_cast::<f64>().is_ok());
+        assert!(matches!(
+            k.try_cast::<f32>(),
+            Err(QuadError::InvalidInput(_))
+        ));
+        let small =
+            Controller::from_state_space(&[0.5], &[1.0], &[2.0], 0.0, 1e-3, -1.0, 1.0).unwrap();
+        assert!(small.try_cast::<f32>().is_ok());
+    }
+
+    #[test]
+    fn a_diverging_controller_reports_a_non_finite_state() {
+        let mut k = Controller::from_state_space(
+            &[2.0],
+            &[1.0],
+            &[1.0],
+            0.0,
+            1e-3,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+        )
+        .unwrap();
+        assert!(k.state_is_finite());
+        for _ in 0..2000 {
+            k.step(1.0, 0.0);
+        }
+        assert!(!k.state_is_finite());
+    }
 
     /// Plain state-space simulation of (A, B, C, D) for reference.
     fn ss_sim(a: &[f64], b: &[f64], c: &[f64], d: f64, e: &[f64]) -> Vec<f64> {
