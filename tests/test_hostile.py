@@ -13,9 +13,9 @@ pytest.importorskip("hypothesis")
 
 HERE = pathlib.Path(__file__).resolve().parent
 GROUPS = {
-    "data": ["prop_experiment", "prop_simulate_flight", "prop_frf_and_delay", "prop_fit_frequency_response"],
+    "data": ["prop_experiment", "prop_simulate_flight", "prop_frf_and_delay", "prop_fit_frequency_response",
+             "prop_monte_carlo"],
     "models": ["prop_controller", "prop_discretize", "prop_hinfnorm", "prop_uncertainty"],
-    "campaigns": ["prop_monte_carlo"],
 }
 SETUP = f"import sys\nsys.path.insert(0, {str(HERE)!r})\nimport hostile_props\n"
 

@@ -8,15 +8,13 @@ address-space limit and a timeout, so a regression fails the test instead of kil
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import zipfile
 
 import control as ct
 import numpy as np
 import pytest
 import quadhinf as qh
-from guarded import assert_clean_error, run_guarded, run_guarded_many
+from guarded import assert_clean_error, run_guarded_many
 from quadhinf import datasets, design, fmu, ident, runtime, sim, uncertainty
 
 GIB = 1 << 30
@@ -105,11 +103,38 @@ RESULT_CASES = {
 }
 
 
+def _hostile_files(where):
+    """A controller JSON whose plant holds 1e400 (inf once read), and an FMU pair whose plant library is truncated."""
+    from quadhinf.report.serialize import write_models
+
+    G, W, Kd = _loop()
+    path = write_models(where / "controller.json", {"discrete": Kd, "G": G, "W": W})
+    doc = json.loads(path.read_text())
+    doc["models"]["G"]["num"] = ["__BIG__"]
+    path.write_text(json.dumps(doc).replace('"__BIG__"', "1e400"))
+    c = fmu.export_controller(Kd, where / "c.fmu")
+    p = fmu.export_plant(G, where / "p.fmu", dt=1e-3)
+    return path, c, _truncated_fmu(p, where / "bad.fmu", 0.6)
+
+
 @pytest.fixture(scope="module")
 def coefficient_outcomes(tmp_path_factory):
     cwd = tmp_path_factory.mktemp("coeff")
+    js, c, bad = _hostile_files(cwd)
     cases = {k: v[0] for k, v in COEFF_CASES.items()} | RESULT_CASES
-    return run_guarded_many(cases, timeout=120, cwd=str(cwd),
+    # the CLI on a JSON holding 1e400: exit code 1 and one line naming the model (no hang, no traceback)
+    cases["cli_simulate_1e400"] = f"""
+import contextlib, io
+from quadhinf.cli import main
+err = io.StringIO()
+with contextlib.redirect_stderr(err):
+    rc = main(["simulate", {str(js)!r}, "--runs", "2"])
+lines = err.getvalue().strip().splitlines()
+assert rc == 1 and len(lines) == 1 and "non-finite" in lines[0] and "G" in lines[0], (rc, lines)
+"""
+    # a truncated FMU library: refused before the loader maps it (SIGBUS before)
+    cases["cosimulate_truncated"] = f"fmu.cosimulate({str(c)!r}, {str(bad)!r}, horizon=0.01)"
+    return run_guarded_many(cases, timeout=150, cwd=str(cwd),
                             setup=LOOP + "from quadhinf import fmu, design, analysis\n"
                                          "K = ct.tf([np.nan], [1, -0.5], 0.01)\n")
 
@@ -117,6 +142,15 @@ def coefficient_outcomes(tmp_path_factory):
 @pytest.mark.parametrize("case", sorted(COEFF_CASES))
 def test_non_finite_coefficients_are_refused_before_python_control_converts(coefficient_outcomes, case):
     assert_clean_error(coefficient_outcomes[case], COEFF_CASES[case][1])
+
+
+def test_cli_simulate_refuses_a_json_holding_1e400(coefficient_outcomes):
+    out = coefficient_outcomes["cli_simulate_1e400"]
+    assert out.raised is None and out.returncode == 0, out.describe()
+
+
+def test_cosimulate_refuses_a_truncated_library_before_loading_it(coefficient_outcomes):
+    assert_clean_error(coefficient_outcomes["cosimulate_truncated"], "plant_fmu", "damaged", kinds=("ValueError",))
 
 
 @pytest.mark.xfail(strict=True, raises=RuntimeError,
@@ -131,21 +165,6 @@ def test_tiny_feedthrough_norm():
 def test_extreme_magnitudes_give_the_norm_without_hanging(coefficient_outcomes, case):
     out = coefficient_outcomes[case]
     assert out.raised is None and out.returncode == 0, out.describe()
-
-
-def test_cli_simulate_on_a_json_holding_1e400_fails_with_one_line(tmp_path):
-    G, W, Kd = _loop()
-    from quadhinf.report.serialize import write_models
-
-    path = write_models(tmp_path / "controller.json", {"discrete": Kd, "G": G, "W": W})
-    text = path.read_text()
-    doc = json.loads(text)
-    doc["models"]["G"]["num"] = ["__BIG__"]
-    path.write_text(json.dumps(doc).replace('"__BIG__"', "1e400"))
-    p = subprocess.run([sys.executable, "-m", "quadhinf.cli", "simulate", str(path), "--runs", "2"],
-                       capture_output=True, text=True, timeout=60)
-    assert p.returncode != 0
-    assert "non-finite" in p.stderr and "Traceback" not in p.stderr, p.stderr
 
 
 def test_estimate_delay_refuses_a_max_delay_beyond_the_record_quickly():
@@ -216,13 +235,14 @@ def test_cover_refuses_an_unstable_model():
         uncertainty.cover([G0, ct.tf([10.0], [1.0, -1.0])], G0)
 
 
-def test_cli_design_refuses_dt_zero_and_an_unstable_discrete_loop():
-    for dt, what in (("0", "--dt"), ("0.5", "unstable")):
-        args = ["design", "--paper", "pitch", "--a", "0.8", "--dt", dt, "-q"]
-        p = subprocess.run([sys.executable, "-m", "quadhinf.cli", *args], capture_output=True, text=True, timeout=120)
-        assert p.returncode != 0, p.stdout
-        assert what in p.stderr and "Traceback" not in p.stderr, p.stderr
-        assert len(p.stderr.strip().splitlines()) == 1, p.stderr
+@pytest.mark.parametrize(("dt", "what"), [("0", "--dt"), ("0.5", "unstable")])
+def test_cli_design_refuses_dt_zero_and_an_unstable_discrete_loop(capsys, dt, what):
+    from quadhinf.cli import main
+
+    rc = main(["design", "--paper", "pitch", "--a", "0.8", "--dt", dt, "-q"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1
+    assert len(err) == 1 and what in err[0], err
 
 
 def test_experiment_copies_its_inputs_and_rejects_complex():
@@ -265,16 +285,6 @@ def _truncated_fmu(src, dst, keep: float):
                 data = data[: int(len(data) * keep)]
             zout.writestr(info, data)
     return dst
-
-
-def test_cosimulate_refuses_a_truncated_library_before_loading_it(tmp_path):
-    G, _, Kd = _loop()
-    c = fmu.export_controller(Kd, tmp_path / "c.fmu")
-    p = fmu.export_plant(G, tmp_path / "p.fmu", dt=1e-3)
-    bad = _truncated_fmu(p, tmp_path / "bad.fmu", 0.6)
-    out = run_guarded(f"from quadhinf import fmu\nfmu.cosimulate({str(c)!r}, {str(bad)!r}, horizon=0.01)",
-                      timeout=60)
-    assert_clean_error(out, "plant_fmu", kinds=("ValueError",))
 
 
 def test_library_check_sees_truncation_without_a_manifest(tmp_path):

@@ -69,10 +69,11 @@ def as_int(name: str, value, *, minimum: int | None = None, maximum: int | None 
     """Return ``value`` as a Python int in [minimum, maximum] or raise naming ``name`` (no silent truncation of
     1.9 to 1, no OverflowError from a later C conversion)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        if isinstance(value, numbers.Real) and float(value).is_integer():
-            value = int(value)
-        else:
+        if not isinstance(value, numbers.Real) or isinstance(value, bool):
             raise TypeError(f"{name} must be an integer, got {value!r}")
+        if not float(value).is_integer():
+            raise ValueError(f"{name} must be a whole number, got {value!r}")
+        value = int(value)
     v = int(value)
     if minimum is not None and v < minimum:
         raise ValueError(f"{name} must be >= {minimum}, got {v}")
