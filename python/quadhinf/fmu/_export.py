@@ -86,8 +86,8 @@ def _check_instantiates(model, u_min: float, u_max: float) -> None:
     from quadhinf import _core
 
     try:
-        _core.RuntimeController(model.a.reshape(-1).copy(), model.b.reshape(-1).copy(), model.c.copy(),
-                                float(model.d[0]), model.dt, u_min, u_max)
+        _core.RuntimeController((model.a, model.b.reshape(-1).copy(), model.c.copy(), float(model.d[0])),
+                                model.dt, u_min, u_max)
     except ValueError as exc:
         raise ValueError(f"K cannot be exported: the FMU's runtime would reject it ({exc})") from None
 
