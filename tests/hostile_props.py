@@ -239,3 +239,41 @@ def _flight():
 
         _FLIGHT.append(datasets.paper_flights("pitch", seed=0)[0])
     return _FLIGHT[0]
+
+
+# The shared logs beside the repository (as tests/test_io.py finds them).
+_LOGS = __import__("pathlib").Path(__file__).resolve().parents[1] / ".." / "shared" / "flightlogs"
+if not _LOGS.is_dir():
+    _LOGS = __import__("pathlib").Path("/work/shared/flightlogs")
+_LOG_FILES = ("px4_testflight1.ulg", "ardupilot_erle_brain3.BIN")
+
+
+@settings(max_examples=12, deadline=None, derandomize=True, database=None, suppress_health_check=list(HealthCheck))
+@given(which=st.sampled_from(_LOG_FILES), how=st.sampled_from(["flip", "zero", "truncate", "garbage"]),
+       where=st.floats(0.0, 1.0), span=st.integers(1, 200_000), axis=st.sampled_from(["pitch", "roll"]))
+def prop_corrupted_logs(which, how, where, span, axis):
+    import tempfile
+
+    from quadhinf import io
+
+    src = _LOGS / which
+    if not src.is_file():
+        return  # the shared logs are not on this machine
+    data = bytearray(src.read_bytes())
+    at = int(where * (len(data) - 1))
+    if how == "flip":
+        data[at] ^= 1 << (span % 8)
+    elif how == "zero":
+        data[at:at + span] = bytes(min(span, len(data) - at))
+    elif how == "truncate":
+        del data[at:]
+    else:
+        data[at:at + span] = np.random.default_rng(span).integers(0, 256, min(span, len(data) - at),
+                                                                  dtype=np.uint8).tobytes()
+    with tempfile.TemporaryDirectory() as d:
+        path = __import__("pathlib").Path(d) / which
+        path.write_bytes(bytes(data))
+        reader = io.read_ulog if which.endswith(".ulg") else io.read_dataflash
+        e = _clean(reader, path, axis)
+        if e is not None:
+            assert np.all(np.isfinite(e.output)) and np.all(np.diff(e.t) > 0)

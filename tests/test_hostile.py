@@ -15,7 +15,7 @@ HERE = pathlib.Path(__file__).resolve().parent
 GROUPS = {
     "data": ["prop_experiment", "prop_simulate_flight", "prop_frf_and_delay", "prop_fit_frequency_response",
              "prop_monte_carlo"],
-    "models": ["prop_controller", "prop_discretize", "prop_hinfnorm", "prop_uncertainty"],
+    "models": ["prop_controller", "prop_discretize", "prop_hinfnorm", "prop_uncertainty", "prop_corrupted_logs"],
 }
 SETUP = f"import sys\nsys.path.insert(0, {str(HERE)!r})\nimport hostile_props\n"
 
