@@ -27,6 +27,13 @@ Hold = Literal["zoh", "foh"]
 
 # ------------------------------------------------------------------------------------------------ result schemas
 
+class SsvBounds(TypedDict):
+    upper: NDArray[np.float64]  # (n_freq,)
+    lower: NDArray[np.float64]  # (n_freq,)
+    delta: NDArray[np.complex128]  # (n_freq, n, n) destabilising perturbation, sigma_max = 1 / lower
+    d: NDArray[np.complex128]  # (n_freq, n, n) D scaling of the upper bound
+    g: NDArray[np.complex128]  # (n_freq, n, n) G scaling of the upper bound
+
 class Frf(TypedDict):
     omega: NDArray[np.float64]  # rad/s
     response: NDArray[np.complex128]
@@ -177,6 +184,12 @@ class RuntimeController:
 def hinfnorm(sys: Model, dt: float | None = None, tol: float = 1e-10) -> tuple[float, float, bool]: ...
 def mu_loop(g: Model, k: Model, w: Model, ws: Model, wu: Model, omega: Array, dt: float | None = None) -> MuCurves: ...
 def closed_loop_poles(g: Model, k: Model) -> NDArray[np.complex128]: ...
+def ssv(
+    m: NDArray[np.complex128], blocks: Sequence[tuple[Literal["real", "complex", "repeated_complex"], int]]
+) -> SsvBounds: ...
+def mixed_loop_matrices(
+    g: Model, k: Model, w: Model, ws: Model, wu: Model, omega: Array, spread: float, dt: float | None = None
+) -> NDArray[np.complex128]: ...
 
 # ------------------------------------------------------------------------------------------------ identification
 

@@ -14,6 +14,7 @@ mod logs;
 mod monte_carlo;
 mod mu;
 mod runtime;
+mod ssv;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -26,5 +27,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     monte_carlo::register(m)?;
     mu::register(m)?;
     runtime::register(m)?;
+    ssv::register(m)?;
     Ok(())
 }

@@ -9,14 +9,14 @@ use pyo3::types::PyDict;
 use quadcore::analysis::mu::{self, Siso, TimeBase};
 
 /// A SISO state-space model as passed from Python: `(A (n x n), B (n,), C (n,), D)`.
-type SsArg<'py> = (
+pub(crate) type SsArg<'py> = (
     PyReadonlyArray2<'py, f64>,
     PyReadonlyArray1<'py, f64>,
     PyReadonlyArray1<'py, f64>,
     f64,
 );
 
-fn to_siso(name: &str, s: &SsArg<'_>) -> PyResult<Siso> {
+pub(crate) fn to_siso(name: &str, s: &SsArg<'_>) -> PyResult<Siso> {
     let a = s.0.as_array();
     let (r, c) = a.dim();
     if r != c {

@@ -624,6 +624,61 @@ pub fn mu_loop(
     )
 }
 
+/// Loop matrices `M(jw)` (4x4) of the loop with a real gain `(1 + spread delta_r)` and the complex cover
+/// `(1 + W Delta)` at the plant input, `g` the nominal plant: from `[w_r, w_c, r, 0]` to `[z_r, z_c, z_s, z_u]`
+/// (the zero column pads the 2x1 performance block to 2x2, which leaves mu unchanged). Structure for
+/// `analysis::ssv`: RS `[real 1, full 1]` on the leading 2x2, RP `[real 1, full 1, full 2]`.
+#[allow(clippy::too_many_arguments)]
+pub fn mixed_loop_matrices(
+    g: &Siso,
+    k: &Siso,
+    w: &Siso,
+    ws: &Siso,
+    wu: &Siso,
+    omega: &[f64],
+    tb: TimeBase,
+    spread: f64,
+) -> Result<Vec<DMatrix<C64>>> {
+    if !spread.is_finite() || spread < 0.0 {
+        return invalid(format!("spread must be finite and >= 0, got {spread}"));
+    }
+    let fr = |name, s| freqresp(name, s, omega, tb);
+    let (gr, kr, wr, wsr, wur) = (
+        fr("G", g)?,
+        fr("K", k)?,
+        fr("W", w)?,
+        fr("Ws", ws)?,
+        fr("Wu", wu)?,
+    );
+    let one = C64::new(1.0, 0.0);
+    let r = C64::new(spread, 0.0);
+    (0..omega.len())
+        .map(|i| {
+            let rd = one + gr[i] * kr[i];
+            if rd.norm() == 0.0 {
+                return invalid(format!(
+                    "1 + G K = 0 at frequency index {i}: the loop is singular there"
+                ));
+            }
+            let s = rd.inv();
+            let (t, ks, gs) = (gr[i] * kr[i] * s, kr[i] * s, gr[i] * s);
+            let mut m = DMatrix::zeros(4, 4);
+            let rows = [
+                [-r * t, r * s, r * ks],
+                [-wr[i] * t, -wr[i] * t, wr[i] * ks],
+                [-wsr[i] * gs, -wsr[i] * gs, wsr[i] * s],
+                [-wur[i] * t, -wur[i] * t, wur[i] * ks],
+            ];
+            for (ri, row) in rows.iter().enumerate() {
+                for (ci, v) in row.iter().enumerate() {
+                    m[(ri, ci)] = *v;
+                }
+            }
+            Ok(m)
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
