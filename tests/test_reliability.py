@@ -321,6 +321,8 @@ def test_export_controller_refuses_an_order_the_fmu_cannot_instantiate(tmp_path)
     (lambda e: ident.fit_frequency_response(np.arange(1.0, 20.0), np.ones(19), n_poles=1.9), "n_poles"),
     (lambda e: ident.estimate_frf(e, fmax_hz="x"), "fmax_hz"),
     (lambda e: ident.estimate_frf(e, segment_s=1e9), "segment_s"),
+    (lambda e: ident.fit_tf(e, poles=range(1, 10**12)), "poles"),
+    (lambda e: ident.fit_tf(e, poles=[2], zeros=[10**9]), "zeros"),
     (lambda e: ident.estimate_delay(e, fmax_hz="x"), "fmax_hz"),
     (lambda e: design.sensitivity_weight(ts=1e-300, overshoot=1e-6), "ts"),
     (lambda e: sim.simulate_flight(np.zeros(1000), seed=2**64), "seed"),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import numbers
 import warnings
 from collections.abc import Iterable, Sequence
@@ -18,17 +19,28 @@ from quadhinf.ident.frf import FRF, _from_core, _options
 FIT_TIE_POINTS = 0.5
 
 
+#: Highest fitted order: beyond it a fit has more parameters than any flight's band resolves (and the list of
+#: structures, e.g. ``range(1, 10**12)``, would not fit in memory).
+_MAX_ORDER = 64
+
+
 def _int_range(name: str, value) -> list[int]:
     if isinstance(value, numbers.Integral) and not isinstance(value, bool):
         value = [value]
     try:
-        vals = [int(v) for v in value]
+        raw = list(itertools.islice(iter(value), _MAX_ORDER + 2))
     except TypeError:
         raise TypeError(f"{name} must be an int or an iterable of ints, got {type(value).__name__}") from None
+    if len(raw) > _MAX_ORDER + 1:
+        raise ValueError(f"{name} holds more than {_MAX_ORDER + 1} orders; orders go from 0 to {_MAX_ORDER}")
+    try:
+        vals = [int(v) for v in raw]
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be an int or an iterable of ints, got {raw!r}") from None
     if not vals:
         raise ValueError(f"{name} is empty")
-    if any(v < 0 for v in vals) or any(v != float(x) for v, x in zip(vals, value, strict=True)):
-        raise ValueError(f"{name} must hold non-negative integers, got {list(value)}")
+    if any(v < 0 or v > _MAX_ORDER for v in vals) or any(v != float(x) for v, x in zip(vals, raw, strict=True)):
+        raise ValueError(f"{name} must hold integers in 0..{_MAX_ORDER}, got {raw}")
     return sorted(set(vals))
 
 
