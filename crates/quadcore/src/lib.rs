@@ -4,6 +4,7 @@
 //! - `ident`: frequency-response estimation and batch transfer-function fitting
 //! - `runtime`: the discrete controller that runs at 1 kHz
 //! - `analysis`: H-inf norms and structured singular values
+//! - `design`: fixed-structure H-inf tuning of tunable controller blocks
 //! - `lti`: the one state-space model type every module takes
 //! - `linalg`: eigenvalues, balancing, the matrix exponential, the complex alias and the SIMD dispatch
 //! - `blackbox`: the Betaflight / INAV / Cleanflight blackbox log decoder
@@ -11,6 +12,7 @@
 
 pub mod analysis;
 pub mod blackbox;
+pub mod design;
 pub mod error;
 pub mod ident;
 pub mod linalg;

@@ -9,6 +9,7 @@ mod errors;
 mod flight;
 mod fmu;
 mod hinfnorm;
+mod hinfstruct;
 mod ident;
 mod logs;
 mod monte_carlo;
@@ -22,6 +23,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     flight::register(m)?;
     fmu::register(m)?;
     hinfnorm::register(m)?;
+    hinfstruct::register(m)?;
     ident::register(m)?;
     logs::register(m)?;
     monte_carlo::register(m)?;
