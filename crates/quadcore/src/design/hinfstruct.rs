@@ -194,7 +194,11 @@ impl PlantGrid {
         if omega.len() < 3 {
             return invalid("frequency grid: needs at least 3 frequencies");
         }
-        if omega.windows(2).any(|w| !(w[1] > w[0])) || !(omega[0] > 0.0) {
+        if omega
+            .windows(2)
+            .any(|w| w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater))
+            || omega[0].partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+        {
             return invalid("frequency grid: must be positive and strictly increasing");
         }
         if let Some(t) = plant.dt {
@@ -396,7 +400,7 @@ fn sigma(t: &[C64], nz: usize, nw: usize, vectors: bool) -> (f64, Vec<C64>, Vec<
 
 /// Closed-loop stability from the poles of the interconnection; returns the spectral abscissa (continuous)
 /// or radius (discrete), infinite when the loop is not well posed.
-fn closed_loop_abscissa(pl: &GenPlant, bv: &BlockValue) -> Result<f64> {
+fn closed_loop_abscissa(pl: &GenPlant, bv: &BlockValue) -> Result<(f64, Vec<C64>)> {
     let (n, nk) = (pl.a.nrows(), bv.a.nrows());
     let (nw, nz, ny) = (pl.nw, pl.nz, pl.ny);
     let b2 = pl.b.columns(nw, 1);
@@ -404,7 +408,7 @@ fn closed_loop_abscissa(pl: &GenPlant, bv: &BlockValue) -> Result<f64> {
     let d22 = pl.d.view((nz, nw), (ny, 1));
     let r = 1.0 - (&bv.d * d22)[(0, 0)];
     if r.abs() < 1e-12 {
-        return Ok(f64::INFINITY);
+        return Ok((f64::INFINITY, Vec::new()));
     }
     // R = (I - D22 Dk)^-1 = I + D22 Dk / r
     let rr = DMatrix::<f64>::identity(ny, ny) + d22 * &bv.d / r;
@@ -418,13 +422,34 @@ fn closed_loop_abscissa(pl: &GenPlant, bv: &BlockValue) -> Result<f64> {
             .copy_from(&(&bv.a + &bv.b * d22 * &bv.c / r));
     }
     if acl.iter().any(|v| !v.is_finite()) {
-        return Ok(f64::INFINITY);
+        return Ok((f64::INFINITY, Vec::new()));
     }
     let ev = eigenvalues(&acl)?;
-    Ok(match pl.dt {
+    let a = match pl.dt {
         None => ev.iter().map(|l| l.re).fold(f64::NEG_INFINITY, f64::max),
         Some(_) => ev.iter().map(|l| l.norm()).fold(0.0, f64::max),
-    })
+    };
+    Ok((a, ev))
+}
+
+/// Lightly damped closed-loop poles as (frequency rad/s, damping ratio): their resonance can fall between
+/// grid points, so the peak search also looks there.
+fn resonances(ev: &[C64], dt: Option<f64>) -> Vec<(f64, f64)> {
+    ev.iter()
+        .filter_map(|&l| {
+            let s = match dt {
+                None => l,
+                Some(t) => {
+                    if l.norm() == 0.0 {
+                        return None;
+                    }
+                    l.ln() / t
+                }
+            };
+            let zeta = -s.re / s.norm();
+            (s.im > 0.0 && zeta < 0.5).then_some((s.im, zeta.max(0.0)))
+        })
+        .collect()
 }
 
 /// A fixed-structure H-inf problem: plants on their grids, the tunable block and its bounds.
@@ -519,7 +544,7 @@ impl Problem {
     /// within 5 % of the top, gradient at the winner when `grad`.
     fn eval_plant(&self, pg: &PlantGrid, bv: &BlockValue, grad: bool) -> Result<PlantEval> {
         let pl = &pg.plant;
-        let abscissa = closed_loop_abscissa(pl, bv)?;
+        let (abscissa, poles) = closed_loop_abscissa(pl, bv)?;
         let stable = match pl.dt {
             None => abscissa < 0.0,
             Some(_) => abscissa < 1.0,
@@ -563,22 +588,32 @@ impl Problem {
             .collect();
         cands.sort_by(|&a, &b| sig[b].total_cmp(&sig[a]));
         cands.truncate(4);
-        for &i in &cands {
-            if i == 0 || i == n - 1 {
-                continue;
+        // brackets (log omega) around the grid's top local maxima and the lightly damped closed-loop poles
+        let mut brackets: Vec<(f64, f64)> = cands
+            .iter()
+            .filter(|&&i| i > 0 && i < n - 1)
+            .map(|&i| (pg.omega[i - 1].ln(), pg.omega[i + 1].ln()))
+            .collect();
+        let (wlo, whi) = (pg.omega[0], pg.omega[n - 1]);
+        for (w, zeta) in resonances(&poles, pl.dt) {
+            if w > wlo && w < whi {
+                let half = (3.0 * zeta).clamp(1e-4, 0.2);
+                brackets.push(((w.ln() - half).max(wlo.ln()), (w.ln() + half).min(whi.ln())));
             }
-            let (mut a, mut b) = (pg.omega[i - 1].ln(), pg.omega[i + 1].ln());
+        }
+        let eval = |t: f64, scratch: &mut Scratch| -> Result<f64> {
+            let w = t.exp();
+            let p = pl.response(w)?;
+            Ok(sig_at(&p, w, scratch).unwrap_or(0.0))
+        };
+        for (a0, b0) in brackets {
+            let (mut a, mut b) = (a0, b0);
             let g = 0.5 * (5f64.sqrt() - 1.0);
-            let eval = |t: f64, scratch: &mut Scratch| -> Result<f64> {
-                let w = t.exp();
-                let p = pl.response(w)?;
-                Ok(sig_at(&p, w, scratch).unwrap_or(0.0))
-            };
             let mut x1 = b - g * (b - a);
             let mut x2 = a + g * (b - a);
             let mut f1 = eval(x1, &mut scratch)?;
             let mut f2 = eval(x2, &mut scratch)?;
-            for _ in 0..22 {
+            for _ in 0..24 {
                 if f1 > f2 {
                     b = x2;
                     x2 = x1;
@@ -723,6 +758,11 @@ impl Problem {
 
     /// The same objective in the transformed variables z.
     fn objective_z(&self, z: &[f64]) -> Result<(f64, Vec<f64>)> {
+        // beyond |z| = 40 a log-scaled gain is off by a factor 1e17: outside any meaningful design (and such
+        // entries make the closed-loop eigenvalue problem badly scaled)
+        if z.iter().any(|v| v.is_nan() || v.abs() > 40.0) {
+            return Ok((f64::INFINITY, vec![0.0; z.len()]));
+        }
         let (th, dj) = self.bounds.to_theta(z);
         let (f, g) = self.objective(&th)?;
         Ok((f, g.iter().zip(&dj).map(|(a, b)| a * b).collect()))

@@ -174,8 +174,10 @@ where
         }
         t = if hi.is_finite() {
             0.5 * (lo + hi)
-        } else {
+        } else if t < 1e6 {
             2.0 * lo.max(t)
+        } else {
+            break;
         };
         if hi.is_finite() && (hi - lo) < 1e-14 * (1.0 + lo) {
             break;
