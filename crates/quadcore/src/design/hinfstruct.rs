@@ -10,16 +10,14 @@
 //! The controller has one output (one actuator command, any number of measurements), so every inverse above
 //! is a scalar division.
 
-use nalgebra::{Complex, DMatrix};
+use nalgebra::DMatrix;
 use rayon::prelude::*;
 
-use crate::analysis::hinfnorm::eigenvalues;
 use crate::design::nonsmooth::{bfgs, BfgsOptions, Bounds};
 use crate::design::tunable::{BlockValue, TunableSs};
 use crate::error::{invalid, QuadError, Result};
+use crate::linalg::{eigenvalues, C64};
 use crate::sim::rng::Rng;
-
-type C64 = Complex<f64>;
 
 /// A generalized plant x' = A x + B [w; u], [z; y] = C x + D [w; u] (or discrete with sample time `dt`).
 #[derive(Debug, Clone)]
