@@ -59,8 +59,28 @@ _core.monte_carlo_linear(_continuous("G", G), _continuous("W", W), k, n=2**62, h
 
 
 @pytest.fixture(scope="module")
-def memory_outcomes():
-    return run_guarded_many({k: v[0] for k, v in MEMORY_CASES.items()}, setup=LOOP, timeout=120, mem_bytes=2 * GIB)
+def memory_outcomes(tmp_path_factory):
+    from quadhinf.report.serialize import write_models
+
+    G, W, Kd = _loop()
+    js = write_models(tmp_path_factory.mktemp("mem") / "controller.json", {"discrete": Kd, "G": G, "W": W})
+    cases = {k: v[0] for k, v in MEMORY_CASES.items()}
+    # quadhinf simulate -n 1e11: exit code 1 and one line naming the runs, no abort
+    cases["cli_simulate_runs"] = f"""
+import contextlib, io
+from quadhinf.cli import main
+err = io.StringIO()
+with contextlib.redirect_stderr(err):
+    rc = main(["simulate", {str(js)!r}, "--runs", "100000000000", "-q"])
+lines = err.getvalue().strip().splitlines()
+assert rc == 1 and len(lines) == 1 and "n=" in lines[0] and "bytes" in lines[0], (rc, lines)
+"""
+    return run_guarded_many(cases, setup=LOOP, timeout=120, mem_bytes=2 * GIB)
+
+
+def test_cli_simulate_with_more_runs_than_memory_fails_with_one_line(memory_outcomes):
+    out = memory_outcomes["cli_simulate_runs"]
+    assert out.raised is None and out.returncode == 0, out.describe()
 
 
 @pytest.mark.parametrize("case", sorted(MEMORY_CASES))
