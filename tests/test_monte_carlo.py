@@ -200,3 +200,16 @@ def test_nonlinear_monte_carlo():
         monte_carlo_nonlinear(Kd, n=2, spread=1.5)
     with pytest.raises(ValueError, match="axis"):
         monte_carlo_nonlinear(Kd, n=2, axis="yaw")
+
+
+def test_limits_by_u_min_u_max_equal_the_pair():
+    # one name for the actuator limits across the package: u_min/u_max, as Controller and export_controller
+    G, W = plant("pitch")
+    Kd = hinf("pitch")
+    a = monte_carlo(G, W, Kd, n=4, seed=5, u_limits=(-2.0, 2.0), horizon=0.5)
+    b = monte_carlo(G, W, Kd, n=4, seed=5, u_min=-2.0, u_max=2.0, horizon=0.5)
+    np.testing.assert_array_equal(a.u_peak, b.u_peak)
+    with pytest.raises(ValueError, match="not both"):
+        monte_carlo(G, W, Kd, n=4, u_limits=(-2.0, 2.0), u_min=-1.0)
+    with pytest.raises(ValueError, match="u_min"):
+        monte_carlo(G, W, Kd, n=4, u_min=1.0, u_max=-1.0)

@@ -50,7 +50,7 @@ def test_cascade_outer_loop_around_a_simulated_inner_loop():
     G = paper.nominal_model("pitch")
     d = mixsyn(G, Ws=paper.sensitivity_weight_corrected(0.88), Wu=0.05, W=paper.uncertainty_weight("pitch"))
     # the H-inf set-point kicks to about 12.7x the step at the first sample: 0.05 rad -> 0.63 rad < 1 rad limit
-    outer = cascade(d.controller, dt=1e-3, limits=(-1.0, 1.0))
+    outer = cascade(d.controller, dt=1e-3, u_min=-1.0, u_max=1.0)
     # the inner loop simulated step by step (exact ZOH of the nominal model, as a simulator would advance)
     Gd = ct.sample_system(ct.ss(G), 1e-3, method="zoh")
     A, B, C = np.asarray(Gd.A), np.asarray(Gd.B).ravel(), np.asarray(Gd.C).ravel()
@@ -69,7 +69,7 @@ def test_cascade_outer_loop_around_a_simulated_inner_loop():
     lin = ct.forced_response(outer.closed_loop(G), run["t"], run["r"]).outputs
     assert np.max(np.abs(np.asarray(lin).ravel()[:-1] - run["y"][1:])) < 2e-3
     x[:] = 0.0
-    tight = cascade(d.controller, dt=1e-3, limits=(-0.2, 0.2))
+    tight = cascade(d.controller, dt=1e-3, u_min=-0.2, u_max=0.2)
     assert np.max(np.abs(tight.run(plant_step, np.full(300, 0.05))["u"])) <= 0.2
     with pytest.raises(ValueError, match="sample time"):
         cascade(discretize(d.controller, 2e-3), dt=1e-3)
@@ -79,7 +79,7 @@ def test_cascade_flies_the_nonlinear_simulator():
     from quadhinf.sim import flight
     G = paper.nominal_model("pitch")
     d = mixsyn(G, Ws=paper.sensitivity_weight_corrected(0.88), Wu=0.05, W=paper.uncertainty_weight("pitch"))
-    outer = cascade(reduce(d, 6), dt=1e-3, limits=(-0.5, 0.5))
+    outer = cascade(reduce(d, 6), dt=1e-3, u_min=-0.5, u_max=0.5)
     sim = flight.FlightSim(flight.Airframe(), seed=1)
     true = []
 

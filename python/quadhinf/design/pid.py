@@ -15,6 +15,7 @@ import control as ct
 import numpy as np
 
 from quadhinf._lti import as_ss, is_discrete, sample_time
+from quadhinf._validate import as_real
 
 
 def _real(name: str, v) -> float:
@@ -64,10 +65,11 @@ class Cascade:
     ``step(reference, measurement)`` gives the set-point to send to the inner loop for the next period;
     ``run(plant_step, reference)`` closes the loop around any simulator given as a callable
     ``plant_step(setpoint, dt) -> measured angle`` (e.g. one advancing the nonlinear simulator by ``dt``).
-    ``limits`` clamps the set-point (rad), as the inner loop's angle limit does.
+    ``u_min``/``u_max`` clamp the set-point (rad), as the inner loop's angle limit does.
     """
 
-    def __init__(self, K, *, dt: float = 1e-3, method: str = "tustin", limits=(-math.inf, math.inf)):
+    def __init__(self, K, *, dt: float = 1e-3, method: str = "tustin", u_min: float = -math.inf,
+                 u_max: float = math.inf):
         from quadhinf.design.discretize import discretize
 
         Ks = as_ss("K", K)
@@ -78,9 +80,9 @@ class Cascade:
         else:
             self.K = discretize(Ks, dt, method=method)
         self.dt = float(self.K.dt)
-        lo, hi = (_real("limits", v) if math.isfinite(v) else float(v) for v in limits)
+        lo, hi = as_real("u_min", u_min), as_real("u_max", u_max)
         if not lo < hi:
-            raise ValueError(f"limits must be (low, high) with low < high, got {limits!r}")
+            raise ValueError(f"u_min ({lo}) must be less than u_max ({hi})")
         self.limits = (lo, hi)
         # the compiled 1 kHz runtime steps the controller (the same code the C export and the FMU run)
         from quadhinf.runtime import Controller
@@ -93,7 +95,7 @@ class Cascade:
 
     def step(self, reference: float, measurement: float) -> float:
         """One controller period: the inner-loop angle set-point (rad) for the error reference - measurement,
-        clamped to ``limits`` (anti-windup by conditional integration, as the runtime does)."""
+        clamped to ``u_min``/``u_max`` (anti-windup by conditional integration, as the runtime does)."""
         return self._ctrl.step(reference, measurement)
 
     def run(self, plant_step: Callable[[float, float], float], reference, *, y0: float = 0.0) -> dict:

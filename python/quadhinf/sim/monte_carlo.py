@@ -149,7 +149,17 @@ def _real(name: str, v, *, positive: bool = False, non_negative: bool = False) -
     return x
 
 
-def _limits(u_limits) -> tuple[float, float] | None:
+def _limits(u_limits, u_min=None, u_max=None) -> tuple[float, float] | None:
+    """The actuator limits from ``u_min``/``u_max`` (the name every quadhinf function uses) or the API's pair
+    ``u_limits``; giving both is an error."""
+    if u_min is not None or u_max is not None:
+        if u_limits is not None:
+            raise ValueError("give the actuator limits as u_min/u_max or as u_limits, not both")
+        lo = -math.inf if u_min is None else _real("u_min", u_min)
+        hi = math.inf if u_max is None else _real("u_max", u_max)
+        if lo >= hi:
+            raise ValueError(f"u_min ({lo}) must be less than u_max ({hi})")
+        return lo, hi
     if u_limits is None:
         return None
     try:
@@ -274,7 +284,8 @@ def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, dist
                 noise: float = 0.02, seed: int = 0, u_limits=None, keep: int = 0, nominal: bool = False,
                 corner: tuple[float, float] = (1.0, 1000.0), backend: str = "local", client=None,
                 n_shards: int | None = None, progress=False, label: str = "",
-                disturbance_time: float | None = None, check_poles: bool = True) -> MonteCarloResult:
+                disturbance_time: float | None = None, check_poles: bool = True, u_min: float | None = None,
+                u_max: float | None = None) -> MonteCarloResult:
     """n closed-loop unit-step runs of G (1 + W Delta) under the discrete controller K (see the module doc).
 
     Parameters
@@ -284,7 +295,8 @@ def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, dist
         output limits become the actuator limits; only ``precision='f64'``, the arithmetic of the runs).
     n : number of runs (> 0). horizon, dt : s (dt must equal K.dt). disturbance : output step from
     ``disturbance_time`` (s, default horizon/2).
-    noise : half-width of the uniform sensor noise. seed : int in [0, 2**64). u_limits : (u_min, u_max) or None.
+    noise : half-width of the uniform sensor noise. seed : int in [0, 2**64). u_min, u_max : actuator limits (as
+    ``runtime.Controller`` and ``fmu.export_controller`` take them); ``u_limits`` : the same as a pair, or None.
     keep : number of runs whose traces are kept. nominal : Delta = 0 on every run.
     (n and keep x horizon / dt are checked against the available memory before anything is allocated.)
     corner : (min, max) corner frequency of the dynamic Delta draws (rad/s).
@@ -303,7 +315,7 @@ def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, dist
         "disturbance_time": None if disturbance_time is None else _real("disturbance_time", disturbance_time),
         "noise": _real("noise", noise, non_negative=True),
         "seed": seed,
-        "u_limits": _limits(u_limits),
+        "u_limits": _limits(u_limits, u_min, u_max),
         "keep": keep,
         "nominal": bool(nominal),
         "check_poles": bool(check_poles),
@@ -325,7 +337,8 @@ def monte_carlo_nonlinear(K, *, axis: str = "pitch", n: int, airframe=None, spre
                           step: float = 0.1, horizon: float = 2.0, dt: float = 1e-3, disturbance: float = 0.01,
                           noise: float = 0.002, seed: int = 0, u_limits=None, keep: int = 0, backend: str = "local",
                           client=None, n_shards: int | None = None, progress=False,
-                          label: str = "", disturbance_time: float | None = None) -> MonteCarloResult:
+                          label: str = "", disturbance_time: float | None = None, u_min: float | None = None,
+                          u_max: float | None = None) -> MonteCarloResult:
     """n runs of K in cascade with the nonlinear attitude simulator (K's output is the inner loop's angle
     reference on ``axis``), each on an airframe whose mass, inertias, arm length, rotor poles and maximum thrust are
     scaled by (1 + spread U[-1, 1]) and whose centre of gravity is offset by up to ``cog`` m.
@@ -359,7 +372,7 @@ def monte_carlo_nonlinear(K, *, axis: str = "pitch", n: int, airframe=None, spre
         "disturbance_time": None if disturbance_time is None else _real("disturbance_time", disturbance_time),
         "noise": _real("noise", noise, non_negative=True),
         "seed": seed,
-        "u_limits": _limits(u_limits),
+        "u_limits": _limits(u_limits, u_min, u_max),
         "keep": keep,
     }
     if params["spread"] >= 1:
