@@ -327,7 +327,7 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
         if best is None:
             reason = (f"no robustly stable gains within a factor {specs.max_change:g} settle the rate loop within "
                       f"{specs.settling_time:g} s on the identified airframe")
-            return TuneResult(old, old, {}, plants, W, Ws, Wu, "scale", checks, False, reason)
+            return TuneResult(old, old, {}, plants, W, Ws, Wu, "grid", checks, False, reason)
     elif feasible:
         # the best rejection of a torque disturbance (its peak rate), the wider bandwidth on ties
         best = min(feasible, key=lambda f: (round(f[4]["disturbance_peak"], 6), -f[0]))
@@ -336,7 +336,7 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
                   f"{specs.max_change:g} of the current ones are robustly stable with the required margins "
                   f"(gain {specs.min_gain_margin_db:g} dB, phase {specs.min_phase_margin_deg:g} deg) and an "
                   f"overshoot within {max_overshoot:.1f} % on the identified uncertainty")
-        return TuneResult(old, old, {}, plants, W, Ws, Wu, "scale", checks, False, reason)
+        return TuneResult(old, old, {}, plants, W, Ws, Wu, "grid", checks, False, reason)
     _, vals, new, ev, _ = best
     checks["new"] = {**ev, "metrics": loop_metrics(new, G0)}
     checks["new"]["monte_carlo"] = monte_carlo_check(new, G0, W)
@@ -344,7 +344,7 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
     mc_ok = checks["new"]["monte_carlo"]["stable_fraction"] == 1.0
     accepted = bool(ev["robust_stability"] and ev["margins_ok"] and mc_ok)
     reason = "" if accepted else "Monte-Carlo found unstable plants in the uncertain set"
-    return TuneResult(old, new, vals, plants, W, Ws, Wu, "scale", checks, accepted, reason)
+    return TuneResult(old, new, vals, plants, W, Ws, Wu, "grid", checks, accepted, reason)
 
 
 def _ks_peak(ctrl: FirmwareController, G) -> float:
