@@ -1,34 +1,11 @@
 //! Structured singular value of the SISO uncertain loop (`quadcore::analysis::mu`).
 
-use crate::conversion::Wrap;
+use crate::conversion::{ModelArg, Wrap};
 use crate::errors::to_py;
-use numpy::{Complex64, PyArray1, PyReadonlyArray1, PyReadonlyArray2};
-use pyo3::exceptions::PyValueError;
+use numpy::{Complex64, PyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use quadcore::analysis::mu::{self, Siso, TimeBase};
-
-/// A SISO state-space model as passed from Python: `(A (n x n), B (n,), C (n,), D)`.
-pub(crate) type SsArg<'py> = (
-    PyReadonlyArray2<'py, f64>,
-    PyReadonlyArray1<'py, f64>,
-    PyReadonlyArray1<'py, f64>,
-    f64,
-);
-
-pub(crate) fn to_siso(name: &str, s: &SsArg<'_>) -> PyResult<Siso> {
-    let a = s.0.as_array();
-    let (r, c) = a.dim();
-    if r != c {
-        return Err(PyValueError::new_err(format!(
-            "{name}: A must be square, got {r}x{c}"
-        )));
-    }
-    let a_rows: Vec<f64> = a.iter().copied().collect(); // ndarray iterates in logical (row-major) order
-    let b: Vec<f64> = s.1.as_array().iter().copied().collect();
-    let cc: Vec<f64> = s.2.as_array().iter().copied().collect();
-    Siso::new(name, &a_rows, &b, &cc, s.3).map_err(to_py)
-}
+use quadcore::analysis::mu;
 
 /// mu curves of the loop (G, K) with uncertainty weight W and performance weights Ws, Wu, each a state-space
 /// tuple `(A, B, C, D)`, on `omega` (rad/s); `dt` for discrete-time models (all on one sample time).
@@ -38,22 +15,22 @@ pub(crate) fn to_siso(name: &str, s: &SsArg<'_>) -> PyResult<Siso> {
 #[allow(clippy::too_many_arguments)]
 fn mu_loop<'py>(
     py: Python<'py>,
-    g: SsArg<'py>,
-    k: SsArg<'py>,
-    w: SsArg<'py>,
-    ws: SsArg<'py>,
-    wu: SsArg<'py>,
+    g: ModelArg,
+    k: ModelArg,
+    w: ModelArg,
+    ws: ModelArg,
+    wu: ModelArg,
     omega: Wrap<Vec<f64>>,
     dt: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let tb = TimeBase::new(dt).map_err(to_py)?;
     let sys = [
-        to_siso("G", &g)?,
-        to_siso("K", &k)?,
-        to_siso("W", &w)?,
-        to_siso("Ws", &ws)?,
-        to_siso("Wu", &wu)?,
+        g.siso("G", dt)?,
+        k.siso("K", dt)?,
+        w.siso("W", dt)?,
+        ws.siso("Ws", dt)?,
+        wu.siso("Wu", dt)?,
     ];
+    let tb = sys[0].time();
     let r = py
         .allow_threads(|| mu::mu_loop(&sys[0], &sys[1], &sys[2], &sys[3], &sys[4], &omega, tb))
         .map_err(to_py)?;
@@ -76,10 +53,10 @@ fn mu_loop<'py>(
 #[pyfunction]
 fn closed_loop_poles<'py>(
     py: Python<'py>,
-    g: SsArg<'py>,
-    k: SsArg<'py>,
+    g: ModelArg,
+    k: ModelArg,
 ) -> PyResult<Bound<'py, PyArray1<Complex64>>> {
-    let (gs, ks) = (to_siso("G", &g)?, to_siso("K", &k)?);
+    let (gs, ks) = (g.siso("G", None)?, k.siso("K", None)?);
     let p = py
         .allow_threads(|| mu::closed_loop_poles(&gs, &ks))
         .map_err(to_py)?;

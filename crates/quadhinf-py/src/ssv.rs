@@ -1,8 +1,7 @@
 //! Mixed real/complex structured singular value bounds (`quadcore::analysis::ssv`).
 
-use crate::conversion::Wrap;
+use crate::conversion::{ModelArg, Wrap};
 use crate::errors::to_py;
-use crate::mu::{to_siso, SsArg};
 use nalgebra::DMatrix;
 use numpy::{Complex64, PyArray1, PyArray3, PyArrayMethods, PyReadonlyArray3};
 use pyo3::exceptions::PyValueError;
@@ -99,22 +98,22 @@ fn ssv<'py>(
 #[allow(clippy::too_many_arguments)]
 fn mixed_loop_matrices<'py>(
     py: Python<'py>,
-    g: SsArg<'py>,
-    k: SsArg<'py>,
-    w: SsArg<'py>,
-    ws: SsArg<'py>,
-    wu: SsArg<'py>,
+    g: ModelArg,
+    k: ModelArg,
+    w: ModelArg,
+    ws: ModelArg,
+    wu: ModelArg,
     omega: Wrap<Vec<f64>>,
     spread: f64,
     dt: Option<f64>,
 ) -> PyResult<Bound<'py, PyArray3<Complex64>>> {
     let tb = TimeBase::new(dt).map_err(to_py)?;
     let sys = [
-        to_siso("G", &g)?,
-        to_siso("K", &k)?,
-        to_siso("W", &w)?,
-        to_siso("Ws", &ws)?,
-        to_siso("Wu", &wu)?,
+        g.siso("G", dt)?,
+        k.siso("K", dt)?,
+        w.siso("W", dt)?,
+        ws.siso("Ws", dt)?,
+        wu.siso("Wu", dt)?,
     ];
     let ms = py
         .allow_threads(|| {

@@ -17,159 +17,41 @@
 //! With two full complex blocks the D-scaled upper bound equals mu, so the two bounds meet.
 
 use crate::error::{check_finite, invalid, QuadError, Result};
-use nalgebra::{Complex, DMatrix, DVector, Schur};
+use crate::linalg::{self, C64};
+use crate::lti::StateSpace;
+pub use crate::lti::TimeBase;
+use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
-type C64 = Complex<f64>;
-
-/// Continuous time (`s = j w`) or discrete time with sample time `dt` (`z = exp(j w dt)`).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum TimeBase {
-    Continuous,
-    Discrete(f64),
-}
-
-impl TimeBase {
-    /// Checks `dt` (positive, finite) for the discrete case.
-    pub fn new(dt: Option<f64>) -> Result<Self> {
-        match dt {
-            None => Ok(TimeBase::Continuous),
-            Some(dt) if dt.is_finite() && dt > 0.0 => Ok(TimeBase::Discrete(dt)),
-            Some(dt) => invalid(format!("dt must be positive and finite, got {dt}")),
-        }
-    }
-
-    fn point(self, omega: f64) -> C64 {
-        match self {
-            TimeBase::Continuous => C64::new(0.0, omega),
-            TimeBase::Discrete(dt) => C64::from_polar(1.0, omega * dt),
-        }
-    }
-
-    fn is_stable_pole(self, p: C64, scale: f64) -> bool {
-        // A well-conditioned eigenvalue carries an error of about eps * ||A||: demand a margin beyond it.
-        let tol = 1e-14 * (1.0 + scale);
-        match self {
-            TimeBase::Continuous => p.re < -tol,
-            TimeBase::Discrete(_) => p.norm() < 1.0 - 1e-10,
-        }
+/// Whether pole `p` is stable on time base `tb`, with a margin beyond the eigenvalue error of about eps ||A||.
+fn is_stable_pole(tb: TimeBase, p: C64, scale: f64) -> bool {
+    let tol = 1e-14 * (1.0 + scale);
+    match tb {
+        TimeBase::Continuous => p.re < -tol,
+        TimeBase::Discrete(_) => p.norm() < 1.0 - 1e-10,
     }
 }
 
-/// A SISO state-space model `x' = A x + b u`, `y = c x + d u`.
-#[derive(Clone, Debug)]
-pub struct Siso {
-    pub a: DMatrix<f64>,
-    pub b: DVector<f64>,
-    pub c: DVector<f64>,
-    pub d: f64,
-}
-
-impl Siso {
-    /// Builds a model from a row-major `n x n` matrix `a` and vectors `b`, `c` of length `n`; `name` is used in
-    /// error messages.
-    pub fn new(name: &str, a: &[f64], b: &[f64], c: &[f64], d: f64) -> Result<Self> {
-        let n = b.len();
-        if a.len() != n * n {
-            return invalid(format!(
-                "{name}: A has {} entries but B has {n} rows (A must be {n}x{n})",
-                a.len()
-            ));
-        }
-        if c.len() != n {
-            return invalid(format!(
-                "{name}: C has {} columns but A is {n}x{n}",
-                c.len()
-            ));
-        }
-        check_finite(&format!("{name}.A"), a)?;
-        check_finite(&format!("{name}.B"), b)?;
-        check_finite(&format!("{name}.C"), c)?;
-        check_finite(&format!("{name}.D"), &[d])?;
-        Ok(Siso {
-            a: DMatrix::from_row_slice(n, n, a),
-            b: DVector::from_column_slice(b),
-            c: DVector::from_column_slice(c),
-            d,
-        })
-    }
-
-    /// A static gain.
-    pub fn gain(d: f64) -> Self {
-        Siso {
-            a: DMatrix::zeros(0, 0),
-            b: DVector::zeros(0),
-            c: DVector::zeros(0),
-            d,
-        }
-    }
-
-    pub fn order(&self) -> usize {
-        self.b.len()
-    }
-
-    /// Eigenvalues of `A`.
-    pub fn poles(&self, name: &str) -> Result<Vec<C64>> {
-        eigenvalues(name, &self.a)
-    }
-}
-
+/// Eigenvalues (`linalg::eigenvalues`), an error naming `name` when they do not converge.
 fn eigenvalues(name: &str, a: &DMatrix<f64>) -> Result<Vec<C64>> {
-    if a.nrows() == 0 {
-        return Ok(Vec::new());
-    }
-    let schur = Schur::try_new(a.clone(), f64::EPSILON, 100_000)
-        .ok_or_else(|| QuadError::Numerical(format!("eigenvalues of {name} did not converge")))?;
-    Ok(schur.complex_eigenvalues().iter().copied().collect())
+    linalg::eigenvalues(a).map_err(|e| match e {
+        QuadError::Numerical(m) => QuadError::Numerical(format!("eigenvalues of {name}: {m}")),
+        other => other,
+    })
 }
 
-/// Diagonal similarity `D^-1 A D` (powers of 2, Parlett-Reinsch as in LAPACK `gebal` without permutations)
-/// making row and column norms comparable; returns `(D^-1 A D, D^-1 b, D c)`, the same transfer function.
-fn balance(
-    a: &DMatrix<f64>,
-    b: &DVector<f64>,
-    c: &DVector<f64>,
-) -> (DMatrix<f64>, DVector<f64>, DVector<f64>) {
-    const RADIX: f64 = 2.0;
-    let n = a.nrows();
-    let (mut a, mut b, mut c) = (a.clone(), b.clone(), c.clone());
-    for _sweep in 0..200 {
-        let mut done = true;
-        for i in 0..n {
-            let (mut col, mut row) = (0.0, 0.0);
-            for j in 0..n {
-                if j != i {
-                    col += a[(j, i)].abs();
-                    row += a[(i, j)].abs();
-                }
-            }
-            if col == 0.0 || row == 0.0 {
-                continue;
-            }
-            let total = col + row;
-            let mut f = 1.0;
-            while col < row / RADIX {
-                f *= RADIX;
-                col *= RADIX * RADIX;
-            }
-            while col > row * RADIX {
-                f /= RADIX;
-                col /= RADIX * RADIX;
-            }
-            if (col + row) / f < 0.95 * total {
-                done = false;
-                for j in 0..n {
-                    a[(i, j)] /= f;
-                    a[(j, i)] *= f;
-                }
-                b[i] /= f;
-                c[i] *= f;
-            }
-        }
-        if done {
-            break;
-        }
-    }
+/// `(D^-1 A D, D^-1 b, D c)` of a SISO model balanced by `linalg::balance`: the same transfer function.
+fn balanced(sys: &StateSpace) -> (DMatrix<f64>, DVector<f64>, DVector<f64>) {
+    let mut a = sys.a().clone();
+    let d = linalg::balance(&mut a);
+    let b = DVector::from_iterator(
+        d.len(),
+        sys.b().column(0).iter().zip(d.iter()).map(|(v, f)| v / f),
+    );
+    let c = DVector::from_iterator(
+        d.len(),
+        sys.c().row(0).iter().zip(d.iter()).map(|(v, f)| v * f),
+    );
     (a, b, c)
 }
 
@@ -182,26 +64,26 @@ struct FreqEval {
 }
 
 impl FreqEval {
-    fn new(sys: &Siso) -> Self {
+    fn new(sys: &StateSpace) -> Self {
         let n = sys.order();
         if n == 0 {
             return FreqEval {
                 h: DMatrix::zeros(0, 0),
                 b: DVector::zeros(0),
                 c: DVector::zeros(0),
-                d: sys.d,
+                d: sys.feedthrough(),
             };
         }
         // Balance first (controllers from H-inf synthesis mix entries of 1e-3 and 1e7: without it the
         // low-frequency response loses about 6 digits), then A = Q H Q^T, so
         // c^T (sI - A)^-1 b = (Q^T c)^T (sI - H)^-1 (Q^T b).
-        let (a, b, c) = balance(&sys.a, &sys.b, &sys.c);
+        let (a, b, c) = balanced(sys);
         let (q, h) = a.hessenberg().unpack();
         FreqEval {
             b: q.transpose() * &b,
             c: q.transpose() * &c,
             h,
-            d: sys.d,
+            d: sys.feedthrough(),
         }
     }
 
@@ -283,7 +165,7 @@ fn check_omega(omega: &[f64], tb: TimeBase) -> Result<()> {
 }
 
 /// Frequency response of `sys` on the grid `omega` (rad/s).
-pub fn freqresp(name: &str, sys: &Siso, omega: &[f64], tb: TimeBase) -> Result<Vec<C64>> {
+pub fn freqresp(name: &str, sys: &StateSpace, omega: &[f64], tb: TimeBase) -> Result<Vec<C64>> {
     check_omega(omega, tb)?;
     let ev = FreqEval::new(sys);
     omega
@@ -299,8 +181,9 @@ pub fn freqresp(name: &str, sys: &Siso, omega: &[f64], tb: TimeBase) -> Result<V
 }
 
 /// Closed-loop state matrix of `u = K (r - y)`, `y = G u` (states: G's then K's).
-pub fn closed_loop_matrix(g: &Siso, k: &Siso) -> Result<DMatrix<f64>> {
-    let q = 1.0 + k.d * g.d;
+pub fn closed_loop_matrix(g: &StateSpace, k: &StateSpace) -> Result<DMatrix<f64>> {
+    let (gd, kd) = (g.feedthrough(), k.feedthrough());
+    let q = 1.0 + kd * gd;
     if q.abs() < 1e-12 {
         return invalid(
             "the loop is ill-posed: 1 + D_K D_G = 0 (G and K have cancelling feedthrough)",
@@ -309,21 +192,21 @@ pub fn closed_loop_matrix(g: &Siso, k: &Siso) -> Result<DMatrix<f64>> {
     let (ng, nk) = (g.order(), k.order());
     let mut a = DMatrix::zeros(ng + nk, ng + nk);
     // u = (C_K x_K - D_K C_G x_G) / q, e = -(C_G x_G + D_G C_K x_K) / q (with r = 0).
-    let bg_cg = &g.b * g.c.transpose();
-    let bg_ck = &g.b * k.c.transpose();
-    let bk_cg = &k.b * g.c.transpose();
-    let bk_ck = &k.b * k.c.transpose();
+    let bg_cg = g.b() * g.c();
+    let bg_ck = g.b() * k.c();
+    let bk_cg = k.b() * g.c();
+    let bk_ck = k.b() * k.c();
     a.view_mut((0, 0), (ng, ng))
-        .copy_from(&(&g.a - bg_cg * (k.d / q)));
+        .copy_from(&(g.a() - bg_cg * (kd / q)));
     a.view_mut((0, ng), (ng, nk)).copy_from(&(bg_ck / q));
     a.view_mut((ng, 0), (nk, ng)).copy_from(&(-bk_cg / q));
     a.view_mut((ng, ng), (nk, nk))
-        .copy_from(&(&k.a - bk_ck * (g.d / q)));
+        .copy_from(&(k.a() - bk_ck * (gd / q)));
     Ok(a)
 }
 
 /// Closed-loop poles of the feedback loop of `G` and `K`.
-pub fn closed_loop_poles(g: &Siso, k: &Siso) -> Result<Vec<C64>> {
+pub fn closed_loop_poles(g: &StateSpace, k: &StateSpace) -> Result<Vec<C64>> {
     eigenvalues("the closed-loop matrix", &closed_loop_matrix(g, k)?)
 }
 
@@ -331,7 +214,7 @@ fn unstable_poles(poles: &[C64], tb: TimeBase, a_norm: f64) -> Vec<C64> {
     poles
         .iter()
         .copied()
-        .filter(|&p| !tb.is_stable_pole(p, a_norm))
+        .filter(|&p| !is_stable_pole(tb, p, a_norm))
         .collect()
 }
 
@@ -584,18 +467,18 @@ pub fn mu_from_responses(
 /// Fails (naming the argument) when a weight is unstable or the closed loop is not internally stable: mu is only
 /// meaningful for a nominally stable loop.
 pub fn mu_loop(
-    g: &Siso,
-    k: &Siso,
-    w: &Siso,
-    ws: &Siso,
-    wu: &Siso,
+    g: &StateSpace,
+    k: &StateSpace,
+    w: &StateSpace,
+    ws: &StateSpace,
+    wu: &StateSpace,
     omega: &[f64],
     tb: TimeBase,
 ) -> Result<MuCurves> {
     check_omega(omega, tb)?;
     for (name, sys) in [("W", w), ("Ws", ws), ("Wu", wu)] {
-        let poles = sys.poles(name)?;
-        let bad = unstable_poles(&poles, tb, sys.a.norm());
+        let poles = eigenvalues(name, sys.a())?;
+        let bad = unstable_poles(&poles, tb, sys.a().norm());
         if let Some(&p) = bad.first() {
             return invalid(format!(
                 "{name} must be stable, it has a pole at {}",
@@ -630,11 +513,11 @@ pub fn mu_loop(
 /// `analysis::ssv`: RS `[real 1, full 1]` on the leading 2x2, RP `[real 1, full 1, full 2]`.
 #[allow(clippy::too_many_arguments)]
 pub fn mixed_loop_matrices(
-    g: &Siso,
-    k: &Siso,
-    w: &Siso,
-    ws: &Siso,
-    wu: &Siso,
+    g: &StateSpace,
+    k: &StateSpace,
+    w: &StateSpace,
+    ws: &StateSpace,
+    wu: &StateSpace,
     omega: &[f64],
     tb: TimeBase,
     spread: f64,
@@ -688,7 +571,7 @@ mod tests {
     }
 
     /// 1/(s+1) (s+2)... built as a companion form for tests.
-    fn tf(num: &[f64], den: &[f64]) -> Siso {
+    fn tf(num: &[f64], den: &[f64]) -> StateSpace {
         // Controllable canonical form of a proper TF, den monic after normalisation.
         let n = den.len() - 1;
         let a0 = den[0];
@@ -708,7 +591,7 @@ mod tests {
             b[0] = 1.0;
         }
         let cc: Vec<f64> = (0..n).map(|j| nump[j + 1] - d * den[j + 1]).collect();
-        Siso::new("test", &a, &b, &cc, d).unwrap()
+        StateSpace::siso("test", &a, &b, &cc, d, TimeBase::Continuous).unwrap()
     }
 
     fn polyval(p: &[f64], s: C64) -> C64 {
@@ -737,12 +620,13 @@ mod tests {
         let mut a = vec![0.0; 9];
         for i in 0..3 {
             for j in 0..3 {
-                a[i * 3 + j] = sys.a[(i, j)] * t[j] / t[i];
+                a[i * 3 + j] = sys.a()[(i, j)] * t[j] / t[i];
             }
         }
-        let b: Vec<f64> = (0..3).map(|i| sys.b[i] / t[i]).collect();
-        let c: Vec<f64> = (0..3).map(|i| sys.c[i] * t[i]).collect();
-        let scaled = Siso::new("G", &a, &b, &c, sys.d).unwrap();
+        let b: Vec<f64> = (0..3).map(|i| sys.b()[i] / t[i]).collect();
+        let c: Vec<f64> = (0..3).map(|i| sys.c()[i] * t[i]).collect();
+        let scaled =
+            StateSpace::siso("G", &a, &b, &c, sys.feedthrough(), TimeBase::Continuous).unwrap();
         let om: Vec<f64> = (0..60).map(|i| 10f64.powf(-3.0 + 0.1 * i as f64)).collect();
         let h0 = freqresp("G", &sys, &om, TimeBase::Continuous).unwrap();
         let h1 = freqresp("G", &scaled, &om, TimeBase::Continuous).unwrap();
@@ -794,7 +678,7 @@ mod tests {
         let k = tf(&[0.5, 5.0], &[1.0, 0.0]); // PI
         let w = tf(&[0.5, 1.0], &[0.01, 1.0]);
         let ws = tf(&[0.5], &[1.0, 0.01]);
-        let wu = Siso::gain(0.05);
+        let wu = StateSpace::gain(0.05, TimeBase::Continuous).unwrap();
         let om: Vec<f64> = (0..200)
             .map(|i| 10f64.powf(-2.0 + 0.025 * i as f64))
             .collect();
@@ -819,9 +703,15 @@ mod tests {
 
     #[test]
     fn bad_shapes_are_errors() {
-        assert!(Siso::new("G", &[1.0, 2.0], &[1.0], &[1.0], 0.0).is_err());
-        assert!(Siso::new("G", &[1.0], &[1.0], &[1.0, 2.0], 0.0).is_err());
-        assert!(Siso::new("G", &[f64::NAN], &[1.0], &[1.0], 0.0).is_err());
+        assert!(
+            StateSpace::siso("G", &[1.0, 2.0], &[1.0], &[1.0], 0.0, TimeBase::Continuous).is_err()
+        );
+        assert!(
+            StateSpace::siso("G", &[1.0], &[1.0], &[1.0, 2.0], 0.0, TimeBase::Continuous).is_err()
+        );
+        assert!(
+            StateSpace::siso("G", &[f64::NAN], &[1.0], &[1.0], 0.0, TimeBase::Continuous).is_err()
+        );
         let x = [c(1.0, 0.0); 3];
         assert!(mu_from_responses(&x, &x[..2], &x, &x, &x).is_err());
         assert!(TimeBase::new(Some(-1.0)).is_err());

@@ -442,28 +442,9 @@ fn sse_lanes<const N: usize, const L: usize>(
 /// Lane count of the side-by-side simulation.
 const LANES: usize = 4;
 
+/// The kernel below, compiled for AVX2 where the CPU has it (four lanes fill one vector register).
 fn sse_group(n: usize, ms: &[&Discrete], u: &[f64], y: &[f64], initial: bool) -> Vec<f64> {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked just above).
-            return unsafe { sse_group_avx2(n, ms, u, y, initial) };
-        }
-    }
-    sse_group_kernel(n, ms, u, y, initial)
-}
-
-/// The same kernel compiled for AVX2: four lanes fill one vector register.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn sse_group_avx2(
-    n: usize,
-    ms: &[&Discrete],
-    u: &[f64],
-    y: &[f64],
-    initial: bool,
-) -> Vec<f64> {
-    sse_group_kernel(n, ms, u, y, initial)
+    crate::linalg::vectorised(|| sse_group_kernel(n, ms, u, y, initial))
 }
 
 #[inline(always)]
