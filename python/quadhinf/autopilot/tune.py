@@ -262,7 +262,7 @@ def _evaluate(ctrl, plants, W, Ws, Wu, specs) -> dict:
 
 
 def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_hz: float | None = None,
-           n_grid: int = 7, progress=None) -> TuneResult:
+           n_grid: int = 7, structured: bool = False, progress=None) -> TuneResult:
     """Retune the firmware of ``replay.controller`` around the replayed airframe.
 
     Parameters
@@ -277,6 +277,10 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
         floor reaches 100 % there. Default half the replayed record's rate.
     n_grid : int
         Candidate factors per axis of the grid (P and D together, I) within ``max_change``.
+    structured : bool
+        Also tune the firmware's structure with ``design.hinfstruct`` (:func:`structured_gains`) and let that
+        candidate compete under the same checks (off by default: on the logs tried so far the tuner finds no
+        stabilising start from the firmware's discrete two-degree-of-freedom block, and says so).
 
     Returns
     -------
@@ -320,6 +324,18 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
             if ev["robust_stability"] and ev["margins_ok"]:
                 feasible.append((float(k), vals, cand, ev, met))
     say(f"retune: {len(feasible)} of {n_grid * n_grid} candidate gain sets robustly stable within the specs")
+    method = "grid"
+    if structured:
+        vals = structured_gains(old, plants, W, Ws, Wu, specs, progress=say)
+        if vals is not None:
+            cand = old.with_params(vals)
+            if _screen(cand, plants, specs):
+                met = loop_metrics(cand, G0)
+                ev = _evaluate(cand, plants, W, Ws, Wu, specs)
+                if met["overshoot"] <= max_overshoot and ev["robust_stability"] and ev["margins_ok"]:
+                    feasible.append((max(vals[n] / float(old.params[n]) for n in vals if float(old.params[n]) > 0),
+                                     vals, cand, ev, met))
+                    method = "grid+hinfstruct"
     best = None
     if feasible and specs.settling_time is not None:
         meets = [f for f in feasible if f[4]["settling_time"] <= specs.settling_time]
@@ -338,13 +354,15 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
                   f"overshoot within {max_overshoot:.1f} % on the identified uncertainty")
         return TuneResult(old, old, {}, plants, W, Ws, Wu, "grid", checks, False, reason)
     _, vals, new, ev, _ = best
+    if method == "grid+hinfstruct" and best is feasible[-1]:
+        method = "hinfstruct"
     checks["new"] = {**ev, "metrics": loop_metrics(new, G0)}
     checks["new"]["monte_carlo"] = monte_carlo_check(new, G0, W)
     checks["old"]["monte_carlo"] = monte_carlo_check(old, G0, W)
     mc_ok = checks["new"]["monte_carlo"]["stable_fraction"] == 1.0
     accepted = bool(ev["robust_stability"] and ev["margins_ok"] and mc_ok)
     reason = "" if accepted else "Monte-Carlo found unstable plants in the uncertain set"
-    return TuneResult(old, new, vals, plants, W, Ws, Wu, "grid", checks, accepted, reason)
+    return TuneResult(old, new, vals, plants, W, Ws, Wu, method, checks, accepted, reason)
 
 
 def _ks_peak(ctrl: FirmwareController, G) -> float:
@@ -465,3 +483,42 @@ def linear_block(ctrl: FirmwareController, max_change: float | None = None) -> L
         lo = np.where(init > 0, np.maximum(lo, init / max_change), lo)
         hi = np.where(init > 0, np.minimum(hi, init * max_change), hi)
     return LinearBlock(ctrl.dt, A, B, C0, D0, tuple(C), tuple(Dp), names, init, lo, hi)
+
+
+def structured_gains(ctrl: FirmwareController, plants, W, Ws, Wu, specs: Specs, *, n_starts: int = 3,
+                     max_iter: int = 80, progress=None) -> dict | None:
+    """The firmware's tunable gains minimising the worst ``||[Ws S; Wu K S; W T]||`` over ``plants`` with
+    ``design.hinfstruct`` on :func:`linear_block` (the firmware's own filters, at its loop rate), bounded to the
+    ranges and ``max_change``; None (with a progress line) when the tuner cannot run on this loop."""
+    from quadhinf.design import TunableSS, hinfstruct, realp
+
+    say = progress or (lambda msg: None)
+    blk = linear_block(ctrl, max_change=specs.max_change)
+    params = []
+    for name, x0, lo, hi in zip(blk.names, blk.init, blk.lower, blk.upper, strict=True):
+        span = max(hi - lo, 1e-12)
+        lo_open, hi_open = lo - 1e-9 * span, hi + 1e-9 * span  # realp bounds are open
+        params.append(realp(name, float(x0), lower=float(lo_open), upper=float(hi_open)))
+
+    def entry(c0, ci):
+        e = float(c0)
+        terms = [(p, float(c)) for p, c in zip(params, ci, strict=True) if c != 0.0]
+        if not terms:
+            return e
+        out = e
+        for p, c in terms:
+            out = out + c * p
+        return out
+
+    C = [[entry(blk.C0[0, j], [Ci[0, j] for Ci in blk.C]) for j in range(blk.A.shape[0])]]
+    D = [[entry(blk.D0[0, j], [Di[0, j] for Di in blk.D]) for j in range(2)]]
+    try:
+        block = TunableSS(blk.A.tolist(), blk.B.tolist(), C, D, inputs=("r", "y"), dt=ctrl.dt, name=ctrl.firmware)
+        design = hinfstruct(list(plants), block, Ws=Ws, Wu=Wu, W=W, n_starts=n_starts, max_iter=max_iter,
+                            dt=ctrl.dt)
+    except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
+        say(f"hinfstruct on the {ctrl.firmware} structure did not run: {exc}")
+        return None
+    say(f"hinfstruct: worst stacked norm {design.norm:.3f} over {len(plants)} airframe(s)")
+    return _clip_params(ctrl, {k: float(v) for k, v in design.gains.items() if k in ctrl.tunable},
+                        specs.max_change)
