@@ -102,3 +102,35 @@ def test_musyn_bad_input():
         musyn(G, omega=[-1.0, 1.0], **kw)
     with pytest.raises(ValueError, match="d must be positive"):
         fit_dscale([1.0, 2.0], [1.0, -1.0])
+
+
+def test_auto_d_order_history_and_reduced_controller():
+    # D orders chosen per D-step by fit error, a peak that falls at every kept step, and a controller of order
+    # <= 10 within 2 % of the full-order RP mu.
+    G, W, Ws = _problem("pitch")
+    d = musyn(G, Ws=Ws, Wu=paper.WU, W=W, d_order="auto", d_order_max=4, max_iter=4, omega=OMEGA, reduce_to=10)
+    h = d.history
+    peaks = [x["mu_peak"] for x in h]
+    assert all(b < a for a, b in zip(peaks[:-2], peaks[1:-1], strict=True))  # every step but the last lowered it
+    assert len(h) == 4 or peaks[-1] >= min(peaks[:-1]) * (1 - 1e-3)  # stopped because the peak stopped falling
+    assert all(0 <= x["d_order"] <= 4 for x in h) and h[0]["d_order"] == 0
+    assert d.full_controller is not None and d.full_rp_mu == pytest.approx(min(peaks), rel=1e-9)
+    assert d.order <= 10 < d.full_controller.nstates
+    final = mu(G, W, d.controller, Ws=Ws, Wu=paper.WU, omega=OMEGA)
+    assert final["rp_peak"] == pytest.approx(d.mu["rp_peak"], rel=1e-9)
+    assert final["rp_peak"] <= 1.02 * d.full_rp_mu
+    text = repr(d)
+    assert "mu peak" in text and "reduced: order" in text and text.count("\n") >= len(h) + 1
+
+
+def test_musyn_order_arguments_are_checked():
+    G, W, Ws = _problem("pitch")
+    kw = {"Ws": Ws, "Wu": paper.WU, "W": W, "omega": OMEGA}
+    with pytest.raises(ValueError, match="d_order"):
+        musyn(G, d_order="lowest", **kw)
+    with pytest.raises(ValueError, match="reduce_to"):
+        musyn(G, reduce_to=0, **kw)
+    with pytest.raises(ValueError, match="fit_tol"):
+        musyn(G, fit_tol=-1.0, **kw)
+    with pytest.raises(ValueError, match="reduce_tol"):
+        musyn(G, reduce_tol=2.0, **kw)

@@ -53,11 +53,28 @@ class MuDesign(Design):
     history: tuple = ()
     mu: dict = field(default_factory=dict)
     d_scale: ct.TransferFunction | None = None
+    #: With ``reduce_to``: the full-order D-K controller and its RP mu peak (``controller`` is then the reduced one).
+    full_controller: ct.StateSpace | None = None
+    full_rp_mu: float | None = None
+
+    def table(self) -> str:
+        """The D-K history as a table (as MATLAB's musyn display): iteration, gamma, RP mu peak, D order, K order."""
+        lines = [" iter    gamma   mu peak  D order  D fit      K order  kept"]
+        best = min(h["mu_peak"] for h in self.history) if self.history else None
+        for h in self.history:
+            lines.append(f"{h['iteration']:5d} {h['gamma']:8.4f} {h['mu_peak']:9.4f} {h['d_order']:8d}  "
+                         f"{h['d_fit']:<9s} {h['controller_order']:8d}  {'*' if h['mu_peak'] == best else ''}")
+        if self.full_controller is not None:
+            lines.append(f"reduced: order {self.full_controller.nstates} -> {self.order}, RP mu "
+                         f"{self.full_rp_mu:.4f} -> {self.mu['rp_peak']:.4f}")
+        return "\n".join(lines)
 
     def __repr__(self) -> str:
         best = min(self.history, key=lambda h: h["mu_peak"]) if self.history else {}
-        return (f"MuDesign(order={self.order}, iterations={len(self.history)}, "
-                f"rp_mu_peak={best.get('mu_peak', float('nan')):.4g}, gamma={self.gamma:.4g})")
+        head = (f"MuDesign(order={self.order}, iterations={len(self.history)}, "
+                f"rp_mu_peak={self.mu.get('rp_peak', best.get('mu_peak', float('nan'))):.4g}, "
+                f"gamma={self.gamma:.4g})")
+        return head + ("\n" + self.table() if self.history else "")
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -411,6 +428,10 @@ def musyn(
     tol: float = 1e-3,
     gamma_margin: float = 1e-3,
     fit_power: float = 4.0,
+    d_order_max: int = 4,
+    fit_tol: float = 0.05,
+    reduce_to: int | None = None,
+    reduce_tol: float = 0.02,
 ) -> MuDesign:
     """mu-synthesis by D-K iteration: a controller minimising the robust-performance mu of the loop
     ``u = K (r - y)`` around ``G (1 + W Delta)`` with performance ``[Ws S; Wu K S]``.
@@ -421,8 +442,10 @@ def musyn(
         Continuous SISO nominal plant, multiplicative uncertainty weight, sensitivity and control weights
         (TransferFunction / StateSpace / number for Wu); weights stable and proper.
     d_order:
-        Order of the fitted D scaling (0: constant). The controller order is that of the plant and weights
-        plus ``2 d_order`` (``d`` and ``1/d`` both enter the scaled plant).
+        Order of the fitted D scaling (0: constant), or ``"auto"``: per D-step the lowest order in
+        ``0..d_order_max`` whose weighted RMS log-magnitude fit error is within ``fit_tol`` (natural log, about a
+        relative error; the best-fitting order when none is). The controller order is that of the plant and
+        weights plus ``2 d_order`` (``d`` and ``1/d`` both enter the scaled plant).
     max_iter:
         Maximum number of K-steps (iteration 0, with ``d = 1``, is the H-inf mixed-sensitivity design).
     omega:
@@ -433,6 +456,13 @@ def musyn(
         Relative margin above the bisection optimum at which each controller is built.
     fit_power:
         D-fit weights are (mu / mu_peak) ** fit_power: the fit matters where mu is near its peak.
+    d_order_max, fit_tol:
+        Order range and tolerance of ``d_order="auto"``.
+    reduce_to:
+        Reduce the final controller by balanced truncation (:func:`~quadhinf.design.reduction`) to the lowest
+        order <= ``reduce_to`` whose RP mu peak is within ``reduce_tol`` (relative) of the full-order one (the
+        lowest-mu order when none is); the full controller and its mu stay in ``full_controller``,
+        ``full_rp_mu``.
 
     Returns
     -------
@@ -445,8 +475,19 @@ def musyn(
         if dt:
             raise ValueError(f"musyn designs in continuous time; {name} is discrete (dt={dt}). "
                              "Design in continuous time, then discretise the controller")
-    if not isinstance(d_order, numbers.Integral) or isinstance(d_order, bool) or not 0 <= d_order <= 8:
-        raise ValueError(f"d_order must be an integer in 0..8, got {d_order!r}")
+    auto = isinstance(d_order, str) and d_order == "auto"
+    if not auto and (not isinstance(d_order, numbers.Integral) or isinstance(d_order, bool)
+                     or not 0 <= d_order <= 8):
+        raise ValueError(f"d_order must be an integer in 0..8 or 'auto', got {d_order!r}")
+    if not isinstance(d_order_max, numbers.Integral) or isinstance(d_order_max, bool) or not 0 <= d_order_max <= 8:
+        raise ValueError(f"d_order_max must be an integer in 0..8, got {d_order_max!r}")
+    if isinstance(fit_tol, bool) or not isinstance(fit_tol, numbers.Real) or not fit_tol > 0:
+        raise ValueError(f"fit_tol must be a positive number, got {fit_tol!r}")
+    if reduce_to is not None and (isinstance(reduce_to, bool) or not isinstance(reduce_to, numbers.Integral)
+                                  or reduce_to < 1):
+        raise ValueError(f"reduce_to must be a positive integer or None, got {reduce_to!r}")
+    if isinstance(reduce_tol, bool) or not isinstance(reduce_tol, numbers.Real) or not 0 < reduce_tol < 1:
+        raise ValueError(f"reduce_tol must be in (0, 1), got {reduce_tol!r}")
     if not isinstance(max_iter, numbers.Integral) or isinstance(max_iter, bool) or max_iter < 1:
         raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
     for name, v in (("tol", tol), ("gamma_margin", gamma_margin)):
@@ -479,20 +520,18 @@ def musyn(
         improved = best is None or res["rp_peak"] < best[1]["rp_peak"] * (1.0 - tol)
         if best is None or res["rp_peak"] < best[1]["rp_peak"]:
             best = (K, res, gamma, gamma_opt, d_tf)
-        if not improved and it > 1:
-            break  # the peak stopped improving (one non-improving step is allowed after the first D-fit)
+        if not improved:
+            break  # this D-step did not lower the peak: keep the previous controller and stop
         # D-step and D-fit from this controller's optimal scalings.
         weight = (res["robust_performance"] / res["rp_peak"]) ** fit_power
-        cands = _fit_candidates(*_check_fit_args(om, res["d_scale"], weight, d_order), d_order)
-        # Of the candidate fits keep the one promising the lowest next gamma: the grid peak of the scaled
-        # bound with this controller, which is what the K-step will minimise.
-        peaks = [_scaled_peak(res, _mag(tf, om)) for tf, _ in cands]
-        i = int(np.argmin(peaks))
-        d_tf, d_source = cands[i]
-        d_used_order = d_order
-        gamma_hi = 1.05 * peaks[i]
+        d_tf, d_source, d_used_order, gamma_hi = _d_fit(om, res, weight, d_order if not auto else None,
+                                                         d_order_max, fit_tol)
 
     K, res, gamma, gamma_opt, d_best = best
+    full, full_mu = None, None
+    if reduce_to is not None and reduce_to < K.nstates:
+        full, full_mu = K, res["rp_peak"]
+        K, res = _reduced(G, W, Ws, Wu, K, om, reduce_to, reduce_tol)
     peaks = closed_loop_peaks(G, K, Ws, Wu, W)  # H-inf norms of WsS, WuU, WT and the stack, as Design has
     peaks.update(rs_mu=res["rs_peak"], rp_mu=res["rp_peak"])
     as_ss = {name: ct.ss(x) if not isinstance(x, numbers.Real) else ct.ss([], [], [], [[float(x)]])
@@ -500,8 +539,55 @@ def musyn(
     return MuDesign(
         controller=K, gamma=gamma, gamma_opt=gamma_opt, peaks=peaks, plant=as_ss["G"], Ws=as_ss["Ws"],
         Wu=as_ss["Wu"], W=as_ss["W"], gamma_margin=gamma_margin, history=tuple(history), mu=res,
-        d_scale=d_best,
+        d_scale=d_best, full_controller=full, full_rp_mu=full_mu,
     )
+
+
+def _d_fit(om, res, weight, order, order_max, fit_tol):
+    """D-fit of the optimal scalings: ``(d_tf, source, order, gamma_hi)``. A fixed ``order``, or (None) the lowest
+    order in 0..order_max whose weighted RMS log-magnitude error is within ``fit_tol`` (else the best-fitting).
+    Of an order's candidate fits the one promising the lowest next gamma is kept: the grid peak of the scaled
+    bound with this controller, which is what the K-step will minimise."""
+    orders = [order] if order is not None else list(range(order_max + 1))
+    fallback = None
+    for n in orders:
+        om_, y, wt = _check_fit_args(om, res["d_scale"], weight, n)
+        cands = _fit_candidates(om_, y, wt, n)
+        if not cands:
+            continue
+        peaks = [_scaled_peak(res, _mag(tf, om)) for tf, _ in cands]
+        i = int(np.argmin(peaks))
+        err = float(np.sqrt(_logmag_cost(cands[i][0], om_, y, wt) / wt.sum()))
+        pick = (cands[i][0], cands[i][1], n, 1.05 * peaks[i])
+        if order is not None or err <= fit_tol:
+            return pick
+        if fallback is None or err < fallback[0]:
+            fallback = (err, pick)
+    if fallback is None:
+        raise ValueError("no valid D-scaling fit (stable, minimum phase) was found")
+    return fallback[1]
+
+
+def _reduced(G, W, Ws, Wu, K, om, max_order, rel_tol):
+    """Balanced truncation of ``K`` to the lowest order <= ``max_order`` whose RP mu peak is within ``rel_tol`` of
+    K's (else the order with the lowest peak). Returns ``(K_reduced, its mu result)``."""
+    from quadhinf.design.reduce import reduction
+
+    full = mu(G, W, K, Ws=Ws, Wu=Wu, omega=om)["rp_peak"]
+    best = None
+    for n in range(1, max_order + 1):
+        try:
+            Kr = reduction(K, n).controller
+            r = mu(G, W, Kr, Ws=Ws, Wu=Wu, omega=om)
+        except ValueError:  # below the slow poles, non-minimal, or not stabilising: try the next order
+            continue
+        if r["rp_peak"] <= full * (1.0 + rel_tol):
+            return Kr, r
+        if best is None or r["rp_peak"] < best[1]["rp_peak"]:
+            best = (Kr, r)
+    if best is None:
+        raise ValueError(f"no balanced truncation of order <= {max_order} stabilises the loop; raise reduce_to")
+    return best
 
 
 def largest_rp_gain(G, *, W, Wu, ts: float = 0.3, overshoot: float = 1e-6, a_lo: float = 0.3, a_hi: float = 1.0,
