@@ -120,3 +120,33 @@ def test_two_degree_of_freedom_and_discrete_structures(problem):
     cont = hinfstruct(G, "pid", Ws=Ws, Wu=paper.WU, W=W, n_starts=1, max_iter=40)
     # at 1 kHz the discrete tuning lands close to the continuous one
     assert dd.norm == pytest.approx(cont.norm, rel=0.05)
+
+
+def test_constrained_pid_meets_the_paper_step_specs(problem):
+    # the norm-optimal PID overshoots 12.9 %: a peak-|T| constraint trades a little norm for the paper's specs
+    G, W, Ws = problem
+    kp, ki, kd = paper.PID_GAINS[AXIS]
+    paper_norm = hinfnorm(GeneralizedPlant.mixsyn(G, Ws=Ws, Wu=paper.WU, W=W).lft(pid(kp, ki, kd)))
+    free = hinfstruct(G, "pid", Ws=Ws, Wu=paper.WU, W=W, x0={"kp": kp, "ki": ki, "kd": kd}, n_starts=1)
+    d = hinfstruct(G, "pid", Ws=Ws, Wu=paper.WU, W=W, x0={"kp": kp, "ki": ki, "kd": kd}, n_starts=1,
+                   constraints={"max_complementary": 1.03})
+    assert d.constraints["max_complementary"] <= 1 + 1e-6
+    assert free.norm <= d.norm < paper_norm
+    m, ref = d.step_metrics(), pid_step_metrics(G, kp, ki, kd)
+    assert m["overshoot"] < ref["overshoot"] and m["settling_time"] < ref["settling_time"]
+
+
+def pid_step_metrics(G, kp, ki, kd):
+    from quadhinf.analysis.step import step_metrics
+
+    t = np.arange(0, 2.0005, 1e-3)
+    y = ct.forced_response(ct.feedback(G * pid(kp, ki, kd), 1), t, np.ones_like(t)).outputs
+    return step_metrics(t, np.asarray(y).ravel())
+
+
+def test_bad_constraints_are_clear_errors(problem):
+    G, W, Ws = problem
+    with pytest.raises(ValueError, match="unknown key"):
+        hinfstruct(G, "pid", Ws=Ws, Wu=paper.WU, W=W, constraints={"overshoot": 5})
+    with pytest.raises(ValueError, match="disk_margin"):
+        hinfstruct(G, "pid", Ws=Ws, Wu=paper.WU, W=W, constraints={"disk_margin": -1})

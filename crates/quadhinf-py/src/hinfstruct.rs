@@ -7,7 +7,9 @@ use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use quadcore::design::hinfstruct::{GenPlant, PlantGrid, Problem, SolveOptions};
+use quadcore::design::hinfstruct::{
+    GenPlant, LoopConstraint, LoopKind, PlantGrid, Problem, SolveOptions,
+};
 use quadcore::design::nonsmooth::{BfgsOptions, Bounds};
 use quadcore::design::tunable::{Tape, TunableSs};
 
@@ -54,7 +56,7 @@ impl HinfStructProblem {
     /// parameters; the block's `(nk, ny, nu)` and entry arrays (tape node or -1) of A, B, C, D in row-major
     /// order; `lower`/`upper` bounds; `per_decade` grid density (or explicit `omega`, rad/s).
     #[new]
-    #[pyo3(signature = (plants, code, a, b, value, names, shape, ea, eb, ec, ed, lower, upper, per_decade=40, omega=None))]
+    #[pyo3(signature = (plants, code, a, b, value, names, shape, ea, eb, ec, ed, lower, upper, per_decade=40, omega=None, constraints=Vec::new(), penalty=10.0))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -73,7 +75,30 @@ impl HinfStructProblem {
         upper: Vec<f64>,
         per_decade: usize,
         omega: Option<Vec<f64>>,
+        constraints: Vec<(i64, f64, f64)>,
+        penalty: f64,
     ) -> PyResult<Self> {
+        let cons = constraints
+            .iter()
+            .map(|&(k, bound, wmax)| {
+                let kind = match k {
+                    0 => LoopKind::Sensitivity,
+                    1 => LoopKind::Complementary,
+                    2 => LoopKind::Disk,
+                    k => {
+                        return Err(PyValueError::new_err(format!(
+                            "constraints: unknown kind {k} (0 S, 1 T, 2 S - T)"
+                        )))
+                    }
+                };
+                LoopConstraint::new(kind, bound, wmax).map_err(to_py)
+            })
+            .collect::<PyResult<Vec<_>>>()?;
+        if !(penalty.is_finite() && penalty > 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "penalty must be positive, got {penalty}"
+            )));
+        }
         let tape = Tape::from_arrays(
             code.as_slice()?,
             a.as_slice()?,
@@ -129,7 +154,10 @@ impl HinfStructProblem {
                         PlantGrid::new(g, w)
                     })
                     .collect::<quadcore::Result<Vec<_>>>()?;
-                Problem::new(grids, block, bounds, names)
+                let mut pr = Problem::new(grids, block, bounds, names)?;
+                pr.constraints = cons;
+                pr.penalty = penalty;
+                Ok(pr)
             })
             .map_err(to_py)?;
         Ok(Self { problem })
@@ -161,6 +189,8 @@ impl HinfStructProblem {
             })
             .collect();
         out.set_item("grad", PyArray2::from_vec2(py, &rows)?)?;
+        let cons: Vec<Vec<f64>> = ev.iter().map(|e| e.constraints.clone()).collect();
+        out.set_item("constraints", cons)?;
         Ok(out)
     }
 

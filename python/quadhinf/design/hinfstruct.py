@@ -38,7 +38,7 @@ from quadhinf.design.hinfstruct_blocks import (
 from quadhinf.design.plant import GeneralizedPlant
 from quadhinf.errors import SynthesisError
 
-__all__ = ["STRUCTURES", "StructuredDesign", "hinfstruct", "structure_block"]
+__all__ = ["CONSTRAINTS", "STRUCTURES", "StructuredDesign", "hinfstruct", "structure_block"]
 
 #: Names accepted as ``structure``.
 STRUCTURES = ("pid", "pi-d", "pdf", "cascade")
@@ -139,6 +139,42 @@ def _discrete(P: GeneralizedPlant, dt: float) -> tuple[np.ndarray, np.ndarray, n
     return matrices(Pd)
 
 
+#: Hard loop constraints ``hinfstruct(constraints={...})`` accepts (loop broken at the plant input, L = K G).
+CONSTRAINTS = ("max_sensitivity", "max_complementary", "disk_margin", "gain_margin_db", "phase_margin_deg",
+               "bandwidth")
+
+
+def _constraints(constraints) -> tuple:
+    """(name, kind, bound, omega_max) rows for the core: kind 0 |S|, 1 |T|, 2 |S - T| (= 2 / disk margin)."""
+    if constraints is None:
+        return ()
+    if not isinstance(constraints, dict):
+        raise TypeError(f"constraints must be a dict with keys among {CONSTRAINTS}, got {type(constraints).__name__}")
+    out = []
+    for name, v in constraints.items():
+        if name not in CONSTRAINTS:
+            raise ValueError(f"constraints: unknown key {name!r}; use {CONSTRAINTS}")
+        v = _pos(f"constraints[{name!r}]", v)
+        if name == "max_sensitivity":
+            out.append((name, 0, v, math.inf))
+        elif name == "max_complementary":
+            out.append((name, 1, v, math.inf))
+        elif name == "disk_margin":
+            if not v < 2:
+                raise ValueError(f"constraints['disk_margin'] must be below 2 (balanced disk), got {v}")
+            out.append((name, 2, 2.0 / v, math.inf))
+        elif name == "gain_margin_db":
+            g = 10 ** (v / 20)
+            out.append((name, 2, 2.0 / (2 * (g - 1) / (g + 1)), math.inf))
+        elif name == "phase_margin_deg":
+            if not v < 180:
+                raise ValueError(f"constraints['phase_margin_deg'] must be below 180, got {v}")
+            out.append((name, 2, 2.0 / (2 * math.tan(math.radians(v) / 2)), math.inf))
+        else:  # bandwidth: |S| <= 1/sqrt(2) up to it
+            out.append((name, 0, 1 / math.sqrt(2), v))
+    return tuple(out)
+
+
 @dataclass(frozen=True)
 class _ProblemData:
     """Everything the core's problem is built from (plain arrays: picklable for Dask workers)."""
@@ -150,11 +186,14 @@ class _ProblemData:
     lower: tuple
     upper: tuple
     per_decade: int
+    constraints: tuple = ()
+    penalty: float = 10.0
 
     def build(self):
         code, a, b, value, ea, eb, ec, ed = self.tape
         return _core.HinfStructProblem(list(self.plants), code, a, b, value, list(self.names), self.shape,
-                                       ea, eb, ec, ed, list(self.lower), list(self.upper), self.per_decade)
+                                       ea, eb, ec, ed, list(self.lower), list(self.upper), self.per_decade,
+                                       constraints=[c[1:] for c in self.constraints], penalty=self.penalty)
 
 
 def _solve_chunk(data: _ProblemData, x0: list, starts: list, seed: int, spread: float, max_iter: int) -> list:
@@ -168,7 +207,9 @@ class StructuredDesign:
     ``gains`` the tuned parameters by name; ``controller`` the block at those gains (python-control; SISO error
     feedback u = K (r - y) for blocks on ``e``, else inputs ``inputs``); ``norm`` the worst certified stacked norm
     over the plants and ``norms`` each plant's, with ``peak_frequencies`` (rad/s); ``objective`` the optimiser's
-    value (grid with refined peaks); ``iterations`` of the winning start; ``starts`` every start's outcome.
+    value (grid with refined peaks, plus the constraint penalty); ``iterations`` of the winning start; ``starts``
+    every start's outcome; ``constraints`` each hard constraint's worst ratio over the plants (peak / bound,
+    <= 1 when met; disk, gain and phase margins are disk-based, so conservative against the classical ones).
     """
 
     gains: dict
@@ -185,6 +226,7 @@ class StructuredDesign:
     Ws: object
     Wu: object
     W: object
+    constraints: dict = field(default_factory=dict)
     notes: tuple = field(default=())
 
     @property
@@ -284,7 +326,7 @@ class StructuredDesign:
 def hinfstruct(plants, structure="pid", *, Ws, Wu, W=None, x0=None, n_starts: int = 8, seed: int = 0,
                spread: float = 1.0, max_iter: int = 200, per_decade: int = 40, n: float = 100.0,
                tune_n: bool = False, dt: float | None = None, feedforward: bool = False,
-               client=None) -> StructuredDesign:
+               constraints: dict | None = None, penalty: float = 10.0, client=None) -> StructuredDesign:
     """Tune a fixed-structure controller minimising the worst stacked mixed-sensitivity norm over ``plants``.
 
     Parameters
@@ -304,6 +346,10 @@ def hinfstruct(plants, structure="pid", *, Ws, Wu, W=None, x0=None, n_starts: in
     max_iter : BFGS iterations per start. per_decade : grid points per decade of the norm's frequency grid.
     n : derivative-filter corner (rad/s) of the built-in structures, tuned too when ``tune_n``.
     dt : sample time (s) of a discrete structure (Tustin); the plants are then ZOH-discretised.
+    constraints : hard constraints on every plant's loop (broken at the plant input): ``max_sensitivity`` (peak
+        |S|), ``max_complementary`` (peak |T|; limits overshoot), ``disk_margin`` (balanced disk margin alpha),
+        ``gain_margin_db`` and ``phase_margin_deg`` (as disk margins), ``bandwidth`` (rad/s: |S| <= 1/sqrt 2
+        below it). Enforced by an exact penalty ``penalty * violation`` added to the norm.
     client : a ``dask.distributed.Client``: the starts run as tasks on it (the same result as locally).
 
     Returns
@@ -326,8 +372,10 @@ def hinfstruct(plants, structure="pid", *, Ws, Wu, W=None, x0=None, n_starts: in
         core_plants.append((np.ascontiguousarray(A), np.ascontiguousarray(B), np.ascontiguousarray(C),
                             np.ascontiguousarray(D), P.nw, P.ny, dt))
     tp = block.tape()
+    cons = _constraints(constraints)
+    penalty = _pos("penalty", penalty)
     data = _ProblemData(tuple(core_plants), (tp.code, tp.a, tp.b, tp.value, *tp.entries), block.names,
-                        (block.nk, block.ny, 1), tuple(block.lower), tuple(block.upper), per_decade)
+                        (block.nk, block.ny, 1), tuple(block.lower), tuple(block.upper), per_decade, cons, penalty)
     problem = data.build()
     start = block.init if x0 is None else block.as_vector(x0)
     if x0 is None:
@@ -348,10 +396,18 @@ def hinfstruct(plants, structure="pid", *, Ws, Wu, W=None, x0=None, n_starts: in
     theta = np.asarray(best["theta"])
     K = block.value(theta)
     norms, peaks = _certify(gps, K, dt, problem, theta)
+    ratios = np.asarray(problem.evaluate(list(theta))["constraints"], float).reshape(len(gps), len(cons))
+    achieved = {c[0]: float(np.max(ratios[:, k])) for k, c in enumerate(cons)}
+    notes = tuple(f"constraint {k} not met: peak/bound = {v:.4g} > 1" for k, v in achieved.items() if v > 1 + 1e-3)
+    if notes:
+        import warnings
+
+        warnings.warn("; ".join(notes) + " (raise penalty or relax it)", RuntimeWarning, stacklevel=2)
     return StructuredDesign(
         gains=dict(zip(block.names, map(float, theta), strict=True)), controller=K, norm=float(np.max(norms)),
         norms=norms, peak_frequencies=peaks, objective=float(best["f"]), iterations=int(best["iterations"]),
         starts=tuple(results), structure=block, plants=tuple(models), generalized=gps, Ws=Ws, Wu=Wu, W=W,
+        constraints=achieved, notes=notes,
     )
 
 

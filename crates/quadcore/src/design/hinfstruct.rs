@@ -226,6 +226,10 @@ pub struct PlantEval {
     pub abscissa: f64,
     /// d norm / d theta at the peak (empty unless asked, or when unstable).
     pub grad: Vec<f64>,
+    /// Each loop constraint's peak divided by its bound (<= 1: satisfied).
+    pub constraints: Vec<f64>,
+    /// Their gradients (empty unless asked).
+    pub constraint_grads: Vec<Vec<f64>>,
 }
 
 /// Solves M^T y = rhs in place for the small complex square M (row-major, destroyed); false if singular.
@@ -450,6 +454,210 @@ fn resonances(ev: &[C64], dt: Option<f64>) -> Vec<(f64, f64)> {
         .collect()
 }
 
+/// A loop constraint's transfer function of the loop gain L (broken at the plant input, L = -K P22).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LoopKind {
+    /// S = 1 / (1 + L)
+    Sensitivity,
+    /// T = L / (1 + L)
+    Complementary,
+    /// S - T = (1 - L) / (1 + L): its peak is 2 / (balanced disk margin)
+    Disk,
+}
+
+impl LoopKind {
+    fn value(self, l: C64) -> C64 {
+        let one = C64::new(1.0, 0.0);
+        match self {
+            LoopKind::Sensitivity => one / (one + l),
+            LoopKind::Complementary => l / (one + l),
+            LoopKind::Disk => (one - l) / (one + l),
+        }
+    }
+
+    /// d value / d L
+    fn derivative(self, l: C64) -> C64 {
+        let one = C64::new(1.0, 0.0);
+        let q = one / ((one + l) * (one + l));
+        match self {
+            LoopKind::Sensitivity => -q,
+            LoopKind::Complementary => q,
+            LoopKind::Disk => -2.0 * q,
+        }
+    }
+}
+
+/// A hard constraint max over omega <= omega_max of |h(L(j omega))| <= bound.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopConstraint {
+    pub kind: LoopKind,
+    pub bound: f64,
+    pub omega_max: f64,
+}
+
+impl LoopConstraint {
+    pub fn new(kind: LoopKind, bound: f64, omega_max: f64) -> Result<Self> {
+        if !(bound > 0.0 && bound.is_finite()) {
+            return invalid(format!(
+                "constraint bound must be positive and finite, got {bound}"
+            ));
+        }
+        if omega_max.is_nan() || omega_max <= 0.0 {
+            return invalid(format!(
+                "constraint omega_max must be positive (rad/s), got {omega_max}"
+            ));
+        }
+        Ok(Self {
+            kind,
+            bound,
+            omega_max,
+        })
+    }
+}
+
+/// The loop gain at the plant input, L = -K P22 (scalar: one control input).
+fn loop_gain(p: &[C64], pl: &GenPlant, k: &[C64]) -> C64 {
+    let m = pl.nw + 1;
+    -(0..pl.ny)
+        .map(|j| k[j] * p[(pl.nz + j) * m + pl.nw])
+        .sum::<C64>()
+}
+
+/// dK/dtheta_q (1 x ny each) at s: dC X + Y dA X + Y dB + dD with X = (sI - A)^-1 B, Y = C (sI - A)^-1.
+fn block_derivatives(bv: &BlockValue, s: C64, bf: &BlockFreq) -> Result<Vec<Vec<C64>>> {
+    let nk = bv.a.nrows();
+    let ny = bv.b.ncols();
+    let mut x = vec![C64::new(0.0, 0.0); nk * ny];
+    for j in 0..ny {
+        let mut mm: Vec<C64> = (0..nk * nk)
+            .map(|q| {
+                let (r, c) = (q / nk, q % nk);
+                (if r == c { s } else { C64::new(0.0, 0.0) }) - bv.a[(r, c)]
+            })
+            .collect();
+        let mut col: Vec<C64> = (0..nk).map(|i| C64::new(bv.b[(i, j)], 0.0)).collect();
+        if nk > 0 && !solve_in_place(nk, &mut mm, &mut col) {
+            return Err(QuadError::Numerical(
+                "controller pole at the peak frequency".into(),
+            ));
+        }
+        for i in 0..nk {
+            x[i * ny + j] = col[i];
+        }
+    }
+    Ok((0..bv.da.len())
+        .map(|q| {
+            let (da, db, dc, dd) = (&bv.da[q], &bv.db[q], &bv.dc[q], &bv.dd[q]);
+            let mut yda = vec![C64::new(0.0, 0.0); nk];
+            for (c, yc) in yda.iter_mut().enumerate() {
+                for r in 0..nk {
+                    *yc += bf.y[r] * da[(r, c)];
+                }
+            }
+            (0..ny)
+                .map(|j| {
+                    let mut d = C64::new(dd[(0, j)], 0.0);
+                    for i in 0..nk {
+                        d += (yda[i] + dc[(0, i)]) * x[i * ny + j] + bf.y[i] * db[(i, j)];
+                    }
+                    d
+                })
+                .collect()
+        })
+        .collect())
+}
+
+/// Peak over the grid points <= `wmax` of `f(P(j w), w)`, refined by golden-section search around the top
+/// local maxima and the resonances; returns (peak, frequency).
+fn peak_search<F>(
+    pg: &PlantGrid,
+    res: &[(f64, f64)],
+    wmax: f64,
+    scratch: &mut Scratch,
+    f: F,
+) -> Result<(f64, f64)>
+where
+    F: Fn(&[C64], f64, &mut Scratch) -> Result<f64>,
+{
+    let pl = &pg.plant;
+    let n = pg.omega.iter().take_while(|&&w| w <= wmax).count();
+    if n == 0 {
+        return Ok((0.0, pg.omega[0]));
+    }
+    let mut sig = Vec::with_capacity(n);
+    for (w, p) in pg.omega.iter().zip(&pg.resp).take(n) {
+        sig.push(f(p, *w, scratch)?);
+    }
+    let top = sig.iter().cloned().fold(0.0, f64::max);
+    let mut best = (
+        top,
+        pg.omega[sig.iter().position(|&v| v == top).unwrap_or(0)],
+    );
+    let mut cands: Vec<usize> = (0..n)
+        .filter(|&i| {
+            sig[i] >= 0.95 * top
+                && (i == 0 || sig[i] >= sig[i - 1])
+                && (i == n - 1 || sig[i] >= sig[i + 1])
+        })
+        .collect();
+    cands.sort_by(|&a, &b| sig[b].total_cmp(&sig[a]));
+    cands.truncate(4);
+    let whi = pg.omega[n - 1].min(wmax);
+    let wlo = pg.omega[0];
+    let mut brackets: Vec<(f64, f64)> = cands
+        .iter()
+        .filter(|&&i| i > 0 && i + 1 < pg.omega.len())
+        .map(|&i| {
+            (
+                pg.omega[i - 1].ln(),
+                pg.omega[i + 1].min(whi.max(pg.omega[i])).ln(),
+            )
+        })
+        .collect();
+    for &(w, zeta) in res {
+        if w > wlo && w < whi {
+            let half = (3.0 * zeta).clamp(1e-4, 0.2);
+            brackets.push(((w.ln() - half).max(wlo.ln()), (w.ln() + half).min(whi.ln())));
+        }
+    }
+    let eval = |t: f64, scratch: &mut Scratch| -> Result<f64> {
+        let w = t.exp();
+        let p = pl.response(w)?;
+        f(&p, w, scratch)
+    };
+    let g = 0.5 * (5f64.sqrt() - 1.0);
+    for (a0, b0) in brackets {
+        if b0 <= a0 {
+            continue;
+        }
+        let (mut a, mut b) = (a0, b0);
+        let mut x1 = b - g * (b - a);
+        let mut x2 = a + g * (b - a);
+        let mut f1 = eval(x1, scratch)?;
+        let mut f2 = eval(x2, scratch)?;
+        for _ in 0..24 {
+            if f1 > f2 {
+                b = x2;
+                x2 = x1;
+                f2 = f1;
+                x1 = b - g * (b - a);
+                f1 = eval(x1, scratch)?;
+            } else {
+                a = x1;
+                x1 = x2;
+                f1 = f2;
+                x2 = a + g * (b - a);
+                f2 = eval(x2, scratch)?;
+            }
+        }
+        let (fx, tx) = if f1 > f2 { (f1, x1) } else { (f2, x2) };
+        if fx > best.0 {
+            best = (fx, tx.exp());
+        }
+    }
+    Ok(best)
+}
+
 /// A fixed-structure H-inf problem: plants on their grids, the tunable block and its bounds.
 #[derive(Debug, Clone)]
 pub struct Problem {
@@ -457,6 +665,9 @@ pub struct Problem {
     pub block: TunableSs,
     pub bounds: Bounds,
     pub names: Vec<String>,
+    /// Hard loop constraints, enforced by the exact penalty `penalty * max(0, worst ratio - 1)`.
+    pub constraints: Vec<LoopConstraint>,
+    pub penalty: f64,
 }
 
 /// Options of [`Problem::solve`].
@@ -535,11 +746,14 @@ impl Problem {
             block,
             bounds,
             names,
+            constraints: Vec::new(),
+            penalty: 10.0,
         })
     }
 
-    /// Peak of sigma_max(T(j omega)) on one plant: grid sweep, golden-section refinement of the local maxima
-    /// within 5 % of the top, gradient at the winner when `grad`.
+    /// Peak of sigma_max(T(j omega)) on one plant (and of every loop constraint): grid sweep, golden-section
+    /// refinement around the grid's top local maxima and the lightly damped closed-loop poles, gradients at
+    /// the winners when `grad`.
     fn eval_plant(&self, pg: &PlantGrid, bv: &BlockValue, grad: bool) -> Result<PlantEval> {
         let pl = &pg.plant;
         let (abscissa, poles) = closed_loop_abscissa(pl, bv)?;
@@ -547,6 +761,7 @@ impl Problem {
             None => abscissa < 0.0,
             Some(_) => abscissa < 1.0,
         };
+        let nc = self.constraints.len();
         if !stable {
             return Ok(PlantEval {
                 norm: f64::INFINITY,
@@ -554,102 +769,65 @@ impl Problem {
                 stable,
                 abscissa,
                 grad: Vec::new(),
+                constraints: vec![f64::INFINITY; nc],
+                constraint_grads: Vec::new(),
             });
         }
         let mut scratch = Scratch {
             m: Vec::new(),
             y: Vec::new(),
         };
-        let sig_at = |p: &[C64], w: f64, scratch: &mut Scratch| -> Option<f64> {
+        let res = resonances(&poles, pl.dt);
+        // channel None: the stacked norm; Some(c): loop constraint c
+        let value = |ch: Option<usize>, p: &[C64], w: f64, scratch: &mut Scratch| -> Option<f64> {
             let bf = block_at(bv, pl.point(w), scratch)?;
-            let (t, _, _) = closed(p, pl, &bf.k)?;
-            Some(sigma(&t, pl.nz, pl.nw, false).0)
-        };
-        let n = pg.omega.len();
-        let mut sig = Vec::with_capacity(n);
-        for (w, p) in pg.omega.iter().zip(&pg.resp) {
-            // a controller pole on the grid: the loop is stable, so the closed loop is finite there;
-            // treat the point as missing
-            sig.push(sig_at(p, *w, &mut scratch).unwrap_or(0.0));
-        }
-        let top = sig.iter().cloned().fold(0.0, f64::max);
-        let mut best = (
-            top,
-            pg.omega[sig.iter().position(|&v| v == top).unwrap_or(0)],
-        );
-        let mut cands: Vec<usize> = (0..n)
-            .filter(|&i| {
-                sig[i] >= 0.95 * top
-                    && (i == 0 || sig[i] >= sig[i - 1])
-                    && (i == n - 1 || sig[i] >= sig[i + 1])
-            })
-            .collect();
-        cands.sort_by(|&a, &b| sig[b].total_cmp(&sig[a]));
-        cands.truncate(4);
-        // brackets (log omega) around the grid's top local maxima and the lightly damped closed-loop poles
-        let mut brackets: Vec<(f64, f64)> = cands
-            .iter()
-            .filter(|&&i| i > 0 && i < n - 1)
-            .map(|&i| (pg.omega[i - 1].ln(), pg.omega[i + 1].ln()))
-            .collect();
-        let (wlo, whi) = (pg.omega[0], pg.omega[n - 1]);
-        for (w, zeta) in resonances(&poles, pl.dt) {
-            if w > wlo && w < whi {
-                let half = (3.0 * zeta).clamp(1e-4, 0.2);
-                brackets.push(((w.ln() - half).max(wlo.ln()), (w.ln() + half).min(whi.ln())));
-            }
-        }
-        let eval = |t: f64, scratch: &mut Scratch| -> Result<f64> {
-            let w = t.exp();
-            let p = pl.response(w)?;
-            Ok(sig_at(&p, w, scratch).unwrap_or(0.0))
-        };
-        for (a0, b0) in brackets {
-            let (mut a, mut b) = (a0, b0);
-            let g = 0.5 * (5f64.sqrt() - 1.0);
-            let mut x1 = b - g * (b - a);
-            let mut x2 = a + g * (b - a);
-            let mut f1 = eval(x1, &mut scratch)?;
-            let mut f2 = eval(x2, &mut scratch)?;
-            for _ in 0..24 {
-                if f1 > f2 {
-                    b = x2;
-                    x2 = x1;
-                    f2 = f1;
-                    x1 = b - g * (b - a);
-                    f1 = eval(x1, &mut scratch)?;
-                } else {
-                    a = x1;
-                    x1 = x2;
-                    f1 = f2;
-                    x2 = a + g * (b - a);
-                    f2 = eval(x2, &mut scratch)?;
+            match ch {
+                None => {
+                    let (t, _, _) = closed(p, pl, &bf.k)?;
+                    Some(sigma(&t, pl.nz, pl.nw, false).0)
+                }
+                Some(c) => {
+                    let lc = &self.constraints[c];
+                    let l = loop_gain(p, pl, &bf.k);
+                    Some(lc.kind.value(l).norm() / lc.bound)
                 }
             }
-            let (fx, tx) = if f1 > f2 { (f1, x1) } else { (f2, x2) };
-            if fx > best.0 {
-                best = (fx, tx.exp());
+        };
+        let mut peaks = Vec::with_capacity(nc + 1);
+        for ch in std::iter::once(None).chain((0..nc).map(Some)) {
+            let wmax = ch.map_or(f64::INFINITY, |c| self.constraints[c].omega_max);
+            let pk = peak_search(pg, &res, wmax, &mut scratch, |p, w, s| {
+                Ok(value(ch, p, w, s).unwrap_or(0.0))
+            })?;
+            peaks.push(pk);
+        }
+        let (norm, omega) = peaks[0];
+        let mut g = Vec::new();
+        let mut cg = Vec::new();
+        if grad {
+            g = self.gradient_at(pg, bv, omega, None, &mut scratch)?;
+            for (c, &(_, w)) in peaks.iter().enumerate().skip(1) {
+                cg.push(self.gradient_at(pg, bv, w, Some(c - 1), &mut scratch)?);
             }
         }
-        let mut g = Vec::new();
-        if grad {
-            g = self.gradient_at(pg, bv, best.1, &mut scratch)?;
-        }
         Ok(PlantEval {
-            norm: best.0,
-            omega: best.1,
+            norm,
+            omega,
             stable,
             abscissa,
             grad: g,
+            constraints: peaks[1..].iter().map(|p| p.0).collect(),
+            constraint_grads: cg,
         })
     }
 
-    /// d sigma_max / d theta at frequency `w` (rad/s).
+    /// d (channel peak) / d theta at frequency `w` (rad/s): the stacked norm (`ch` None) or loop constraint.
     fn gradient_at(
         &self,
         pg: &PlantGrid,
         bv: &BlockValue,
         w: f64,
+        ch: Option<usize>,
         scratch: &mut Scratch,
     ) -> Result<Vec<f64>> {
         let pl = &pg.plant;
@@ -659,63 +837,48 @@ impl Problem {
         let p = pl.response(w)?;
         let bf = block_at(bv, s, scratch)
             .ok_or_else(|| QuadError::Numerical("controller pole at the peak frequency".into()))?;
-        let (t, rho, kp21) = closed(&p, pl, &bf.k).ok_or_else(|| {
-            QuadError::Numerical("loop not well posed at the peak frequency".into())
-        })?;
-        let (_, u, v) = sigma(&t, nz, nw, true);
-        // X = (sI - Ak)^-1 Bk (nk x ny), column by column
-        let nk = bv.a.nrows();
-        let mut x = vec![C64::new(0.0, 0.0); nk * ny];
-        for j in 0..ny {
-            let mut mm: Vec<C64> = (0..nk * nk)
-                .map(|q| {
-                    let (r, c) = (q / nk, q % nk);
-                    (if r == c { s } else { C64::new(0.0, 0.0) }) - bv.a[(r, c)]
-                })
-                .collect();
-            let mut col: Vec<C64> = (0..nk).map(|i| C64::new(bv.b[(i, j)], 0.0)).collect();
-            if nk > 0 && !solve_in_place(nk, &mut mm, &mut col) {
-                return Err(QuadError::Numerical(
-                    "controller pole at the peak frequency".into(),
-                ));
-            }
-            for i in 0..nk {
-                x[i * ny + j] = col[i];
-            }
-        }
-        // left factor a = u^H P12 rho (scalar), right factor r = (P21 + P22 rho K P21) v (ny vector)
-        let mut left = C64::new(0.0, 0.0);
-        for i in 0..nz {
-            left += u[i].conj() * p[i * m + nw];
-        }
-        left *= rho;
-        let kp21v: C64 = (0..nw).map(|c| kp21[c] * v[c]).sum();
-        let right: Vec<C64> = (0..ny)
-            .map(|j| {
-                let p21v: C64 = (0..nw).map(|c| p[(nz + j) * m + c] * v[c]).sum();
-                p21v + p[(nz + j) * m + nw] * rho * kp21v
-            })
-            .collect();
+        let dk = block_derivatives(bv, s, &bf)?;
         let np = self.block.n_params();
         let mut g = vec![0.0; np];
-        for (q, gq) in g.iter_mut().enumerate() {
-            let (da, db, dc, dd) = (&bv.da[q], &bv.db[q], &bv.dc[q], &bv.dd[q]);
-            // dK = dC X + Y dA X + Y dB + dD (1 x ny)
-            let mut yda = vec![C64::new(0.0, 0.0); nk];
-            for (c, yc) in yda.iter_mut().enumerate() {
-                for r in 0..nk {
-                    *yc += bf.y[r] * da[(r, c)];
+        match ch {
+            None => {
+                let (t, rho, kp21) = closed(&p, pl, &bf.k).ok_or_else(|| {
+                    QuadError::Numerical("loop not well posed at the peak frequency".into())
+                })?;
+                let (_, u, v) = sigma(&t, nz, nw, true);
+                // d sigma = Re(u^H P12 rho dK (P21 + P22 rho K P21) v)
+                let mut left = C64::new(0.0, 0.0);
+                for i in 0..nz {
+                    left += u[i].conj() * p[i * m + nw];
+                }
+                left *= rho;
+                let kp21v: C64 = (0..nw).map(|c| kp21[c] * v[c]).sum();
+                let right: Vec<C64> = (0..ny)
+                    .map(|j| {
+                        let p21v: C64 = (0..nw).map(|c| p[(nz + j) * m + c] * v[c]).sum();
+                        p21v + p[(nz + j) * m + nw] * rho * kp21v
+                    })
+                    .collect();
+                for (gq, dkq) in g.iter_mut().zip(&dk) {
+                    let acc: C64 = dkq.iter().zip(&right).map(|(a, b)| a * b).sum();
+                    *gq = (left * acc).re;
                 }
             }
-            let mut acc = C64::new(0.0, 0.0);
-            for j in 0..ny {
-                let mut dk = C64::new(dd[(0, j)], 0.0);
-                for i in 0..nk {
-                    dk += (yda[i] + dc[(0, i)]) * x[i * ny + j] + bf.y[i] * db[(i, j)];
+            Some(c) => {
+                let lc = &self.constraints[c];
+                let l = loop_gain(&p, pl, &bf.k);
+                let h = lc.kind.value(l);
+                let dh = lc.kind.derivative(l);
+                let hn = h.norm();
+                if hn == 0.0 {
+                    return Ok(g);
                 }
-                acc += dk * right[j];
+                for (gq, dkq) in g.iter_mut().zip(&dk) {
+                    // L = -K P22: dL = -dK P22
+                    let dl: C64 = -(0..ny).map(|j| dkq[j] * p[(nz + j) * m + nw]).sum::<C64>();
+                    *gq = (h.conj() * dh * dl).re / hn / lc.bound;
+                }
             }
-            *gq = (left * acc).re;
         }
         Ok(g)
     }
@@ -751,7 +914,24 @@ impl Problem {
         if !worst.is_finite() {
             return Ok((f64::INFINITY, vec![0.0; theta.len()]));
         }
-        Ok((worst, ev[i].grad.clone()))
+        let mut f = worst;
+        let mut g = ev[i].grad.clone();
+        // exact penalty on the worst violated loop constraint (over plants and constraints)
+        let mut viol = (0.0, 0, 0);
+        for (pi, e) in ev.iter().enumerate() {
+            for (c, &r) in e.constraints.iter().enumerate() {
+                if r - 1.0 > viol.0 {
+                    viol = (r - 1.0, pi, c);
+                }
+            }
+        }
+        if viol.0 > 0.0 {
+            f += self.penalty * viol.0;
+            for (gq, cq) in g.iter_mut().zip(&ev[viol.1].constraint_grads[viol.2]) {
+                *gq += self.penalty * cq;
+            }
+        }
+        Ok((f, g))
     }
 
     /// The same objective in the transformed variables z.
