@@ -5,6 +5,11 @@
 //! outer profile, so `cargo clippy`, `cargo test` and `maturin build` build quadfmu once between them) to avoid
 //! waiting on the outer build's lock. It joins the outer jobserver through CARGO_MAKEFLAGS, so it does not
 //! oversubscribe the machine.
+//!
+//! The nested cargo inherits the outer build's environment, so under `maturin build --zig --compatibility
+//! manylinux_2_28` it links with maturin's zig linker too: the FMU library gets the wheel's glibc 2.28 baseline
+//! (`.ci/check_dist.py` checks both). maturin then names the target explicitly, which puts the nested build under
+//! `target/<triple>/quadfmu-nested`, apart from the host-linked one of `cargo test`.
 
 use std::env;
 use std::path::{Path, PathBuf};
