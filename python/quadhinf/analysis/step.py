@@ -55,6 +55,7 @@ def step_metrics(t, y, *, reference: float = 1.0, settling_band: float = 0.02) -
     - ``rise_time``: s from 10 % to 90 % of the way from ``y[0]`` to ``y_final``,
     - ``steady_state_error``: ``reference - y_final``,
     - ``peak``, ``peak_time``, ``final_value``.
+
     Figures that a flat response has no value for are nan.
     """
     t = as_1d_finite("t", t, min_len=2)

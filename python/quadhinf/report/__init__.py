@@ -1,5 +1,7 @@
 """The ``quadhinf reproduce`` report: the paper's pipeline (:func:`reproduce`), its figures, table and HTML page.
 
+Typical use::
+
     from quadhinf.report import reproduce, write_report
     results = reproduce("pitch", seed=0, out="report")
     write_report(results, "report")        # report/index.html, report/results.json, report/figures/*.png
