@@ -27,7 +27,8 @@ def main(argv: list[str] | None = None) -> list[Experiment]:
     # The embedded campaign: chirp flights of the nonlinear simulator, deterministic per seed.
     flights = datasets.paper_flights(args.axis, seed=0)
     for f in flights[:3]:
-        print(f"{f.name}: {f.duration:.1f} s at {f.fs:.0f} Hz, reference peak {np.degrees(np.abs(f.reference).max()):.1f} deg")
+        peak = np.degrees(np.abs(f.reference).max())
+        print(f"{f.name}: {f.duration:.1f} s at {f.fs:.0f} Hz, reference peak {peak:.1f} deg")
 
     # One flight of the simulator under any reference: a 2 s doublet of 5 deg.
     t = np.arange(0.0, 4.0, 1 / 500)
