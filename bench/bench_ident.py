@@ -3,7 +3,8 @@
     python bench/bench_ident.py
 
 1. 17 flights (8 pitch + 9 roll from quadhinf.datasets.paper_flights) x 15 structures in one fit_tf call,
-   FRF estimation and fit-percent simulations included; target <= 200 ms on 2 cores.
+   FRF estimation, output-error (maximum-likelihood) fits and fit-percent simulations included; target <= 1.5 s
+   on 2 cores (the frequency-domain fits alone, refine=None, printed too).
 2. One 3-pole fit to 400 noisy frequency points: quadhinf's core vs skrf.VectorFitting on the same data and
    pole count (strictly proper: 3 poles / 2 zeros vs skrf without constant term), unit weights for both, RMS
    error |G - H| reported for both; target >= 50x faster at equal or lower RMS error.
@@ -44,9 +45,10 @@ def campaign() -> None:
         flights = [chirp_flight(TRUTHS["3p"], seed=i) for i in range(17)]
         src = "synthetic"
     t = best_of(lambda: fit_tf(flights), 3)
+    tf = best_of(lambda: fit_tf(flights, refine=None), 3)
     n = sum(len(f) for f in flights)
-    print(f"campaign ({src}): {len(flights)} flights ({n} samples) x 15 structures: {t * 1e3:.0f} ms "
-          f"(target 200 ms: ratio {t / 0.2:.2f})")
+    print(f"campaign ({src}): {len(flights)} flights ({n} samples) x 15 structures, output error: {t * 1e3:.0f} ms "
+          f"(target 1500 ms: ratio {t / 1.5:.2f}); frequency-domain fits only: {tf * 1e3:.0f} ms")
     # What the same simulations cost with python-control: forced_response per model on its flight.
     table = fit_tf(flights[:1], poles=3, zeros=0)
     m, e = table.rows[0]["model"], flights[0]
@@ -55,6 +57,46 @@ def campaign() -> None:
                                                  np.asarray(e.output), e.dt), 3)
     print(f"  one fit-percent simulation ({len(e)} samples): core {tr * 1e3:.2f} ms vs python-control "
           f"forced_response {tc * 1e3:.1f} ms: {tc / tr:.0f}x")
+
+
+def output_error_vs_scipy() -> None:
+    """One 3-pole output-error fit on one aperiodic sweep: the core (sensitivity-equation Jacobian, initial
+    condition projected out) against scipy.optimize.least_squares on the same problem (same start: the
+    frequency-domain fit; same model: foh discretisation, initial state estimated as free parameters; scipy's
+    finite-difference Jacobian), both run to their own convergence."""
+    import sys
+
+    from scipy import optimize, signal
+
+    sys.path.insert(0, "tests")
+    from ident_synth import TRUTHS, chirp_flight
+
+    e = chirp_flight(TRUTHS["3p"], seed=1, noise=0.02, periods=1, period_s=60.0)
+    u, y, dt = np.asarray(e.reference), np.asarray(e.output), e.dt
+    start = fit_tf(e, poles=3, zeros=0, refine=None).rows[0]
+    t_ours = best_of(lambda: fit_tf(e, poles=3, zeros=0), 3)
+    ours = fit_tf(e, poles=3, zeros=0).rows[0]
+    den0, num0 = start["model"].den[0][0], start["model"].num[0][0]
+    n = len(den0) - 1
+
+    def resid(th):
+        den = np.concatenate([[1.0], th[:n]])
+        num = th[n:n + len(num0)]
+        A, B, C, D, _ = signal.cont2discrete(signal.tf2ss(num, den), dt, method="foh")
+        _, yh, _ = signal.dlsim((A, B, C, D, dt), u, x0=th[n + len(num0):])
+        return y - yh.ravel()
+
+    th0 = np.concatenate([den0[1:], num0, np.zeros(n)])
+
+    def theirs():
+        return optimize.least_squares(resid, th0, x_scale="jac", xtol=1e-10, ftol=1e-10)
+
+    t_scipy = best_of(theirs, 1)
+    res = theirs()
+    sse_ours, sse_scipy = ours["sse"], float(np.sum(res.fun ** 2))
+    print(f"output-error 3-pole fit, {len(y)} samples: core {t_ours * 1e3:.1f} ms (FRF + frequency fit + ML) vs "
+          f"scipy least_squares {t_scipy * 1e3:.0f} ms ({res.nfev} evaluations): {t_scipy / t_ours:.0f}x; "
+          f"residual sum of squares core {sse_ours:.6g} vs scipy {sse_scipy:.6g} (ratio {sse_ours / sse_scipy:.6f})")
 
 
 def single_fit() -> None:
@@ -95,4 +137,5 @@ def single_fit() -> None:
 
 if __name__ == "__main__":
     campaign()
+    output_error_vs_scipy()
     single_fit()

@@ -1,10 +1,12 @@
-"""Batch fitting and selection on synthetic chirp flights from known models (2 % output noise, 500 Hz)."""
+"""Batch fitting and selection on synthetic log-sweep flights from known models (one aperiodic 0.05..5 Hz sweep,
+2-5 % output noise): the default (output-error) best model has the truth's structure and response."""
 
 import control as ct
 import numpy as np
 import pytest
 from ident_synth import TRUTHS, chirp_flight
 from quadhinf.ident import (
+    EVIDENCE_MARGIN,
     FRF,
     cancellation_report,
     estimate_frf,
@@ -17,7 +19,8 @@ from quadhinf.ident import (
 
 @pytest.fixture(scope="module")
 def table():
-    flights = [chirp_flight(TRUTHS[k], seed=i) for i, k in enumerate(("3p", "4p1z", "2p"))]
+    flights = [chirp_flight(TRUTHS[k], seed=i, noise=noise, periods=1, period_s=60.0)
+               for i, (k, noise) in enumerate((("3p", 0.02), ("4p1z", 0.05), ("2p", 0.03)))]
     return fit_tf(flights)
 
 
@@ -32,10 +35,12 @@ def test_selected_model_matches_the_truth(table, i, key):
     w = _band(table.frfs[i])
     g = np.asarray(best["model"](1j * w)).ravel()
     g0 = np.asarray(truth(1j * w)).ravel()
-    assert np.max(np.abs(g / g0 - 1)) < 0.05
-    assert abs(ct.dcgain(best["model"]) / ct.dcgain(truth) - 1) < 0.02
-    assert best["stable"] and best["rhp_zeros"] == 0 and best["status"] == "converged"
-    assert best["fit_percent"] > 95.0
+    assert (best["n_poles"], best["n_zeros"]) == (len(truth.poles()), len(truth.zeros()))
+    assert np.max(np.abs(g / g0 - 1)) < 0.005
+    assert abs(ct.dcgain(best["model"]) / ct.dcgain(truth) - 1) < 0.005
+    assert best["stable"] and best["rhp_zeros"] == 0 and best["converged"]
+    assert best["method"] == "output error" and best["status"] == "converged"
+    assert best["fit_percent"] > 94.0
 
 
 def test_three_pole_truth_poles_within_3_percent(table):
@@ -59,14 +64,15 @@ def test_table_shape_rows_and_repr(table):
     assert len(table.best()) == 3
 
 
-def test_best_prefers_the_simpler_structure_on_practical_ties(table):
-    rows = table.item_rows(0)
-    best = table.best_rows()[0]
-    eligible = [r for r in rows if r["model"] is not None and r["stable"] and r["rhp_zeros"] == 0]
-    top = max(r["fit_percent"] for r in eligible)
-    assert best["fit_percent"] >= top - 0.5
-    assert all(r["n_poles"] + r["n_zeros"] >= best["n_poles"] + best["n_zeros"]
-               for r in eligible if r["fit_percent"] >= top - 0.5)
+def test_best_is_the_smallest_structure_within_the_evidence_margin(table):
+    for i, best in enumerate(table.best_rows()):
+        eligible = [r for r in table.item_rows(i) if r["model"] is not None and r["stable"] and r["rhp_zeros"] == 0
+                    and r["converged"]]
+        top = min(r["bic"] for r in eligible)
+        assert best["bic"] <= top + EVIDENCE_MARGIN
+        assert all(r["n_params"] >= best["n_params"] for r in eligible if r["bic"] <= top + EVIDENCE_MARGIN)
+        # The evidence separates the truth from the structures around it (nested ones are worse or penalised).
+        assert sum(r["bic"] <= top + EVIDENCE_MARGIN for r in eligible) <= 3
 
 
 def test_nominal_and_pole_distribution(table):

@@ -1,7 +1,7 @@
 """Identification on the real flight logs (third-party data in ../shared/flightlogs; skipped when absent).
 
-On the stick-input segments the README names, the best continuous-time model's simulated fit percent must beat
-a plain ARX(2,2) model (least squares, then simulated) on the same mean-removed segment.
+On the stick-input segments the README names, the default best continuous-time model's simulated fit percent
+must beat a plain ARX(2,2) model (least squares, then simulated) on the same mean-removed segment.
 """
 
 from pathlib import Path
@@ -46,9 +46,8 @@ def test_best_model_beats_arx22_on_stick_inputs(fname, reader, t0, t1, axis):
     u = np.asarray(e.reference) - np.mean(e.reference)
     y = np.asarray(e.output) - np.mean(e.output)
     seg = Experiment(e.t, u, y, axis=axis, name=e.name)
-    # Output-error refinement with the delay estimated: the logs carry about one logging sample of delay,
-    # which ARX(2,2, nk=1) contains by construction.
-    table = fit_tf(seg, refine="time+delay")
+    # The default identification (output-error optimum of every structure, structure by evidence).
+    table = fit_tf(seg)
     best = table.best_rows()[0]
     arx = arx_simulated_fit(u, y)
     assert best["stable"] and best["rhp_zeros"] == 0

@@ -41,6 +41,21 @@ fn fit_dict<'py>(py: Python<'py>, f: &TfFit, d: &Bound<'py, PyDict>) -> PyResult
     d.set_item("lm_iterations", f.lm_iterations)?;
     d.set_item("converged", f.converged)?;
     d.set_item("reason", &f.reason)?;
+    match &f.uncertainty {
+        Some(u) => {
+            let ud = PyDict::new(py);
+            ud.set_item("n_samples", u.n_samples)?;
+            ud.set_item("sse", u.sse)?;
+            ud.set_item("n_params", u.n_params)?;
+            ud.set_item("noise_variance", u.noise_variance)?;
+            ud.set_item("dc_gain_std", u.dc_gain_std)?;
+            ud.set_item("pole_std", PyArray1::from_slice(py, &u.pole_std))?;
+            ud.set_item("zero_std", PyArray1::from_slice(py, &u.zero_std))?;
+            ud.set_item("delay_std", u.delay_std)?;
+            d.set_item("uncertainty", ud)?;
+        }
+        None => d.set_item("uncertainty", py.None())?,
+    }
     Ok(())
 }
 

@@ -15,8 +15,10 @@ from quadhinf._validate import as_1d_finite, as_int
 from quadhinf.experiment import Experiment
 from quadhinf.ident.frf import FRF, _from_core, _options
 
-#: Fits within this many fit-percent points of the best are "practically equal": the simpler structure wins.
-FIT_TIE_POINTS = 0.5
+#: Evidence margin of :meth:`FitTable.best_rows`: structures whose criterion (BIC by default) is within this many
+#: units of the lowest are not distinguishable by the data (Kass & Raftery: a BIC difference below 2 is "not worth
+#: more than a bare mention"), and the one with the fewest parameters wins.
+EVIDENCE_MARGIN = 2.0
 
 
 #: Highest fitted order: beyond it a fit has more parameters than any flight's band resolves (and the list of
@@ -155,11 +157,26 @@ def _row(raw: dict) -> FitRow:
     if raw.get("error"):
         row.update(model=None, fit_percent=float("nan"), frf_error=float("nan"), stable=False, rhp_zeros=0,
                    poles=np.array([], complex), zeros=np.array([], complex), delay=0.0, converged=False,
-                   iterations=0, status=_status(raw))
+                   iterations=0, status=_status(raw), dc_gain=float("nan"), dc_gain_std=float("nan"),
+                   pole_std=np.array([], complex), zero_std=np.array([], complex), delay_std=float("nan"),
+                   sse=float("nan"), method="failed")
         return row
     poles = np.asarray(raw["poles"], complex)
     zeros = np.asarray(raw["zeros"], complex)
-    row._defer_model(np.asarray(raw["num"], float), np.asarray(raw["den"], float))
+    num, den = np.asarray(raw["num"], float), np.asarray(raw["den"], float)
+    row._defer_model(num, den)
+    unc = raw.get("uncertainty")
+    nan_c = np.full(poles.size, complex(np.nan, np.nan))
+    dict.update(
+        row,
+        dc_gain=float(num[-1] / den[-1]) if den[-1] != 0 else float("nan"),
+        dc_gain_std=float(unc["dc_gain_std"]) if unc else float("nan"),
+        pole_std=np.asarray(unc["pole_std"], complex) if unc else nan_c,
+        zero_std=np.asarray(unc["zero_std"], complex) if unc else np.full(zeros.size, complex(np.nan, np.nan)),
+        delay_std=float(unc["delay_std"]) if unc else float("nan"),
+        sse=float(unc["sse"]) if unc else float("nan"),
+        method="output error" if unc else "frequency",
+    )
     dict.update(
         row,
         fit_percent=float(raw["fit_percent"]),
@@ -174,6 +191,47 @@ def _row(raw: dict) -> FitRow:
         status=_status(raw),
     )
     return row
+
+
+def _n_params(row: dict, delay_estimated: bool) -> int:
+    """Free model parameters: denominator (monic) and numerator coefficients, plus the delay when estimated
+    (initial states are nuisance parameters and not counted, as in MATLAB)."""
+    return row["n_poles"] + row["n_zeros"] + 1 + int(delay_estimated)
+
+
+def _set_criteria(row: dict, sse: float, n: int, delay_estimated: bool) -> None:
+    """MATLAB's criteria from the loss V = sse / N of N residuals and d free parameters:
+    aic = N ln V + 2 d + N (ln 2 pi + 1), bic = N ln V + N (ln 2 pi + 1) + d ln N, fpe = V (1 + d/N) / (1 - d/N)."""
+    d = _n_params(row, delay_estimated)
+    if not (np.isfinite(sse) and sse > 0 and n > d):
+        dict.update(row, n_params=d, n_residuals=n, loss=float("nan"), aic=float("nan"), bic=float("nan"), fpe=float("nan"))
+        return
+    v = sse / n
+    const = n * (np.log(2 * np.pi) + 1.0)
+    dict.update(row, n_params=d, n_residuals=n, loss=float(v), aic=float(n * np.log(v) + 2 * d + const),
+                bic=float(n * np.log(v) + const + d * np.log(n)), fpe=float(v * (1 + d / n) / (1 - d / n)))
+
+
+def _add_criteria(rows: list[dict], frfs: Sequence[FRF], delay_estimated: bool) -> None:
+    """Each row's criteria on its item's time-domain residual (the simulation error of the fit percent, N
+    samples), or without an experiment on the weighted complex FRF residual (N = 2 x used frequencies)."""
+    stats = []
+    for f in frfs:
+        if f.experiment is not None:
+            y = np.asarray(f.experiment.output, float)
+            stats.append(("time", float(np.sum((y - y.mean()) ** 2)), y.size))
+        else:
+            w = f.weights()
+            stats.append(("frf", float(np.sum((w * np.abs(f.response)) ** 2)), 2 * int(np.sum(w > 0))))
+    for r in rows:
+        kind, scale, n = stats[r["index"]]
+        if kind == "time" and np.isfinite(r.get("sse", np.nan)):
+            sse = r["sse"]  # the output-error optimum's own residual
+        elif kind == "time":
+            sse = ((1.0 - r["fit_percent"] / 100.0) ** 2) * scale
+        else:
+            sse = r["frf_error"] ** 2 * scale
+        _set_criteria(r, sse, n, delay_estimated)
 
 
 def _has_model(r: dict) -> bool:
@@ -193,11 +251,23 @@ class FitTable:
     weighted RMS error relative to the FRF), ``stable``, ``rhp_zeros``, ``poles``, ``zeros``, ``delay`` (s,
     modelled as exp(-s delay)), ``converged``, ``iterations`` and ``status`` ("converged", or the reason it did not).
     ``frfs`` are the frequency responses the fits were made to, one per data item.
+
+    Evidence per row (MATLAB's definitions, from the loss V = sse / N of the N residuals - the simulation error
+    of the fit percent, or without an experiment the weighted complex FRF residual - and d = ``n_params`` =
+    n_poles + n_zeros + 1 (+1 for an estimated delay)): ``loss`` V, ``aic`` = N ln V + 2 d + N (ln 2 pi + 1),
+    ``bic`` = N ln V + N (ln 2 pi + 1) + d ln N and ``fpe`` = V (1 + d/N) / (1 - d/N).
+
+    Uncertainty per row (output-error fits; NaN for frequency-domain ones, ``method`` says which): ``dc_gain``
+    and ``dc_gain_std``, ``pole_std`` and ``zero_std`` aligned with ``poles``/``zeros`` (complex: std of the real
+    part + 1j std of the imaginary part, rad/s), ``delay_std`` (s, NaN unless the delay was estimated): the
+    parameter covariance noise variance x (J'J)^-1 from the simulation-error Jacobian at the optimum (initial
+    condition projected out), propagated to first order, as MATLAB's ``getcov``/``present``.
     """
 
-    def __init__(self, rows: list[dict], frfs: list[FRF]):
+    def __init__(self, rows: list[dict], frfs: list[FRF], *, hold: str = "foh"):
         self.rows = rows
         self.frfs = frfs
+        self.hold = hold
 
     @property
     def n_items(self) -> int:
@@ -216,16 +286,28 @@ class FitTable:
     def _eligible(r: dict) -> bool:
         return _has_model(r) and r["stable"] and r["rhp_zeros"] == 0 and r["status"] == "converged"
 
-    def best_rows(self, *, tie: float = FIT_TIE_POINTS) -> list[dict]:
-        """The selected row of every data item.
+    def best_rows(self, *, criterion: str = "bic", margin: float = EVIDENCE_MARGIN) -> list[dict]:
+        """The selected row of every data item, by evidence.
 
         Rule: drop failed, unstable and right-half-plane-zero models (the quadrotor shows no non-minimum-phase
         behaviour), and models whose fit did not converge (used only, with a warning, when nothing else is
-        left). Among the rest, every model within ``tie`` fit-percent points of the best fit is practically
-        equal; of those the simplest wins (fewest n_poles + n_zeros, then fewest poles), then the higher fit.
-        Items without time-domain data rank by ``frf_error`` instead, ``tie`` then being a relative margin of
-        ``tie`` percent. Raises ValueError naming the item when no stable minimum-phase model exists.
+        left). Among the rest, every structure whose ``criterion`` ("bic", "aic" or "fpe"; see the class) is
+        within ``margin`` of the lowest is supported equally well by the data; of those the one with the fewest
+        parameters wins (then fewer poles, then the lower criterion). For "fpe", whose scale is the loss,
+        ``margin`` is read on N ln(fpe). Raises ValueError naming the item when no stable minimum-phase model
+        exists.
         """
+        if criterion not in ("bic", "aic", "fpe"):
+            raise ValueError(f"criterion must be 'bic', 'aic' or 'fpe', got {criterion!r}")
+        if isinstance(margin, bool) or not isinstance(margin, numbers.Real) or not margin >= 0:
+            raise ValueError(f"margin must be a non-negative number, got {margin!r}")
+
+        def score(r):
+            v = r.get(criterion, np.nan)
+            if criterion == "fpe":
+                v = r["n_residuals"] * np.log(v)
+            return v if np.isfinite(v) else np.inf
+
         out = []
         for i in range(self.n_items):
             rows = self.item_rows(i)
@@ -238,31 +320,44 @@ class FitTable:
             if not cand:
                 reasons = "; ".join(f"({r['n_poles']},{r['n_zeros']}): {_why_rejected(r)}" for r in rows)
                 raise ValueError(f"data item {i}: no stable minimum-phase model among the fits ({reasons})")
-            if all(np.isfinite(r["fit_percent"]) for r in cand):
-                top = max(r["fit_percent"] for r in cand)
-                close = [r for r in cand if r["fit_percent"] >= top - tie]
-
-                def key(r):
-                    return (r["n_poles"] + r["n_zeros"], r["n_poles"], -r["fit_percent"])
-            else:
-                top = min(r["frf_error"] for r in cand)
-                close = [r for r in cand if r["frf_error"] <= top * (1 + tie / 100)]
-
-                def key(r):
-                    return (r["n_poles"] + r["n_zeros"], r["n_poles"], r["frf_error"])
-            out.append(min(close, key=key))
+            top = min(score(r) for r in cand)
+            close = [r for r in cand if score(r) <= top + margin] if np.isfinite(top) else cand
+            out.append(min(close, key=lambda r: (r.get("n_params", 0), r["n_poles"], score(r))))
         return out
 
-    def best(self, *, tie: float = FIT_TIE_POINTS) -> list[ct.TransferFunction]:
+    def best(self, *, criterion: str = "bic", margin: float = EVIDENCE_MARGIN) -> list[ct.TransferFunction]:
         """One model per data item, chosen by :meth:`best_rows`'s rule."""
-        return [r["model"] for r in self.best_rows(tie=tie)]
+        return [r["model"] for r in self.best_rows(criterion=criterion, margin=margin)]
+
+    def cross_validation(self) -> np.ndarray:
+        """Fit percents (n_items, n_items): entry (i, j) is item i's best model (:meth:`best_rows`, with its
+        delay) simulated on item j's experiment, initial state estimated, as the rows' fit percent (the diagonal
+        is the rows' own). Flights of one campaign validate each other: a model that only fits its own record
+        shows a low row. Raises ValueError when an item has no experiment."""
+        missing = [i for i, f in enumerate(self.frfs) if f.experiment is None]
+        if missing:
+            raise ValueError(f"cross_validation needs an experiment per data item; items {missing} have none")
+        best = self.best_rows()
+        out = np.empty((self.n_items, self.n_items))
+        for i, r in enumerate(best):
+            m = r["model"]
+            num, den = np.asarray(m.num[0][0], float), np.asarray(m.den[0][0], float)
+            for j, f in enumerate(self.frfs):
+                e = f.experiment
+                try:
+                    out[i, j] = _core.ident_fit_percent(num, den, np.asarray(e.reference, float),
+                                                        np.asarray(e.output, float), e.dt, delay=r["delay"],
+                                                        hold=self.hold)
+                except ValueError:
+                    out[i, j] = np.nan  # a model too fast for item j's sample time
+        return out
 
     def to_frame(self):
         """The rows as a pandas DataFrame (pandas is optional; ImportError without it)."""
         import pandas as pd
 
-        cols = ["index", "n_poles", "n_zeros", "fit_percent", "frf_error", "stable", "rhp_zeros", "delay",
-                "converged", "iterations", "status", "model"]
+        cols = ["index", "n_poles", "n_zeros", "fit_percent", "frf_error", "aic", "bic", "fpe", "stable",
+                "rhp_zeros", "delay", "converged", "iterations", "status", "model"]
         return pd.DataFrame([{c: r[c] for c in cols} for r in self.rows], columns=cols)
 
     def __repr__(self) -> str:
@@ -271,13 +366,14 @@ class FitTable:
         except ValueError:
             chosen = set()
         lines = [f"FitTable: {self.n_items} data item(s) x {len(self.rows) // max(self.n_items, 1)} structures "
-                 f"(* = best; ties within {FIT_TIE_POINTS} fit points go to the simpler structure)",
-                 f"{'item':>4} {'poles':>5} {'zeros':>5} {'fit %':>8} {'frf err':>8} {'stable':>6} {'rhp z':>5}"
-                 "  status"]
+                 f"(* = best: fewest parameters with BIC within {EVIDENCE_MARGIN:g} of the lowest)",
+                 f"{'item':>4} {'poles':>5} {'zeros':>5} {'fit %':>8} {'frf err':>8} {'aic':>11} {'bic':>11} "
+                 f"{'fpe':>10} {'stable':>6} {'rhp z':>5}  status"]
         for r in self.rows:
             mark = "*" if id(r) in chosen else " "
             lines.append(f"{r['index']:>4} {r['n_poles']:>5} {r['n_zeros']:>5} {r['fit_percent']:>8.2f} "
-                         f"{r['frf_error']:>8.4f} {('yes' if r['stable'] else 'no'):>6} {r['rhp_zeros']:>5} "
+                         f"{r['frf_error']:>8.4f} {r.get('aic', np.nan):>11.5g} {r.get('bic', np.nan):>11.5g} "
+                         f"{r.get('fpe', np.nan):>10.4g} {('yes' if r['stable'] else 'no'):>6} {r['rhp_zeros']:>5} "
                          f"{mark} {r['status']}")
         return "\n".join(lines)
 
@@ -309,21 +405,28 @@ def _delay_for(item, delay) -> float:
 
 def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[int] | int = range(0, 4),
            delay: float | str = 0.0, fmin_hz: float | None = None, fmax_hz: float | None = None,
-           hold: str = "foh", refine: str | None = None) -> FitTable:
+           hold: str = "foh", refine: str | None = "time") -> FitTable:
     """Fit every structure (n_poles in ``poles``, n_zeros in ``zeros``, n_zeros <= n_poles) to every item of
     ``data`` (an Experiment, an FRF, or a list of either) in one parallel call into the Rust core.
 
     Experiments get their FRF by :func:`estimate_frf` (``fmin_hz``/``fmax_hz`` override the automatic band).
-    Each fit minimises the coherence-weighted relative error over the band with a stable-by-construction
-    parametrisation (vector fitting, then Levenberg-Marquardt); the fit percent is the model simulated on the
-    experiment's reference (exact discretisation, ``hold`` "foh" or "zoh", initial state estimated) against its
-    output. ``delay`` (s) is modelled as exp(-s delay); "auto" uses the estimate of
-    :func:`quadhinf.ident.estimate_delay` (phase excess over minimum-phase models) where it is significant.
-    ``refine="time"`` then polishes every fit on the experiment itself (output error: Levenberg-Marquardt on
-    y - y_hat, initial state estimated, up to 50 iterations) - what MATLAB's ``tfest`` does with time-domain
-    data; worth it for short aperiodic records (stick inputs) whose FRF is coarse, not needed for periodic
-    chirps. ``refine="time+delay"`` also estimates an input delay (0..0.5 s; in the rows' ``delay``, the
-    ``model`` being the rational part).
+    Each structure is first fitted to the FRF (coherence-weighted relative error over the band, stable-by-
+    construction parametrisation: vector fitting, then Levenberg-Marquardt). On an Experiment (``refine="time"``,
+    the default) every fit then ends at the output-error optimum, the maximum-likelihood estimate under white
+    output noise and what MATLAB's ``tfest`` computes from time-domain data: Levenberg-Marquardt on y - y_hat
+    (exact discretisation with ``hold`` "foh" or "zoh", initial condition estimated, exact Jacobian from the
+    sensitivity equations), started from the best of the frequency-domain fit and the smaller neighbouring
+    structures' optima, stopped by a gradient criterion (the Gauss-Newton decrease left is below 1e-4 of the
+    residual variance cost / N: the parameters are within 1 % of a standard deviation of the optimum) or a
+    relative-cost one (two accepted steps in a row each gain less than 1e-4 of it), not an iteration cap (100 is a safety
+    limit reported as non-convergence). ``refine="time+delay"`` also estimates an input delay (0..0.5 s; in the
+    rows' ``delay``, the ``model`` being the rational part); ``refine=None`` keeps the frequency-domain fits
+    (FRF-only data always does). The fit percent is the model simulated on the experiment's reference (initial
+    state estimated) against its output. ``delay`` (s) is modelled as exp(-s delay); "auto" uses the estimate
+    of :func:`quadhinf.ident.estimate_delay` (phase excess over minimum-phase models) where it is significant.
+    Rows carry the evidence (``aic``, ``bic``, ``fpe``) and the uncertainty (``dc_gain_std``, ``pole_std``,
+    ``zero_std``) described in :class:`FitTable`. One parallel task per fit; the rows do not depend on the
+    thread count.
     """
     items = _items(data)
     p_list = _int_range("poles", poles)
@@ -339,7 +442,7 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
         raise ValueError(f"delay must be a non-negative number (s) or 'auto', got {delay!r}")
     if refine not in (None, "time", "time+delay"):
         raise ValueError(f"refine must be None, 'time' or 'time+delay', got {refine!r}")
-    refine_time = 50 if refine else 0
+    refine_time = 100 if refine else 0
     refine_delay = refine == "time+delay"
     delays = [_delay_for(it, delay) for it in items]
     if all(isinstance(it, Experiment) for it in items):
@@ -369,7 +472,9 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
              for f, d in zip(frfs, delays, strict=True)],
             structs, hold=hold, refine_time=refine_time, refine_delay=refine_delay)
     _check_enough(frfs, structs)
-    return FitTable([_row(r) for r in raw_rows], frfs)
+    rows = [_row(r) for r in raw_rows]
+    _add_criteria(rows, frfs, refine_delay)
+    return FitTable(rows, frfs, hold=hold)
 
 
 def _check_enough(frfs: Sequence[FRF], structs) -> None:

@@ -69,6 +69,47 @@ class FRF:
             w = np.sqrt(g / (1.0 - g)) / mag
         return np.where(np.isfinite(w) & (mag > 0), w, 0.0)
 
+    def relative_std(self) -> np.ndarray:
+        """Normalised random error of the estimate at each frequency (Bendat & Piersol, Table 9.6):
+        eps = sqrt(1 - gamma^2) / (|gamma| sqrt(2 n_d)), the standard deviation of |H| relative to |H| and of the
+        phase in rad. ``n_d`` is the number of independent averages: the averaged periods, or for Welch's 50 %
+        overlapping Hann segments their count / 1.056 (Welch's variance factor of that overlap). Raises
+        ValueError with fewer than two averages (the coherence of one average is identically one)."""
+        n_d = self.n_averages / (1.056 if self.averaging == "welch" else 1.0)
+        if self.n_averages < 2:
+            raise ValueError(f"n_averages must be >= 2 for random-error bounds, got {self.n_averages} "
+                             f"(averaging={self.averaging!r})")
+        g = np.clip(self.coherence, 1e-12, 1.0)
+        return np.sqrt((1.0 - g) / g) / np.sqrt(2.0 * n_d)
+
+    def _quantile(self, level: float) -> float:
+        import numbers
+
+        from scipy import stats
+
+        if isinstance(level, bool) or not isinstance(level, numbers.Real) or not 0 < level < 1:
+            raise ValueError(f"level must be a probability in (0, 1), got {level!r}")
+        # Student's t with the 2 n_d - 2 degrees of freedom the coherence itself is estimated with: the
+        # normal quantile would under-cover for the few averages of a short periodic record.
+        n_d = self.n_averages / (1.056 if self.averaging == "welch" else 1.0)
+        return float(stats.t.ppf(0.5 + level / 2.0, max(2.0 * n_d - 2.0, 1.0)))
+
+    def magnitude_bounds(self, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+        """Two-sided ``level`` confidence bounds on |H| at ``omega`` (absolute magnitudes, lower >= 0):
+        |H| (1 -+ k eps) with eps from :meth:`relative_std` and k the Student-t quantile of ``level`` with
+        2 n_d - 2 degrees of freedom (the random error only; bias from leakage or non-linearity is not in it)."""
+        k = self._quantile(level)
+        eps = self.relative_std()
+        mag = np.abs(self.response)
+        return np.maximum(mag * (1.0 - k * eps), 0.0), mag * (1.0 + k * eps)
+
+    def phase_bounds(self, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+        """Two-sided ``level`` confidence bounds on the phase (rad, unwrapped like ``np.unwrap(angle(H))``):
+        phase -+ k eps, half-width capped at pi (see :meth:`magnitude_bounds` for k and eps)."""
+        half = np.minimum(self._quantile(level) * self.relative_std(), np.pi)
+        ph = np.unwrap(np.angle(self.response))
+        return ph - half, ph + half
+
     def __len__(self) -> int:
         return int(self.omega.size)
 

@@ -54,10 +54,27 @@ def median_response(models, omega) -> np.ndarray:
     return np.exp(logmag + 1j * np.median(ph, axis=0))
 
 
-def select_nominal(models, *, omega=None) -> tuple[int, ct.TransferFunction]:
-    """The model nearest the median frequency response: the index and model minimising the RMS over ``omega``
-    (rad/s; default a log grid spanning the models' dynamics) of |G_i(jw) / G_med(jw) - 1|."""
+def select_nominal(models, *, omega=None, cross_validation=None) -> tuple[int, ct.TransferFunction]:
+    """The campaign's nominal model: its index and the model.
+
+    By default the model nearest the median frequency response: minimising the RMS over ``omega`` (rad/s;
+    default a log grid spanning the models' dynamics) of |G_i(jw) / G_med(jw) - 1|. With ``cross_validation``
+    (the (n, n) fit-percent matrix of :meth:`FitTable.cross_validation`, model i on flight j), the model that
+    predicts the other flights best: the highest median of row i off the diagonal (ties to the median-response
+    rule's order).
+    """
     models = _as_tf_list(models)
+    if cross_validation is not None:
+        cv = np.asarray(cross_validation, float)
+        n = len(models)
+        if cv.shape != (n, n):
+            raise ValueError(f"cross_validation must have shape ({n}, {n}) for {n} models, got {cv.shape}")
+        if n == 1:
+            return 0, models[0]
+        off = np.where(np.eye(n, dtype=bool), np.nan, cv)
+        score = np.nanmedian(np.where(np.isfinite(off), off, -np.inf), axis=1)
+        i = int(np.argmax(score))
+        return i, models[i]
     omega = default_grid(models) if omega is None else np.asarray(omega, float)
     if omega.ndim != 1 or omega.size == 0 or np.any(~np.isfinite(omega)) or np.any(omega <= 0):
         raise ValueError("omega must be a non-empty 1-D array of positive frequencies (rad/s)")

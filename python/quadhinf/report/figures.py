@@ -151,6 +151,23 @@ def _off_axis(e) -> np.ndarray | None:
     return None
 
 
+def _pole_errorbars(axis, table, top: float) -> None:
+    """Each 3-pole / 0-zero fit's poles with their +-1 standard deviation (the fit's covariance) as horizontal
+    bars stacked above the histogram, one row per flight."""
+    rows = [r for r in getattr(table, "rows", []) if r.get("n_poles") == 3 and r.get("n_zeros") == 0
+            and r.get("model") is not None]
+    if not rows:
+        return
+    for k, r in enumerate(rows):
+        re = np.real(np.asarray(r["poles"]))
+        sd = np.real(np.asarray(r.get("pole_std", np.full(re.size, np.nan))))
+        yk = np.full(re.size, top * (1.08 + 0.5 * k / max(len(rows), 1)))
+        ok = np.isfinite(sd)
+        if np.any(ok):
+            axis.errorbar(re[ok], yk[ok], xerr=sd[ok], fmt="o", ms=2.5, color="tab:green", elinewidth=0.8,
+                          capsize=1.5, label="pole +- 1 std per fit" if k == 0 else None)
+
+
 def fig_pole_histograms(results) -> Figure:
     """Fig. 2.6: distribution of the real parts of the poles of every 3-pole / no-zero fit."""
     from quadhinf.report.pipeline import pole_real_parts
@@ -167,7 +184,9 @@ def fig_pole_histograms(results) -> Figure:
             continue
         lo = min(-12.0, float(np.floor(re.min())))
         bins = np.arange(lo, 0.5, 0.5)
-        ax[0, j].hist(re, bins=bins, color="tab:blue", edgecolor="white", label=f"our fits ({re.size} poles)")
+        counts, _, _ = ax[0, j].hist(re, bins=bins, color="tab:blue", edgecolor="white",
+                                     label=f"our fits ({re.size} poles)")
+        _pole_errorbars(ax[0, j], ar.fits, float(np.max(counts)) if len(counts) else 1.0)
         for k, (b0, b1) in enumerate(((-7, -3), (-10, -8))):
             ax[0, j].axvspan(b0, b1, color="tab:orange", alpha=0.15, label="paper's ranges" if k == 0 else None)
         gp = np.real(ct.poles(paper.nominal_model(a)))
@@ -180,24 +199,41 @@ def fig_pole_histograms(results) -> Figure:
     return _finish(fig, "Distribution of poles (paper Fig. 2.6)")
 
 
+def _frf_bands(ax_mag, ax_ph, frf, sel) -> None:
+    """95 % random-error bands of an FRF estimate (magnitude in dB, phase in deg) where they exist."""
+    try:
+        lo, hi = frf.magnitude_bounds(0.95)
+        plo, phi = frf.phase_bounds(0.95)
+    except (ValueError, AttributeError):
+        return
+    w = np.asarray(frf.omega)[sel]
+    with np.errstate(divide="ignore"):
+        ax_mag.fill_between(w, 20 * np.log10(np.maximum(lo[sel], 1e-12)), 20 * np.log10(hi[sel]), color="0.6",
+                            alpha=0.25, lw=0, label="95 % band (coherence, averages)")
+    ax_ph.fill_between(w, plo[sel] * RAD2DEG, phi[sel] * RAD2DEG, color="0.6", alpha=0.25, lw=0)
+
+
 def fig_bode_fits(results) -> Figure:
-    """Fig. 2.7: Bode diagrams of the best model of every flight, the nominal, the FRF data and the paper's model."""
-    fig, ax, axes = _grid(results, 2, height=3.2, sharex=True)
+    """Fig. 2.7: Bode diagrams of the best model of every flight, the nominal, the FRF data with its 95 %
+    random-error band and the paper's model; the FRF's coherence below."""
+    fig, ax, axes = _grid(results, 3, height=2.6, sharex=True)
     omega = np.logspace(-1, 2.5, 300)
     for j, a in enumerate(axes):
         ar = results.axes[a]
         if not ar.best:
-            _missing(ax[0, j], results, a, ("fits",), what="fits")
-            _missing(ax[1, j], results, a, ("fits",), what="fits")
+            for r in range(3):
+                _missing(ax[r, j], results, a, ("fits",), what="fits")
             continue
         if ar.frfs:
             f = ar.frfs[ar.nominal_index or 0]
             w = np.asarray(f.omega)
             sel = (w >= omega[0]) & (w <= omega[-1])
             h = np.asarray(f.response)[sel]
+            _frf_bands(ax[0, j], ax[1, j], f, sel)
             ax[0, j].semilogx(w[sel], 20 * np.log10(np.abs(h)), ".", ms=2.5, color="0.6",
                               label="FRF estimate (nominal's flight)")
             ax[1, j].semilogx(w[sel], np.unwrap(np.angle(h)) * RAD2DEG, ".", ms=2.5, color="0.6")
+            ax[2, j].semilogx(w[sel], np.asarray(f.coherence)[sel], "-", color="0.3", lw=1.0)
         for k, G in enumerate(ar.best):
             resp = np.asarray(ct.frequency_response(G, omega).complex).ravel()
             kw = dict(color="tab:blue", lw=0.8, alpha=0.6, label="best fit per flight" if k == 0 else None)
@@ -210,7 +246,9 @@ def fig_bode_fits(results) -> Figure:
             ax[1, j].semilogx(omega, np.unwrap(np.angle(resp)) * RAD2DEG, **kw)
         ax[0, j].set_ylabel("magnitude (dB)")
         ax[1, j].set_ylabel("phase (deg)")
-        ax[1, j].set_xlabel("frequency (rad/s)")
+        ax[2, j].set_ylabel("coherence")
+        ax[2, j].set_ylim(0, 1.05)
+        ax[2, j].set_xlabel("frequency (rad/s)")
         ax[0, j].set_title(f"{a.capitalize()}: reference angle -> angle")
         ax[0, j].legend(loc="lower left")
         ax[0, j].set_ylim(bottom=max(ax[0, j].get_ylim()[0], -60))

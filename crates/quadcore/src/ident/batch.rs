@@ -3,7 +3,7 @@
 
 use super::fitting::{FitData, FitOptions, TfFit};
 use super::frf::{estimate_frf, Frf, FrfOptions};
-use super::output_error::refine_output_error;
+use super::output_error::{extend, fit_output_error, OeOptions};
 use super::simulate::{fit_percents, SimOptions};
 use crate::error::{invalid, Result};
 use nalgebra::Complex;
@@ -95,6 +95,57 @@ fn fit_item(item: &FitItem, structs: &[(usize, usize)], fit: &FitOptions) -> Vec
         .collect()
 }
 
+/// Output-error fits of every structure on `record`, one parallel task per fit, structures in order of
+/// increasing size so each starts from the best of its frequency-domain fit and its smaller neighbours'
+/// optima extended to it (a larger structure then never ends worse than a nested smaller one). The result
+/// depends only on the data, not on the thread count.
+fn output_error_fits(
+    fd: Vec<Result<TfFit>>,
+    structs: &[(usize, usize)],
+    record: &Record,
+    fit: &FitOptions,
+    sim: &SimOptions,
+) -> Vec<Result<TfFit>> {
+    let opts = OeOptions {
+        max_iter: fit.refine_time,
+        fit_delay: fit.refine_delay,
+        ..OeOptions::default()
+    };
+    let mut levels: Vec<usize> = structs.iter().map(|(p, z)| p + z).collect();
+    levels.sort_unstable();
+    levels.dedup();
+    let mut out: Vec<Option<Result<TfFit>>> = vec![None; structs.len()];
+    for lv in levels {
+        let idx: Vec<usize> = (0..structs.len())
+            .filter(|&i| structs[i].0 + structs[i].1 == lv)
+            .collect();
+        let done: Vec<Result<TfFit>> = idx
+            .par_iter()
+            .with_max_len(1)
+            .map(|&i| {
+                let (np, nz) = structs[i];
+                let mut starts: Vec<TfFit> = fd[i].as_ref().ok().cloned().into_iter().collect();
+                for (k, s) in structs.iter().enumerate() {
+                    let neighbour = (s.0 + 1 == np && s.1 == nz) || (s.0 == np && s.1 + 1 == nz);
+                    if let (true, Some(Ok(f))) = (neighbour, &out[k]) {
+                        starts.extend(extend(f, np, nz, std::f64::consts::PI / record.dt));
+                    }
+                }
+                if starts.is_empty() {
+                    return fd[i].clone();
+                }
+                fit_output_error(&starts, &record.u, &record.y, record.dt, sim, &opts)
+            })
+            .collect();
+        for (i, r) in idx.into_iter().zip(done) {
+            out[i] = Some(r);
+        }
+    }
+    out.into_iter()
+        .map(|r| r.unwrap_or_else(|| invalid("structure was not fitted")))
+        .collect()
+}
+
 /// Weighted RMS error of a fit relative to the item's data.
 fn frf_error(item: &FitItem, f: &TfFit) -> f64 {
     let g = f.response(&item.omega);
@@ -123,22 +174,7 @@ fn fit_and_judge(
 ) -> Vec<FitRow> {
     let mut fits = fit_item(item, structs, fit);
     if let (Some(r), true) = (record, fit.refine_time > 0) {
-        // The output-error refinement costs far more than a fit: spread it over the pool.
-        fits = fits
-            .into_par_iter()
-            .map(|res| match res {
-                Ok(f) => refine_output_error(
-                    &f,
-                    &r.u,
-                    &r.y,
-                    r.dt,
-                    sim,
-                    fit.refine_time,
-                    fit.refine_delay,
-                ),
-                Err(e) => Err(e),
-            })
-            .collect();
+        fits = output_error_fits(fits, structs, r, fit, sim);
     }
     let mut fps: Vec<Option<Result<f64>>> = vec![None; fits.len()];
     if let Some(r) = record {

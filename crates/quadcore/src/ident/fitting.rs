@@ -28,7 +28,8 @@ pub struct FitOptions {
     pub tolerance: f64,
     /// Input-output delay (s) to model as `exp(-s delay)` times the rational part.
     pub delay: f64,
-    /// Iterations of the time-domain (output-error) refinement in batch fits with a record; 0 = off.
+    /// Iteration cap of the output-error fit (`output_error`) in batch fits with a record (a safety limit:
+    /// the fit stops on its convergence criteria); 0 = frequency-domain fits only.
     pub refine_time: usize,
     /// Estimate the input delay in the time-domain refinement.
     pub refine_delay: bool,
@@ -69,6 +70,8 @@ pub struct TfFit {
     /// Whether Levenberg-Marquardt met its tolerance (otherwise `reason` says why it stopped).
     pub converged: bool,
     pub reason: String,
+    /// Parameter uncertainty of an output-error fit (None for frequency-domain fits).
+    pub uncertainty: Option<super::output_error::Uncertainty>,
 }
 
 impl TfFit {
@@ -431,9 +434,9 @@ fn sk_poles(s: &[C], f: &[C], w: &[f64], n: usize, nz: usize, iters: usize) -> O
 #[derive(Debug, Clone)]
 pub(crate) struct Params {
     /// (ln c1, ln c0) of each factor s^2 + c1 s + c0.
-    quads: Vec<(f64, f64)>,
+    pub(crate) quads: Vec<(f64, f64)>,
     /// ln p of the factor s + p (odd orders).
-    real: Option<f64>,
+    pub(crate) real: Option<f64>,
     /// Numerator coefficients, ascending powers of the scaled s.
     pub(crate) b: Vec<f64>,
 }
@@ -472,7 +475,7 @@ impl Params {
         }
     }
 
-    fn n_den(&self) -> usize {
+    pub(crate) fn n_den(&self) -> usize {
         2 * self.quads.len() + usize::from(self.real.is_some())
     }
 
@@ -516,7 +519,7 @@ impl Params {
     }
 
     /// Ascending coefficients of the denominator in the scaled variable.
-    fn den_poly(&self) -> Vec<f64> {
+    pub(crate) fn den_poly(&self) -> Vec<f64> {
         let mut p = vec![1.0];
         let mul = |p: &Vec<f64>, q: &[f64]| {
             let mut r = vec![0.0; p.len() + q.len() - 1];
@@ -569,7 +572,7 @@ impl Params {
         Some(p)
     }
 
-    fn poles(&self) -> Vec<C> {
+    pub(crate) fn poles(&self) -> Vec<C> {
         let mut v = Vec::new();
         for &(a, b) in &self.quads {
             let (c1, c0) = (a.exp(), b.exp());
@@ -1035,6 +1038,7 @@ impl FitData {
             lm_iterations: lm_it,
             converged,
             reason,
+            uncertainty: None,
         })
     }
 }

@@ -16,5 +16,5 @@ pub use fitting::{
     fit_frequency_response, fit_frequency_response_warm, FitData, FitOptions, TfFit,
 };
 pub use frf::{estimate_frf, Averaging, Frf, FrfOptions};
-pub use output_error::refine_output_error;
+pub use output_error::{fit_output_error, OeOptions, Uncertainty};
 pub use simulate::{discretize, fit_percent, simulate_tf, Hold, SimOptions};

@@ -1,50 +1,713 @@
-//! Time-domain (output-error) refinement of a fitted transfer function: Levenberg-Marquardt on the simulation
-//! error y - y_hat (initial state estimated by least squares, as the fit percent does), in the same stable
-//! parametrisation as the frequency-domain fit. It is what MATLAB's `tfest` minimises on time-domain data
-//! and what the fit percent measures; it matters for short, aperiodic records (stick inputs) whose frequency
-//! response is coarse.
+//! Output-error fit of a continuous transfer function to a sampled record: Levenberg-Marquardt on the
+//! simulation error y - y_hat with the initial condition estimated (variable projection), what MATLAB's `tfest`
+//! minimises on time-domain data and the maximum-likelihood estimate under white output noise.
+//!
+//! The model G = B(s)/A(s) lives in the scaled variable s' = s / omega0 and the fitter's stable parametrisation
+//! (A a product of s^2 + e^a s + e^b and s + e^c). Its response to the record is
+//! y_hat = B/A [u] + P/A [delta]: the initial condition is the polynomial P (degree < n), linear in y_hat and
+//! eliminated by least squares at every step. The Jacobian comes from the sensitivity equations, simulated
+//! together with the model by one exact (zero/first-order-hold) discretisation of the augmented system:
+//! d y_hat / d b_j = s^j/A [u], d y_hat / d a_i = -s^i/A [y_hat], d y_hat / d p_k = s^k/A [delta], so the
+//! augmented state is [x (B/A's controllable form), h (free responses), z (1/A driven by y_hat)]. No finite
+//! differences: the gradient is exact, and the Gauss-Newton matrix at the optimum, scaled by the residual
+//! variance, is the parameter covariance.
 
-use super::fitting::{Params, TfFit};
-use super::simulate::{delayed, discretize, initial_state, SimOptions};
+// Index loops mirror the matrix formulas.
+#![allow(clippy::needless_range_loop)]
+
+use super::fitting::{roots_ascending, Params, TfFit};
+use super::simulate::{delayed, Hold, SimOptions};
 use crate::error::{check_finite, invalid, QuadError, Result};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{Complex, DMatrix};
 
-/// Largest delay (s) the refinement may estimate.
+type C = Complex<f64>;
+
+/// Largest delay (s) the fit may estimate.
 pub const MAX_DELAY: f64 = 0.5;
 
-fn residual(
-    p: &Params,
-    omega0: f64,
-    u: &[f64],
-    y: &[f64],
-    dt: f64,
-    delay: f64,
-    sim: &SimOptions,
-) -> Option<Vec<f64>> {
-    let (num, den, _, _) = p.physical(omega0);
-    let m = discretize(&num, &den, dt, sim.hold).ok()?;
-    let yf = m.run(&delayed(u, dt, delay));
-    let mut e: Vec<f64> = y.iter().zip(&yf).map(|(a, b)| a - b).collect();
-    if sim.estimate_initial && m.n > 0 {
-        let x0 = initial_state(&m, &e)?;
-        for (ek, fk) in e.iter_mut().zip(m.free(&x0, y.len())) {
-            *ek -= fk;
-        }
-    }
-    e.iter().all(|v| v.is_finite()).then_some(e)
+/// Options of [`fit_output_error`].
+#[derive(Debug, Clone, Copy)]
+pub struct OeOptions {
+    /// Safety cap on Levenberg-Marquardt iterations (a fit that reaches it is reported as not converged).
+    pub max_iter: usize,
+    /// Gradient criterion: converged when the Gauss-Newton predicted decrease g' (J'J)^-1 g is below this
+    /// fraction of the residual variance cost / N (a decrease of one residual variance is what a one-standard-
+    /// deviation parameter change costs, so the parameters are then within sqrt(grad_tol) standard deviations
+    /// of the optimum).
+    pub grad_tol: f64,
+    /// Relative-cost criterion: converged when the last three accepted steps together lowered the cost by less
+    /// than this fraction of the residual variance (progress far below what the data can resolve: a parameter
+    /// drifting along a direction the data do not determine, such as a superfluous pole moving off to
+    /// infinity).
+    pub cost_tol: f64,
+    /// Estimate the input delay too (within 0..=`MAX_DELAY` s).
+    pub fit_delay: bool,
 }
 
-/// Refines `fit` on the record `u` -> `y` (sample time `dt`, s) for at most `max_iter` iterations; returns
-/// the refined fit (its `reason` prefixed "time-domain: ...") or the input fit unchanged when no step lowers
-/// the simulation error. With `fit_delay` the input delay is estimated too (kept within 0..=`MAX_DELAY` s).
-pub fn refine_output_error(
-    fit: &TfFit,
+impl Default for OeOptions {
+    fn default() -> Self {
+        OeOptions {
+            max_iter: 100,
+            grad_tol: 1e-4,
+            cost_tol: 1e-2,
+            fit_delay: false,
+        }
+    }
+}
+
+/// Uncertainty of an output-error estimate: covariance of the parameters = noise variance x (J'J)^-1 at the
+/// optimum (initial condition projected out), propagated to DC gain, poles and zeros to first order.
+#[derive(Debug, Clone)]
+pub struct Uncertainty {
+    /// Samples N and the residual sum of squares at the optimum.
+    pub n_samples: usize,
+    pub sse: f64,
+    /// Free parameters d (n_poles + n_zeros + 1, + 1 with the delay).
+    pub n_params: usize,
+    /// Residual variance sse / (N - d).
+    pub noise_variance: f64,
+    /// Standard deviation of the DC gain.
+    pub dc_gain_std: f64,
+    /// (std of Re, std of Im) of each pole, in the order of the fit's `poles` (rad/s).
+    pub pole_std: Vec<C>,
+    /// (std of Re, std of Im) of each zero, in the order of the fit's `zeros` (rad/s).
+    pub zero_std: Vec<C>,
+    /// Standard deviation of the delay (s; NaN when it was not estimated).
+    pub delay_std: f64,
+}
+
+/// The scaled model's companion data: A = s^n + a_{n-1} s^{n-1} + .. + a_0, B = b_0 + .. + b_nz s^nz, and the
+/// output map y = c x + d u of B/A's controllable form (x_j = s^j/A [u]).
+struct Companion {
+    n: usize,
+    a: Vec<f64>,
+    b: Vec<f64>,
+    c: Vec<f64>,
+    d: f64,
+}
+
+impl Companion {
+    fn new(p: &Params) -> Self {
+        let dp = p.den_poly();
+        let n = dp.len() - 1;
+        let a = dp[..n].to_vec();
+        let b = p.b.clone();
+        let (c, d) = if b.len() == n + 1 {
+            let bn = b[n];
+            ((0..n).map(|j| b[j] - bn * a[j]).collect(), bn)
+        } else {
+            let mut c = vec![0.0; n];
+            c[..b.len()].copy_from_slice(&b);
+            (c, 0.0)
+        };
+        Companion { n, a, b, c, d }
+    }
+}
+
+/// Exact discretisation (hold `hold`, step `dt`) of x' = A x + B u (A m x m row-major):
+/// x+ = phi x + ga u_k + gb u_{k+1}.
+fn discretize_ss(
+    a: &[f64],
+    bvec: &[f64],
+    dt: f64,
+    hold: Hold,
+) -> Option<(Vec<f64>, Vec<f64>, Vec<f64>)> {
+    let m = bvec.len();
+    let mut big = DMatrix::<f64>::zeros(m + 2, m + 2);
+    for i in 0..m {
+        for j in 0..m {
+            big[(i, j)] = a[i * m + j] * dt;
+        }
+        big[(i, m)] = bvec[i] * dt;
+    }
+    big[(m, m + 1)] = 1.0;
+    if !big.iter().all(|v| v.is_finite()) || big.amax() > 1e6 {
+        return None;
+    }
+    let e = crate::sim::lti::expm(&big).ok()?;
+    if e.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let mut phi = vec![0.0; m * m];
+    for i in 0..m {
+        for j in 0..m {
+            phi[i * m + j] = e[(i, j)];
+        }
+    }
+    let g1: Vec<f64> = (0..m).map(|i| e[(i, m)]).collect();
+    let g2: Vec<f64> = (0..m).map(|i| e[(i, m + 1)]).collect();
+    Some(match hold {
+        Hold::Zoh => (phi, g1, vec![0.0; m]),
+        Hold::Foh => (phi, g1.iter().zip(&g2).map(|(x, y)| x - y).collect(), g2),
+    })
+}
+
+/// Companion matrix of A (row-major n x n) written into `out` at block offset (r0, c0) of an m-wide matrix.
+fn put_companion(out: &mut [f64], m: usize, r0: usize, c0: usize, a: &[f64]) {
+    let n = a.len();
+    for i in 0..n.saturating_sub(1) {
+        out[(r0 + i) * m + c0 + i + 1] = 1.0;
+    }
+    for j in 0..n {
+        out[(r0 + n - 1) * m + c0 + j] = -a[j];
+    }
+}
+
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// y <- phi x (n x n row-major).
+#[inline]
+fn matvec(phi: &[f64], x: &[f64], y: &mut [f64]) {
+    let n = x.len();
+    for i in 0..n {
+        y[i] = dot(&phi[i * n..(i + 1) * n], x);
+    }
+}
+
+/// Solves the symmetric positive (semi)definite system g x = r (m x m row-major) with Jacobi scaling and
+/// Cholesky, or a pseudo-inverse when it is singular.
+fn solve_spd(g: &[f64], r: &[f64], m: usize) -> Option<Vec<f64>> {
+    let sc: Vec<f64> = (0..m)
+        .map(|i| {
+            let d = g[i * m + i];
+            if d > 0.0 && d.is_finite() {
+                1.0 / d.sqrt()
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let a = DMatrix::from_fn(m, m, |i, j| g[i * m + j] * sc[i] * sc[j]);
+    let b = nalgebra::DVector::from_fn(m, |i, _| r[i] * sc[i]);
+    let x = match a.clone().cholesky() {
+        Some(c) => c.solve(&b),
+        None => a.svd(true, true).solve(&b, 1e-13).ok()?,
+    };
+    let out: Vec<f64> = (0..m).map(|i| x[i] * sc[i]).collect();
+    out.iter().all(|v| v.is_finite()).then_some(out)
+}
+
+/// The record and what stays fixed during one fit.
+struct Problem<'a> {
+    u: &'a [f64],
+    y: &'a [f64],
+    dt: f64,
+    omega0: f64,
+    hold: Hold,
+    initial: bool,
+    fit_delay: bool,
+    nz: usize,
+}
+
+/// One evaluation point: parameters, delay, and the cost with the initial condition `p` that minimises it.
+#[derive(Clone)]
+struct Point {
+    params: Params,
+    delay: f64,
+    cost: f64,
+    p: Vec<f64>,
+}
+
+impl Problem<'_> {
+    fn input(&self, delay: f64) -> std::borrow::Cow<'_, [f64]> {
+        if delay > 0.0 {
+            std::borrow::Cow::Owned(delayed(self.u, self.dt, delay))
+        } else {
+            std::borrow::Cow::Borrowed(self.u)
+        }
+    }
+
+    /// The cost at (params, delay): simulate B/A and the free responses, project the error on the latter.
+    /// None outside the feasible set (see [`feasible`]).
+    fn evaluate(&self, params: Params, delay: f64) -> Option<Point> {
+        let nyquist = std::f64::consts::PI / (self.dt * self.omega0);
+        if !params.poles().iter().all(|p| feasible(*p, nyquist)) {
+            return None;
+        }
+        let m = Companion::new(&params);
+        let n = m.n;
+        let dts = self.dt * self.omega0;
+        let mut ac = vec![0.0; n * n];
+        put_companion(&mut ac, n, 0, 0, &m.a);
+        let mut bv = vec![0.0; n];
+        bv[n - 1] = 1.0;
+        let (phi, ga, gb) = discretize_ss(&ac, &bv, dts, self.hold)?;
+        let u = self.input(delay);
+        let (y, nn) = (self.y, self.y.len());
+        let mut x = vec![0.0; n];
+        let mut xn = vec![0.0; n];
+        let mut h = vec![0.0; n];
+        h[n - 1] = 1.0;
+        let mut hn = vec![0.0; n];
+        let mut hth = vec![0.0; n * n];
+        let mut hte = vec![0.0; n];
+        let mut ee = 0.0;
+        let mut h_live = self.initial;
+        let h0: f64 = 1.0;
+        for k in 0..nn {
+            let e = y[k] - dot(&m.c, &x) - m.d * u[k];
+            ee += e * e;
+            if h_live {
+                for i in 0..n {
+                    hte[i] += h[i] * e;
+                    for j in i..n {
+                        hth[i * n + j] += h[i] * h[j];
+                    }
+                }
+                matvec(&phi, &h, &mut hn);
+                std::mem::swap(&mut h, &mut hn);
+                // A free response that has decayed to rounding level contributes nothing more.
+                if k % 32 == 0 && h.iter().map(|v| v.abs()).sum::<f64>() < 1e-17 * h0 {
+                    h_live = false;
+                }
+            }
+            if k + 1 < nn {
+                matvec(&phi, &x, &mut xn);
+                let (u0, u1) = (u[k], u[k + 1]);
+                for i in 0..n {
+                    xn[i] += ga[i] * u0 + gb[i] * u1;
+                }
+                std::mem::swap(&mut x, &mut xn);
+            }
+        }
+        if !ee.is_finite() {
+            return None;
+        }
+        let (cost, p) = if self.initial {
+            for i in 0..n {
+                for j in 0..i {
+                    hth[i * n + j] = hth[j * n + i];
+                }
+            }
+            let p = solve_spd(&hth, &hte, n)?;
+            let c = (ee - dot(&p, &hte)).max(0.0);
+            (c, p)
+        } else {
+            (ee, vec![0.0; n])
+        };
+        cost.is_finite().then_some(Point {
+            params,
+            delay,
+            cost,
+            p,
+        })
+    }
+
+    /// Number of parameters in the optimisation: denominator, numerator, delay.
+    fn n_theta(&self, n: usize) -> usize {
+        n + self.nz + 1 + usize::from(self.fit_delay)
+    }
+
+    /// Gauss-Newton matrix and gradient at `pt` in the optimisation parameters (initial condition projected
+    /// out): (G = J'(I - P_H)J, g = J'r, cost) with J = d y_hat / d theta and r = y - y_hat.
+    fn normal(&self, pt: &Point) -> Option<(Vec<f64>, Vec<f64>, f64)> {
+        let m = Companion::new(&pt.params);
+        let n = m.n;
+        let nb = self.nz + 1;
+        let nd = usize::from(self.fit_delay);
+        let nh = if self.initial { n } else { 0 };
+        let mt = n + nb + nd;
+        let mm = mt + nh;
+        // Augmented continuous system [x; h; z] (3n states), input u.
+        let s = 3 * n;
+        let mut a = vec![0.0; s * s];
+        put_companion(&mut a, s, 0, 0, &m.a);
+        put_companion(&mut a, s, n, n, &m.a);
+        put_companion(&mut a, s, 2 * n, 2 * n, &m.a);
+        for j in 0..n {
+            a[(3 * n - 1) * s + j] += m.c[j];
+            a[(3 * n - 1) * s + n + j] += pt.p[j];
+        }
+        let mut bv = vec![0.0; s];
+        bv[n - 1] = 1.0;
+        bv[3 * n - 1] = m.d;
+        let dts = self.dt * self.omega0;
+        let (phi, ga, gb) = discretize_ss(&a, &bv, dts, self.hold)?;
+        // Blocks of phi: x and h evolve alone, z takes x, h and itself.
+        let blk = |r: usize, c: usize| -> Vec<f64> {
+            let mut v = vec![0.0; n * n];
+            for i in 0..n {
+                for j in 0..n {
+                    v[i * n + j] = phi[(r + i) * s + c + j];
+                }
+            }
+            v
+        };
+        let (pxx, pzx, pzh, pzz) = (blk(0, 0), blk(2 * n, 0), blk(2 * n, n), blk(2 * n, 2 * n));
+        let (gax, gbx) = (&ga[..n], &gb[..n]);
+        let (gaz, gbz) = (&ga[2 * n..], &gb[2 * n..]);
+        let u = self.input(pt.delay);
+        let (y, nn) = (self.y, self.y.len());
+        let mut x = vec![0.0; n];
+        let mut h = vec![0.0; n];
+        h[n - 1] = 1.0;
+        let mut z = vec![0.0; n];
+        let (mut t1, mut t2, mut t3) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        let mut gram = vec![0.0; mm * mm];
+        let mut grad = vec![0.0; mm];
+        let mut col = vec![0.0; mm];
+        let mut cost = 0.0;
+        let mut h_live = self.initial;
+        for k in 0..nn {
+            let uk = u[k];
+            let yf = dot(&m.c, &x) + m.d * uk;
+            let yh = if h_live { dot(&pt.p, &h) } else { 0.0 };
+            let r = y[k] - yf - yh;
+            cost += r * r;
+            // s^n/A [u] = u - a.x (the last companion derivative).
+            let xn_top = uk - dot(&m.a, &x);
+            for i in 0..n {
+                col[i] = -z[i];
+            }
+            for j in 0..nb {
+                col[n + j] = if j < n { x[j] } else { xn_top };
+            }
+            if nd == 1 {
+                // d y_hat / d(delay in samples) = -dt' s'B/A [u]; s'^(j+1)/A [u] is x_{j+1}, the top one
+                // s'^n/A [u]; for a proper B the s'^(n+1)/A [u] term needs u' (the hold's slope).
+                let mut sd = 0.0;
+                for j in 0..nb {
+                    sd += m.b[j]
+                        * if j + 1 < n {
+                            x[j + 1]
+                        } else if j + 1 == n {
+                            xn_top
+                        } else {
+                            let du = if k + 1 < nn {
+                                (u[k + 1] - uk) / dts
+                            } else {
+                                0.0
+                            };
+                            let mut v = du;
+                            for i in 0..n {
+                                let xi1 = if i + 1 < n { x[i + 1] } else { xn_top };
+                                v -= m.a[i] * xi1;
+                            }
+                            v
+                        };
+                }
+                col[mt - 1] = -dts * sd;
+            }
+            let live_m = if h_live {
+                col[mt..mm].copy_from_slice(&h);
+                mm
+            } else {
+                mt
+            };
+            for i in 0..live_m {
+                let ci = col[i];
+                grad[i] += ci * r;
+                let row = &mut gram[i * mm..i * mm + live_m];
+                for j in i..live_m {
+                    row[j] += ci * col[j];
+                }
+            }
+            if k + 1 < nn {
+                let u1 = u[k + 1];
+                // z first: it reads the old x and h.
+                matvec(&pzz, &z, &mut t1);
+                matvec(&pzx, &x, &mut t2);
+                for i in 0..n {
+                    t1[i] += t2[i] + gaz[i] * uk + gbz[i] * u1;
+                }
+                if h_live {
+                    matvec(&pzh, &h, &mut t2);
+                    for i in 0..n {
+                        t1[i] += t2[i];
+                    }
+                }
+                std::mem::swap(&mut z, &mut t1);
+                matvec(&pxx, &x, &mut t3);
+                for i in 0..n {
+                    t3[i] += gax[i] * uk + gbx[i] * u1;
+                }
+                std::mem::swap(&mut x, &mut t3);
+                if h_live {
+                    matvec(&pxx, &h, &mut t2);
+                    std::mem::swap(&mut h, &mut t2);
+                    if k % 32 == 0 && h.iter().map(|v| v.abs()).sum::<f64>() < 1e-17 {
+                        h_live = false;
+                    }
+                }
+            }
+        }
+        for i in 0..mm {
+            for j in 0..i {
+                gram[i * mm + j] = gram[j * mm + i];
+            }
+        }
+        if !cost.is_finite() || !gram.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        // Project the initial condition out: G_TT - G_TH G_HH^-1 G_HT, g_T - G_TH G_HH^-1 g_H.
+        let (mut gr, mut gg) = (vec![0.0; mt * mt], grad[..mt].to_vec());
+        for i in 0..mt {
+            for j in 0..mt {
+                gr[i * mt + j] = gram[i * mm + j];
+            }
+        }
+        if nh > 0 {
+            let ghh: Vec<f64> = (0..nh * nh)
+                .map(|q| gram[(mt + q / nh) * mm + mt + q % nh])
+                .collect();
+            for j in 0..=mt {
+                // column j of G_HT (j == mt: g_H)
+                let rhs: Vec<f64> = (0..nh)
+                    .map(|q| {
+                        if j < mt {
+                            gram[(mt + q) * mm + j]
+                        } else {
+                            grad[mt + q]
+                        }
+                    })
+                    .collect();
+                let sol = solve_spd(&ghh, &rhs, nh)?;
+                for i in 0..mt {
+                    let v: f64 = (0..nh).map(|q| gram[i * mm + mt + q] * sol[q]).sum();
+                    if j < mt {
+                        gr[i * mt + j] -= v;
+                    } else {
+                        gg[i] -= v;
+                    }
+                }
+            }
+        }
+        // Chain rule from the polynomial coefficients a to the stable parameters.
+        let ta = den_jacobian(&pt.params);
+        let mut tfull = vec![0.0; mt * mt];
+        for i in 0..n {
+            for j in 0..n {
+                tfull[i * mt + j] = ta[i * n + j];
+            }
+        }
+        for i in n..mt {
+            tfull[i * mt + i] = 1.0;
+        }
+        let mut tmp = vec![0.0; mt * mt];
+        for i in 0..mt {
+            for j in 0..mt {
+                tmp[i * mt + j] = (0..mt).map(|q| gr[i * mt + q] * tfull[q * mt + j]).sum();
+            }
+        }
+        let mut g_theta = vec![0.0; mt * mt];
+        for i in 0..mt {
+            for j in 0..mt {
+                g_theta[i * mt + j] = (0..mt).map(|q| tfull[q * mt + i] * tmp[q * mt + j]).sum();
+            }
+        }
+        let grad_theta: Vec<f64> = (0..mt)
+            .map(|j| (0..mt).map(|q| tfull[q * mt + j] * gg[q]).sum())
+            .collect();
+        Some((g_theta, grad_theta, cost))
+    }
+}
+
+/// A pole the fit may use: an oscillation faster than the Nyquist frequency `nyquist` aliases onto the band
+/// (the fit would spend it on noise), so complex poles keep |Im p| below it; a real pole only needs to stay
+/// within what the discretisation resolves (100 x Nyquist: beyond, it is a plain gain).
+fn feasible(p: C, nyquist: f64) -> bool {
+    if p.im != 0.0 {
+        p.im.abs() < nyquist
+    } else {
+        -p.re < 100.0 * nyquist
+    }
+}
+
+/// `fit` with poles outside the feasible set pulled inside it (a start, not an estimate).
+fn pulled_inside(fit: &TfFit, nyquist: f64) -> TfFit {
+    let mut f = fit.clone();
+    for p in f.poles.iter_mut() {
+        if !feasible(*p, nyquist) {
+            *p = if p.im != 0.0 {
+                C::new(p.re.max(-0.9 * nyquist), 0.9 * nyquist * p.im.signum())
+            } else {
+                C::new(-90.0 * nyquist, 0.0)
+            };
+        }
+    }
+    f
+}
+
+/// d a_i / d theta_j (n x n row-major): the denominator's ascending coefficients (monic term dropped) against
+/// the stable parameters in `Params::to_vec` order.
+fn den_jacobian(p: &Params) -> Vec<f64> {
+    let mut factors: Vec<Vec<f64>> = p
+        .quads
+        .iter()
+        .map(|&(a, b)| vec![b.exp(), a.exp(), 1.0])
+        .collect();
+    if let Some(r) = p.real {
+        factors.push(vec![r.exp(), 1.0]);
+    }
+    let n = p.n_den();
+    let mul = |x: &[f64], y: &[f64]| {
+        let mut r = vec![0.0; x.len() + y.len() - 1];
+        for (i, a) in x.iter().enumerate() {
+            for (j, b) in y.iter().enumerate() {
+                r[i + j] += a * b;
+            }
+        }
+        r
+    };
+    let others = |f: usize| {
+        let mut q = vec![1.0];
+        for (g, fac) in factors.iter().enumerate() {
+            if g != f {
+                q = mul(&q, fac);
+            }
+        }
+        q
+    };
+    let mut out = vec![0.0; n * n];
+    let mut col = 0;
+    for (f, fac) in factors.iter().enumerate() {
+        let rest = others(f);
+        // Derivative polynomials of this factor: e^a s and e^b for a quadratic, e^c for a real factor.
+        let derivs: Vec<Vec<f64>> = if fac.len() == 3 {
+            vec![vec![0.0, fac[1]], vec![fac[0]]]
+        } else {
+            vec![vec![fac[0]]]
+        };
+        for d in derivs {
+            let poly = mul(&rest, &d);
+            for (i, v) in poly.iter().enumerate().take(n) {
+                out[i * n + col] = *v;
+            }
+            col += 1;
+        }
+    }
+    out
+}
+
+/// Poles (scaled) and their derivatives against the denominator parameters, in `Params::poles` order.
+fn pole_gradients(p: &Params) -> Vec<(C, Vec<C>)> {
+    let n = p.n_den();
+    let poles = p.poles();
+    let mut out = Vec::with_capacity(n);
+    let mut k = 0;
+    for (q, &(a, b)) in p.quads.iter().enumerate() {
+        let (c1, c0) = (a.exp(), b.exp());
+        for _ in 0..2 {
+            let r = poles[k];
+            let den = r * 2.0 + c1;
+            let mut g = vec![C::new(0.0, 0.0); n];
+            // r^2 + c1 r + c0 = 0  =>  dr = -(r dc1 + dc0) / (2 r + c1), with dc = c dtheta.
+            g[2 * q] = -(r * c1) / den;
+            g[2 * q + 1] = -C::new(c0, 0.0) / den;
+            out.push((r, g));
+            k += 1;
+        }
+    }
+    if p.real.is_some() {
+        let r = poles[k];
+        let mut g = vec![C::new(0.0, 0.0); n];
+        g[n - 1] = r;
+        out.push((r, g));
+    }
+    out
+}
+
+/// Standard deviations of the real and imaginary part of a complex quantity with gradient `g` against
+/// parameters of covariance `cov` (m x m row-major).
+fn complex_std(g: &[(usize, C)], cov: &[f64], m: usize) -> C {
+    let (mut vr, mut vi) = (0.0, 0.0);
+    for &(i, gi) in g {
+        for &(j, gj) in g {
+            vr += gi.re * cov[i * m + j] * gj.re;
+            vi += gi.im * cov[i * m + j] * gj.im;
+        }
+    }
+    C::new(vr.max(0.0).sqrt(), vi.max(0.0).sqrt())
+}
+
+fn uncertainty(prob: &Problem, pt: &Point, g_theta: &[f64], n_samples: usize) -> Uncertainty {
+    let n = pt.params.n_den();
+    let mt = prob.n_theta(n);
+    let sse = pt.cost;
+    let dof = n_samples.saturating_sub(mt).max(1);
+    let s2 = sse / dof as f64;
+    // Covariance = s2 (J'J)^-1, column by column.
+    let mut cov = vec![f64::NAN; mt * mt];
+    for j in 0..mt {
+        let mut e = vec![0.0; mt];
+        e[j] = 1.0;
+        if let Some(c) = solve_spd(g_theta, &e, mt) {
+            for i in 0..mt {
+                cov[i * mt + j] = s2 * c[i];
+            }
+        }
+    }
+    let w0 = prob.omega0;
+    let pole_std: Vec<C> = pole_gradients(&pt.params)
+        .iter()
+        .map(|(_, g)| {
+            let gi: Vec<(usize, C)> = g.iter().enumerate().map(|(i, v)| (i, v * w0)).collect();
+            complex_std(&gi, &cov, mt)
+        })
+        .collect();
+    let b = &pt.params.b;
+    let zero_std: Vec<C> = roots_ascending(b)
+        .iter()
+        .map(|&zr| {
+            // B(z) = 0  =>  dz/db_j = -z^j / B'(z).
+            let dbz: C = (1..b.len())
+                .map(|j| zr.powi(j as i32 - 1) * (j as f64 * b[j]))
+                .sum();
+            let gi: Vec<(usize, C)> = (0..b.len())
+                .map(|j| (n + j, -(zr.powi(j as i32)) / dbz * w0))
+                .collect();
+            complex_std(&gi, &cov, mt)
+        })
+        .collect();
+    // DC gain b_0 / a_0: a_0 is the product of the constant terms e^b (and e^c).
+    let a0 = pt.params.den_poly()[0];
+    let dc = b[0] / a0;
+    let mut gdc: Vec<(usize, C)> = vec![(n, C::new(1.0 / a0, 0.0))];
+    for q in 0..pt.params.quads.len() {
+        gdc.push((2 * q + 1, C::new(-dc, 0.0)));
+    }
+    if pt.params.real.is_some() {
+        gdc.push((n - 1, C::new(-dc, 0.0)));
+    }
+    let dc_gain_std = complex_std(&gdc, &cov, mt).re;
+    let delay_std = if prob.fit_delay {
+        cov[(mt - 1) * mt + mt - 1].max(0.0).sqrt() * prob.dt
+    } else {
+        f64::NAN
+    };
+    Uncertainty {
+        n_samples,
+        sse,
+        n_params: mt,
+        noise_variance: s2,
+        dc_gain_std,
+        pole_std,
+        zero_std,
+        delay_std,
+    }
+}
+
+fn geometric_mean_magnitude(poles: &[C]) -> f64 {
+    if poles.is_empty() {
+        return 1.0;
+    }
+    let s: f64 = poles.iter().map(|p| p.norm().max(1e-9).ln()).sum();
+    (s / poles.len() as f64).exp()
+}
+
+/// Fits the structure of `starts[0]` to the record `u` -> `y` (sample time `dt`, s) by output error from
+/// the best of `starts` (fits of this structure, e.g. the frequency-domain fit and neighbouring structures'
+/// optima extended to it); returns the fit with its `uncertainty`, `cost` the residual sum of squares.
+pub fn fit_output_error(
+    starts: &[TfFit],
     u: &[f64],
     y: &[f64],
     dt: f64,
     sim: &SimOptions,
-    max_iter: usize,
-    fit_delay: bool,
+    opts: &OeOptions,
 ) -> Result<TfFit> {
     check_finite("u", u)?;
     check_finite("y", y)?;
@@ -55,148 +718,312 @@ pub fn refine_output_error(
             y.len()
         ));
     }
-    let omega0 = {
-        let logs: Vec<f64> = fit.poles.iter().map(|p| p.norm().max(1e-9).ln()).collect();
-        if logs.is_empty() {
-            1.0
-        } else {
-            (logs.iter().sum::<f64>() / logs.len() as f64).exp()
-        }
+    let Some(first) = starts.first() else {
+        return invalid("output-error fit needs a starting fit");
     };
-    let mut p = Params::from_fit(fit, omega0).ok_or_else(|| {
-        QuadError::Numerical("time-domain refinement: cannot parametrise the fit".into())
-    })?;
-    // The delay rides along as the last parameter, in samples so its steps are of order one.
-    let split = |v: &[f64]| -> (Vec<f64>, f64) {
-        if fit_delay {
-            (
-                v[..v.len() - 1].to_vec(),
-                (v[v.len() - 1] * dt).clamp(0.0, MAX_DELAY),
-            )
-        } else {
-            (v.to_vec(), fit.delay)
-        }
-    };
-    let mut delay = fit.delay;
-    let mut r = residual(&p, omega0, u, y, dt, delay, sim).ok_or_else(|| {
-        QuadError::Numerical("time-domain refinement: initial simulation failed".into())
-    })?;
-    let mut cost: f64 = r.iter().map(|v| v * v).sum();
-    let start_cost = cost;
-    let mut theta = p.to_vec();
-    if fit_delay {
-        theta.push(delay / dt);
+    if !(dt.is_finite() && dt > 0.0) {
+        return invalid(format!("dt must be positive and finite, got {dt}"));
     }
-    let np = theta.len();
-    let mut mu = 1e-3;
+    let (np, nz) = (first.n_poles, first.n_zeros);
+    if np == 0 {
+        return invalid("output-error fit needs at least one pole");
+    }
+    let need =
+        np + nz + 1 + usize::from(opts.fit_delay) + if sim.estimate_initial { np } else { 0 };
+    if y.len() <= need {
+        return invalid(format!(
+            "too few samples ({}) for {np} poles and {nz} zeros",
+            y.len()
+        ));
+    }
+    // Each start in its own scaled variable (the geometric mean of its pole magnitudes keeps its
+    // coefficients of order one); the fit continues from the best.
+    let nyquist = std::f64::consts::PI / dt;
+    let mut best: Option<(Problem, Point)> = None;
+    for st in starts.iter().filter(|s| s.n_poles == np && s.n_zeros == nz) {
+        let st = pulled_inside(st, nyquist);
+        let prob = Problem {
+            u,
+            y,
+            dt,
+            omega0: geometric_mean_magnitude(&st.poles),
+            hold: sim.hold,
+            initial: sim.estimate_initial,
+            fit_delay: opts.fit_delay,
+            nz,
+        };
+        let Some(params) = Params::from_fit(&st, prob.omega0) else {
+            continue;
+        };
+        let delay = st.delay.clamp(0.0, MAX_DELAY);
+        if let Some(pt) = prob.evaluate(params, delay) {
+            if best.as_ref().map(|(_, b)| pt.cost < b.cost).unwrap_or(true) {
+                best = Some((prob, pt));
+            }
+        }
+    }
+    let Some((prob, mut pt)) = best else {
+        return Err(QuadError::Numerical(
+            "output-error fit: no start could be simulated".into(),
+        ));
+    };
+    let mt = prob.n_theta(np);
+    let mut mu = 1e-4;
     let mut iterations = 0;
-    let mut reason = format!("not converged: {max_iter} iterations reached");
     let mut converged = false;
-    'outer: for it in 1..=max_iter {
-        iterations = it;
-        // Forward-difference Jacobian of the residual.
-        let mut jac = DMatrix::<f64>::zeros(r.len(), np);
-        for i in 0..np {
-            let h = 1e-6 * theta[i].abs().max(1.0);
-            let mut tp = theta.clone();
-            tp[i] += h;
-            let (tq, dq) = split(&tp);
-            let mut q = p.clone();
-            q.set_from(&tq);
-            let ri = match residual(&q, omega0, u, y, dt, dq, sim) {
-                Some(v) => v,
-                None => {
-                    reason = "Jacobian simulation failed".into();
+    let mut reason = format!("not converged: {} iterations reached", opts.max_iter);
+    let mut last: Option<(Vec<f64>, Vec<f64>)> = None;
+    let mut gains: Vec<f64> = Vec::new();
+    'outer: for it in 0..=opts.max_iter {
+        let Some((g, grad, _)) = prob.normal(&pt) else {
+            reason = "output-error fit: the sensitivity simulation failed".into();
+            break;
+        };
+        let mut grad = grad;
+        let mut g = g;
+        let theta0 = {
+            let mut v = pt.params.to_vec();
+            if prob.fit_delay {
+                v.push(pt.delay / dt);
+            }
+            v
+        };
+        if prob.fit_delay {
+            // Projected step: a delay at a bound whose descent direction points outward is held there.
+            let k = mt - 1;
+            let d = pt.delay;
+            if (d <= 0.0 && grad[k] < 0.0) || (d >= MAX_DELAY && grad[k] > 0.0) {
+                for j in 0..mt {
+                    g[k * mt + j] = 0.0;
+                    g[j * mt + k] = 0.0;
+                }
+                g[k * mt + k] = 1.0;
+                grad[k] = 0.0;
+            }
+        }
+        // Gradient criterion: the Gauss-Newton decrease still available, relative to the cost.
+        let decrement = solve_spd(&g, &grad, mt)
+            .map(|d| dot(&d, &grad))
+            .unwrap_or(f64::INFINITY);
+        last = Some((g.clone(), grad.clone()));
+        let variance = pt.cost.max(1e-300) / y.len() as f64;
+        if decrement <= opts.grad_tol * variance {
+            converged = true;
+            reason = "converged (gradient criterion)".into();
+            break;
+        }
+        if it == opts.max_iter {
+            break;
+        }
+        iterations = it + 1;
+        loop {
+            let mut lhs = g.clone();
+            for i in 0..mt {
+                lhs[i * mt + i] += mu * g[i * mt + i].max(1e-12);
+            }
+            let Some(step) = solve_spd(&lhs, &grad, mt) else {
+                mu *= 10.0;
+                if mu > 1e10 {
                     break 'outer;
                 }
+                continue;
             };
-            for (k, (a, b)) in ri.iter().zip(&r).enumerate() {
-                jac[(k, i)] = (a - b) / h;
-            }
-        }
-        let rv = DVector::from_column_slice(&r);
-        if fit_delay {
-            // Projected LM: a delay at a bound whose descent direction points out of [0, MAX_DELAY] is held
-            // there for this iteration; its clamped step would otherwise stall every step of the others.
-            let k = np - 1;
-            let (d, gk) = (theta[k] * dt, jac.column(k).dot(&rv));
-            if (d <= 0.0 && gk > 0.0) || (d >= MAX_DELAY && gk < 0.0) {
-                jac.column_mut(k).fill(0.0);
-            }
-        }
-        let a = jac.tr_mul(&jac);
-        let g = jac.tr_mul(&rv);
-        loop {
-            let mut lhs = a.clone();
-            for i in 0..np {
-                lhs[(i, i)] += mu * a[(i, i)].max(1e-12);
-            }
-            let h = match lhs.cholesky() {
-                Some(c) => c.solve(&(-&g)),
-                None => {
-                    mu *= 10.0;
-                    if mu > 1e12 {
-                        reason = "no further decrease possible".into();
+            let cand: Vec<f64> = theta0.iter().zip(&step).map(|(t, d)| t + d).collect();
+            let mut q = pt.params.clone();
+            q.set_from(&cand[..np + nz + 1]);
+            let delay = if prob.fit_delay {
+                (cand[mt - 1] * dt).clamp(0.0, MAX_DELAY)
+            } else {
+                pt.delay
+            };
+            if let Some(c) = prob.evaluate(q, delay) {
+                if c.cost < pt.cost {
+                    let gain = (pt.cost - c.cost) / variance;
+                    pt = c;
+                    mu = (mu / 4.0).max(1e-9);
+                    gains.push(gain);
+                    if gains.len() >= 3
+                        && gains[gains.len() - 3..].iter().sum::<f64>() < opts.cost_tol
+                    {
                         converged = true;
+                        reason = "converged (relative cost criterion)".into();
+                        last = None;
                         break 'outer;
                     }
-                    continue;
-                }
-            };
-            let cand: Vec<f64> = theta.iter().zip(h.iter()).map(|(t, d)| t + d).collect();
-            let (tq, dq) = split(&cand);
-            let mut q = p.clone();
-            q.set_from(&tq);
-            if let Some(rn) = residual(&q, omega0, u, y, dt, dq, sim) {
-                {
-                    let cn: f64 = rn.iter().map(|v| v * v).sum();
-                    if cn < cost {
-                        let dec = (cost - cn) / cost;
-                        p = q;
-                        delay = dq;
-                        theta = p.to_vec();
-                        if fit_delay {
-                            theta.push(delay / dt);
-                        }
-                        r = rn;
-                        cost = cn;
-                        mu = (mu / 3.0).max(1e-9);
-                        if dec < 1e-8 {
-                            reason = "cost decrease below tolerance".into();
-                            converged = true;
-                            break 'outer;
-                        }
-                        break;
-                    }
+                    break;
                 }
             }
             mu *= 4.0;
-            if mu > 1e12 {
-                reason = "no further decrease possible (local minimum)".into();
+            if mu > 1e10 {
+                // No step lowers the cost: a minimum to rounding level even though the decrement is not tiny.
                 converged = true;
+                reason = "converged (no further decrease possible)".into();
                 break 'outer;
             }
         }
     }
-    if cost >= start_cost {
-        return Ok(fit.clone());
-    }
-    let (num, den, poles, zeros) = p.physical(omega0);
+    let g_final = match last {
+        Some((g, _)) => g,
+        None => match prob.normal(&pt) {
+            Some((g, _, _)) => g,
+            None => vec![f64::NAN; mt * mt],
+        },
+    };
+    let unc = uncertainty(&prob, &pt, &g_final, y.len());
+    let (num, den, poles, zeros) = pt.params.physical(prob.omega0);
     Ok(TfFit {
         num,
         den,
         poles,
         zeros,
-        delay,
-        lm_iterations: fit.lm_iterations + iterations,
-        converged: fit.converged && converged,
-        reason: if fit.converged && converged {
-            format!("time-domain: {reason}")
-        } else if !fit.converged {
-            fit.reason.clone()
+        n_poles: np,
+        n_zeros: nz,
+        delay: pt.delay,
+        cost: pt.cost,
+        vf_iterations: first.vf_iterations,
+        lm_iterations: iterations,
+        converged,
+        reason: if converged {
+            format!("output error: {reason}")
         } else {
-            format!("time-domain: {reason}")
+            reason
         },
-        ..fit.clone()
+        uncertainty: Some(unc),
     })
+}
+
+/// The fit of one structure more (one zero or one pole) that reproduces `fit` exactly (a zero at infinity:
+/// numerator coefficient 0) or nearly (a real pole far above the others, gain kept): a start for the larger
+/// structure that is as good as the smaller one's optimum.
+/// `nyquist` is pi / dt of the record (rad/s).
+pub fn extend(fit: &TfFit, n_poles: usize, n_zeros: usize, nyquist: f64) -> Option<TfFit> {
+    let mut f = fit.clone();
+    if n_poles == fit.n_poles && n_zeros == fit.n_zeros + 1 {
+        f.num.insert(0, 0.0);
+        f.n_zeros = n_zeros;
+    } else if n_poles == fit.n_poles + 1 && n_zeros == fit.n_zeros {
+        // Above the other poles but below the Nyquist frequency the output-error fit keeps poles under.
+        let top = fit.poles.iter().map(|p| p.norm()).fold(1e-3, f64::max);
+        let r = (10.0 * top).min(50.0 * nyquist).max(top * 1.01);
+        f.poles.push(C::new(-r, 0.0));
+        f.num = f.num.iter().map(|v| v * r).collect();
+        f.n_poles = n_poles;
+    } else {
+        return None;
+    }
+    f.uncertainty = None;
+    Some(f)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ident::fitting::fit_frequency_response;
+    use crate::ident::simulate::simulate_tf;
+
+    fn chirp(n: usize, dt: f64) -> Vec<f64> {
+        let t_end = n as f64 * dt;
+        let k = (100.0f64).ln() / t_end;
+        (0..n)
+            .map(|i| {
+                let t = i as f64 * dt;
+                (2.0 * std::f64::consts::PI * 0.05 * ((k * t).exp() - 1.0) / k).sin()
+            })
+            .collect()
+    }
+
+    fn noise(n: usize, seed: u64) -> Vec<f64> {
+        let mut s = seed;
+        (0..n)
+            .map(|_| {
+                // splitmix64 + Box-Muller-free sum of uniforms (an approximate normal is enough here)
+                let mut acc = 0.0;
+                for _ in 0..12 {
+                    s = s.wrapping_add(0x9E3779B97F4A7C15);
+                    let mut z = s;
+                    z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
+                    z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
+                    z ^= z >> 31;
+                    acc += (z >> 11) as f64 / (1u64 << 53) as f64;
+                }
+                acc - 6.0
+            })
+            .collect()
+    }
+
+    fn start(num: &[f64], den: &[f64], np: usize, nz: usize) -> TfFit {
+        let w: Vec<f64> = (0..60).map(|i| 0.3 * 1.08f64.powi(i)).collect();
+        let h: Vec<C> = w
+            .iter()
+            .map(|&wk| {
+                let s = C::new(0.0, wk);
+                let pv = |p: &[f64]| p.iter().fold(C::new(0.0, 0.0), |a, &c| a * s + c);
+                // a 5 % gain error so the refinement has something to do
+                pv(num) / pv(den) * 1.05
+            })
+            .collect();
+        let wt: Vec<f64> = h.iter().map(|v| 1.0 / v.norm()).collect();
+        fit_frequency_response(&w, &h, &wt, np, nz, &Default::default()).unwrap()
+    }
+
+    #[test]
+    fn reaches_the_truth_from_a_biased_start_and_its_gradient_is_exact() {
+        let dt = 0.002;
+        let u = chirp(20000, dt);
+        let (num, den) = ([380.0], [1.0, 18.0, 400.0]);
+        let y0 = simulate_tf(&num, &den, 0.0, &u, dt, Hold::Foh).unwrap();
+        let sd = 0.02 * (y0.iter().map(|v| v * v).sum::<f64>() / y0.len() as f64).sqrt();
+        let y: Vec<f64> = y0
+            .iter()
+            .zip(noise(y0.len(), 1))
+            .map(|(a, e)| a + sd * e)
+            .collect();
+        let st = start(&num, &den, 2, 0);
+        let f = fit_output_error(
+            &[st.clone()],
+            &u,
+            &y,
+            dt,
+            &SimOptions::default(),
+            &OeOptions::default(),
+        )
+        .unwrap();
+        assert!(f.converged, "{}", f.reason);
+        assert!((f.dc_gain() / 0.95 - 1.0).abs() < 0.01, "{}", f.dc_gain());
+        let unc = f.uncertainty.as_ref().unwrap();
+        assert!((unc.noise_variance / (sd * sd) - 1.0).abs() < 0.1);
+        assert!(unc.dc_gain_std > 0.0 && unc.dc_gain_std < 0.01);
+        // The analytic gradient against central differences of the cost at the start.
+        let prob = Problem {
+            u: &u,
+            y: &y,
+            dt,
+            omega0: geometric_mean_magnitude(&st.poles),
+            hold: Hold::Foh,
+            initial: true,
+            fit_delay: false,
+            nz: 0,
+        };
+        let p0 = Params::from_fit(&st, prob.omega0).unwrap();
+        let pt = prob.evaluate(p0.clone(), 0.0).unwrap();
+        let (_, grad, cost) = prob.normal(&pt).unwrap();
+        assert!((cost / pt.cost - 1.0).abs() < 1e-9);
+        let th = p0.to_vec();
+        for i in 0..th.len() {
+            let h = 1e-6;
+            let c = |d: f64| {
+                let mut v = th.clone();
+                v[i] += d;
+                let mut q = p0.clone();
+                q.set_from(&v);
+                prob.evaluate(q, 0.0).unwrap().cost
+            };
+            let fd = -(c(h) - c(-h)) / (2.0 * h) / 2.0;
+            assert!(
+                (fd - grad[i]).abs() < 1e-4 * grad[i].abs().max(1e-6 * cost),
+                "{i}: {fd} vs {}",
+                grad[i]
+            );
+        }
+    }
 }

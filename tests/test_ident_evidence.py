@@ -1,0 +1,95 @@
+"""Evidence and uncertainty of the identification: MATLAB's criteria, cross-validation, FRF random-error bounds,
+and output-error parameter covariances that match the spread over noise realisations."""
+
+import control as ct
+import numpy as np
+import pytest
+from ident_synth import TRUTHS, chirp_flight
+from quadhinf import Experiment
+from quadhinf.ident import estimate_frf, fit_tf, select_nominal
+
+s = ct.tf("s")
+
+
+def _white_flight(G, seed: int, n: int = 8000, fs: float = 100.0, noise: float = 0.1) -> Experiment:
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / fs
+    u = rng.standard_normal(n)
+    y = ct.forced_response(G, t, u).outputs
+    y = y + noise * np.std(y) * rng.standard_normal(n)
+    return Experiment(t, u, y, axis="pitch")
+
+
+def test_frf_bounds_cover_the_truth_at_their_level():
+    G = 8.0 / (s + 4.0)
+    inside_mag, inside_ph, total = 0, 0, 0
+    for seed in range(4):
+        frf = estimate_frf(_white_flight(G, seed), segment_s=10.0)
+        # The samples see G through the simulation's first-order hold: compare with that discrete response.
+        gd = ct.sample_system(G, 0.01, method="foh")
+        g = np.asarray(gd(np.exp(1j * frf.omega * 0.01))).ravel()
+        lo, hi = frf.magnitude_bounds(0.95)
+        plo, phi = frf.phase_bounds(0.95)
+        assert np.all(lo <= np.abs(frf.response)) and np.all(np.abs(frf.response) <= hi)
+        inside_mag += int(np.sum((np.abs(g) >= lo) & (np.abs(g) <= hi)))
+        ph = np.angle(g) + 2 * np.pi * np.round((plo + phi) / 2 / (2 * np.pi) - np.angle(g) / (2 * np.pi))
+        inside_ph += int(np.sum((ph >= plo) & (ph <= phi)))
+        total += frf.omega.size
+    assert 0.88 < inside_mag / total < 0.995
+    assert 0.88 < inside_ph / total < 0.995
+    # Wider at a higher level, and a single average says nothing.
+    lo99, hi99 = frf.magnitude_bounds(0.99)
+    assert np.all(hi99 >= hi) and np.all(lo99 <= lo)
+    with pytest.raises(ValueError, match="level"):
+        frf.magnitude_bounds(1.5)
+
+
+def test_criteria_follow_matlab_definitions_and_repr_shows_them():
+    e = chirp_flight(TRUTHS["2p"], seed=1, periods=1, period_s=20.0, fs=100.0)
+    table = fit_tf(e, poles=[1, 2, 3], zeros=[0, 1])
+    y = np.asarray(e.output)
+    for r in table.rows:
+        n, d = y.size, r["n_poles"] + r["n_zeros"] + 1
+        v = ((1 - r["fit_percent"] / 100) * np.linalg.norm(y - y.mean())) ** 2 / n
+        assert r["loss"] == pytest.approx(v, rel=1e-6)
+        assert r["aic"] == pytest.approx(n * np.log(v) + 2 * d + n * (np.log(2 * np.pi) + 1), rel=1e-9)
+        assert r["bic"] == pytest.approx(n * np.log(v) + n * (np.log(2 * np.pi) + 1) + d * np.log(n), rel=1e-9)
+        assert r["fpe"] == pytest.approx(v * (1 + d / n) / (1 - d / n), rel=1e-9)
+    best = table.best_rows()[0]
+    assert (best["n_poles"], best["n_zeros"]) == (2, 0)
+    assert "bic" in repr(table) and "aic" in repr(table)
+    with pytest.raises(ValueError, match="criterion"):
+        table.best_rows(criterion="r2")
+
+
+def test_cross_validation_matrix_and_nominal_choice():
+    flights = [chirp_flight(TRUTHS["2p"], seed=i, periods=1, period_s=20.0, fs=100.0) for i in range(3)]
+    flights.append(chirp_flight(TRUTHS["3p"], seed=5, periods=1, period_s=20.0, fs=100.0))
+    table = fit_tf(flights, poles=[2, 3], zeros=[0])
+    cv = table.cross_validation()
+    assert cv.shape == (4, 4)
+    fp = [r["fit_percent"] for r in table.best_rows()]
+    assert np.allclose(np.diag(cv), fp, atol=1e-6)
+    # The two flights of one system validate each other; the odd one out does not.
+    assert cv[0, 1] > 97 and cv[1, 0] > 97 and cv[0, 3] < cv[0, 1] and cv[3, 0] < cv[1, 0]
+    i, _ = select_nominal(table.best(), cross_validation=cv)
+    assert i in (0, 1, 2)
+
+
+def test_reported_std_matches_the_spread_over_noise_realisations():
+    G = TRUTHS["2p"]
+    dc, dc_std, pre, pre_std = [], [], [], []
+    for seed in range(16):
+        e = chirp_flight(G, seed=seed, noise=0.05, periods=1, period_s=20.0, fs=100.0)
+        r = fit_tf(e, poles=2, zeros=0).rows[0]
+        assert r["method"] == "output error" and r["converged"]
+        dc.append(r["dc_gain"])
+        dc_std.append(r["dc_gain_std"])
+        k = int(np.argmax(r["poles"].imag))
+        pre.append(r["poles"][k])
+        pre_std.append(r["pole_std"][k])
+    pre, pre_std = np.array(pre), np.array(pre_std)
+    for spread, reported in ((np.std(dc, ddof=1), np.mean(dc_std)),
+                             (np.std(pre.real, ddof=1), np.mean(pre_std.real)),
+                             (np.std(pre.imag, ddof=1), np.mean(pre_std.imag))):
+        assert 0.5 < spread / reported < 2.0, (spread, reported)
