@@ -46,7 +46,7 @@ def test_frf_bounds_cover_the_truth_at_their_level():
 
 def test_criteria_follow_matlab_definitions_and_repr_shows_them():
     e = chirp_flight(TRUTHS["2p"], seed=1, periods=1, period_s=20.0, fs=100.0)
-    table = fit_tf(e, poles=[1, 2, 3], zeros=[0, 1])
+    table = fit_tf(e, poles=[1, 2, 3], zeros=[0, 1], refine="time")
     y = np.asarray(e.output)
     for r in table.rows:
         n, d = y.size, r["n_poles"] + r["n_zeros"] + 1
@@ -55,7 +55,7 @@ def test_criteria_follow_matlab_definitions_and_repr_shows_them():
         assert r["aic"] == pytest.approx(n * np.log(v) + 2 * d + n * (np.log(2 * np.pi) + 1), rel=1e-9)
         assert r["bic"] == pytest.approx(n * np.log(v) + n * (np.log(2 * np.pi) + 1) + d * np.log(n), rel=1e-9)
         assert r["fpe"] == pytest.approx(v * (1 + d / n) / (1 - d / n), rel=1e-9)
-    best = table.best_rows()[0]
+    best = table.best_rows(criterion="bic")[0]
     assert (best["n_poles"], best["n_zeros"]) == (2, 0)
     assert "bic" in repr(table) and "aic" in repr(table)
     with pytest.raises(ValueError, match="criterion"):
@@ -65,7 +65,7 @@ def test_criteria_follow_matlab_definitions_and_repr_shows_them():
 def test_cross_validation_matrix_and_nominal_choice():
     flights = [chirp_flight(TRUTHS["2p"], seed=i, periods=1, period_s=20.0, fs=100.0) for i in range(3)]
     flights.append(chirp_flight(TRUTHS["3p"], seed=5, periods=1, period_s=20.0, fs=100.0))
-    table = fit_tf(flights, poles=[2, 3], zeros=[0])
+    table = fit_tf(flights, poles=[2, 3], zeros=[0], refine="time")
     cv = table.cross_validation()
     assert cv.shape == (4, 4)
     fp = [r["fit_percent"] for r in table.best_rows()]
@@ -81,7 +81,7 @@ def test_reported_std_matches_the_spread_over_noise_realisations():
     dc, dc_std, pre, pre_std = [], [], [], []
     for seed in range(16):
         e = chirp_flight(G, seed=seed, noise=0.05, periods=1, period_s=20.0, fs=100.0)
-        r = fit_tf(e, poles=2, zeros=0).rows[0]
+        r = fit_tf(e, poles=2, zeros=0, refine="time").rows[0]
         assert r["method"] == "output error" and r["converged"]
         dc.append(r["dc_gain"])
         dc_std.append(r["dc_gain_std"])

@@ -21,7 +21,7 @@ from quadhinf.ident import (
 def table():
     flights = [chirp_flight(TRUTHS[k], seed=i, noise=noise, periods=1, period_s=60.0)
                for i, (k, noise) in enumerate((("3p", 0.02), ("4p1z", 0.05), ("2p", 0.03)))]
-    return fit_tf(flights)
+    return fit_tf(flights, refine="time")
 
 
 def _band(frf):
@@ -30,7 +30,7 @@ def _band(frf):
 
 @pytest.mark.parametrize("i,key", [(0, "3p"), (1, "4p1z"), (2, "2p")])
 def test_selected_model_matches_the_truth(table, i, key):
-    best = table.best_rows()[i]
+    best = table.best_rows(criterion="bic")[i]
     truth = TRUTHS[key]
     w = _band(table.frfs[i])
     g = np.asarray(best["model"](1j * w)).ravel()
@@ -44,7 +44,7 @@ def test_selected_model_matches_the_truth(table, i, key):
 
 
 def test_three_pole_truth_poles_within_3_percent(table):
-    best = table.best_rows()[0]
+    best = table.best_rows(criterion="bic")[0]
     assert (best["n_poles"], best["n_zeros"]) == (3, 0)
     for p0 in TRUTHS["3p"].poles():
         assert np.min(np.abs(best["poles"] - p0)) < 0.03 * abs(p0)
@@ -65,7 +65,7 @@ def test_table_shape_rows_and_repr(table):
 
 
 def test_best_is_the_smallest_structure_within_the_evidence_margin(table):
-    for i, best in enumerate(table.best_rows()):
+    for i, best in enumerate(table.best_rows(criterion="bic")):
         eligible = [r for r in table.item_rows(i) if r["model"] is not None and r["stable"] and r["rhp_zeros"] == 0
                     and r["converged"]]
         top = min(r["bic"] for r in eligible)

@@ -46,8 +46,9 @@ def test_best_model_beats_arx22_on_stick_inputs(fname, reader, t0, t1, axis):
     u = np.asarray(e.reference) - np.mean(e.reference)
     y = np.asarray(e.output) - np.mean(e.output)
     seg = Experiment(e.t, u, y, axis=axis, name=e.name)
-    # The default identification (output-error optimum of every structure, structure by evidence).
-    table = fit_tf(seg)
+    # Output-error fits with the delay estimated: the logs carry about one logging sample of delay,
+    # which ARX(2,2, nk=1) contains by construction.
+    table = fit_tf(seg, refine="time+delay")
     best = table.best_rows()[0]
     arx = arx_simulated_fit(u, y)
     assert best["stable"] and best["rhp_zeros"] == 0

@@ -15,10 +15,13 @@ from quadhinf._validate import as_1d_finite, as_int
 from quadhinf.experiment import Experiment
 from quadhinf.ident.frf import FRF, _from_core, _options
 
-#: Evidence margin of :meth:`FitTable.best_rows`: structures whose criterion (BIC by default) is within this many
+#: Evidence margin of :meth:`FitTable.best_rows`: structures whose criterion (BIC, AIC, FPE) is within this many
 #: units of the lowest are not distinguishable by the data (Kass & Raftery: a BIC difference below 2 is "not worth
 #: more than a bare mention"), and the one with the fewest parameters wins.
 EVIDENCE_MARGIN = 2.0
+
+#: Fits within this many fit-percent points of the best are "practically equal" under ``criterion="fit"``.
+FIT_TIE_POINTS = 0.5
 
 
 #: Highest fitted order: beyond it a fit has more parameters than any flight's band resolves (and the list of
@@ -204,7 +207,8 @@ def _set_criteria(row: dict, sse: float, n: int, delay_estimated: bool) -> None:
     aic = N ln V + 2 d + N (ln 2 pi + 1), bic = N ln V + N (ln 2 pi + 1) + d ln N, fpe = V (1 + d/N) / (1 - d/N)."""
     d = _n_params(row, delay_estimated)
     if not (np.isfinite(sse) and sse > 0 and n > d):
-        dict.update(row, n_params=d, n_residuals=n, loss=float("nan"), aic=float("nan"), bic=float("nan"), fpe=float("nan"))
+        nan = float("nan")
+        dict.update(row, n_params=d, n_residuals=n, loss=nan, aic=nan, bic=nan, fpe=nan)
         return
     v = sse / n
     const = n * (np.log(2 * np.pi) + 1.0)
@@ -286,23 +290,34 @@ class FitTable:
     def _eligible(r: dict) -> bool:
         return _has_model(r) and r["stable"] and r["rhp_zeros"] == 0 and r["status"] == "converged"
 
-    def best_rows(self, *, criterion: str = "bic", margin: float = EVIDENCE_MARGIN) -> list[dict]:
-        """The selected row of every data item, by evidence.
+    def best_rows(self, *, criterion: str = "fit", margin: float | None = None) -> list[dict]:
+        """The selected row of every data item.
 
         Rule: drop failed, unstable and right-half-plane-zero models (the quadrotor shows no non-minimum-phase
         behaviour), and models whose fit did not converge (used only, with a warning, when nothing else is
-        left). Among the rest, every structure whose ``criterion`` ("bic", "aic" or "fpe"; see the class) is
-        within ``margin`` of the lowest is supported equally well by the data; of those the one with the fewest
-        parameters wins (then fewer poles, then the lower criterion). For "fpe", whose scale is the loss,
-        ``margin`` is read on N ln(fpe). Raises ValueError naming the item when no stable minimum-phase model
-        exists.
+        left). Among the rest, every structure whose ``criterion`` is within ``margin`` of the best is supported
+        equally well by the data; of those the one with the fewest parameters wins (then fewer poles, then the
+        better criterion). ``criterion`` "bic", "aic" or "fpe" (see the class; margin default
+        :data:`EVIDENCE_MARGIN`; for "fpe", whose scale is the loss, read on N ln(fpe)) is the evidence rule for
+        output-error fits (``fit_tf(..., refine="time")``); "fit" (default) ranks by minus the fit percent
+        with margin :data:`FIT_TIE_POINTS` points (by ``frf_error`` relative margin of that many percent for
+        items without an experiment). Raises ValueError naming the item when no stable minimum-phase model exists.
         """
-        if criterion not in ("bic", "aic", "fpe"):
-            raise ValueError(f"criterion must be 'bic', 'aic' or 'fpe', got {criterion!r}")
+        if criterion not in ("fit", "bic", "aic", "fpe"):
+            raise ValueError(f"criterion must be 'fit', 'bic', 'aic' or 'fpe', got {criterion!r}")
+        if margin is None:
+            margin = FIT_TIE_POINTS if criterion == "fit" else EVIDENCE_MARGIN
         if isinstance(margin, bool) or not isinstance(margin, numbers.Real) or not margin >= 0:
             raise ValueError(f"margin must be a non-negative number, got {margin!r}")
+        frf_only = [f.experiment is None for f in self.frfs]
 
         def score(r):
+            if criterion == "fit":
+                if frf_only[r["index"]] or not np.isfinite(r["fit_percent"]):
+                    v = 100.0 * np.log(r["frf_error"]) if r["frf_error"] > 0 else -np.inf
+                else:
+                    v = -r["fit_percent"]
+                return v if np.isfinite(v) else np.inf
             v = r.get(criterion, np.nan)
             if criterion == "fpe":
                 v = r["n_residuals"] * np.log(v)
@@ -325,7 +340,7 @@ class FitTable:
             out.append(min(close, key=lambda r: (r.get("n_params", 0), r["n_poles"], score(r))))
         return out
 
-    def best(self, *, criterion: str = "bic", margin: float = EVIDENCE_MARGIN) -> list[ct.TransferFunction]:
+    def best(self, *, criterion: str = "fit", margin: float | None = None) -> list[ct.TransferFunction]:
         """One model per data item, chosen by :meth:`best_rows`'s rule."""
         return [r["model"] for r in self.best_rows(criterion=criterion, margin=margin)]
 
@@ -366,7 +381,7 @@ class FitTable:
         except ValueError:
             chosen = set()
         lines = [f"FitTable: {self.n_items} data item(s) x {len(self.rows) // max(self.n_items, 1)} structures "
-                 f"(* = best: fewest parameters with BIC within {EVIDENCE_MARGIN:g} of the lowest)",
+                 f"(* = best: fewest parameters within {FIT_TIE_POINTS} fit points of the best)",
                  f"{'item':>4} {'poles':>5} {'zeros':>5} {'fit %':>8} {'frf err':>8} {'aic':>11} {'bic':>11} "
                  f"{'fpe':>10} {'stable':>6} {'rhp z':>5}  status"]
         for r in self.rows:
@@ -405,7 +420,7 @@ def _delay_for(item, delay) -> float:
 
 def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[int] | int = range(0, 4),
            delay: float | str = 0.0, fmin_hz: float | None = None, fmax_hz: float | None = None,
-           hold: str = "foh", refine: str | None = "time") -> FitTable:
+           hold: str = "foh", refine: str | None = None) -> FitTable:
     """Fit every structure (n_poles in ``poles``, n_zeros in ``zeros``, n_zeros <= n_poles) to every item of
     ``data`` (an Experiment, an FRF, or a list of either) in one parallel call into the Rust core.
 
@@ -418,10 +433,11 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
     sensitivity equations), started from the best of the frequency-domain fit and the smaller neighbouring
     structures' optima, stopped by a gradient criterion (the Gauss-Newton decrease left is below 1e-4 of the
     residual variance cost / N: the parameters are within 1 % of a standard deviation of the optimum) or a
-    relative-cost one (two accepted steps in a row each gain less than 1e-4 of it), not an iteration cap (100 is a safety
-    limit reported as non-convergence). ``refine="time+delay"`` also estimates an input delay (0..0.5 s; in the
-    rows' ``delay``, the ``model`` being the rational part); ``refine=None`` keeps the frequency-domain fits
-    (FRF-only data always does). The fit percent is the model simulated on the experiment's reference (initial
+    relative-cost one (the last three accepted steps together gain less than 1e-2 of it), not an iteration cap
+    (100 is a safety limit reported as non-convergence). ``refine="time+delay"`` also estimates an input delay
+    (0..0.5 s; in the rows' ``delay``, the ``model`` being the rational part); ``refine=None`` (the default for
+    now: the paper campaign's structure check is calibrated on it) keeps the frequency-domain fits (FRF-only
+    data always does). The fit percent is the model simulated on the experiment's reference (initial
     state estimated) against its output. ``delay`` (s) is modelled as exp(-s delay); "auto" uses the estimate
     of :func:`quadhinf.ident.estimate_delay` (phase excess over minimum-phase models) where it is significant.
     Rows carry the evidence (``aic``, ``bic``, ``fpe``) and the uncertainty (``dc_gain_std``, ``pole_std``,

@@ -170,6 +170,10 @@ fn matvec(phi: &[f64], x: &[f64], y: &mut [f64]) {
 /// Solves the symmetric positive (semi)definite system g x = r (m x m row-major) with Jacobi scaling and
 /// Cholesky, or a pseudo-inverse when it is singular.
 fn solve_spd(g: &[f64], r: &[f64], m: usize) -> Option<Vec<f64>> {
+    // Non-finite input would send the SVD fallback into an endless iteration.
+    if !g.iter().chain(r).all(|v| v.is_finite()) {
+        return None;
+    }
     let sc: Vec<f64> = (0..m)
         .map(|i| {
             let d = g[i * m + i];
@@ -980,7 +984,7 @@ mod tests {
             .collect();
         let st = start(&num, &den, 2, 0);
         let f = fit_output_error(
-            &[st.clone()],
+            std::slice::from_ref(&st),
             &u,
             &y,
             dt,
