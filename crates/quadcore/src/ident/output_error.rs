@@ -124,7 +124,7 @@ fn discretize_ss(
     if !big.iter().all(|v| v.is_finite()) || big.amax() > 1e6 {
         return None;
     }
-    let e = crate::sim::lti::expm(&big).ok()?;
+    let e = crate::linalg::expm(&big).ok()?;
     if e.iter().any(|v| !v.is_finite()) {
         return None;
     }
