@@ -44,7 +44,7 @@ def campaign() -> None:
 
         flights = [chirp_flight(TRUTHS["3p"], seed=i) for i in range(17)]
         src = "synthetic"
-    t = best_of(lambda: fit_tf(flights), 3)
+    t = best_of(lambda: fit_tf(flights, refine="time"), 3)
     tf = best_of(lambda: fit_tf(flights, refine=None), 3)
     n = sum(len(f) for f in flights)
     print(f"campaign ({src}): {len(flights)} flights ({n} samples) x 15 structures, output error: {t * 1e3:.0f} ms "
@@ -74,8 +74,8 @@ def output_error_vs_scipy() -> None:
     e = chirp_flight(TRUTHS["3p"], seed=1, noise=0.02, periods=1, period_s=60.0)
     u, y, dt = np.asarray(e.reference), np.asarray(e.output), e.dt
     start = fit_tf(e, poles=3, zeros=0, refine=None).rows[0]
-    t_ours = best_of(lambda: fit_tf(e, poles=3, zeros=0), 3)
-    ours = fit_tf(e, poles=3, zeros=0).rows[0]
+    t_ours = best_of(lambda: fit_tf(e, poles=3, zeros=0, refine="time"), 3)
+    ours = fit_tf(e, poles=3, zeros=0, refine="time").rows[0]
     den0, num0 = start["model"].den[0][0], start["model"].num[0][0]
     n = len(den0) - 1
 
@@ -95,7 +95,8 @@ def output_error_vs_scipy() -> None:
     res = theirs()
     sse_ours, sse_scipy = ours["sse"], float(np.sum(res.fun ** 2))
     print(f"output-error 3-pole fit, {len(y)} samples: core {t_ours * 1e3:.1f} ms (FRF + frequency fit + ML) vs "
-          f"scipy least_squares {t_scipy * 1e3:.0f} ms ({res.nfev} evaluations): {t_scipy / t_ours:.0f}x; "
+          f"scipy least_squares {t_scipy * 1e3:.0f} ms ({res.nfev} steps, {res.njev} Jacobians): "
+          f"{t_scipy / t_ours:.0f}x; "
           f"residual sum of squares core {sse_ours:.6g} vs scipy {sse_scipy:.6g} (ratio {sse_ours / sse_scipy:.6f})")
 
 
