@@ -12,10 +12,23 @@ stays cheap.
 from __future__ import annotations
 
 import importlib
+import pathlib
 
-from quadhinf._core import __version__
-from quadhinf.errors import ModelError, QuadhinfError, SynthesisError
-from quadhinf.experiment import Experiment
+
+def _refuse_stale_extension() -> None:
+    # The extension is abi3 (_core.abi3.so) since the stable-ABI build; a version-tagged one left in a source tree by
+    # an older `maturin develop` would be imported instead (Python prefers it) and silently run old Rust code.
+    here = pathlib.Path(__file__).parent
+    stale = sorted(here.glob("_core.cpython-*.so"))
+    if stale and (here / "_core.abi3.so").exists():
+        raise ImportError(f"{stale[0]} is a stale build of quadhinf._core that shadows _core.abi3.so: delete it")
+
+
+_refuse_stale_extension()
+
+from quadhinf._core import __version__  # noqa: E402
+from quadhinf.errors import ModelError, QuadhinfError, SynthesisError  # noqa: E402
+from quadhinf.experiment import Experiment  # noqa: E402
 
 #: The sub-modules loaded on first attribute access.
 SUBMODULES = (
