@@ -150,3 +150,15 @@ def test_bad_constraints_are_clear_errors(problem):
         hinfstruct(G, "pid", Ws=Ws, Wu=paper.WU, W=W, constraints={"overshoot": 5})
     with pytest.raises(ValueError, match="disk_margin"):
         hinfstruct(G, "pid", Ws=Ws, Wu=paper.WU, W=W, constraints={"disk_margin": -1})
+
+
+def test_dask_starts_equal_local(problem):
+    distributed = pytest.importorskip("dask.distributed")
+    G, W, Ws = problem
+    kw = dict(Ws=Ws, Wu=paper.WU, W=W, n_starts=3, seed=3, max_iter=20)
+    local = hinfstruct(G, "pid", **kw)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        remote = hinfstruct(G, "pid", client=client, **kw)
+    assert remote.gains == local.gains
+    assert [r["theta"] for r in remote.starts] == [r["theta"] for r in local.starts]
