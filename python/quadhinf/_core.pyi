@@ -191,6 +191,36 @@ def mixed_loop_matrices(
     g: Model, k: Model, w: Model, ws: Model, wu: Model, omega: Array, spread: float, dt: float | None = None
 ) -> NDArray[np.complex128]: ...
 
+class HinfStructProblem:
+    """Fixed-structure H-inf tuning of a tunable block on generalized plants (quadcore::design::hinfstruct)."""
+
+    def __new__(
+        cls,
+        plants: Sequence[tuple[Array, Array, Array, Array, int, int, float | None]],
+        code: Array,
+        a: Array,
+        b: Array,
+        value: Array,
+        names: Sequence[str],
+        shape: tuple[int, int, int],
+        ea: Array,
+        eb: Array,
+        ec: Array,
+        ed: Array,
+        lower: Sequence[float],
+        upper: Sequence[float],
+        per_decade: int = 40,
+        omega: Sequence[float] | None = None,
+        constraints: Sequence[tuple[int, float, float]] = ...,
+        penalty: float = 10.0,
+    ) -> HinfStructProblem: ...
+    def evaluate(self, theta: Sequence[float]) -> dict: ...
+    def solve(
+        self, x0: Sequence[float], starts: Sequence[int], *, seed: int = 0, spread: float = 1.0, max_iter: int = 200,
+        ftol: float = 1e-9,
+    ) -> list[dict]: ...
+    def grid(self, i: int) -> NDArray[np.float64]: ...
+
 # ------------------------------------------------------------------------------------------------ identification
 
 def ident_estimate_frf(
