@@ -55,6 +55,7 @@ class TfFit(TypedDict):
     lm_iterations: int
     converged: bool
     reason: str
+    uncertainty: object  # parameter uncertainty of the fit
 
 class _FitRowBase(TypedDict):
     index: int
@@ -77,6 +78,7 @@ class FitRow(_FitRowBase, total=False):
     lm_iterations: int
     converged: bool
     reason: str
+    uncertainty: object
 
 class DelayEstimate(TypedDict):
     delay: float  # s
@@ -323,6 +325,8 @@ class HinfStructProblem:
         upper: Array,
         per_decade: int = 40,
         omega: Array | None = None,
+        constraints: Sequence[object] = (),
+        penalty: float = 10.0,
     ) -> HinfStructProblem: ...
     def evaluate(self, theta: Array) -> dict[str, NDArray[np.float64]]: ...
     def grid(self, i: int) -> NDArray[np.float64]: ...
