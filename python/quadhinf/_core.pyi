@@ -305,35 +305,6 @@ def ident_estimate_delay_frf(
     tie: float = 0.1,
 ) -> PhaseDelay: ...
 
-class HinfStructProblem:
-    """A structured H-inf tuning problem over generalized plants (see quadhinf.design.hinfstruct)."""
-
-    def __new__(
-        cls,
-        plants: Sequence[object],
-        code: object,
-        a: object,
-        b: object,
-        value: object,
-        names: Sequence[str],
-        shape: object,
-        ea: object,
-        eb: object,
-        ec: object,
-        ed: object,
-        lower: Array,
-        upper: Array,
-        per_decade: int = 40,
-        omega: Array | None = None,
-        constraints: Sequence[object] = (),
-        penalty: float = 10.0,
-    ) -> HinfStructProblem: ...
-    def evaluate(self, theta: Array) -> dict[str, NDArray[np.float64]]: ...
-    def grid(self, i: int) -> NDArray[np.float64]: ...
-    def solve(
-        self, x0: Array, starts: int, *, seed: int = 0, spread: float = 1.0, max_iter: int = 200, ftol: float = 1e-9
-    ) -> list[dict[str, object]]: ...
-
 # ---------------------------------------------------------------------------------------------------- simulation
 
 def airframe_defaults() -> dict[str, float | list[float]]: ...

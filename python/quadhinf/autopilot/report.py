@@ -97,9 +97,9 @@ def figures(replay: Replay, tuned: TuneResult | None, out: pathlib.Path) -> list
         G = tuned.plants[0]
         fig, axs = plt.subplots(1, 2, figsize=(9, 3.2))
         for label, c in (("old", tuned.old), ("new", tuned.new)):
-            t, y, _ = step_response(c, G, t_final=1.0)
+            t, y, _ = step_response(c, G, horizon=1.0)
             axs[0].plot(t, y, label=label)
-            t, y, _ = step_response(c, G, t_final=1.0, disturbance=True)
+            t, y, _ = step_response(c, G, horizon=1.0, disturbance=True)
             axs[1].plot(t, y, label=label)
         axs[0].set_title("rate setpoint step")
         axs[1].set_title("torque disturbance step")

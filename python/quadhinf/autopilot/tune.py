@@ -137,13 +137,13 @@ def robust_stability(G, W, ctrl: FirmwareController, *, Ws, Wu) -> dict:
               Ws=_discrete(Ws, dt, "tustin"), Wu=Wu, omega=_grid(dt))
 
 
-def step_response(ctrl: FirmwareController, G, *, t_final: float = 1.0, disturbance: bool = False):
+def step_response(ctrl: FirmwareController, G, *, horizon: float = 1.0, disturbance: bool = False):
     """Rate-loop step response of the 2-DOF firmware controller around ``G``: setpoint step (rad/s) -> rate, or
     (``disturbance``) a unit step of torque command at the plant input -> rate. Returns ``(t, y, u)``."""
     from quadhinf.autopilot.replay import closed_loop
 
     dt = ctrl.dt
-    n = int(round(t_final / dt)) + 1
+    n = int(round(horizon / dt)) + 1
     t = dt * np.arange(n)
     if not disturbance:
         loop = closed_loop(ctrl, G)
@@ -161,9 +161,9 @@ def loop_metrics(ctrl: FirmwareController, G) -> dict:
     response."""
     from quadhinf.analysis import step_metrics
 
-    t, y, u = step_response(ctrl, G, t_final=2.0)
+    t, y, u = step_response(ctrl, G, horizon=2.0)
     m = {k: float(v) for k, v in dict(step_metrics(t, y)).items()}
-    td, yd, _ = step_response(ctrl, G, t_final=2.0, disturbance=True)
+    td, yd, _ = step_response(ctrl, G, horizon=2.0, disturbance=True)
     m["disturbance_peak"] = float(np.max(np.abs(yd)))
     m["u_peak"] = float(np.max(np.abs(u)))
     return m

@@ -258,7 +258,7 @@ class StructuredDesign:
         out["total"] = hinfnorm(T)
         return out
 
-    def step(self, i: int = 0, t_final: float = 2.0, dt: float = 1e-3):
+    def step(self, i: int = 0, horizon: float = 2.0, dt: float = 1e-3):
         """Unit reference step of plant i's loop: (t, y, u), t in s (continuous structures)."""
         if self.structure.dt is not None:
             raise ValueError("step is simulated in continuous time; the structure is discrete")
@@ -269,15 +269,15 @@ class StructuredDesign:
         Dz = np.vstack([np.array([1.0, 0.0]) - P.D[P.nz], [0.0, 1.0]])
         Pyu = GeneralizedPlant(P.A, P.B, np.vstack([Cz, P.C2]), np.vstack([Dz, P.D[P.nz:]]), 1, 1, 2, P.ny)
         T = Pyu.lft(self.controller)
-        t = np.arange(0.0, t_final + dt / 2, dt)
+        t = np.arange(0.0, horizon + dt / 2, dt)
         out = ct.forced_response(T, t, np.ones_like(t)).outputs
         return t, np.asarray(out[0]).ravel(), np.asarray(out[1]).ravel()
 
-    def step_metrics(self, i: int = 0, t_final: float = 2.0) -> dict:
+    def step_metrics(self, i: int = 0, horizon: float = 2.0) -> dict:
         """``analysis.step_metrics`` of plant i's unit reference step."""
         from quadhinf.analysis.step import step_metrics
 
-        t, y, _ = self.step(i, t_final)
+        t, y, _ = self.step(i, horizon)
         return step_metrics(t, y)
 
     def mu(self, i: int = 0, *, omega=None) -> dict:

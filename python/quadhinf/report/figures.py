@@ -27,12 +27,12 @@ RAD2DEG = 180.0 / np.pi
 #: Length (s) of the window of Fig. 2.8: the chirp's first sweep, where the curves can still be told apart.
 FIT_WINDOW_S = 20.0
 COLORS = {"hinf": "tab:blue", "hinf6": "tab:cyan", "hinf_1khz": "tab:purple", "pid": "tab:red", "mu": "tab:green",
-          "nominal": "tab:red", "paper": "k"}
+          "pid_tuned": "tab:orange", "nominal": "tab:red", "paper": "k"}
 LABELS = {"hinf": "H-inf (full order)", "hinf6": "H-inf reduced (6th)", "hinf_1khz": "H-inf 1 kHz discrete",
-          "pid": "PID (paper's gains)", "mu": "mu-synthesis"}
+          "pid": "PID (paper's gains)", "pid_tuned": "PID tuned by hinfstruct", "mu": "mu-synthesis"}
 # the 1 kHz controllers of the simulations (Fig. 4.2, Monte-Carlo)
 LABELS_1KHZ = {"hinf": "H-inf, 6th order at 1 kHz", "pid": "PID (paper's gains) at 1 kHz",
-               "mu": "mu-synthesis at 1 kHz"}
+               "pid_tuned": "PID tuned by hinfstruct at 1 kHz", "mu": "mu-synthesis at 1 kHz"}
 
 plt.rcParams.update({"font.size": 10, "axes.titlesize": 11, "axes.labelsize": 10, "legend.fontsize": 8.5,
                      "axes.grid": True, "grid.alpha": 0.3, "figure.dpi": 100})

@@ -25,6 +25,7 @@ import numpy as np
 
 from quadhinf import analysis, datasets, design, fmu, ident, paper, runtime, sim
 from quadhinf import uncertainty as unc
+from quadhinf.design.hinf import loop_stack
 from quadhinf.report import loops
 from quadhinf.report.describe import describe_third_order, fastest_uncancelled_pole
 from quadhinf.report.serialize import dumps, model_to_dict, write_models
@@ -110,6 +111,8 @@ class Track:
     Kd: Any = None
     pid: Any = None
     pid_d: Any = None
+    pid_tuned: Any = None
+    pid_tuned_d: Any = None
     mu_design: Any = None
     Kmu: Any = None
     Kmu_d: Any = None
@@ -508,9 +511,51 @@ def _pid(tr: Track) -> None:
     tr.pid_d = design.discretize(tr.pid, dt=DT)
 
 
+#: Peak |T| bound of the structured PID: the stacked norm alone trades overshoot for a lower norm (12.9 % on the
+#: paper's pitch problem), so the tuned PID is held to the paper's overshoot class by bounding |T|.
+PID_MAX_T = 1.03
+
+
+def _structured_pid(tr: Track) -> None:
+    """The paper's PID structure tuned by design.hinfstruct against the same stacked norm as the H-inf design
+    (||[Ws S; Wu K S; W T]||inf), from the paper's gains, with peak |T| <= PID_MAX_T."""
+    kp, ki, kd = paper.PID_GAINS[tr.axis]
+    d = design.hinfstruct(tr.G, "pid", Ws=tr.Ws, Wu=WU, W=tr.W, x0={"kp": kp, "ki": ki, "kd": kd}, n_starts=4,
+                          seed=0, constraints={"max_complementary": PID_MAX_T})
+    tr.extra["pid_tuned_design"] = d
+    tr.pid_tuned = ct.ss(d.controller)
+    tr.pid_tuned_d = design.discretize(tr.pid_tuned, dt=DT)
+    tr.numbers["pid_tuned_norm"] = float(d.norm)
+    for name, value in d.gains.items():
+        tr.numbers[f"pid_tuned_{name}"] = float(value)
+    tr.numbers["pid_paper_norm"] = float(loops.weighted_peaks(tr.G, tr.pid, Ws=tr.Ws, Wu=WU, W=tr.W,
+                                                              omega=np.logspace(-1, 3, 50))["total"])
+
+
+def _worst_nominal_performance(models: list, K, Ws) -> float:
+    """max over models of ||[Ws S; Wu K S]||inf (no uncertainty term: the models are the spread)."""
+    return max(float(loops.hinf(loop_stack(G, K, Ws, WU, 0.0)[0:2, 0])) for G in models)
+
+
+def _campaign_pid(ar: AxisResult, tr: Track) -> None:
+    """A PID tuned on every flight's model at once (the spread itself as the uncertainty) against one tuned on the
+    nominal model with the cover W, both judged by the worst performance over the flight models."""
+    kp, ki, kd = paper.PID_GAINS[tr.axis]
+    nominal = design.hinfstruct(tr.G, "pid", Ws=tr.Ws, Wu=WU, W=tr.W, x0={"kp": kp, "ki": ki, "kd": kd},
+                                n_starts=4, seed=0)
+    # the nominal design's gains start the campaign search, so it can only do better on the campaign's objective
+    campaign = design.hinfstruct(list(ar.best), "pid", Ws=tr.Ws, Wu=WU, x0=dict(nominal.gains), n_starts=4,
+                                 seed=0)
+    tr.extra["pid_campaign_design"] = campaign
+    tr.numbers["pid_campaign_worst"] = _worst_nominal_performance(ar.best, ct.ss(campaign.controller), tr.Ws)
+    tr.numbers["pid_nominal_worst"] = _worst_nominal_performance(ar.best, ct.ss(nominal.controller), tr.Ws)
+    tr.numbers["pid_campaign_models"] = len(ar.best)
+
+
 def _step_responses(tr: Track, horizon: float, omega: np.ndarray) -> None:
     """Nominal step responses and weighted-loop peaks of every controller that exists on this track."""
-    candidates = {"hinf": tr.K, "hinf6": tr.K6, "hinf_1khz": tr.Kd, "pid": tr.pid, "mu": tr.Kmu}
+    candidates = {"hinf": tr.K, "hinf6": tr.K6, "hinf_1khz": tr.Kd, "pid": tr.pid, "pid_tuned": tr.pid_tuned,
+                  "mu": tr.Kmu}
     for name, K in candidates.items():
         if K is None:
             continue
@@ -545,7 +590,7 @@ def _largest_rp_gain(tr: Track) -> None:
 
 
 def _mu_curves(tr: Track, omega: np.ndarray) -> None:
-    for name, K in (("hinf", tr.K), ("pid", tr.pid), ("mu", tr.Kmu)):
+    for name, K in (("hinf", tr.K), ("pid", tr.pid), ("pid_tuned", tr.pid_tuned), ("mu", tr.Kmu)):
         if K is None:
             continue
         r = analysis.mu(tr.G, tr.W, K, Ws=tr.Ws, Wu=WU, omega=omega)
@@ -557,7 +602,8 @@ def _mu_curves(tr: Track, omega: np.ndarray) -> None:
 
 
 def _discrete_controllers(tr: Track) -> dict:
-    return {k: v for k, v in (("hinf", tr.Kd), ("pid", tr.pid_d), ("mu", tr.Kmu_d)) if v is not None}
+    return {k: v for k, v in (("hinf", tr.Kd), ("pid", tr.pid_d), ("pid_tuned", tr.pid_tuned_d), ("mu", tr.Kmu_d))
+            if v is not None}
 
 
 def _disturbance_test(tr: Track, seed: int, horizon: float) -> None:
@@ -670,6 +716,10 @@ def _run_track(run: StageRunner, ar: AxisResult, tr: Track, cfg: Config) -> None
     if nm == "identified":
         run.run("runtime_speed", lambda: _runtime_speed(tr), requires={"1 kHz controller": tr.Kd}, **kw)
     run.run("pid", lambda: _pid(tr), **kw)
+    run.run("hinfstruct", lambda: _structured_pid(tr), requires={"plant": tr.G, "Ws": tr.Ws, "W": tr.W}, **kw)
+    if nm == "identified":
+        run.run("campaign_pid", lambda: _campaign_pid(ar, tr), requires={"flight models": ar.best, "Ws": tr.Ws},
+                **kw)
     if cfg.musyn:
         run.run("musyn", lambda: _musyn(tr), requires={"plant": tr.G, "W": tr.W, "Ws": tr.Ws}, **kw)
         if nm == "printed":

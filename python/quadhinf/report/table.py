@@ -346,6 +346,31 @@ def build_table(results) -> list[Row]:
             add(S, "PID: frequency of max |W T|", ax, RECOMPUTED["pid_max_WT_omega"].get(ax), "printed",
                 "pid_peak_WT_peak_omega", ("pid", "step"), "rad/s")
 
+        S = "Structured H-inf PID (design.hinfstruct): the paper's PID structure tuned on the same stacked norm"
+        for track, src in (("printed", "paper's printed model"), ("identified", "our flights")):
+            if track == "printed" and not results.config.printed_track:
+                continue
+            made = ("hinfstruct",)
+            add(S, "||[WsS; WuU; WT]||inf, paper's PID gains", ax, None, track, "pid_paper_norm", made,
+                source=src)
+            add(S, "||[WsS; WuU; WT]||inf, tuned PID (peak |T| <= 1.03)", ax, None, track,
+                "pid_tuned_norm", made, source=src)
+            for g in ("kp", "ki", "kd"):
+                add(S, f"tuned PID {g}", ax, None, track, f"pid_tuned_{g}", made, source=src)
+            add(S, "tuned PID: nominal overshoot", ax, PRINTED["comparator_overshoot_sim"], track,
+                "pid_tuned_overshoot", (*made, "step"), "%", source=src)
+            add(S, "tuned PID: nominal 2 % settling time", ax, RECOMPUTED["pid_settling"][ax], track,
+                "pid_tuned_settling_time", (*made, "step"), "s", source=src)
+            add(S, "tuned PID: max |W T|", ax, None, track, "pid_tuned_peak_WT", (*made, "step"), source=src)
+            add(S, "tuned PID: peak RP mu", ax, None, track, "pid_tuned_rp_peak", (*made, "mu"), source=src)
+            if track == "identified" and results.config.mc_runs > 0:
+                add(S, "tuned PID: Monte-Carlo stable share", ax, None, track, "mc_pid_tuned_stable_share",
+                    (*made, "monte_carlo"), "%", transform=lambda v: 100 * v, source=src)
+        add(S, "PID tuned on every flight model at once: worst ||[WsS; WuU]||inf over the flights", ax, None,
+            "identified", "pid_campaign_worst", ("campaign_pid",))
+        add(S, "PID tuned on the nominal model with the cover: worst ||[WsS; WuU]||inf over the flights", ax,
+            None, "identified", "pid_nominal_worst", ("campaign_pid",))
+
     # speed, measured in this run (first axis that has it)
     S = "Speed in this run vs what a user would pick instead (REFERENCE.md)"
     first = next(iter(results.axes), None)
