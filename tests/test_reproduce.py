@@ -190,3 +190,17 @@ def test_artifacts(run):
     models = read_models(out / "controllers" / f"{AXIS}_identified_hinf.json")
     assert models["discrete"].dt == pytest.approx(1e-3)
     assert ct.ss(models["reduced"]).nstates == 6
+
+
+def test_structured_pid_beats_the_papers_and_the_campaign_pid_the_nominal(run):
+    # issue 16's checks, on the pipeline's own numbers: the hinfstruct PID on the paper's printed pitch problem
+    # has a lower stacked norm than the paper's PID and meets its step specs; the PID tuned on every flight model
+    # at once has a worst case over those models no worse than the one tuned on the nominal model with the cover
+    results, _, _ = run
+    _needs(results, "hinfstruct", "printed")
+    p = results.axes[AXIS].printed.numbers
+    assert p["pid_tuned_norm"] < p["pid_paper_norm"]
+    assert p["pid_tuned_overshoot"] < 10.1 and p["pid_tuned_settling_time"] < 0.93
+    _needs(results, "campaign_pid", "identified")
+    n = results.axes[AXIS].identified.numbers
+    assert n["pid_campaign_worst"] <= n["pid_nominal_worst"] * (1 + 1e-9)
