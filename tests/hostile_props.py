@@ -241,10 +241,9 @@ def _flight():
     return _FLIGHT[0]
 
 
-# The shared logs beside the repository (as tests/test_io.py finds them).
-_LOGS = __import__("pathlib").Path(__file__).resolve().parents[1] / ".." / "shared" / "flightlogs"
-if not _LOGS.is_dir():
-    _LOGS = __import__("pathlib").Path("/work/shared/flightlogs")
+# The shared logs beside the repository (found as every test finds them).
+from shared_logs import LOGS as _LOGS  # noqa: E402
+
 _LOG_FILES = ("px4_testflight1.ulg", "ardupilot_erle_brain3.BIN")
 
 

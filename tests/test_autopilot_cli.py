@@ -2,16 +2,10 @@
 run about a minute each and are measured by hand (docs/autopilot.md)."""
 
 import json
-import pathlib
 
 import pytest
 from quadhinf.cli import main
-
-LOGS = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "flightlogs"
-if not LOGS.is_dir():
-    LOGS = pathlib.Path("/work/shared/flightlogs")
-ULG = LOGS / "px4_testflight1.ulg"
-BENCH = LOGS / "betaflight_4.2.11_bench_2logs.bbl"
+from shared_logs import BENCH, ULG
 
 
 @pytest.mark.skipif(not BENCH.is_file(), reason="shared bench blackbox log absent")

@@ -1,7 +1,6 @@
 """The quadhinf command line, run as users run it: in a subprocess, checking exit status and messages."""
 
 import json
-import pathlib
 import re
 import subprocess
 import sys
@@ -167,8 +166,7 @@ def test_stage_runner_statuses():
     assert "thing" in run.records[2].note
 
 
-LOGS = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "flightlogs"
-LOGS = LOGS if LOGS.is_dir() else pathlib.Path("/work/shared/flightlogs")
+from shared_logs import LOGS  # noqa: E402
 
 
 @pytest.mark.parametrize("name, axis, t0, t1", [

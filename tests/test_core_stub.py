@@ -157,14 +157,13 @@ def test_models_cross_one_way_and_errors_name_the_argument():
 
 
 def test_blackbox_result_follows_its_schema():
-    logs = Path(__file__).resolve().parents[2] / "shared" / "flightlogs"
-    if not logs.is_dir():
-        logs = Path("/work/shared/flightlogs")
-    log = logs / "betaflight_4.2.11_bench_2logs.bbl"
+    from shared_logs import BENCH as log
+    from shared_logs import BIN
+
     if not log.exists():
         pytest.skip("the shared flight logs are not present")
     data = log.read_bytes()
     starts = _core.blackbox_log_starts(data)
     assert len(starts) == 2
     _check_schema(_core.blackbox_decode(data, 0), "BlackboxLog")
-    _check_schema(_core.dataflash_walk((logs / "ardupilot_erle_brain3.BIN").read_bytes()[:65536]), "DataflashWalk")
+    _check_schema(_core.dataflash_walk(BIN.read_bytes()[:65536]), "DataflashWalk")

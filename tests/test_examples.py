@@ -54,9 +54,11 @@ def test_runtime_fmu(tmp_path):
 
 
 def test_tuning(tmp_path):
+    from shared_logs import BIN
+
     example = load("06_tuning")
-    if not example.SHARED_LOG.is_file():
-        pytest.skip(f"shared flight log {example.SHARED_LOG} not present")
-    results = example.main(["--grid", "3", "--out", str(tmp_path)])
+    if not BIN.is_file():
+        pytest.skip(f"shared flight log {BIN} not present")
+    results = example.main(["--log", str(BIN), "--grid", "3", "--out", str(tmp_path)])
     assert results["replay_fit_percent"] > 50 and set(results["new_gains"]) == set(results["old_gains"])
     assert (tmp_path / "results.json").is_file() and (tmp_path / "report.html").is_file()

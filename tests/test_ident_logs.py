@@ -4,16 +4,12 @@ On the stick-input segments the README names, the default best continuous-time m
 must beat a plain ARX(2,2) model (least squares, then simulated) on the same mean-removed segment.
 """
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 from quadhinf import Experiment
 from quadhinf.ident import fit_tf
-
-LOGS = Path(__file__).resolve().parents[1].parent / "shared" / "flightlogs"
-if not LOGS.is_dir():
-    LOGS = Path("/work/shared/flightlogs")
+from shared_logs import LOGS
 
 CASES = [("px4_testflight1.ulg", "read_ulog", 10.0, 50.0),
          ("ardupilot_erle_brain3.BIN", "read_dataflash", 180.0, 220.0)]

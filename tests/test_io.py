@@ -1,18 +1,13 @@
 """Log readers (on the real shared logs, skipped when absent) and the CSV round trip."""
 
 import os
-import pathlib
 
 import numpy as np
 import pytest
 from quadhinf import Experiment
 from quadhinf.io import quaternion_to_euler, read_csv, read_dataflash, read_ulog, write_csv
+from shared_logs import BIN, ULG
 
-LOGS = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "flightlogs"
-if not LOGS.is_dir():
-    LOGS = pathlib.Path("/work/shared/flightlogs")
-ULG = LOGS / "px4_testflight1.ulg"
-BIN = LOGS / "ardupilot_erle_brain3.BIN"
 need_ulog = pytest.mark.skipif(not ULG.is_file(), reason="shared PX4 log absent")
 need_bin = pytest.mark.skipif(not BIN.is_file(), reason="shared DataFlash log absent")
 

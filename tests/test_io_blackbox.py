@@ -1,7 +1,6 @@
 """The blackbox decoder: against Betaflight's reference decoder on the real logs (values from blackbox_decode),
 and on synthetic logs of both data versions, several logs per file, cut short and corrupted."""
 
-import pathlib
 import struct
 
 import numpy as np
@@ -9,12 +8,7 @@ import pytest
 from blackbox_synth import flight, write_log
 from quadhinf import _core
 from quadhinf.io import LogWarning, open_log, read_blackbox
-
-LOGS = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "flightlogs"
-if not LOGS.is_dir():
-    LOGS = pathlib.Path("/work/shared/flightlogs")
-BFL = LOGS / "betaflight_4.2.0_LOG00037.BFL"
-BENCH = LOGS / "betaflight_4.2.11_bench_2logs.bbl"
+from shared_logs import BENCH, BFL
 
 # rows of betaflight/blackbox-tools' blackbox_decode output: frame index -> (time us, gyroADC[0], gyroADC[1],
 # motor[0])

@@ -1,7 +1,6 @@
 """find_excitation on the real logs and on synthetic ones; `quadhinf identify` without a window; identification on
 the rate and actuator loops of every real log."""
 
-import pathlib
 import re
 import warnings
 
@@ -9,18 +8,7 @@ import numpy as np
 import pytest
 from dataflash_synth import copter4_log, copter32_log
 from quadhinf.io import LogWarning, find_excitation, open_log
-
-LOGS = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "flightlogs"
-if not LOGS.is_dir():
-    LOGS = pathlib.Path("/work/shared/flightlogs")
-ULG = LOGS / "px4_testflight1.ulg"
-BIN = LOGS / "ardupilot_erle_brain3.BIN"
-BFL = LOGS / "betaflight_4.2.0_LOG00037.BFL"
-BENCH = LOGS / "betaflight_4.2.11_bench_2logs.bbl"
-
-
-def need(path):
-    return pytest.mark.skipif(not path.is_file(), reason=f"shared log {path.name} absent")
+from shared_logs import BENCH, BFL, BIN, ULG, need
 
 
 def quiet(fn, *a, **kw):

@@ -10,18 +10,7 @@ import pytest
 from dataflash_synth import copter4_log, copter32_log
 from quadhinf import Experiment
 from quadhinf.io import LogWarning, open_log, read_blackbox, read_dataflash, read_ulog
-
-LOGS = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "flightlogs"
-if not LOGS.is_dir():
-    LOGS = pathlib.Path("/work/shared/flightlogs")
-ULG = LOGS / "px4_testflight1.ulg"
-BIN = LOGS / "ardupilot_erle_brain3.BIN"
-BFL = LOGS / "betaflight_4.2.0_LOG00037.BFL"
-BENCH = LOGS / "betaflight_4.2.11_bench_2logs.bbl"
-
-
-def need(path):
-    return pytest.mark.skipif(not path.is_file(), reason=f"shared log {path.name} absent")
+from shared_logs import BENCH, BFL, BIN, ULG, need
 
 
 def quiet_log(path, **kw):
