@@ -20,7 +20,7 @@ from quadhinf._lti import as_ss, is_discrete, matrices
 from quadhinf.analysis.norms import hinfnorm
 from quadhinf.design._blas import single_thread
 from quadhinf.design.plant import GeneralizedPlant
-from quadhinf.design.synthesis import GAMMA_MARGIN, hinfsyn
+from quadhinf.design.synthesis import GAMMA_MARGIN, check_margin, hinfsyn
 from quadhinf.design.weights import check_weight, control_weight, sensitivity_weight
 from quadhinf.errors import SynthesisError
 
@@ -133,14 +133,6 @@ def _design_plant(Gs: ct.StateSpace, shift) -> tuple[ct.StateSpace, str]:
     )
 
 
-def _check_margin(gamma_margin) -> float:
-    if isinstance(gamma_margin, bool) or not isinstance(gamma_margin, numbers.Real):
-        raise TypeError(f"gamma_margin must be a real number, got {type(gamma_margin).__name__}")
-    if not 0 <= gamma_margin < 1:
-        raise ValueError(f"gamma_margin is a relative margin in [0, 1), got {gamma_margin}")
-    return float(gamma_margin)
-
-
 def _weights(Ws, Wu, W):
     Wss = as_ss("Ws", Ws)
     check_weight("Ws", Wss)
@@ -177,7 +169,7 @@ def _mixsyn(
     """
     Gs = _check_plant(G)
     Wss, Wus, Wts = _weights(Ws, Wu, W)
-    gamma_margin = _check_margin(gamma_margin)
+    gamma_margin = check_margin(gamma_margin)
     if not (isinstance(tol, float | int) and 0 < tol < 0.01):
         raise ValueError(f"tol must be in (0, 0.01), got {tol!r}")
     notes = []
@@ -250,7 +242,7 @@ def _tune_a(
     if not 0 < lo < hi:
         raise ValueError(f"a_range must be (lo, hi) with 0 < lo < hi, got {a_range!r}")
 
-    margin = _check_margin(weight_kwargs.pop("gamma_margin", GAMMA_MARGIN))
+    margin = check_margin(weight_kwargs.pop("gamma_margin", GAMMA_MARGIN))
     Gs = _check_plant(G)
     Gd, _ = _design_plant(Gs, None)
 

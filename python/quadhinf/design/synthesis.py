@@ -81,6 +81,15 @@ def _central(P: GeneralizedPlant, gamma: float):
     return (ak, bk, ck, dk), np.asarray(out[9] if len(out) > 9 else np.zeros(4))
 
 
+def check_margin(gamma_margin) -> float:
+    """The relative margin above gamma_opt at which a controller is built, checked to lie in [0, 1)."""
+    if isinstance(gamma_margin, bool) or not isinstance(gamma_margin, numbers.Real):
+        raise TypeError(f"gamma_margin must be a real number, got {type(gamma_margin).__name__}")
+    if not 0 <= gamma_margin < 1:
+        raise ValueError(f"gamma_margin is a relative margin in [0, 1), got {gamma_margin}")
+    return float(gamma_margin)
+
+
 def explain(code: int, P: GeneralizedPlant) -> str:
     """What fails and what to change, from sb10ad's failure code and the problem data."""
     failures = P.assumption_failures()
@@ -134,8 +143,8 @@ def _search(P: GeneralizedPlant, tol: float, gamma_hi: float):
                 break
             code = best
         lo = hi / 2.0
-    while hi / lo > 1.0 + tol if lo > 0 else hi > 1e-300:
-        mid = math.sqrt(lo * hi) if lo > 0 else 0.5 * hi
+    while hi / lo > 1.0 + tol:  # lo > 0 here: the floor, a halved level, or half a doubled one
+        mid = math.sqrt(lo * hi)
         trial = _central(P, mid)
         if isinstance(trial, int):
             lo = mid
@@ -183,10 +192,7 @@ def hinfsyn(
         raise TypeError(f"P must be a GeneralizedPlant, got {type(P).__name__}")
     if not (isinstance(tol, numbers.Real) and not isinstance(tol, bool) and 0 < tol <= 0.01):
         raise ValueError(f"tol must be in (0, 0.01], got {tol!r}")
-    if isinstance(gamma_margin, bool) or not isinstance(gamma_margin, numbers.Real):
-        raise TypeError(f"gamma_margin must be a real number, got {type(gamma_margin).__name__}")
-    if not 0 <= gamma_margin < 1:
-        raise ValueError(f"gamma_margin is a relative margin in [0, 1), got {gamma_margin}")
+    gamma_margin = check_margin(gamma_margin)
     if isinstance(gamma_hi, bool) or not isinstance(gamma_hi, numbers.Real) or not (0 < gamma_hi < GAMMA_CEILING):
         raise ValueError(f"gamma_hi must be a positive number below {GAMMA_CEILING:g}, got {gamma_hi!r}")
     failures = P.assumption_failures()
