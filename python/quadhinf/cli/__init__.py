@@ -1,4 +1,5 @@
-"""The ``quadhinf`` command line. Each subcommand lives in its own module with ``add_parser`` and ``run``."""
+"""The ``quadhinf`` command line. Each subcommand lives in its own module with ``HELP``, ``DESCRIPTION``,
+``EPILOG``, ``add_arguments(parser)`` and ``run(args)``; ``_common.subcommand`` builds its parser."""
 
 from __future__ import annotations
 
@@ -6,7 +7,9 @@ import argparse
 import importlib
 import sys
 
-# subcommand name -> module under quadhinf.cli defining add_parser(subparsers) and run(args) -> int
+from quadhinf.cli._common import subcommand
+
+# subcommand name -> module under quadhinf.cli (see the module docstring for what it defines)
 _COMMANDS: dict[str, str] = {
     "reproduce": "reproduce",
     "identify": "identify",
@@ -25,8 +28,8 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for modname in _COMMANDS.values():
-        importlib.import_module(f"quadhinf.cli.{modname}").add_parser(sub)
+    for name, modname in _COMMANDS.items():
+        subcommand(sub, name, importlib.import_module(f"quadhinf.cli.{modname}"))
     return parser
 
 

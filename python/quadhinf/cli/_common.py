@@ -43,11 +43,13 @@ def read_experiment(path: str, axis: str, *, fmt: str = "auto", t0: float | None
     return rec.experiment(axis, signal, t0=t0, t1=t1)
 
 
-def subcommand(subparsers, name: str, *, help: str, description: str, epilog: str) -> argparse.ArgumentParser:
-    """A subcommand's parser with the shared layout: one-line help, a description, and an examples epilog kept
-    as written."""
-    return subparsers.add_parser(name, help=help, description=description, epilog=epilog,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+def subcommand(subparsers, name: str, module) -> argparse.ArgumentParser:
+    """The parser of subcommand ``name`` from its module's ``HELP`` (one line), ``DESCRIPTION`` and ``EPILOG``
+    (examples, kept as written) and its ``add_arguments(parser)``."""
+    p = subparsers.add_parser(name, help=module.HELP, description=module.DESCRIPTION, epilog=module.EPILOG,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    module.add_arguments(p)
+    return p
 
 
 class Progress:

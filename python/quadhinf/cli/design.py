@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from quadhinf.cli._common import subcommand
-
+HELP = "H-inf mixed-sensitivity design from a model and an uncertainty weight"
+DESCRIPTION = ("Sensitivity weight from the specs (ts, overshoot, gain a; low-frequency gain a/|S_id| kept), "
+               "Wu constant, W from the model file; H-inf synthesis (a by tune_a unless --a), balanced reduction, "
+               "Tustin discretisation, nominal step metrics and weighted-loop peaks.")
 EPILOG = """examples:
   quadhinf design ident/model.json                      # nominal + W from 'quadhinf identify', a by tune_a
   quadhinf design ident/model.json --a 0.8 --out ctrl   # a fixed performance gain
@@ -16,15 +18,8 @@ writes (with --out): controller.json (full, reduced and 1 kHz controllers with G
 'quadhinf simulate' and 'quadhinf export-fmu') and, with --c, the 1 kHz controller as C99 source"""
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subcommand(
-        subparsers, "design",
-        help="H-inf mixed-sensitivity design from a model and an uncertainty weight",
-        description="Sensitivity weight from the specs (ts, overshoot, gain a; low-frequency gain a/|S_id| kept), "
-        "Wu constant, W from the model file; H-inf synthesis (a by tune_a unless --a), balanced reduction, Tustin "
-        "discretisation, nominal step metrics and weighted-loop peaks.",
-        epilog=EPILOG,
-    )
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``design`` options."""
     p.add_argument("model", nargs="?", help="model file (JSON, as written by 'quadhinf identify')")
     p.add_argument("--paper", metavar="AXIS", help="design on the paper's printed model and weight of AXIS instead")
     p.add_argument("--key", default=None, help="which model of the file is the plant (default: nominal)")
@@ -39,7 +34,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", help="directory for controller.json")
     p.add_argument("--c", action="store_true", help="also write the 1 kHz controller as C99 (needs --out)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
-    return p
 
 
 def load_plant(args):

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from quadhinf.cli._common import subcommand
-
+HELP = "write FMI 2.0 co-simulation FMUs of the controller and the plant"
+DESCRIPTION = ("The 'discrete' controller of a controller file (inputs reference and measurement, output "
+               "command) and its plant 'G' (inputs command and disturbance, output angle), as FMI 2.0 co-simulation "
+               "FMUs.")
 EPILOG = """examples:
   quadhinf export-fmu ctrl/controller.json --out fmu          # fmu/controller.fmu and fmu/plant.fmu
   quadhinf export-fmu ctrl/controller.json --u-limit 0.35 --no-plant
@@ -13,20 +15,13 @@ EPILOG = """examples:
 the FMUs run in any FMI 2.0 importer (fmpy, OpenModelica, Simulink, Dymola) on linux64, no Rust needed."""
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subcommand(
-        subparsers, "export-fmu",
-        help="write FMI 2.0 co-simulation FMUs of the controller and the plant",
-        description="The 'discrete' controller of a controller file (inputs reference and measurement, output "
-        "command) and its plant 'G' (inputs command and disturbance, output angle), as FMI 2.0 co-simulation FMUs.",
-        epilog=EPILOG,
-    )
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``export-fmu`` options."""
     p.add_argument("controller", help="controller file (JSON from 'quadhinf design')")
     p.add_argument("--out", default=".", help="output directory (default: .)")
     p.add_argument("--name", default="controller", help="base name of the controller FMU (default controller)")
     p.add_argument("--u-limit", type=float, help="symmetric command limit (rad)")
     p.add_argument("--no-plant", action="store_true", help="only the controller FMU")
-    return p
 
 
 def run(args) -> int:

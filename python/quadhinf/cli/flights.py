@@ -5,8 +5,10 @@ from __future__ import annotations
 import argparse
 import pathlib
 
-from quadhinf.cli._common import subcommand
-
+HELP = "write the embedded simulated chirp campaign (CSV + figures)"
+DESCRIPTION = ("Fly the paper's identification campaign on the nonlinear simulator (8 pitch and 9 roll "
+               "periodic chirps, 0.05..5 Hz, 5..11 deg) and write each flight as CSV plus a figure per axis of every "
+               "flight's reference and response.")
 EPILOG = """examples:
   quadhinf flights --out flights                # 8 pitch + 9 roll flights: CSV files and two PNG figures
   quadhinf flights --axis roll --seed 3 --out f3
@@ -15,19 +17,11 @@ each CSV holds t [s], reference [rad], output [rad] and the inner-loop command i
 quadhinf.io.read_csv."""
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subcommand(
-        subparsers, "flights",
-        help="write the embedded simulated chirp campaign (CSV + figures)",
-        description="Fly the paper's identification campaign on the nonlinear simulator (8 pitch and 9 roll "
-        "periodic chirps, 0.05..5 Hz, 5..11 deg) and write each flight as CSV plus a figure per axis of every "
-        "flight's reference and response.",
-        epilog=EPILOG,
-    )
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``flights`` options."""
     p.add_argument("--axis", default="both", choices=["roll", "pitch", "both"], help="axis to fly (default both)")
     p.add_argument("--out", default="flights", help="output folder (created; default ./flights)")
     p.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
-    return p
 
 
 def _envelope(t, y, buckets: int = 2000):

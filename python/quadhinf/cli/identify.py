@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from quadhinf.cli._common import subcommand
-
+HELP = "fit transfer functions to flight logs or CSV files"
+DESCRIPTION = ("Frequency response and 15 continuous-time fits (poles 2..5, zeros 0..3) per flight record; the "
+               "best stable, minimum-phase model per flight by simulated fit percent; the nominal model over several "
+               "flights and, with two or more, a 2nd-order multiplicative uncertainty cover.")
 EPILOG = """examples:
   quadhinf identify flight.ulg --axis roll --t0 10 --t1 50        # PX4 ULog, one segment
   quadhinf identify log.BIN --axis pitch                          # ArduPilot DataFlash, excitation found
@@ -18,15 +20,8 @@ writes (with --out): model.json (best model per flight, the nominal and, with >=
 weight W; read by 'quadhinf design'), fits.csv (every fit), identify.png (Bode and fit-vs-data figure)"""
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subcommand(
-        subparsers, "identify",
-        help="fit transfer functions to flight logs or CSV files",
-        description="Frequency response and 15 continuous-time fits (poles 2..5, zeros 0..3) per flight record; the "
-        "best stable, minimum-phase model per flight by simulated fit percent; the nominal model over several "
-        "flights and, with two or more, a 2nd-order multiplicative uncertainty cover.",
-        epilog=EPILOG,
-    )
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``identify`` options."""
     p.add_argument("files", nargs="*", help="flight records: PX4 ULog, ArduPilot DataFlash, Betaflight/INAV "
                    "blackbox (told from the content) or quadhinf .csv")
     p.add_argument("--axis", help="roll or pitch (required with files)")
@@ -42,7 +37,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--t1", type=float, help="segment end (s, log time)")
     p.add_argument("--out", help="directory for model.json, fits.csv and identify.png")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
-    return p
 
 
 def run(args) -> int:

@@ -6,8 +6,10 @@ import argparse
 import sys
 import time
 
-from quadhinf.cli._common import subcommand
-
+HELP = "run the paper end to end on the embedded flights and write a report"
+DESCRIPTION = ("Embedded chirp flights -> identification -> uncertainty -> H-inf design (tune_a, 6th order, "
+               "1 kHz) -> PID and mu comparators -> Monte-Carlo -> controllers (JSON, C) and FMUs, with an HTML "
+               "report comparing every number with the paper.")
 EPILOG = """examples:
   quadhinf reproduce                         # both axes, report in ./quadhinf-report/index.html
   quadhinf reproduce --axis pitch --out rep  # one axis, into ./rep
@@ -18,15 +20,8 @@ writes: index.html (figures embedded), results.json (every number), table.csv (a
 exit status: 0 when every stage ran; 1 when a stage failed (the report is still written and says which)"""
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subcommand(
-        subparsers, "reproduce",
-        help="run the paper end to end on the embedded flights and write a report",
-        description="Embedded chirp flights -> identification -> uncertainty -> H-inf design (tune_a, 6th order, "
-        "1 kHz) -> PID and mu comparators -> Monte-Carlo -> controllers (JSON, C) and FMUs, with an HTML report "
-        "comparing every number with the paper.",
-        epilog=EPILOG,
-    )
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``reproduce`` options."""
     p.add_argument("--axis", default="both", help="roll, pitch or both (default: both)")
     p.add_argument("--out", default="quadhinf-report", help="output directory (default: ./quadhinf-report)")
     p.add_argument("--seed", type=int, default=0, help="seed of the embedded campaign and the Monte-Carlo (default 0)")
@@ -35,7 +30,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-fmu", action="store_true", help="skip the FMU export")
     p.add_argument("--no-musyn", action="store_true", help="skip the mu-synthesis comparator")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
-    return p
 
 
 def run(args) -> int:

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from quadhinf.cli._common import subcommand
-
+HELP = "Monte-Carlo of the closed loop on uncertain plants"
+DESCRIPTION = ("n unit-step runs of G (1 + W Delta) with random stable Delta, ||Delta|| <= 1, the controller "
+               "at its sample time, a step disturbance and uniform sensor noise; prints the distribution of overshoot, "
+               "settling time and peak command.")
 EPILOG = """examples:
   quadhinf simulate ctrl/controller.json                       # 1000 uncertain plants, disturbance + noise
   quadhinf simulate ctrl/controller.json -n 100000 --seed 2    # a large run
@@ -15,15 +17,8 @@ EPILOG = """examples:
 the controller file is what 'quadhinf design' writes: the 'discrete' controller, the plant 'G' and its weight 'W'."""
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subcommand(
-        subparsers, "simulate",
-        help="Monte-Carlo of the closed loop on uncertain plants",
-        description="n unit-step runs of G (1 + W Delta) with random stable Delta, ||Delta|| <= 1, the controller "
-        "at its sample time, a step disturbance and uniform sensor noise; prints the distribution of overshoot, "
-        "settling time and peak command.",
-        epilog=EPILOG,
-    )
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``simulate`` options."""
     p.add_argument("controller", help="controller file (JSON from 'quadhinf design')")
     p.add_argument("-n", "--runs", type=int, default=1000, help="number of runs (default 1000)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -36,7 +31,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--axis", help="roll or pitch (with --nonlinear)")
     p.add_argument("--json", help="also write the summary to this JSON file")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
-    return p
 
 
 def run(args) -> int:

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from quadhinf.cli._common import subcommand
-
+HELP = "retune an autopilot's rate loop from its own flight log, robustly verified"
+DESCRIPTION = ("From a log of your own aircraft to the firmware's parameter file: ArduPilot (.param), "
+               "PX4 (.params) or Betaflight (CLI set lines).")
 EPILOG = """examples:
   quadhinf tune flight.BIN --axis roll --out tune        # ArduPilot: tune/tuned_roll.param
   quadhinf tune LOG00037.BFL --axis roll --out tune      # Betaflight: tune/tuned_roll.txt (CLI 'set' lines)
@@ -17,14 +18,8 @@ stability (mu), disk margins and Monte-Carlo, and writes the parameter file only
 writes (with --out): the parameter file, results.json, report.html, replay.png, steps.png"""
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subcommand(
-        subparsers, "tune",
-        help="retune an autopilot's rate loop from its own flight log, robustly verified",
-        description="From a log of your own aircraft to the firmware's parameter file: ArduPilot (.param), "
-        "PX4 (.params) or Betaflight (CLI set lines).",
-        epilog=EPILOG,
-    )
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``tune`` options."""
     p.add_argument("log", help="DataFlash .bin (ArduPilot), ULog .ulg (PX4) or blackbox .bbl/.bfl (Betaflight)")
     p.add_argument("--axis", required=True, choices=["roll", "pitch"])
     p.add_argument("--autopilot", default="auto", choices=["auto", "ardupilot", "px4", "betaflight"])
@@ -42,7 +37,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    "default 7)")
     p.add_argument("--threshold", type=float, default=50.0, help="least replay fit to trust the log (percent)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
-    return p
 
 
 def run(args) -> int:
