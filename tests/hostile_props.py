@@ -11,7 +11,7 @@ import warnings
 
 import control as ct
 import numpy as np
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 CLEAN = (ValueError, TypeError)
@@ -147,9 +147,6 @@ def prop_simulate_flight(ref, fs, seed):
        scale=st.sampled_from([1.0, 1e-6, 1e6, 1e78, 1e150]))
 def prop_hinfnorm(a, b, c, d, scale):
     from quadhinf import analysis
-
-    # known: a feedthrough below ~1e-140 breaks the core's norm (test_reliability's xfail pins it until fixed)
-    assume(not 0 < abs(d) < 1e-100)
 
     n = int(np.sqrt(len(a)))
     A = np.asarray(a[: n * n]).reshape(n, n) * scale

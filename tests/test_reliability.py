@@ -173,12 +173,12 @@ def test_cosimulate_refuses_a_truncated_library_before_loading_it(coefficient_ou
     assert_clean_error(coefficient_outcomes["cosimulate_truncated"], "plant_fmu", "damaged", kinds=("ValueError",))
 
 
-@pytest.mark.xfail(strict=True, raises=RuntimeError,
-                   reason="the core's hinfnorm breaks down on a feedthrough below ~1e-140 (found by test_hostile)")
 def test_tiny_feedthrough_norm():
+    # found by test_hostile: with B = C = 0 the Hamiltonian's gamma^2 ~ D'D underflowed below ~1e-150
     from quadhinf import analysis
 
-    assert analysis.hinfnorm(ct.ss([[-1.0]], [[0.0]], [[0.0]], [[1e-300]])) == pytest.approx(1e-300)
+    for d in (1e-300, 1e-200, 1e-151, 1e200):
+        assert analysis.hinfnorm(ct.ss([[-1.0]], [[0.0]], [[0.0]], [[d]])) == pytest.approx(d, rel=1e-12)
 
 
 @pytest.mark.parametrize("case", sorted(RESULT_CASES))

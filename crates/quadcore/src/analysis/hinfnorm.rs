@@ -193,6 +193,12 @@ fn linf_continuous(sys: &StateSpace, poles: &[C64], tol: f64) -> Result<(f64, f6
     let fe = FreqEval::new(sys);
     let mut lb = real_largest_singular_value(sys.d())?;
     let mut w_peak = f64::INFINITY;
+    let zero = |m: &DMatrix<f64>| m.iter().all(|v| *v == 0.0);
+    if zero(sys.b()) || zero(sys.c()) {
+        // G = D at every frequency. No Hamiltonian to ask: its gamma^2 ~ D'D under- or overflows for an extreme D
+        // (issue 13: |D| below ~1e-150), and C'C or B B' for an extreme C or B beside a zero B or C.
+        return Ok((lb, w_peak));
+    }
     let mut candidates = vec![0.0];
     let mags: Vec<f64> = poles
         .iter()
@@ -529,6 +535,19 @@ mod tests {
             (r.norm / 1e-170 - 1.0).abs() < 1e-9 && r.omega == 0.0,
             "{r:?}"
         );
+        // issue 13: a feed-through alone (B = C = 0) below ~1e-150 or above ~1e150 put gamma^2 out of range
+        for d in [1e-300, 1e-200, 1e-160, 1e200, 1e300] {
+            let r = hinfnorm(&ss(&[-1.0], &[0.0], &[0.0], d), 1e-10).unwrap();
+            assert!((r.norm / d - 1.0).abs() < 1e-12 && r.stable, "{d}: {r:?}");
+            let r = hinfnorm(&ss(&[], &[], &[], -d), 1e-10).unwrap();
+            assert!((r.norm / d - 1.0).abs() < 1e-12, "static {d}: {r:?}");
+        }
+        let r = hinfnorm(&ss(&[-1.0], &[1e-200], &[1e-200], 1e-300), 1e-10).unwrap();
+        assert!((r.norm / 1e-300 - 1.0).abs() < 1e-9, "{r:?}");
+        for (b, c) in [(0.0, 1e150), (1e150, 0.0)] {
+            let r = hinfnorm(&ss(&[-1.0], &[b], &[c], 1e-300), 1e-10).unwrap();
+            assert!((r.norm / 1e-300 - 1.0).abs() < 1e-12, "{b} {c}: {r:?}");
+        }
         let z = 0.1f64;
         let exact = 1.0 / (2.0 * z * (1.0 - z * z).sqrt());
         for wn in [1e80f64, 1e120] {
