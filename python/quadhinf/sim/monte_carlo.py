@@ -278,6 +278,31 @@ def _dispatch(fn, args: tuple, n: int, backend: str, client, n_shards, progress)
             cluster.close()
 
 
+def _run_settings(*, horizon, dt, disturbance, disturbance_time, noise, seed: int, u_limits, u_min, u_max,
+                  keep: int) -> dict:
+    """The checked settings both kinds of run share (s; the actuator limits as :func:`_limits` reads them)."""
+    return {
+        "horizon": _real("horizon", horizon, positive=True),
+        "dt": _real("dt", dt, positive=True),
+        "disturbance": _real("disturbance", disturbance),
+        "disturbance_time": None if disturbance_time is None else _real("disturbance_time", disturbance_time),
+        "noise": _real("noise", noise, non_negative=True),
+        "seed": seed,
+        "u_limits": _limits(u_limits, u_min, u_max),
+        "keep": keep,
+    }
+
+
+def _bind_controller(K, params: dict, n: int) -> tuple:
+    """K's arrays for the runs of ``params`` (whose ``u_limits`` take K's own output limits where it has them),
+    after checking its sample time against ``dt`` and the runs' memory against the budget."""
+    karr, params["u_limits"] = _controller_arrays(K, params["u_limits"])
+    if abs(karr[4] - params["dt"]) > 1e-9 * params["dt"]:
+        raise ValueError(f"dt ({params['dt']}) does not match the controller's sample time K.dt ({karr[4]})")
+    _check_memory(n, params["keep"], params["horizon"], params["dt"])
+    return karr
+
+
 # ---------------------------------------------------------------------------------------------------- public API
 
 def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, disturbance: float = 0.1,
@@ -309,14 +334,8 @@ def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, dist
     seed = as_seed(seed)
     keep = _int("keep", keep, minimum=0)
     params = {
-        "horizon": _real("horizon", horizon, positive=True),
-        "dt": _real("dt", dt, positive=True),
-        "disturbance": _real("disturbance", disturbance),
-        "disturbance_time": None if disturbance_time is None else _real("disturbance_time", disturbance_time),
-        "noise": _real("noise", noise, non_negative=True),
-        "seed": seed,
-        "u_limits": _limits(u_limits, u_min, u_max),
-        "keep": keep,
+        **_run_settings(horizon=horizon, dt=dt, disturbance=disturbance, disturbance_time=disturbance_time,
+                        noise=noise, seed=seed, u_limits=u_limits, u_min=u_min, u_max=u_max, keep=keep),
         "nominal": bool(nominal),
         "check_poles": bool(check_poles),
         "corner": _corner(corner),
@@ -325,10 +344,7 @@ def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, dist
     w = _continuous("W", W)
     if np.any(np.real(ct.poles(W)) >= 0):
         raise ValueError("W must be stable (all poles in the open left half-plane)")
-    karr, params["u_limits"] = _controller_arrays(K, params["u_limits"])
-    if abs(karr[4] - params["dt"]) > 1e-9 * params["dt"]:
-        raise ValueError(f"dt ({params['dt']}) does not match the controller's sample time K.dt ({karr[4]})")
-    _check_memory(n, keep, params["horizon"], params["dt"])
+    karr = _bind_controller(K, params, n)
     parts = _dispatch(_linear_shard, (g, w, karr, params), n, backend, client, n_shards, _progress(progress))
     return MonteCarloResult._from_parts(parts, params["dt"], seed, label)
 
@@ -366,20 +382,11 @@ def monte_carlo_nonlinear(K, *, axis: str = "pitch", n: int, airframe=None, spre
         "spread": _real("spread", spread, non_negative=True),
         "cog": _real("cog", cog, non_negative=True),
         "step": _real("step", step),
-        "horizon": _real("horizon", horizon, positive=True),
-        "dt": _real("dt", dt, positive=True),
-        "disturbance": _real("disturbance", disturbance),
-        "disturbance_time": None if disturbance_time is None else _real("disturbance_time", disturbance_time),
-        "noise": _real("noise", noise, non_negative=True),
-        "seed": seed,
-        "u_limits": _limits(u_limits, u_min, u_max),
-        "keep": keep,
+        **_run_settings(horizon=horizon, dt=dt, disturbance=disturbance, disturbance_time=disturbance_time,
+                        noise=noise, seed=seed, u_limits=u_limits, u_min=u_min, u_max=u_max, keep=keep),
     }
     if params["spread"] >= 1:
         raise ValueError(f"spread must be < 1, got {params['spread']}")
-    karr, params["u_limits"] = _controller_arrays(K, params["u_limits"])
-    if abs(karr[4] - params["dt"]) > 1e-9 * params["dt"]:
-        raise ValueError(f"dt ({params['dt']}) does not match the controller's sample time K.dt ({karr[4]})")
-    _check_memory(n, keep, params["horizon"], params["dt"])
+    karr = _bind_controller(K, params, n)
     parts = _dispatch(_nonlinear_shard, (karr, params), n, backend, client, n_shards, _progress(progress))
     return MonteCarloResult._from_parts(parts, params["dt"], seed, label)
