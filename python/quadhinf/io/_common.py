@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadhinf._validate import as_axis
+from quadhinf._validate import as_axis, as_finite
 from quadhinf.experiment import Experiment
 
 SIGNALS = ("angle", "rate", "actuator")
@@ -56,15 +56,8 @@ def as_signal(signal) -> str:
 
 
 def _bound(name: str, value) -> float | None:
-    if value is None:
-        return None
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a number of seconds or None, got {type(value).__name__}") from None
-    if not np.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {v}")
-    return v
+    """A window bound ``t0``/``t1`` (s, log time): None, or a finite number."""
+    return None if value is None else as_finite(name, value)
 
 
 @dataclass(frozen=True)

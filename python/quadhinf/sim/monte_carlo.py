@@ -26,7 +26,7 @@ import numpy as np
 
 from quadhinf import _core
 from quadhinf._lti import as_ss
-from quadhinf._validate import as_pair, as_seed, require_memory
+from quadhinf._validate import as_finite, as_pair, as_seed, require_memory
 from quadhinf.runtime import Controller, as_discrete_siso, ss_arrays
 
 __all__ = ["DELTA_KINDS", "MonteCarloResult", "monte_carlo", "monte_carlo_nonlinear"]
@@ -137,11 +137,7 @@ def _int(name: str, v, *, minimum: int) -> int:
 
 
 def _real(name: str, v, *, positive: bool = False, non_negative: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {type(v).__name__}")
-    x = float(v)
-    if not math.isfinite(x):
-        raise ValueError(f"{name} must be finite, got {x}")
+    x = as_finite(name, v)
     if positive and x <= 0:
         raise ValueError(f"{name} must be positive, got {x}")
     if non_negative and x < 0:
