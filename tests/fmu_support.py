@@ -10,17 +10,12 @@ import textwrap
 import control as ct
 import numpy as np
 from quadhinf import paper
+from quadhinf.design import discretize
 
 
 def discrete_controller(axis: str = "pitch", dt: float = 1e-3) -> ct.StateSpace:
     """The paper's printed reduced controller at 1 kHz (Tustin), as a well-scaled state-space model."""
-    K = paper.reduced_controller(axis)
-    try:
-        from quadhinf.design import discretize
-    except ImportError:
-        # Balance first: the companion form of this TF is too badly scaled for Tustin's linear solve.
-        return ct.sample_system(ct.balred(ct.ss(K), K.poles().size), dt, "tustin")
-    return discretize(K, dt, method="tustin")
+    return discretize(paper.reduced_controller(axis), dt, method="tustin")
 
 
 def plant(axis: str = "pitch") -> ct.TransferFunction:

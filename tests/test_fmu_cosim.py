@@ -6,15 +6,10 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 import pytest
-from fmu_support import discrete_controller, plant
+from fmu_support import plant
 from quadhinf.fmu import cosimulate, export_controller, export_plant
 
 DT = 1e-3
-
-
-@pytest.fixture(scope="module")
-def K():
-    return discrete_controller("pitch")
 
 
 @pytest.fixture(scope="module")

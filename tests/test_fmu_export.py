@@ -10,22 +10,13 @@ import fmpy
 import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
-from fmu_support import discrete_controller, plant, ss_loop
+from fmu_support import plant, ss_loop
 from quadhinf.fmu import export_controller, export_plant
 
 
 @pytest.fixture(scope="module")
-def K():
-    return discrete_controller("pitch")
-
-
-@pytest.fixture(scope="module")
-def fmus(tmp_path_factory, K):
-    d = tmp_path_factory.mktemp("fmus")
-    return {
-        "controller": export_controller(K, d / "PitchController.fmu", name="PitchController"),
-        "plant": export_plant(plant("pitch"), d / "PitchPlant.fmu", name="PitchPlant"),
-    }
+def fmus(export_pitch_fmus):
+    return export_pitch_fmus("PitchController", "PitchPlant")
 
 
 @pytest.mark.parametrize("kind", ["controller", "plant"])

@@ -13,26 +13,16 @@ import pytest
 import scipy.linalg
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
-from fmu_support import discrete_controller, plant
+from fmu_support import plant
 from quadhinf import runtime
-from quadhinf.fmu import export_controller, export_plant
 
 DT = 1e-3
 U_MAX = 2.0
 
 
 @pytest.fixture(scope="module")
-def K():
-    return discrete_controller("pitch")
-
-
-@pytest.fixture(scope="module")
-def fmus(tmp_path_factory, K):
-    d = tmp_path_factory.mktemp("fmu steps")
-    return {
-        "controller": str(export_controller(K, d / "Ctrl.fmu", name="Ctrl", u_min=-U_MAX, u_max=U_MAX)),
-        "plant": str(export_plant(plant("pitch"), d / "Plant.fmu", name="Plant")),
-    }
+def fmus(export_pitch_fmus):
+    return {k: str(p) for k, p in export_pitch_fmus("Ctrl", "Plant", u_min=-U_MAX, u_max=U_MAX).items()}
 
 
 def _events(t_event: float):
