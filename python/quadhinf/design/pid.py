@@ -8,30 +8,20 @@ set-point, at 1 kHz.
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Callable
 
 import control as ct
 import numpy as np
 
 from quadhinf._lti import as_ss, is_discrete, sample_time
-from quadhinf._validate import as_real
-
-
-def _real(name: str, v) -> float:
-    if isinstance(v, bool) or not isinstance(v, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {type(v).__name__}")
-    v = float(v)
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {v}")
-    return v
+from quadhinf._validate import as_finite, as_real
 
 
 def pid(kp: float, ki: float, kd: float, *, n: float = 100.0) -> ct.TransferFunction:
     """C(s) = kp + ki / s + kd n s / (s + n): PID with the derivative filtered at ``n`` rad/s (MATLAB
     ``pid(kp, ki, kd, 1/n)``). ``ki = 0`` gives a PD without the integrator, ``kd = 0`` a PI."""
-    kp, ki, kd = _real("kp", kp), _real("ki", ki), _real("kd", kd)
-    n = _real("n", n)
+    kp, ki, kd = as_finite("kp", kp), as_finite("ki", ki), as_finite("kd", kd)
+    n = as_finite("n", n)
     if n <= 0:
         raise ValueError(f"n (derivative filter, rad/s) must be positive, got {n}")
     if kp == 0 and ki == 0 and kd == 0:
@@ -47,12 +37,12 @@ def inner_loop(gain: float, kp: float, kd: float, *, ki: float = 0.0, n: float =
                rotor_pole: float | None = None) -> ct.TransferFunction:
     """Closed on-board attitude loop (paper eqs. 2.5-2.6): PD/PID around ``gain / s^2`` (optionally with a
     first-order rotor lag ``rotor_pole / (s + rotor_pole)``, rad/s), angle set-point -> angle."""
-    gain = _real("gain", gain)
+    gain = as_finite("gain", gain)
     if gain <= 0:
         raise ValueError(f"gain (A in A / s^2) must be positive, got {gain}")
     plant = ct.tf([gain], [1.0, 0.0, 0.0])
     if rotor_pole is not None:
-        rp = _real("rotor_pole", rotor_pole)
+        rp = as_finite("rotor_pole", rotor_pole)
         if rp <= 0:
             raise ValueError(f"rotor_pole must be positive (rad/s), got {rp}")
         plant = plant * ct.tf([rp], [1.0, rp])
