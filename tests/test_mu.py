@@ -3,6 +3,7 @@
 import control as ct
 import numpy as np
 import pytest
+from paper_loops import paper_problem, response
 from quadhinf import paper
 from quadhinf.analysis import mu
 
@@ -15,23 +16,14 @@ def _pid(axis):
     return kp + ki / s + kd * 100.0 * s / (s + 100.0)
 
 
-def _problem(axis):
-    return (paper.nominal_model(axis), paper.uncertainty_weight(axis),
-            paper.sensitivity_weight_corrected(paper.A_GAIN[axis]))
-
-
-def _fr(sys, omega):
-    return np.asarray(sys(1j * omega), dtype=complex).reshape(-1)
-
-
 @pytest.mark.parametrize("axis", ["pitch", "roll"])
 @pytest.mark.parametrize("which", ["hinf", "pid"])
 def test_rs_is_wt_and_rp_bounds_meet(axis, which):
-    G, W, Ws = _problem(axis)
+    G, W, _, Ws = paper_problem(axis)
     K = paper.hinf_controller(axis) if which == "hinf" else _pid(axis)
     r = mu(G, W, K, Ws=Ws, Wu=paper.WU, omega=OMEGA)
     # Independent evaluation by python-control's transfer-function arithmetic.
-    g, k, w, ws = (_fr(x, OMEGA) for x in (G, K, W, Ws))
+    g, k, w, ws = (response(x, OMEGA) for x in (G, K, W, Ws))
     S = 1.0 / (1.0 + g * k)
     wt = np.abs(w * g * k * S)
     np.testing.assert_allclose(r["robust_stability"], wt, rtol=1e-6, atol=0)
@@ -53,7 +45,7 @@ def test_rs_is_wt_and_rp_bounds_meet(axis, which):
 
 
 def test_pid_pitch_rs_peak_near_20_rad_s():
-    G, W, Ws = _problem("pitch")
+    G, W, _, Ws = paper_problem("pitch")
     r = mu(G, W, _pid("pitch"), Ws=Ws, Wu=paper.WU, omega=np.logspace(0, 2, 400))
     assert r["rs_peak"] < 1.0
     assert 15.0 < r["rs_peak_omega"] < 25.0
@@ -61,7 +53,7 @@ def test_pid_pitch_rs_peak_near_20_rad_s():
 
 def test_discrete_time_models():
     dt = 1e-3
-    G, W, Ws = _problem("roll")
+    G, W, _, Ws = paper_problem("roll")
     Gd, Wd, Wsd = (ct.c2d(x, dt, "zoh") for x in (G, W, Ws))
     Kd = ct.c2d(_pid("roll"), dt, "tustin")
     om = np.logspace(-1, 3, 200)
@@ -74,7 +66,7 @@ def test_discrete_time_models():
 
 
 def test_bad_input():
-    G, W, Ws = _problem("pitch")
+    G, W, _, Ws = paper_problem("pitch")
     K = _pid("pitch")
     kw = {"Ws": Ws, "Wu": paper.WU}
     with pytest.raises(ValueError, match="omega must be positive"):

@@ -3,6 +3,7 @@
 import control as ct
 import numpy as np
 import pytest
+from paper_loops import paper_problem, response
 from quadhinf import paper
 from quadhinf._lti import siso_ss
 from quadhinf.analysis import mu, robstab, ssv
@@ -12,17 +13,8 @@ from quadhinf.analysis.robstab import allpass_with_value
 OMEGA = np.logspace(-1, 3, 250)
 
 
-def _problem(axis):
-    return (paper.nominal_model(axis), paper.uncertainty_weight(axis), paper.hinf_controller(axis),
-            paper.sensitivity_weight_corrected(paper.A_GAIN[axis]))
-
-
-def _fr(sys, omega):
-    return np.asarray(sys(1j * omega), dtype=complex).reshape(-1)
-
-
 def test_real_gain_raises_mu_and_bounds_are_close():
-    G, W, K, Ws = _problem("pitch")
+    G, W, K, Ws = paper_problem("pitch")
     c = mu(G, W, K, Ws=Ws, Wu=paper.WU, omega=OMEGA)
     m = mu(G, W, K, Ws=Ws, Wu=paper.WU, omega=OMEGA, real_gain=(0.8, 1.2))
     assert m["real_gain_nominal"] == pytest.approx(1.0) and m["real_gain_spread"] == pytest.approx(0.2)
@@ -41,12 +33,12 @@ def test_real_gain_raises_mu_and_bounds_are_close():
 
 def test_stable_inside_the_margin_for_every_gain():
     # Inside the margin every real gain of the scaled range gives a loop whose complex RS is below 1/margin.
-    G, W, K, _ = _problem("roll")
+    G, W, K, _ = paper_problem("roll")
     rs = robstab(G, W, K, real_gain=(0.7, 1.3), omega=OMEGA)
     assert rs.margin_lower <= rs.margin_upper * (1 + 1e-9)
     assert rs.margin_upper <= rs.margin_lower * 1.1
     s = 0.98 * rs.margin_lower
-    g, k, w = (_fr(x, OMEGA) for x in (G, K, W))
+    g, k, w = (response(x, OMEGA) for x in (G, K, W))
     for delta in np.linspace(-1, 1, 21):
         gain = 1.0 + 0.3 * s * delta
         assert np.all(np.real(ct.poles(ct.feedback(gain * G * K, 1))) < 0)
@@ -56,7 +48,7 @@ def test_stable_inside_the_margin_for_every_gain():
 
 @pytest.mark.parametrize("real_gain", [None, (0.8, 1.25)])
 def test_destabilising_perturbation_puts_a_pole_on_the_axis(real_gain):
-    G, W, K, _ = _problem("pitch")
+    G, W, K, _ = paper_problem("pitch")
     rs = robstab(G, W, K, real_gain=real_gain, omega=OMEGA)
     assert rs.delta_tf(1j * rs.critical_frequency) == pytest.approx(rs.delta, rel=1e-9)
     assert np.all(np.real(ct.poles(rs.delta_tf)) < 0)
@@ -71,7 +63,7 @@ def test_destabilising_perturbation_puts_a_pole_on_the_axis(real_gain):
     assert size == pytest.approx(rs.margin_upper, rel=1e-8)
     if real_gain is None:
         # Complex cover only: the margin is 1 / max |W T|, exactly.
-        g, k, w = (_fr(x, OMEGA) for x in (G, K, W))
+        g, k, w = (response(x, OMEGA) for x in (G, K, W))
         assert rs.margin_lower == pytest.approx(1 / np.max(np.abs(w * g * k / (1 + g * k))), rel=1e-3)
     assert "margin in" in repr(rs)
 
@@ -85,7 +77,7 @@ def test_allpass_takes_the_value():
 
 
 def test_bad_real_gain():
-    G, W, K, Ws = _problem("pitch")
+    G, W, K, Ws = paper_problem("pitch")
     for bad in ((1.2, 0.8), (0.0, 1.0), (np.nan, 1.0), (1.0,), "ab"):
         with pytest.raises(ValueError, match="real_gain"):
             mu(G, W, K, Ws=Ws, Wu=paper.WU, omega=OMEGA, real_gain=bad)

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from paper_loops import paper_problem, response
 from quadhinf import paper
 from quadhinf.analysis import mu, ssv
 
@@ -44,12 +45,10 @@ def test_full_complex_block_is_sigma_max():
 
 def test_complex_structure_equals_the_loop_bounds():
     # The RP structure of analysis.mu (1x1 uncertainty, 1x2 performance) posed on M padded to 3x3.
-    axis = "pitch"
-    G, W, K = paper.nominal_model(axis), paper.uncertainty_weight(axis), paper.hinf_controller(axis)
-    Ws = paper.sensitivity_weight_corrected(paper.A_GAIN[axis])
+    G, W, K, Ws = paper_problem("pitch")
     om = np.logspace(-2, 4, 300)
     r = mu(G, W, K, Ws=Ws, Wu=paper.WU, omega=om, refine_peaks=False)
-    fr = {k: np.asarray(v(1j * om), complex).reshape(-1) for k, v in (("g", G), ("k", K), ("w", W), ("ws", Ws))}
+    fr = {k: response(v, om) for k, v in (("g", G), ("k", K), ("w", W), ("ws", Ws))}
     S = 1.0 / (1.0 + fr["g"] * fr["k"])
     col = np.stack([fr["w"] * fr["g"] * fr["k"] * S, fr["ws"] * S, paper.WU * fr["k"] * S], axis=1)
     m = np.zeros((om.size, 3, 3), complex)
@@ -101,9 +100,7 @@ def test_perturbation_certifies_the_lower_bound():
 
 
 def test_mixed_loop_with_zero_spread_is_the_complex_loop():
-    axis = "roll"
-    G, W, K = paper.nominal_model(axis), paper.uncertainty_weight(axis), paper.hinf_controller(axis)
-    Ws = paper.sensitivity_weight_corrected(paper.A_GAIN[axis])
+    G, W, K, Ws = paper_problem("roll")
     om = np.logspace(-1, 3, 120)
     c = mu(G, W, K, Ws=Ws, Wu=paper.WU, omega=om, refine_peaks=False)
     m = mu(G, W, K, Ws=Ws, Wu=paper.WU, omega=om, refine_peaks=False, real_gain=(1.0, 1.0))
