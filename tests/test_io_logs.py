@@ -25,6 +25,12 @@ def quiet_cut(log, *args, **kw):
         return log.experiment(*args, **kw)
 
 
+def _write(p, data):
+    """``data`` written to the file ``p``; returns ``p``."""
+    p.write_bytes(data)
+    return p
+
+
 REAL = [
     (ULG, ("angle", "rate", "actuator"), "PX4", "MC_ROLLRATE_P"),
     (BIN, ("angle", "rate", "actuator"), "ArduPilot", "ATC_RAT_RLL_P"),
@@ -109,8 +115,7 @@ def test_blackbox_two_logs_in_one_file():
 
 def test_dataflash_timems_era(tmp_path):
     data, t, sp = copter32_log()
-    p = tmp_path / "copter32.bin"
-    p.write_bytes(data)
+    p = _write(tmp_path / "copter32.bin", data)
     log = open_log(p)
     assert log.info["time_field"] == "TimeMS" and log.firmware["version"] == "3.2.1"
     assert log.params == {"RATE_RLL_P": 0.15, "STB_RLL_P": 4.5, "RATE_PIT_P": 0.14, "STB_PIT_P": 4.4}
@@ -127,8 +132,7 @@ def test_dataflash_timems_era(tmp_path):
 
 def test_dataflash_4x_era_rate_actuator_instances_sysid(tmp_path):
     data, t, sp = copter4_log()
-    p = tmp_path / "copter4.bin"
-    p.write_bytes(data)
+    p = _write(tmp_path / "copter4.bin", data)
     log = open_log(p)
     assert log.info["time_field"] == "TimeUS" and log.firmware["version"] == "4.3.7"
     assert log.params["ATC_RAT_RLL_P"] == 0.135 and log.firmware["loop_rate_hz"] == 400
@@ -146,8 +150,7 @@ def test_dataflash_4x_era_rate_actuator_instances_sysid(tmp_path):
 
 def test_dataflash_pidr_when_rate_missing(tmp_path):
     data, _, _ = copter4_log(sysid=None)
-    p = tmp_path / "norate.bin"
-    p.write_bytes(data.replace(b"RATE", b"RATX"))  # the RATE message renamed away
+    p = _write(tmp_path / "norate.bin", data.replace(b"RATE", b"RATX"))  # the RATE message renamed away
     e = read_dataflash(p, "roll", signal="rate")
     assert e.meta["reference_field"] == "PIDR.Tar" and e.meta["output_field"] == "PIDR.Act"
 
@@ -155,14 +158,12 @@ def test_dataflash_pidr_when_rate_missing(tmp_path):
 def test_dataflash_zeroed_block_and_cut_short(tmp_path):
     data, _, _ = copter4_log(sysid=None)
     a, b = len(data) // 3, len(data) // 2
-    p = tmp_path / "zeroed.bin"
-    p.write_bytes(data[:a] + bytes(b - a) + data[b:])
+    p = _write(tmp_path / "zeroed.bin", data[:a] + bytes(b - a) + data[b:])
     with pytest.warns(LogWarning, match=r"skipped \d+ bytes"):
         log = open_log(p)
     with pytest.warns(LogWarning, match=r"gap\(s\) in the data"):
         log.experiment("roll")
-    cut = tmp_path / "cut.bin"
-    cut.write_bytes(data[:-5])
+    cut = _write(tmp_path / "cut.bin", data[:-5])
     with pytest.warns(LogWarning, match=r"cut short.*read \d+ of \d+ bytes"):
         e = read_dataflash(cut, "roll")
     assert e.duration > 35
@@ -174,8 +175,7 @@ def test_dataflash_zeroed_block_and_cut_short(tmp_path):
 
 def test_cache_keyed_on_content(tmp_path):
     data, _, _ = copter4_log(sysid=None)
-    p = tmp_path / "same.bin"
-    p.write_bytes(data)
+    p = _write(tmp_path / "same.bin", data)
     st = p.stat()
     first = read_dataflash(p, "roll")
     # the same size and mtime, different bytes: a flipped sign of every DesRoll
@@ -197,21 +197,18 @@ def test_cache_keyed_on_content(tmp_path):
 @need(ULG)
 def test_ulog_followed_by_zeros_and_cut_short(tmp_path):
     raw = ULG.read_bytes()
-    z = tmp_path / "zeros.ulg"
-    z.write_bytes(raw + bytes(30 << 20))
+    z = _write(tmp_path / "zeros.ulg", raw + bytes(30 << 20))
     with pytest.warns(LogWarning, match=r"skipped 31457280 bytes of zeros"):
         e = read_ulog(z, "roll")
     assert e.duration == pytest.approx(58.4, abs=0.2)
-    cut = tmp_path / "cut.ulg"
-    cut.write_bytes(raw[: len(raw) // 2 + 7])
+    cut = _write(tmp_path / "cut.ulg", raw[: len(raw) // 2 + 7])
     with pytest.warns(LogWarning, match=r"cut short.*read \d+ of \d+ bytes"):
         half = read_ulog(cut, "roll")
     assert 10 < half.duration < 50
 
 
 def test_permission_error_is_reported_as_such(tmp_path, monkeypatch):
-    p = tmp_path / "locked.ulg"
-    p.write_bytes(b"ULog\x01\x12\x35" + bytes(100))
+    p = _write(tmp_path / "locked.ulg", b"ULog\x01\x12\x35" + bytes(100))
 
     def denied(self):
         raise PermissionError(13, "Permission denied", str(self))
@@ -231,13 +228,11 @@ def test_fs_checked_against_memory():
 
 def test_format_sniffed_not_from_extension(tmp_path):
     data, _, _ = copter32_log()
-    p = tmp_path / "flight.ulg"  # a DataFlash log with the wrong extension
-    p.write_bytes(data)
+    p = _write(tmp_path / "flight.ulg", data)  # a DataFlash log with the wrong extension
     assert open_log(p).format == "dataflash"
     with pytest.raises(ValueError, match="is a dataflash log, not ulog"):
         read_ulog(p, "roll")
-    e = tmp_path / "empty.bin"
-    e.write_bytes(b"")
+    e = _write(tmp_path / "empty.bin", b"")
     with pytest.raises(ValueError, match="empty"):
         read_dataflash(e, "roll")
 
@@ -269,8 +264,7 @@ def test_corrupt_timestamp_dropped_with_warning(tmp_path):
     i = w.find(b"\xa3\x95\x83", len(w) // 2)  # an ATT message half way: its TimeUS set 3 hours ahead
     us = int.from_bytes(w[i + 3:i + 11], "little") + 3 * 3600 * 10**6
     w[i + 3:i + 11] = us.to_bytes(8, "little")
-    p = tmp_path / "stamp.bin"
-    p.write_bytes(bytes(w))
+    p = _write(tmp_path / "stamp.bin", bytes(w))
     with pytest.warns(LogWarning, match=r"ATT.DesRoll: 1 sample\(s\) with timestamps out of sequence dropped"):
         log = open_log(p)
     assert log.experiment("roll").duration == pytest.approx(40, abs=0.1)
@@ -286,8 +280,7 @@ def _flipped_reads(data: bytes, suffix: str, tmp_path, n: int, signal: str):
         b = bytearray(data)
         pos = int(rng.integers(len(b)))
         b[pos] ^= 1 << int(rng.integers(8))
-        p = tmp_path / f"flip{k}{suffix}"
-        p.write_bytes(bytes(b))
+        p = _write(tmp_path / f"flip{k}{suffix}", bytes(b))
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             try:
@@ -318,17 +311,11 @@ def test_flipped_bits_never_lose_data_silently(tmp_path, kind):
             assert duration > 0.95 * full
 
 
-def _write(p, data):
-    p.write_bytes(data)
-    return p
-
-
 @need(ULG)
 def test_ulog_zeroed_block_named_not_bridged_silently(tmp_path):
     raw = ULG.read_bytes()
     a = len(raw) // 3
-    p = tmp_path / "zeroed.ulg"
-    p.write_bytes(raw[:a] + bytes(600_000) + raw[a + 600_000:])
+    p = _write(tmp_path / "zeroed.ulg", raw[:a] + bytes(600_000) + raw[a + 600_000:])
     with pytest.warns(LogWarning, match="skipped 600008 bytes of zeros"):
         log = open_log(p)
     with pytest.warns(LogWarning, match=r"gap\(s\) in the data.*19\.0\d*\.\.33\.2\d* s"):
