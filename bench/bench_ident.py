@@ -12,22 +12,13 @@
 
 from __future__ import annotations
 
-import time
 import warnings
 
 import control as ct
 import numpy as np
 from quadhinf import _core
 from quadhinf.ident import fit_tf
-
-
-def best_of(fn, repeat: int) -> float:
-    t = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        t.append(time.perf_counter() - t0)
-    return min(t)
+from timing import best_of
 
 
 def campaign() -> None:

@@ -4,22 +4,13 @@ Run: python bench/bench_runtime.py   (native per-step timing: cargo run --releas
 bench_controller). Target: run >= 20 M steps/s from Python.
 """
 
-import time
 import warnings
 
 import control as ct
 import numpy as np
 from quadhinf import paper
 from quadhinf.runtime import Controller
-
-
-def best(f, repeat=3):
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+from timing import best_of
 
 
 def main():
@@ -30,7 +21,7 @@ def main():
     n = 10_000_000
     r = np.ones(n)
     y = 0.1 * np.sin(np.arange(n) * 1e-3)
-    t_run = best(lambda: k.run(r, y))
+    t_run = best_of(lambda: k.run(r, y))
     rate = n / t_run
     print(f"Controller.run: {rate / 1e6:.1f} M steps/s ({t_run * 1e9 / n:.1f} ns/step)  [target >= 20 M steps/s]")
 
@@ -45,12 +36,12 @@ def main():
             _ = C @ x + D * e
             x = A @ x + B * e
 
-    t_np = best(numpy_loop) / m
-    t_step = best(lambda: [k.step(1.0, 0.1) for _ in range(m)]) / m
+    t_np = best_of(numpy_loop) / m
+    t_step = best_of(lambda: [k.step(1.0, 0.1) for _ in range(m)]) / m
     # python-control simulation of the same controller over the error signal.
     mc = 200_000
     tt = np.arange(mc) * 1e-3
-    t_ct = best(lambda: ct.forced_response(Kd, tt, r[:mc] - y[:mc]), repeat=2) / mc
+    t_ct = best_of(lambda: ct.forced_response(Kd, tt, r[:mc] - y[:mc]), 2) / mc
     print(f"numpy SS loop: {t_np * 1e9:.0f} ns/step -> run is {t_np * rate:.0f}x faster")
     print(f"python-control forced_response: {t_ct * 1e9:.0f} ns/step -> run is {t_ct * rate:.0f}x faster")
     print(f"Controller.step from Python (call overhead included): {t_step * 1e9:.0f} ns/step, "

@@ -49,6 +49,11 @@ def _signal(name: str, value, n: int | None = None) -> np.ndarray:
     return np.ascontiguousarray(arr)
 
 
+def _core_attribute(name: str, doc: str) -> property:
+    """A read-only property: the compiled controller's (``self._k``) attribute ``name``."""
+    return property(lambda self: getattr(self._k, name), doc=doc)
+
+
 class Controller:
     """A discrete controller stepping ``u = K (reference - measurement)`` at its sample time ``K.dt``.
 
@@ -72,24 +77,10 @@ class Controller:
         self._k = _core.RuntimeController(ss_arrays(sys), float(sys.dt), lo, hi, precision)
         self.K = K
 
-    @property
-    def dt(self) -> float:
-        """Sample time (s)."""
-        return self._k.dt
-
-    @property
-    def order(self) -> int:
-        """Number of states."""
-        return self._k.order
-
-    @property
-    def limits(self) -> tuple[float, float]:
-        """Output limits (u_min, u_max)."""
-        return self._k.limits
-
-    @property
-    def precision(self) -> str:
-        return self._k.precision
+    dt = _core_attribute("dt", "Sample time (s), float.")
+    order = _core_attribute("order", "Number of states, int.")
+    limits = _core_attribute("limits", "Output limits (u_min, u_max), a pair of floats.")
+    precision = _core_attribute("precision", "Arithmetic of the runtime, 'f64' or 'f32'.")
 
     @property
     def state(self) -> np.ndarray:
