@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from paper_loops import paper_problem, response
 from quadhinf import paper
-from quadhinf.analysis import mu
+from quadhinf.analysis import MuResult, mu
 
 s = ct.tf("s")
 OMEGA = np.logspace(-2, 4, 600)
@@ -14,6 +14,24 @@ OMEGA = np.logspace(-2, 4, 600)
 def _pid(axis):
     kp, ki, kd = paper.PID_GAINS[axis]
     return kp + ki / s + kd * 100.0 * s / (s + 100.0)
+
+
+def test_result_is_a_typed_record_with_the_api_keys():
+    G, W, K, Ws = paper_problem("roll")
+    r = mu(G, W, K, Ws=Ws, Wu=paper.WU, omega=OMEGA, refine_peaks=False)
+    assert isinstance(r, MuResult)
+    assert r.rp_peak == r["rp_peak"] and r.robust_stability is r["robust_stability"]
+    keys = set(r)
+    assert {"robust_stability", "robust_performance", "rs_peak", "rp_peak", "omega"} <= keys
+    # the real-gain fields exist only for a real gain range, as the keys of the dict this record replaced
+    assert not keys & {"robust_stability_lower", "rs_lower_peak", "real_gain_nominal", "real_gain_spread"}
+    assert r.get("rs_lower_peak") is None and dict(r)["np_peak"] == r.np_peak
+    assert repr(r).startswith(f"MuResult(rs_peak={r.rs_peak:.4g} at") and f"{OMEGA.size} frequencies" in repr(r)
+    m = mu(G, W, K, Ws=Ws, Wu=paper.WU, omega=OMEGA, refine_peaks=False, real_gain=(0.9, 1.1))
+    assert set(m) == keys | {"robust_stability_lower", "rs_lower_peak", "real_gain_nominal", "real_gain_spread"}
+    assert "real gain 1 (1 +- 0.1)" in repr(m)
+    with pytest.raises(KeyError):
+        r["rp_peaks"]
 
 
 @pytest.mark.parametrize("axis", ["pitch", "roll"])

@@ -14,18 +14,67 @@ spread of DC gains over the flights) beside the complex cover: ``g = g0 (1 + r d
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from quadhinf import _core
 from quadhinf._lti import common_dt, siso_ss
+from quadhinf._results import Record
 from quadhinf._validate import as_1d_finite
 from quadhinf.analysis.ssv import ssv
 
-__all__ = ["mu", "siso_ss", "common_dt", "real_gain_split", "mixed_loop_matrices"]
+__all__ = ["MuResult", "mu", "siso_ss", "common_dt", "real_gain_split", "mixed_loop_matrices"]
+
+#: The fields a :class:`MuResult` has only when the loop was analysed with a real gain range.
+_REAL_GAIN_ONLY = ("robust_stability_lower", "real_gain_nominal", "real_gain_spread", "rs_lower_peak")
 
 #: Block structures of the loop with a real gain: RS [delta_r, Delta]; RP adds the 2x2 (padded 2x1) performance block.
 RS_BLOCKS = [("real", 1), ("complex", 1)]
 RP_BLOCKS = [("real", 1), ("complex", 1), ("complex", 2)]
+
+
+@dataclass(frozen=True, repr=False, kw_only=True)
+class MuResult(Record):
+    """:func:`mu` of a loop, readable as attributes or as the dict keys the API names (``r.rp_peak``,
+    ``r["robust_performance"]``).
+
+    Arrays over ``omega`` (rad/s): ``robust_stability`` (RS mu = |W T|, exact), ``robust_performance`` (RP mu,
+    D-scaled upper bound) and ``robust_performance_lower`` (lower bound), ``nominal_performance``
+    (|[Ws S; Wu K S]|), ``d_scale`` (optimal D scaling); ``closed_loop_poles``. Peaks ``rs_peak``, ``rp_peak``,
+    ``rp_lower_peak``, ``np_peak`` with their frequencies ``rs_peak_omega``, ``rp_peak_omega``, ``np_peak_omega``
+    (rad/s). With a real gain range only (``None`` otherwise, and then absent from the mapping):
+    ``robust_stability_lower``, ``real_gain_nominal`` (g0), ``real_gain_spread`` (r), ``rs_lower_peak``.
+    """
+
+    omega: np.ndarray
+    robust_stability: np.ndarray
+    robust_performance: np.ndarray
+    robust_performance_lower: np.ndarray
+    nominal_performance: np.ndarray
+    d_scale: np.ndarray
+    closed_loop_poles: np.ndarray
+    robust_stability_lower: np.ndarray | None = None
+    real_gain_nominal: float | None = None
+    real_gain_spread: float | None = None
+    rs_peak: float
+    rs_peak_omega: float
+    rp_peak: float
+    rp_peak_omega: float
+    rp_lower_peak: float
+    rs_lower_peak: float | None = None
+    np_peak: float
+    np_peak_omega: float
+
+    def _field_names(self) -> tuple[str, ...]:
+        return tuple(k for k in super()._field_names() if k not in _REAL_GAIN_ONLY or getattr(self, k) is not None)
+
+    def __repr__(self) -> str:
+        mixed = "" if self.real_gain_nominal is None else (
+            f", real gain {self.real_gain_nominal:.4g} (1 +- {self.real_gain_spread:.3g})")
+        return (f"MuResult(rs_peak={self.rs_peak:.4g} at {self.rs_peak_omega:.4g} rad/s, rp_peak={self.rp_peak:.4g} "
+                f"at {self.rp_peak_omega:.4g} rad/s (lower {self.rp_lower_peak:.4g}), np_peak={self.np_peak:.4g} "
+                f"at {self.np_peak_omega:.4g} rad/s, {self.omega.size} frequencies{mixed})")
 
 
 def _peak(omega: np.ndarray, values: np.ndarray, refine=None) -> tuple[float, float]:
@@ -67,7 +116,7 @@ def _mixed(mats: dict, omega: np.ndarray, dt, r: float) -> dict:
     return {"robust_stability": rs_u, "robust_stability_lower": rs_l, "rp_upper": rp_u, "rp_lower": rp_l}
 
 
-def mu(G, W, K, *, Ws, Wu, omega=None, refine_peaks: bool = True, real_gain=None) -> dict:
+def mu(G, W, K, *, Ws, Wu, omega=None, refine_peaks: bool = True, real_gain=None) -> MuResult:
     """Robust-stability and robust-performance mu of the loop ``u = K (r - y)`` around ``G (1 + W Delta)``.
 
     Parameters
@@ -87,13 +136,13 @@ def mu(G, W, K, *, Ws, Wu, omega=None, refine_peaks: bool = True, real_gain=None
 
     Returns
     -------
-    dict with ``omega``; ``robust_stability`` (RS mu = |W T|, exact); ``robust_performance`` (RP mu, D-scaled
-    upper bound) and ``robust_performance_lower`` (power-iteration lower bound); ``nominal_performance``
-    (|[Ws S; Wu K S]|); ``d_scale`` (optimal D scaling per frequency); the peaks ``rs_peak``,
-    ``rp_peak``, ``rp_lower_peak``, ``np_peak`` with their frequencies ``rs_peak_omega``, ``rp_peak_omega``,
-    ``np_peak_omega`` (rad/s); and ``closed_loop_poles``. With ``refine_peaks`` an interior peak is re-sampled
-    on 41 points between its grid neighbours, so the peaks may exceed the arrays' maxima slightly. With
-    ``real_gain`` also ``real_gain_nominal`` (g0), ``real_gain_spread`` (r), ``rs_lower_peak``.
+    MuResult (also a read-only mapping): ``omega``; ``robust_stability`` (RS mu = |W T|, exact);
+    ``robust_performance`` (RP mu, D-scaled upper bound) and ``robust_performance_lower`` (power-iteration lower
+    bound); ``nominal_performance`` (|[Ws S; Wu K S]|); ``d_scale`` (optimal D scaling per frequency); the peaks
+    ``rs_peak``, ``rp_peak``, ``rp_lower_peak``, ``np_peak`` with their frequencies ``rs_peak_omega``,
+    ``rp_peak_omega``, ``np_peak_omega`` (rad/s); and ``closed_loop_poles``. With ``refine_peaks`` an interior
+    peak is re-sampled on 41 points between its grid neighbours, so the peaks may exceed the arrays' maxima
+    slightly. With ``real_gain`` also ``real_gain_nominal`` (g0), ``real_gain_spread`` (r), ``rs_lower_peak``.
     """
     if omega is None:
         omega = np.logspace(-2, 4, 2000)
@@ -140,4 +189,4 @@ def mu(G, W, K, *, Ws, Wu, omega=None, refine_peaks: bool = True, real_gain=None
     if split is not None:
         out["rs_lower_peak"], _ = _peak(om, out["robust_stability_lower"], curve("robust_stability_lower"))
     out["np_peak"], out["np_peak_omega"] = _peak(om, out["nominal_performance"], curve("nominal_performance"))
-    return out
+    return MuResult(**out)
