@@ -68,7 +68,7 @@ def main():
     t_np = time.perf_counter() - t0
     print(f"  without the closed-loop stability check (check_poles=False): {args.n / t_np:,.0f} runs/s")
     t0 = time.perf_counter()
-    lim = monte_carlo(G, W, K, n=args.n, seed=1, u_limits=(-5.0, 5.0))
+    lim = monte_carlo(G, W, K, n=args.n, seed=1, u_min=-5.0, u_max=5.0)
     t_lim = time.perf_counter() - t0
     print(f"  with actuator limits |u| <= 5 (clamping anti-windup active on {np.mean(lim.u_peak >= 5.0):.0%} of runs): "
           f"{args.n / t_lim:,.0f} runs/s")

@@ -59,11 +59,11 @@ def run(args) -> int:
         if G is None or W is None:
             raise ValueError(f"{args.controller} needs the plant 'G' and the weight 'W' beside the controller")
         from quadhinf import sim
-        lim = None if args.u_limit is None else (-abs(args.u_limit), abs(args.u_limit))
+        lim = None if args.u_limit is None else abs(args.u_limit)
         with prog.step(f"{args.runs} runs"):
             r = sim.monte_carlo(G, W, Kd, n=args.runs, horizon=args.horizon, dt=float(Kd.dt),
-                                disturbance=args.disturbance, noise=args.noise, seed=args.seed, u_limits=lim,
-                                nominal=args.nominal)
+                                disturbance=args.disturbance, noise=args.noise, seed=args.seed,
+                                u_min=None if lim is None else -lim, u_max=lim, nominal=args.nominal)
     st = np.asarray(r.stable, bool)
     summary = {"runs": int(st.size), "stable_share": float(st.mean())}
     print(f"stable: {int(st.sum())} of {st.size} runs ({100 * st.mean():.2f} %)")

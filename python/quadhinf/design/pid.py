@@ -73,7 +73,7 @@ class Cascade:
         lo, hi = as_real("u_min", u_min), as_real("u_max", u_max)
         if not lo < hi:
             raise ValueError(f"u_min ({lo}) must be less than u_max ({hi})")
-        self.limits = (lo, hi)
+        self.u_min, self.u_max = lo, hi
         # the compiled 1 kHz runtime steps the controller (the same code the C export and the FMU run)
         from quadhinf.runtime import Controller
 
