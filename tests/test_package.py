@@ -36,3 +36,23 @@ def test_synthesis_error_is_one_type():
 
     assert FromDesign is FromHinf is qh.SynthesisError is qh.errors.SynthesisError
     assert issubclass(qh.SynthesisError, ValueError)
+
+
+def test_tests_never_skip_on_a_missing_quadhinf_module():
+    # a missing or broken module of the package must fail its tests, not turn them into skips or fallbacks
+    import ast
+    import pathlib
+
+    for path in sorted(pathlib.Path(__file__).parent.glob("*.py")):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "importorskip" and node.args:
+                arg = node.args[0]
+                assert not (isinstance(arg, ast.Constant) and str(arg.value).startswith("quadhinf")), \
+                    f"{path.name}:{node.lineno} importorskips its own package"
+            if isinstance(node, ast.Try):
+                caught = {ast.unparse(h.type) for h in node.handlers if h.type is not None}
+                imports = [n for n in node.body if isinstance(n, ast.Import | ast.ImportFrom)]
+                own = [n for n in imports if (getattr(n, "module", None) or n.names[0].name).startswith("quadhinf")]
+                assert not (own and caught & {"ImportError", "ModuleNotFoundError"}), \
+                    f"{path.name}:{node.lineno} falls back when a quadhinf module is missing"
