@@ -72,6 +72,23 @@ def _missing(ax, results, axis: str, stages: tuple[str, ...], track: str | None 
     ax.grid(False)
 
 
+def _panels(results, ax, get: Callable, stages: tuple[str, ...], track: str | None = None, what: str = ""):
+    """``(column, axis, data)`` for each axis whose ``data = get(results.axes[axis])`` is not None; every panel of
+    the other columns is marked missing (:func:`_missing`, naming ``stages``)."""
+    for j, a in enumerate(_axes_of(results)):
+        data = get(results.axes[a])
+        if data is None:
+            for i in range(ax.shape[0]):
+                _missing(ax[i, j], results, a, stages, track, what=what)
+            continue
+        yield j, a, data
+
+
+def _filled(record, field: str):
+    """``record`` when it exists and its ``field`` is non-empty, else None (for :func:`_panels`)."""
+    return record if record is not None and getattr(record, field) else None
+
+
 def _wrap(text: str, width: int = 60) -> str:
     words, lines, cur = text.split(), [], ""
     for w in words:
@@ -107,20 +124,44 @@ def _finish(fig: Figure, title: str) -> Figure:
     return fig
 
 
+@dataclass(frozen=True)
+class FigureSpec:
+    """One figure of the report: its key, title, the paper's figure it re-draws, the function drawing it (from a
+    Results) and its caption."""
+
+    key: str
+    title: str
+    paper_ref: str
+    draw: Callable
+    caption: str
+
+
+#: The report's figures in page order: each drawing function registers itself with :func:`_figure`.
+FIGURES: list[FigureSpec] = []
+
+
+def _figure(key: str, title: str, paper_ref: str, caption: str) -> Callable[[Callable], Callable]:
+    """Register the decorated drawing function as the report figure ``key`` (appended to :data:`FIGURES`)."""
+
+    def register(draw: Callable) -> Callable:
+        FIGURES.append(FigureSpec(key, title, paper_ref, draw, caption))
+        return draw
+
+    return register
+
+
 # ---------------------------------------------------------------------------------------------------------------
 
 
+@_figure("coupling", "Coupling between axes", "Fig. 2.3",
+         "One flight per axis: the excited axis' reference and angle, and the other axis' angle.")
 def fig_coupling(results) -> Figure:
     """Fig. 2.3: the excited axis' reference and angle, and the other axis' angle, in one flight."""
-    fig, ax, axes = _grid(results)
-    for j, a in enumerate(axes):
-        ar = results.axes[a]
+    fig, ax, _ = _grid(results)
+    for j, a, ar in _panels(results, ax, lambda ar: ar if ar.flights else None, ("flights",), what="flights"):
         other = "roll" if a == "pitch" else "pitch"
-        e = ar.flights[0] if ar.flights else None
-        off = _off_axis(e) if e is not None else None
-        if e is None:
-            _missing(ax[0, j], results, a, ("flights",), what="flights")
-            continue
+        e = ar.flights[0]
+        off = _off_axis(e)
         k = _thin(e.t.size)
         ax[0, j].plot(e.t[k], e.reference[k] * RAD2DEG, color="0.5", ls="--", lw=1.0, label=f"{a} reference")
         ax[0, j].plot(e.t[k], e.output[k] * RAD2DEG, color="tab:blue", lw=1.0, label=f"{a} angle")
@@ -168,17 +209,15 @@ def _pole_errorbars(axis, table, top: float) -> None:
                           capsize=1.5, label="pole +- 1 std per fit" if k == 0 else None)
 
 
+@_figure("poles", "Pole distribution", "Fig. 2.6",
+         "Real parts of the poles of every 3-pole / no-zero fit; shaded: the paper's ranges.")
 def fig_pole_histograms(results) -> Figure:
     """Fig. 2.6: distribution of the real parts of the poles of every 3-pole / no-zero fit."""
     from quadhinf.report.pipeline import pole_real_parts
 
-    fig, ax, axes = _grid(results)
-    for j, a in enumerate(axes):
-        ar = results.axes[a]
-        if ar.fits is None:
-            _missing(ax[0, j], results, a, ("fits",), what="fits")
-            continue
-        re = pole_real_parts(ar.fits)
+    fig, ax, _ = _grid(results)
+    for j, a, fits in _panels(results, ax, lambda ar: ar.fits, ("fits",), what="fits"):
+        re = pole_real_parts(fits)
         if not re.size:
             _missing(ax[0, j], results, a, ("fits",), what="3-pole fits")
             continue
@@ -186,7 +225,7 @@ def fig_pole_histograms(results) -> Figure:
         bins = np.arange(lo, 0.5, 0.5)
         counts, _, _ = ax[0, j].hist(re, bins=bins, color="tab:blue", edgecolor="white",
                                      label=f"our fits ({re.size} poles)")
-        _pole_errorbars(ax[0, j], ar.fits, float(np.max(counts)) if len(counts) else 1.0)
+        _pole_errorbars(ax[0, j], fits, float(np.max(counts)) if len(counts) else 1.0)
         for k, (b0, b1) in enumerate(((-7, -3), (-10, -8))):
             ax[0, j].axvspan(b0, b1, color="tab:orange", alpha=0.15, label="paper's ranges" if k == 0 else None)
         gp = np.real(ct.poles(paper.nominal_model(a)))
@@ -213,17 +252,14 @@ def _frf_bands(ax_mag, ax_ph, frf, sel) -> None:
     ax_ph.fill_between(w, plo[sel] * RAD2DEG, phi[sel] * RAD2DEG, color="0.6", alpha=0.25, lw=0)
 
 
+@_figure("bode", "Bode diagrams of the fits", "Fig. 2.7",
+         "Best model of each flight, our nominal, the FRF estimate and the paper's printed nominal model.")
 def fig_bode_fits(results) -> Figure:
     """Fig. 2.7: Bode diagrams of the best model of every flight, the nominal, the FRF data with its 95 %
     random-error band and the paper's model; the FRF's coherence below."""
-    fig, ax, axes = _grid(results, 3, height=2.6, sharex=True)
+    fig, ax, _ = _grid(results, 3, height=2.6, sharex=True)
     omega = np.logspace(-1, 2.5, 300)
-    for j, a in enumerate(axes):
-        ar = results.axes[a]
-        if not ar.best:
-            for r in range(3):
-                _missing(ax[r, j], results, a, ("fits",), what="fits")
-            continue
+    for j, a, ar in _panels(results, ax, lambda ar: ar if ar.best else None, ("fits",), what="fits"):
         if ar.frfs:
             f = ar.frfs[ar.nominal_index or 0]
             w = np.asarray(f.omega)
@@ -255,16 +291,14 @@ def fig_bode_fits(results) -> Figure:
     return _finish(fig, "Bode diagrams of the selected transfer functions (paper Fig. 2.7)")
 
 
+@_figure("fit", "Model against data", "Fig. 2.8",
+         "The nominal model driven by the flight's own reference, against the measured angle.")
 def fig_fit_vs_data(results) -> Figure:
     """Fig. 2.8: the nominal model's response to a flight's reference (solid) against the measured angle (dashed)."""
     axes = _axes_of(results)
     fig, ax = plt.subplots(2, len(axes), figsize=(_width(len(axes)), 6.4), squeeze=False)
-    for j, a in enumerate(axes):
-        ar = results.axes[a]
-        if not ar.flights or ar.nominal is None:
-            for i in range(2):
-                _missing(ax[i, j], results, a, ("flights", "fits"), what="nominal model")
-            continue
+    for j, a, ar in _panels(results, ax, lambda ar: ar if ar.flights and ar.nominal is not None else None,
+                            ("flights", "fits"), what="nominal model"):
         picks = [0, len(ar.flights) - 1] if len(ar.flights) > 1 else [0]
         for i, k in enumerate(picks):
             e = ar.flights[k]
@@ -283,15 +317,16 @@ def fig_fit_vs_data(results) -> Figure:
     return _finish(fig, "Nominal model against flight data, same input (paper Fig. 2.8)")
 
 
+@_figure("uncertainty", "Uncertainty profiles and cover", "Fig. 2.9",
+         "Profiles |G_i/G_0 - 1| of every flight's best model, our 2nd-order cover W and the paper's W.")
 def fig_uncertainty(results) -> Figure:
     """Fig. 2.9: multiplicative uncertainty profiles |G_i/G0 - 1|, our cover W and the paper's W."""
-    fig, ax, axes = _grid(results)
-    for j, a in enumerate(axes):
-        ar = results.axes[a]
+    def covered(ar):
         W = ar.identified.W if ar.identified else None
-        if ar.profiles is None or W is None:
-            _missing(ax[0, j], results, a, ("uncertainty",), what="uncertainty")
-            continue
+        return None if ar.profiles is None or W is None else (ar, W)
+
+    fig, ax, _ = _grid(results)
+    for j, a, (ar, W) in _panels(results, ax, covered, ("uncertainty",), what="uncertainty"):
         om = ar.omega
         for k, p in enumerate(ar.profiles):
             ax[0, j].semilogx(om, 20 * np.log10(np.maximum(p, 1e-12)), color="0.55", lw=0.8,
@@ -307,6 +342,8 @@ def fig_uncertainty(results) -> Figure:
     return _finish(fig, "Multiplicative uncertainty profiles and their cover (paper Fig. 2.9)")
 
 
+@_figure("weighted", "Singular values and weighted loops", "Figs. 3.2, 3.4",
+         "Max singular value of [WsS; WuU; WT] and each channel, on our model and on the paper's model.")
 def fig_weighted_loops(results) -> Figure:
     """Figs. 3.2/3.4: closed-loop max singular value and |WsS|, |WuU|, |WT| (rows: identified and printed tracks)."""
     axes = _axes_of(results)
@@ -337,16 +374,17 @@ def fig_weighted_loops(results) -> Figure:
     return _finish(fig, "Closed-loop singular values and WsS, WuU, WT (paper Figs. 3.2, 3.4)")
 
 
+@_figure("step", "Step responses and control effort", "Figs. 3.3, 3.5",
+         "The 1 kHz reduced controller on the nominal model (red) and on uncertain plants (grey).")
 def fig_step_uncertain(results) -> Figure:
     """Figs. 3.3/3.5: unit-step response and control effort, nominal (red) and uncertain plants (grey)."""
-    fig, ax, axes = _grid(results, 2, height=3.3)
-    for j, a in enumerate(axes):
-        tr = results.axes[a].identified
-        nom = tr.loops.get("hinf_1khz") if tr else None
-        if nom is None:
-            for i in range(2):
-                _missing(ax[i, j], results, a, ("synthesis", "reduce", "step"), "identified", what="1 kHz loop")
-            continue
+    def loop(ar):
+        nom = ar.identified.loops.get("hinf_1khz") if ar.identified else None
+        return None if nom is None else (ar.identified, nom)
+
+    fig, ax, _ = _grid(results, 2, height=3.3)
+    for j, a, (tr, nom) in _panels(results, ax, loop, ("synthesis", "reduce", "step"), "identified",
+                                   what="1 kHz loop"):
         for k, trace in enumerate(tr.uncertain):
             lab = f"uncertain plants ({len(tr.uncertain)})" if k == 0 else None
             kw = dict(color="0.6", lw=0.7, alpha=0.8, label=lab)
@@ -370,14 +408,15 @@ def fig_step_uncertain(results) -> Figure:
     return _finish(fig, "Nominal and uncertain closed loops, 1 kHz H-inf controller (paper Figs. 3.3, 3.5)")
 
 
+@_figure("disturbance", "Comparison under disturbance and noise", "Fig. 4.2",
+         "One uncertain plant (the same Delta for all three controllers), output disturbance step 0.1 at "
+         "t = 1 s, uniform sensor noise up to 0.02 on the measurement the controller sees; the curves are the "
+         "true angle. Overshoot is measured before the disturbance.")
 def fig_disturbance(results) -> Figure:
     """Fig. 4.2: H-inf, PID and mu on one uncertain plant with a step disturbance (0.1) and sensor noise (0.02)."""
-    fig, ax, axes = _grid(results, height=3.8)
-    for j, a in enumerate(axes):
-        tr = results.axes[a].identified
-        if tr is None or not tr.disturbance:
-            _missing(ax[0, j], results, a, ("synthesis", "reduce", "disturbance"), "identified", what="simulation")
-            continue
+    fig, ax, _ = _grid(results, height=3.8)
+    for j, a, tr in _panels(results, ax, lambda ar: _filled(ar.identified, "disturbance"),
+                            ("synthesis", "reduce", "disturbance"), "identified", what="simulation"):
         first = None
         for name, trace in tr.disturbance.items():
             first = first or trace
@@ -394,12 +433,9 @@ def fig_disturbance(results) -> Figure:
 
 
 def _fig_mu(results, key: str, title: str, what: str) -> Figure:
-    fig, ax, axes = _grid(results)
-    for j, a in enumerate(axes):
-        tr = results.axes[a].identified
-        if tr is None or not tr.mu_curves:
-            _missing(ax[0, j], results, a, ("synthesis", "mu"), "identified", what="mu analysis")
-            continue
+    fig, ax, _ = _grid(results)
+    for j, a, tr in _panels(results, ax, lambda ar: _filled(ar.identified, "mu_curves"), ("synthesis", "mu"),
+                            "identified", what="mu analysis"):
         for name, c in tr.mu_curves.items():
             ax[0, j].semilogx(c["omega"], c[key], color=COLORS.get(name), lw=1.6,
                               label=f"{LABELS.get(name, name)} (peak {np.max(c[key]):.3g})")
@@ -411,27 +447,30 @@ def _fig_mu(results, key: str, title: str, what: str) -> Figure:
     return _finish(fig, title)
 
 
+@_figure("mu_rs", "Robust stability", "Fig. 4.3",
+         "mu for the uncertainty block alone (equals |W T| for this one-block problem); < 1: robustly stable.")
 def fig_mu_rs(results) -> Figure:
     """Fig. 4.3: robust-stability mu of the H-inf, PID and mu controllers."""
     return _fig_mu(results, "rs", "Robust stability, structured singular value (paper Fig. 4.3)", "robust stability")
 
 
+@_figure("mu_rp", "Robust performance", "Fig. 4.4",
+         "mu for the uncertainty and performance blocks; < 1: robust performance.")
 def fig_mu_rp(results) -> Figure:
     """Fig. 4.4: robust-performance mu of the H-inf, PID and mu controllers."""
     return _fig_mu(results, "rp", "Robust performance, structured singular value (paper Fig. 4.4)",
                    "robust performance")
 
 
+@_figure("monte_carlo", "Monte-Carlo distributions", "(beyond the paper)",
+         "Overshoot and 2 % settling time over uncertain plants G (1 + W Delta), each controller at 1 kHz; "
+         "both are measured before the output disturbance at t = 1 s (runs not settled by then are left "
+         "out of the settling histogram and counted in the JSON's settled share).")
 def fig_monte_carlo(results) -> Figure:
     """Monte-Carlo distributions of overshoot and settling time over uncertain plants, per controller."""
-    fig, ax, axes = _grid(results, 2, height=3.2)
-    for j, a in enumerate(axes):
-        tr = results.axes[a].identified
-        if tr is None or not tr.mc:
-            for i in range(2):
-                _missing(ax[i, j], results, a, ("synthesis", "reduce", "monte_carlo"), "identified",
-                         what="Monte-Carlo")
-            continue
+    fig, ax, _ = _grid(results, 2, height=3.2)
+    for j, a, tr in _panels(results, ax, lambda ar: _filled(ar.identified, "mc"),
+                            ("synthesis", "reduce", "monte_carlo"), "identified", what="Monte-Carlo"):
         for i, (field, unit, lab) in enumerate((("overshoot", "%", "overshoot"),
                                                 ("settling_time", "s", "2 % settling time"))):
             data = {n: np.asarray(getattr(r, field), float)[np.asarray(r.stable, bool)] for n, r in tr.mc.items()}
@@ -452,15 +491,14 @@ def fig_monte_carlo(results) -> Figure:
     return _finish(fig, "Monte-Carlo over uncertain plants, disturbance 0.1 and noise 0.02")
 
 
+@_figure("nonlinear", "Nonlinear flights", "(beyond the paper)",
+         "Step responses of the nonlinear attitude simulator (rotor lag, motor limits, PD inner loop) with "
+         "mass, inertia, arm and rotor parameters spread by 10 %, under the 1 kHz H-inf controller.")
 def fig_nonlinear(results) -> Figure:
     """The 1 kHz H-inf controller flying the nonlinear simulator with randomised airframes: step responses."""
-    fig, ax, axes = _grid(results, height=3.6)
-    for j, a in enumerate(axes):
-        r = results.axes[a].nonlinear
-        if r is None or not r.traces:
-            _missing(ax[0, j], results, a, ("synthesis", "reduce", "nonlinear"), "identified",
-                     what="nonlinear flights")
-            continue
+    fig, ax, _ = _grid(results, height=3.6)
+    for j, a, r in _panels(results, ax, lambda ar: _filled(ar.nonlinear, "traces"),
+                           ("synthesis", "reduce", "nonlinear"), "identified", what="nonlinear flights"):
         for k, trace in enumerate(r.traces):
             step = float(np.max(np.abs(trace["r"]))) or 1.0
             ax[0, j].plot(trace["t"], trace["y"] / step, color="tab:blue", lw=0.8, alpha=0.6,
@@ -474,48 +512,6 @@ def fig_nonlinear(results) -> Figure:
         ax[0, j].set_ylabel("angle / step size")
         ax[0, j].legend(loc="lower right")
     return _finish(fig, "Nonlinear simulator, randomised airframes, 1 kHz H-inf in cascade with the PD loop")
-
-
-@dataclass(frozen=True)
-class FigureSpec:
-    key: str
-    title: str
-    paper_ref: str
-    draw: Callable
-    caption: str
-
-
-FIGURES: list[FigureSpec] = [
-    FigureSpec("coupling", "Coupling between axes", "Fig. 2.3", fig_coupling,
-               "One flight per axis: the excited axis' reference and angle, and the other axis' angle."),
-    FigureSpec("poles", "Pole distribution", "Fig. 2.6", fig_pole_histograms,
-               "Real parts of the poles of every 3-pole / no-zero fit; shaded: the paper's ranges."),
-    FigureSpec("bode", "Bode diagrams of the fits", "Fig. 2.7", fig_bode_fits,
-               "Best model of each flight, our nominal, the FRF estimate and the paper's printed nominal model."),
-    FigureSpec("fit", "Model against data", "Fig. 2.8", fig_fit_vs_data,
-               "The nominal model driven by the flight's own reference, against the measured angle."),
-    FigureSpec("uncertainty", "Uncertainty profiles and cover", "Fig. 2.9", fig_uncertainty,
-               "Profiles |G_i/G_0 - 1| of every flight's best model, our 2nd-order cover W and the paper's W."),
-    FigureSpec("weighted", "Singular values and weighted loops", "Figs. 3.2, 3.4", fig_weighted_loops,
-               "Max singular value of [WsS; WuU; WT] and each channel, on our model and on the paper's model."),
-    FigureSpec("step", "Step responses and control effort", "Figs. 3.3, 3.5", fig_step_uncertain,
-               "The 1 kHz reduced controller on the nominal model (red) and on uncertain plants (grey)."),
-    FigureSpec("disturbance", "Comparison under disturbance and noise", "Fig. 4.2", fig_disturbance,
-               "One uncertain plant (the same Delta for all three controllers), output disturbance step 0.1 at "
-               "t = 1 s, uniform sensor noise up to 0.02 on the measurement the controller sees; the curves are the "
-               "true angle. Overshoot is measured before the disturbance."),
-    FigureSpec("mu_rs", "Robust stability", "Fig. 4.3", fig_mu_rs,
-               "mu for the uncertainty block alone (equals |W T| for this one-block problem); < 1: robustly stable."),
-    FigureSpec("mu_rp", "Robust performance", "Fig. 4.4", fig_mu_rp,
-               "mu for the uncertainty and performance blocks; < 1: robust performance."),
-    FigureSpec("monte_carlo", "Monte-Carlo distributions", "(beyond the paper)", fig_monte_carlo,
-               "Overshoot and 2 % settling time over uncertain plants G (1 + W Delta), each controller at 1 kHz; "
-               "both are measured before the output disturbance at t = 1 s (runs not settled by then are left "
-               "out of the settling histogram and counted in the JSON's settled share)."),
-    FigureSpec("nonlinear", "Nonlinear flights", "(beyond the paper)", fig_nonlinear,
-               "Step responses of the nonlinear attitude simulator (rotor lag, motor limits, PD inner loop) with "
-               "mass, inertia, arm and rotor parameters spread by 10 %, under the 1 kHz H-inf controller."),
-]
 
 
 def render_png(fig: Figure, dpi: int = 100) -> bytes:
