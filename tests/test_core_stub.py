@@ -131,7 +131,7 @@ def test_results_follow_the_documented_schemas():
     lag = (np.array([[-10.0]]), np.array([1.0]), np.array([10.0]), 0.0)
     gain = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), 0.5)
     pi = (np.array([[1.0]]), np.array([dt]), np.array([2.0]), 0.5)
-    _check_schema(_core.mu_loop(lag, gain, gain, gain, gain, np.array([1.0, 10.0])), "MuCurves")
+    _check_schema(_core.mu_loop(dict(G=lag, K=gain, W=gain, Ws=gain, Wu=gain), np.array([1.0, 10.0])), "MuCurves")
     _check_schema(_core.ssv(np.eye(2, dtype=complex)[None], [("real", 1), ("complex", 1)]), "SsvBounds")
     k = _core.RuntimeController(pi, dt, -np.inf, np.inf)
     mc = _core.monte_carlo_linear(lag, gain, k, n=2, horizon=0.05, dt=dt, disturbance=0.0, noise=0.0, seed=1,

@@ -24,6 +24,8 @@ Array = NDArray[np.float64] | Sequence[float]
 Matrix = NDArray[np.float64]
 Model = tuple[Matrix, Array | Matrix, Array | Matrix, float | Matrix]
 Hold = Literal["zoh", "foh"]
+# the SISO uncertain loop of analysis.mu: keys "G", "K", "W", "Ws", "Wu", one time base
+LoopModels = dict[Literal["G", "K", "W", "Ws", "Wu"], Model]
 
 # ------------------------------------------------------------------------------------------------ result schemas
 
@@ -184,13 +186,13 @@ class RuntimeController:
 # ------------------------------------------------------------------------------------------------------ analysis
 
 def hinfnorm(sys: Model, dt: float | None = None, tol: float = 1e-10) -> tuple[float, float, bool]: ...
-def mu_loop(g: Model, k: Model, w: Model, ws: Model, wu: Model, omega: Array, dt: float | None = None) -> MuCurves: ...
+def mu_loop(models: LoopModels, omega: Array, dt: float | None = None) -> MuCurves: ...
 def closed_loop_poles(g: Model, k: Model) -> NDArray[np.complex128]: ...
 def ssv(
     m: NDArray[np.complex128], blocks: Sequence[tuple[Literal["real", "complex", "repeated_complex"], int]]
 ) -> SsvBounds: ...
 def mixed_loop_matrices(
-    g: Model, k: Model, w: Model, ws: Model, wu: Model, omega: Array, spread: float, dt: float | None = None
+    models: LoopModels, omega: Array, spread: float, dt: float | None = None
 ) -> NDArray[np.complex128]: ...
 
 class HinfStructProblem:

@@ -11,6 +11,16 @@ use crate::error::{invalid, QuadError, Result};
 /// A complex number in f64.
 pub type C64 = Complex<f64>;
 
+/// `num / den`, or 0 where `den` is not positive: the power iterations' normalisations, where a zero block norm
+/// means the block carries nothing (a ratio of zero, not a NaN).
+pub fn ratio_or_zero(num: f64, den: f64) -> f64 {
+    if den > 0.0 {
+        num / den
+    } else {
+        0.0
+    }
+}
+
 /// Sweeps of [`balance`] at most (it converges in a handful; the cap only bounds pathological inputs).
 const BALANCE_SWEEPS: usize = 200;
 /// The diagonal of [`balance`] stays within 2^-LIMIT..2^LIMIT, so it never overflows or underflows.

@@ -11,6 +11,7 @@ use nalgebra::DMatrix;
 use numpy::{Complex64, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
+use quadcore::analysis::mu::UncertainLoop;
 use quadcore::ident::Hold;
 use quadcore::lti::{StateSpace, TimeBase};
 use quadcore::sim::Axis;
@@ -131,6 +132,36 @@ impl ModelArg {
         let m = self.model(name, dt)?;
         m.require_siso(name).map_err(to_py)?;
         Ok(m)
+    }
+}
+
+/// The five models of the SISO uncertain loop as the dict `{"G": .., "K": .., "W": .., "Ws": .., "Wu": ..}` of
+/// model tuples that `quadhinf.analysis.mu` builds; [`LoopArg::uncertain_loop`] validates them.
+#[derive(FromPyObject)]
+pub struct LoopArg {
+    #[pyo3(item("G"))]
+    g: ModelArg,
+    #[pyo3(item("K"))]
+    k: ModelArg,
+    #[pyo3(item("W"))]
+    w: ModelArg,
+    #[pyo3(item("Ws"))]
+    ws: ModelArg,
+    #[pyo3(item("Wu"))]
+    wu: ModelArg,
+}
+
+impl LoopArg {
+    /// The loop on time base `dt` (None: continuous).
+    pub fn uncertain_loop(self, dt: Option<f64>) -> PyResult<UncertainLoop> {
+        UncertainLoop::new(
+            self.g.siso("G", dt)?,
+            self.k.siso("K", dt)?,
+            self.w.siso("W", dt)?,
+            self.ws.siso("Ws", dt)?,
+            self.wu.siso("Wu", dt)?,
+        )
+        .map_err(to_py)
     }
 }
 

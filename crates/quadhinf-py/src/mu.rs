@@ -1,38 +1,26 @@
 //! Structured singular value of the SISO uncertain loop (`quadcore::analysis::mu`).
 
-use crate::conversion::{ModelArg, Wrap};
+use crate::conversion::{LoopArg, ModelArg, Wrap};
 use crate::errors::to_py;
 use numpy::{Complex64, PyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use quadcore::analysis::mu;
 
-/// mu curves of the loop (G, K) with uncertainty weight W and performance weights Ws, Wu, each a state-space
-/// tuple `(A, B, C, D)`, on `omega` (rad/s); `dt` for discrete-time models (all on one sample time).
+/// mu curves of the uncertain loop `models` (the dict of model tuples `(A, B, C, D)` with keys G, K, W, Ws, Wu)
+/// on `omega` (rad/s); `dt` for discrete-time models (all on one sample time).
 /// Returns a dict of arrays: `robust_stability`, `rp_upper`, `rp_lower`, `d_scale`, `nominal_performance`.
 #[pyfunction]
-#[pyo3(signature = (g, k, w, ws, wu, omega, dt=None))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (models, omega, dt=None))]
 fn mu_loop<'py>(
     py: Python<'py>,
-    g: ModelArg,
-    k: ModelArg,
-    w: ModelArg,
-    ws: ModelArg,
-    wu: ModelArg,
+    models: LoopArg,
     omega: Wrap<Vec<f64>>,
     dt: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let sys = [
-        g.siso("G", dt)?,
-        k.siso("K", dt)?,
-        w.siso("W", dt)?,
-        ws.siso("Ws", dt)?,
-        wu.siso("Wu", dt)?,
-    ];
-    let tb = sys[0].time();
+    let lp = models.uncertain_loop(dt)?;
     let r = py
-        .allow_threads(|| mu::mu_loop(&sys[0], &sys[1], &sys[2], &sys[3], &sys[4], &omega, tb))
+        .allow_threads(|| mu::mu_loop(&lp, &omega))
         .map_err(to_py)?;
     let out = PyDict::new(py);
     out.set_item(

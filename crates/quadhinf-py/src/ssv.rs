@@ -1,13 +1,13 @@
 //! Mixed real/complex structured singular value bounds (`quadcore::analysis::ssv`).
 
-use crate::conversion::{ModelArg, Wrap};
+use crate::conversion::{LoopArg, Wrap};
 use crate::errors::to_py;
 use nalgebra::DMatrix;
 use numpy::{Complex64, PyArray1, PyArray3, PyArrayMethods, PyReadonlyArray3};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use quadcore::analysis::mu::{self as core_mu, TimeBase};
+use quadcore::analysis::mu as core_mu;
 use quadcore::analysis::ssv::{self as core_ssv, Block, BlockKind, Structure};
 
 fn to_structure(blocks: &[(String, usize)]) -> PyResult<Structure> {
@@ -91,36 +91,20 @@ fn ssv<'py>(
 }
 
 /// Loop matrices (n_freq, 4, 4) of the SISO loop with a real gain `(1 + spread delta_r)` beside the complex cover
-/// `W`, the models as state-space tuples `(A, B, C, D)` on one time base (`dt`), `omega` in rad/s; see
+/// `W`, the loop `models` as for `mu_loop` (one time base, `dt`), `omega` in rad/s; see
 /// `quadcore::analysis::mu::mixed_loop_matrices`.
 #[pyfunction]
-#[pyo3(signature = (g, k, w, ws, wu, omega, spread, dt=None))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (models, omega, spread, dt=None))]
 fn mixed_loop_matrices<'py>(
     py: Python<'py>,
-    g: ModelArg,
-    k: ModelArg,
-    w: ModelArg,
-    ws: ModelArg,
-    wu: ModelArg,
+    models: LoopArg,
     omega: Wrap<Vec<f64>>,
     spread: f64,
     dt: Option<f64>,
 ) -> PyResult<Bound<'py, PyArray3<Complex64>>> {
-    let tb = TimeBase::new(dt).map_err(to_py)?;
-    let sys = [
-        g.siso("G", dt)?,
-        k.siso("K", dt)?,
-        w.siso("W", dt)?,
-        ws.siso("Ws", dt)?,
-        wu.siso("Wu", dt)?,
-    ];
+    let lp = models.uncertain_loop(dt)?;
     let ms = py
-        .allow_threads(|| {
-            core_mu::mixed_loop_matrices(
-                &sys[0], &sys[1], &sys[2], &sys[3], &sys[4], &omega, tb, spread,
-            )
-        })
+        .allow_threads(|| core_mu::mixed_loop_matrices(&lp, &omega, spread))
         .map_err(to_py)?;
     stack_to_py(py, ms.iter().collect(), 4)
 }

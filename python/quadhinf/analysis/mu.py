@@ -106,7 +106,7 @@ def mixed_loop_matrices(mats: dict, omega: np.ndarray, dt, r: float) -> np.ndarr
     """Loop matrices ``M(jw)`` (n, 4, 4) from ``[w_r, w_c, ref, 0]`` to ``[z_r, z_c, z_s, z_u]`` of the loop with
     a real gain ``(1 + r delta_r)`` and the complex cover ``(1 + W Delta)`` at the plant input (``mats["G"]`` is
     the nominal ``g0 G``). The zero column pads the 2x1 performance block to a square 2x2 one (same mu)."""
-    return _core.mixed_loop_matrices(mats["G"], mats["K"], mats["W"], mats["Ws"], mats["Wu"], omega, r, dt)
+    return _core.mixed_loop_matrices(mats, omega, r, dt)
 
 
 def _mixed(mats: dict, omega: np.ndarray, dt, r: float) -> dict:
@@ -160,7 +160,7 @@ def mu(G, W, K, *, Ws, Wu, omega=None, refine_peaks: bool = True, real_gain=None
         a, b, c, d = mats["G"]
         mats["G"] = (a, b * split[0], c, d * split[0])
     # The complex-only core also checks the stability of the (nominal) loop and of the weights.
-    r = _core.mu_loop(mats["G"], mats["K"], mats["W"], mats["Ws"], mats["Wu"], om, dt)
+    r = _core.mu_loop(mats, om, dt)
     if split is not None:
         r.update(_mixed(mats, om, dt, split[1]))
     out = {
@@ -181,7 +181,7 @@ def mu(G, W, K, *, Ws, Wu, omega=None, refine_peaks: bool = True, real_gain=None
             return None
         if split is not None and key != "nominal_performance":
             return lambda grid: _mixed(mats, grid, dt, split[1])[key]
-        return lambda grid: _core.mu_loop(mats["G"], mats["K"], mats["W"], mats["Ws"], mats["Wu"], grid, dt)[key]
+        return lambda grid: _core.mu_loop(mats, grid, dt)[key]
 
     out["rs_peak"], out["rs_peak_omega"] = _peak(om, out["robust_stability"], curve("robust_stability"))
     out["rp_peak"], out["rp_peak_omega"] = _peak(om, out["robust_performance"], curve("rp_upper"))

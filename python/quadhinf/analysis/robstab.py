@@ -121,7 +121,7 @@ def robstab(G, W, K, *, real_gain=None, omega=None) -> RobustStability:
     a, b, c, d = mats["G"]
     mats["G"] = (a, b * g0, c, d * g0)
     # The core checks omega, the weight's and the nominal loop's stability (ValueError naming the culprit).
-    _core.mu_loop(mats["G"], mats["K"], mats["W"], mats["Ws"], mats["Wu"], om, dt)
+    _core.mu_loop(mats, om, dt)
     if real_gain is None:
         rows, blocks = slice(1, 2), [("complex", 1)]
     else:

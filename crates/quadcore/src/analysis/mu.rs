@@ -17,7 +17,7 @@
 //! With two full complex blocks the D-scaled upper bound equals mu, so the two bounds meet.
 
 use crate::error::{check_finite, invalid, QuadError, Result};
-use crate::linalg::{self, C64};
+use crate::linalg::{self, ratio_or_zero, C64};
 use crate::lti::StateSpace;
 pub use crate::lti::TimeBase;
 use nalgebra::{DMatrix, DVector};
@@ -368,15 +368,15 @@ pub fn rp_lower_bound(m: &LoopMatrix) -> f64 {
             let an = block_norms_out(&a);
             let wn = [w[0].norm(), w[1].norm()];
             let z = [
-                a[0] * safe_ratio(wn[0], an[0]),
-                a[1] * safe_ratio(wn[1], an[1]),
-                a[2] * safe_ratio(wn[1], an[1]),
+                a[0] * ratio_or_zero(wn[0], an[0]),
+                a[1] * ratio_or_zero(wn[1], an[1]),
+                a[2] * ratio_or_zero(wn[1], an[1]),
             ];
             w = mat_h_vec(m, &z);
             let wn = [w[0].norm(), w[1].norm()];
             b = [
-                w[0] * safe_ratio(an[0], wn[0]),
-                w[1] * safe_ratio(an[1], wn[1]),
+                w[0] * ratio_or_zero(an[0], wn[0]),
+                w[1] * ratio_or_zero(an[1], wn[1]),
             ];
             let nb = (b[0].norm_sqr() + b[1].norm_sqr()).sqrt();
             if nb == 0.0 || !nb.is_finite() {
@@ -394,14 +394,6 @@ pub fn rp_lower_bound(m: &LoopMatrix) -> f64 {
     best
 }
 
-fn safe_ratio(num: f64, den: f64) -> f64 {
-    if den > 0.0 {
-        num / den
-    } else {
-        0.0
-    }
-}
-
 /// Per-frequency results of [`mu_loop`].
 #[derive(Clone, Debug, Default)]
 pub struct MuCurves {
@@ -417,17 +409,84 @@ pub struct MuCurves {
     pub nominal_performance: Vec<f64>,
 }
 
-/// mu curves from frequency responses of G, K, W, Ws, Wu on one grid (the closed-loop stability is the caller's
-/// business here; [`mu_loop`] checks it).
-pub fn mu_from_responses(
-    g: &[C64],
-    k: &[C64],
-    w: &[C64],
-    ws: &[C64],
-    wu: &[C64],
-) -> Result<MuCurves> {
-    let n = g.len();
-    for (name, v) in [("K", k), ("W", w), ("Ws", ws), ("Wu", wu)] {
+/// The SISO uncertain loop of the module docs: nominal plant `g` with the multiplicative cover `(1 + w Delta)`,
+/// controller `k` (`u = k (r - y)`), performance weights `ws` on the error and `wu` on the control, all on one
+/// time base.
+#[derive(Clone, Debug)]
+pub struct UncertainLoop {
+    pub g: StateSpace,
+    pub k: StateSpace,
+    pub w: StateSpace,
+    pub ws: StateSpace,
+    pub wu: StateSpace,
+}
+
+/// Frequency responses of the five models of an [`UncertainLoop`] on one grid.
+#[derive(Clone, Debug, Default)]
+pub struct LoopResponses {
+    pub g: Vec<C64>,
+    pub k: Vec<C64>,
+    pub w: Vec<C64>,
+    pub ws: Vec<C64>,
+    pub wu: Vec<C64>,
+}
+
+impl UncertainLoop {
+    /// The loop of five SISO models on one time base (errors name the model).
+    pub fn new(
+        g: StateSpace,
+        k: StateSpace,
+        w: StateSpace,
+        ws: StateSpace,
+        wu: StateSpace,
+    ) -> Result<Self> {
+        let lp = UncertainLoop { g, k, w, ws, wu };
+        for (name, sys) in lp.named() {
+            sys.require_siso(name)?;
+            if sys.time() != lp.g.time() {
+                return invalid(format!(
+                    "{name} is on time base {:?} but G on {:?}: the loop needs one time base",
+                    sys.time(),
+                    lp.g.time()
+                ));
+            }
+        }
+        Ok(lp)
+    }
+
+    /// The loop's time base (that of every model).
+    pub fn time(&self) -> TimeBase {
+        self.g.time()
+    }
+
+    fn named(&self) -> [(&'static str, &StateSpace); 5] {
+        [
+            ("G", &self.g),
+            ("K", &self.k),
+            ("W", &self.w),
+            ("Ws", &self.ws),
+            ("Wu", &self.wu),
+        ]
+    }
+
+    /// The five frequency responses on `omega` (rad/s).
+    pub fn responses(&self, omega: &[f64]) -> Result<LoopResponses> {
+        let fr = |name, s| freqresp(name, s, omega, self.time());
+        Ok(LoopResponses {
+            g: fr("G", &self.g)?,
+            k: fr("K", &self.k)?,
+            w: fr("W", &self.w)?,
+            ws: fr("Ws", &self.ws)?,
+            wu: fr("Wu", &self.wu)?,
+        })
+    }
+}
+
+/// mu curves from the loop's frequency responses on one grid (the closed-loop stability is the caller's business
+/// here; [`mu_loop`] checks it).
+pub fn mu_from_responses(r: &LoopResponses) -> Result<MuCurves> {
+    let n = r.g.len();
+    for (name, v) in [("K", &r.k), ("W", &r.w), ("Ws", &r.ws), ("Wu", &r.wu)] {
         if v.len() != n {
             return invalid(format!(
                 "{name} has {} frequency points but G has {n}",
@@ -435,6 +494,7 @@ pub fn mu_from_responses(
             ));
         }
     }
+    let (g, k, w, ws, wu) = (&r.g, &r.k, &r.w, &r.ws, &r.wu);
     let rows: Vec<Result<[f64; 5]>> = (0..n)
         .into_par_iter()
         .map(|i| {
@@ -462,21 +522,14 @@ pub fn mu_from_responses(
     Ok(out)
 }
 
-/// mu of the loop `(G, K)` with uncertainty weight `W` and performance weights `Ws`, `Wu` on `omega` (rad/s).
+/// mu of the loop on `omega` (rad/s).
 ///
 /// Fails (naming the argument) when a weight is unstable or the closed loop is not internally stable: mu is only
 /// meaningful for a nominally stable loop.
-pub fn mu_loop(
-    g: &StateSpace,
-    k: &StateSpace,
-    w: &StateSpace,
-    ws: &StateSpace,
-    wu: &StateSpace,
-    omega: &[f64],
-    tb: TimeBase,
-) -> Result<MuCurves> {
+pub fn mu_loop(lp: &UncertainLoop, omega: &[f64]) -> Result<MuCurves> {
+    let tb = lp.time();
     check_omega(omega, tb)?;
-    for (name, sys) in [("W", w), ("Ws", ws), ("Wu", wu)] {
+    for (name, sys) in [("W", &lp.w), ("Ws", &lp.ws), ("Wu", &lp.wu)] {
         let poles = eigenvalues(name, sys.a())?;
         let bad = unstable_poles(&poles, tb, sys.a().norm());
         if let Some(&p) = bad.first() {
@@ -486,7 +539,7 @@ pub fn mu_loop(
             ));
         }
     }
-    let acl = closed_loop_matrix(g, k)?;
+    let acl = closed_loop_matrix(&lp.g, &lp.k)?;
     let poles = eigenvalues("the closed-loop matrix", &acl)?;
     let bad = unstable_poles(&poles, tb, acl.norm());
     if !bad.is_empty() {
@@ -497,42 +550,28 @@ pub fn mu_loop(
             list.join(", ")
         ));
     }
-    let fr = |name, s| freqresp(name, s, omega, tb);
-    mu_from_responses(
-        &fr("G", g)?,
-        &fr("K", k)?,
-        &fr("W", w)?,
-        &fr("Ws", ws)?,
-        &fr("Wu", wu)?,
-    )
+    mu_from_responses(&lp.responses(omega)?)
 }
 
 /// Loop matrices `M(jw)` (4x4) of the loop with a real gain `(1 + spread delta_r)` and the complex cover
 /// `(1 + W Delta)` at the plant input, `g` the nominal plant: from `[w_r, w_c, r, 0]` to `[z_r, z_c, z_s, z_u]`
 /// (the zero column pads the 2x1 performance block to 2x2, which leaves mu unchanged). Structure for
 /// `analysis::ssv`: RS `[real 1, full 1]` on the leading 2x2, RP `[real 1, full 1, full 2]`.
-#[allow(clippy::too_many_arguments)]
 pub fn mixed_loop_matrices(
-    g: &StateSpace,
-    k: &StateSpace,
-    w: &StateSpace,
-    ws: &StateSpace,
-    wu: &StateSpace,
+    lp: &UncertainLoop,
     omega: &[f64],
-    tb: TimeBase,
     spread: f64,
 ) -> Result<Vec<DMatrix<C64>>> {
     if !spread.is_finite() || spread < 0.0 {
         return invalid(format!("spread must be finite and >= 0, got {spread}"));
     }
-    let fr = |name, s| freqresp(name, s, omega, tb);
-    let (gr, kr, wr, wsr, wur) = (
-        fr("G", g)?,
-        fr("K", k)?,
-        fr("W", w)?,
-        fr("Ws", ws)?,
-        fr("Wu", wu)?,
-    );
+    let LoopResponses {
+        g: gr,
+        k: kr,
+        w: wr,
+        ws: wsr,
+        wu: wur,
+    } = lp.responses(omega)?;
     let one = C64::new(1.0, 0.0);
     let r = C64::new(spread, 0.0);
     (0..omega.len())
@@ -682,7 +721,10 @@ mod tests {
         let om: Vec<f64> = (0..200)
             .map(|i| 10f64.powf(-2.0 + 0.025 * i as f64))
             .collect();
-        let r = mu_loop(&g, &k, &w, &ws, &wu, &om, TimeBase::Continuous).unwrap();
+        let lp = |k: &StateSpace, ws: &StateSpace| {
+            UncertainLoop::new(g.clone(), k.clone(), w.clone(), ws.clone(), wu.clone()).unwrap()
+        };
+        let r = mu_loop(&lp(&k, &ws), &om).unwrap();
         for i in 0..om.len() {
             assert!(r.rp_lower[i] <= r.rp_upper[i] * (1.0 + 1e-12));
             assert!(r.rp_lower[i] >= 0.999 * r.rp_upper[i]);
@@ -692,13 +734,16 @@ mod tests {
         }
         // A large gain destabilises the loop: reported, not a number.
         let k_bad = tf(&[50.0, 5.0], &[1.0, 0.0]);
-        let e = mu_loop(&g, &k_bad, &w, &ws, &wu, &om, TimeBase::Continuous).unwrap_err();
+        let e = mu_loop(&lp(&k_bad, &ws), &om).unwrap_err();
         assert!(format!("{e}").contains("does not stabilise"), "{e}");
         let ws_bad = tf(&[0.5], &[1.0, -0.01]);
-        let e = mu_loop(&g, &k, &w, &ws_bad, &wu, &om, TimeBase::Continuous).unwrap_err();
+        let e = mu_loop(&lp(&k, &ws_bad), &om).unwrap_err();
         assert!(format!("{e}").contains("Ws must be stable"), "{e}");
-        let e = mu_loop(&g, &k, &w, &ws, &wu, &[1.0, 0.0], TimeBase::Continuous).unwrap_err();
+        let e = mu_loop(&lp(&k, &ws), &[1.0, 0.0]).unwrap_err();
         assert!(format!("{e}").contains("omega must be positive"), "{e}");
+        let kd = StateSpace::gain(0.5, TimeBase::Discrete(1e-3)).unwrap();
+        let e = UncertainLoop::new(g.clone(), kd, w.clone(), ws.clone(), wu.clone()).unwrap_err();
+        assert!(format!("{e}").contains("one time base"), "{e}");
     }
 
     #[test]
@@ -712,8 +757,15 @@ mod tests {
         assert!(
             StateSpace::siso("G", &[f64::NAN], &[1.0], &[1.0], 0.0, TimeBase::Continuous).is_err()
         );
-        let x = [c(1.0, 0.0); 3];
-        assert!(mu_from_responses(&x, &x[..2], &x, &x, &x).is_err());
+        let x = vec![c(1.0, 0.0); 3];
+        let r = LoopResponses {
+            g: x.clone(),
+            k: x[..2].to_vec(),
+            w: x.clone(),
+            ws: x.clone(),
+            wu: x,
+        };
+        assert!(mu_from_responses(&r).is_err());
         assert!(TimeBase::new(Some(-1.0)).is_err());
     }
 }

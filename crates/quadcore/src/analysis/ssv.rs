@@ -192,6 +192,19 @@ mod tests {
         DMatrix::from_fn(n, n, |_, _| c(rng.normal(), rng.normal()))
     }
 
+    /// A random n x n matrix from `seed`, one block of `kind` over it, and its bounds.
+    fn random_one_block(
+        seed: u64,
+        kind: BlockKind,
+        n: usize,
+    ) -> (DMatrix<C64>, Structure, SsvPoint) {
+        let s = blocks(&[(kind, n)]);
+        let m = random_matrix(&mut Rng::new(seed), n);
+        let p = one(m.clone(), &s);
+        check_delta(&m, &s, &p);
+        (m, s, p)
+    }
+
     fn sigma_max(m: &DMatrix<C64>) -> f64 {
         m.clone().svd(false, false).singular_values.max()
     }
@@ -216,27 +229,19 @@ mod tests {
         }
         for (o, b) in s.iter() {
             let blk = p.delta.view((o, o), (b.size, b.size));
-            match b.kind {
-                BlockKind::Real => {
-                    let d0 = blk[(0, 0)];
-                    assert!(d0.im.abs() < 1e-10 * (1.0 + d0.norm()));
-                    for i in 0..b.size {
-                        for j in 0..b.size {
-                            let want = if i == j { d0 } else { c(0.0, 0.0) };
-                            assert!((blk[(i, j)] - want).norm() < 1e-10);
-                        }
-                    }
+            if b.kind == BlockKind::Full {
+                continue;
+            }
+            // a repeated scalar (real for a real block) times the identity
+            let d0 = blk[(0, 0)];
+            if b.kind == BlockKind::Real {
+                assert!(d0.im.abs() < 1e-10 * (1.0 + d0.norm()));
+            }
+            for i in 0..b.size {
+                for j in 0..b.size {
+                    let want = if i == j { d0 } else { c(0.0, 0.0) };
+                    assert!((blk[(i, j)] - want).norm() < 1e-10);
                 }
-                BlockKind::RepeatedComplex => {
-                    let d0 = blk[(0, 0)];
-                    for i in 0..b.size {
-                        for j in 0..b.size {
-                            let want = if i == j { d0 } else { c(0.0, 0.0) };
-                            assert!((blk[(i, j)] - want).norm() < 1e-10);
-                        }
-                    }
-                }
-                BlockKind::Full => {}
             }
         }
     }
@@ -273,23 +278,16 @@ mod tests {
 
     #[test]
     fn full_block_is_sigma_max() {
-        let mut rng = Rng::new(3);
-        let s = blocks(&[(BlockKind::Full, 4)]);
-        let m = random_matrix(&mut rng, 4);
-        let p = one(m.clone(), &s);
+        let (m, _, p) = random_one_block(3, BlockKind::Full, 4);
         let sm = sigma_max(&m);
         assert!((p.upper - sm).abs() < 1e-10 * sm);
         assert!((p.lower - sm).abs() < 1e-8 * sm, "{} vs {sm}", p.lower);
-        check_delta(&m, &s, &p);
     }
 
     #[test]
     fn repeated_complex_scalar_is_spectral_radius_bounded() {
         // One repeated complex scalar on the whole matrix: mu = spectral radius.
-        let mut rng = Rng::new(5);
-        let s = blocks(&[(BlockKind::RepeatedComplex, 3)]);
-        let m = random_matrix(&mut rng, 3);
-        let p = one(m.clone(), &s);
+        let (m, _, p) = random_one_block(5, BlockKind::RepeatedComplex, 3);
         let rho = m
             .clone()
             .schur()
@@ -300,7 +298,6 @@ mod tests {
             .fold(0.0, f64::max);
         assert!((p.lower - rho).abs() < 1e-8 * rho, "{} vs {rho}", p.lower);
         assert!(p.upper >= p.lower && p.upper <= sigma_max(&m) * (1.0 + 1e-12));
-        check_delta(&m, &s, &p);
     }
 
     #[test]

@@ -6,6 +6,7 @@
 //! bisection on `Im lambda(theta) = 0`; without real blocks any eigenvalue can be rotated onto the real axis.
 
 use super::ssv::{BlockKind, Structure, C64};
+use crate::linalg::ratio_or_zero;
 use crate::sim::rng::Rng;
 use nalgebra::{DMatrix, DVector, Schur};
 use std::f64::consts::PI;
@@ -28,14 +29,6 @@ fn unit_phase(z: C64) -> C64 {
         z / r
     } else {
         ONE
-    }
-}
-
-fn ratio(num: f64, den: f64) -> f64 {
-    if den > 0.0 {
-        num / den
-    } else {
-        0.0
     }
 }
 
@@ -65,7 +58,7 @@ fn power_iteration(m: &DMatrix<C64>, s: &Structure, b0: DVector<C64>) -> Option<
             for (i, (o, blk)) in s.iter().enumerate() {
                 if blk.kind == BlockKind::Real {
                     let (bi, ai) = (seg(&b, o, blk.size), seg(&a, o, blk.size));
-                    q[i] = ratio(bi.dotc(&ai).re, bi.norm() * ai.norm()).clamp(-1.0, 1.0);
+                    q[i] = ratio_or_zero(bi.dotc(&ai).re, bi.norm() * ai.norm()).clamp(-1.0, 1.0);
                 }
             }
         }
@@ -80,7 +73,7 @@ fn power_iteration(m: &DMatrix<C64>, s: &Structure, b0: DVector<C64>) -> Option<
                     wi * C64::new(qz, 0.0)
                 }
                 BlockKind::RepeatedComplex => wi * unit_phase(wi.dotc(&ai)),
-                BlockKind::Full => ai * C64::new(ratio(wi.norm(), ai.norm()), 0.0),
+                BlockKind::Full => ai * C64::new(ratio_or_zero(wi.norm(), ai.norm()), 0.0),
             };
             z.rows_mut(o, k).copy_from(&zi);
         }
@@ -99,7 +92,7 @@ fn power_iteration(m: &DMatrix<C64>, s: &Structure, b0: DVector<C64>) -> Option<
                     ai * C64::new(q[i], 0.0)
                 }
                 BlockKind::RepeatedComplex => ai * unit_phase(ai.dotc(&wi)),
-                BlockKind::Full => wi * C64::new(ratio(ai.norm(), wi.norm()), 0.0),
+                BlockKind::Full => wi * C64::new(ratio_or_zero(ai.norm(), wi.norm()), 0.0),
             };
             b.rows_mut(o, k).copy_from(&bi);
         }
