@@ -1,11 +1,26 @@
-"""``quadhinf tune`` on the shared real logs where it must refuse (quick); the ArduPilot and Betaflight retunes
-run about a minute each and are measured by hand (docs/autopilot.md)."""
+"""``quadhinf tune`` on the shared real logs: the ArduPilot and Betaflight retunes pass robust stability from a
+trusted replay; where the log cannot support a retune (PX4's adaptive loop, a bench log) it refuses."""
 
 import json
 
 import pytest
+from quadhinf.autopilot import paramfile
 from quadhinf.cli import main
-from shared_logs import BENCH, ULG
+from shared_logs import BENCH, BFL, BIN, ULG, need
+
+
+@pytest.mark.parametrize("log", [pytest.param(BIN, marks=need(BIN)), pytest.param(BFL, marks=need(BFL))],
+                         ids=["ardupilot", "betaflight"])
+def test_real_logs_retune_robustly(log, tmp_path, capsys):
+    assert main(["tune", str(log), "--axis", "roll", "--out", str(tmp_path), "-q", "--starts", "1"]) == 0, \
+        capsys.readouterr().err
+    res = json.loads((tmp_path / "results.json").read_text())
+    assert res["replay_fit_percent"] >= 50 and res["robust_stability"] is True
+    assert res["tune_method"] == "hinfstruct" and res["new_checks"]["rs_peak"] < 1
+    new = paramfile.read(tmp_path / res["parameter_file"])
+    for name, old in res["old_gains"].items():
+        if name in new:
+            assert old / 2 - 0.5 <= new[name] <= 2 * old + 0.5  # Betaflight rounds to whole numbers
 
 
 @pytest.mark.skipif(not BENCH.is_file(), reason="shared bench blackbox log absent")

@@ -31,8 +31,9 @@ def test_end_to_end_on_synthetic_logs(firmware, tmp_path):
     rep = replay.replay(c, logs[0]["actuator"], logs[0]["rate"], angle=logs[0].get("angle"))
     assert rep.trusted() and rep.fit_percent > 85
     specs = tune.Specs(max_change=2.0)
-    res = tune.retune(rep, [logs[1]["rate"]], specs=specs, n_grid=4)
+    res = tune.retune(rep, [logs[1]["rate"]], specs=specs, n_starts=1)
     assert res.accepted, res.reason
+    assert res.method == "hinfstruct" and res.checks["new"]["hinfstruct_norm"] <= 1.0 + 1e-6
     new = res.new
     # within the firmware's ranges and a factor 2 of the old gains
     for name, v in res.new_params.items():
@@ -63,8 +64,8 @@ def test_refuses_unverified_gains(tmp_path):
     log = synthetic_log(c, _truth(), duration=6.0)
     rep = replay.replay(c, log["actuator"], log["rate"])
     # margins no PID can give: nothing accepted, nothing written
-    res = tune.retune(rep, [], specs=tune.Specs(min_gain_margin_db=40.0), n_grid=3)
-    assert not res.accepted and "robustly stable" in res.reason
+    res = tune.retune(rep, [], specs=tune.Specs(min_gain_margin_db=40.0), n_starts=1)
+    assert not res.accepted and "margins" in res.reason
     with pytest.raises(ValueError, match="refusing to write"):
         report.write_params(tmp_path / "x.param", res, log="synthetic")
     out = report.write_outputs(tmp_path, rep, res, log="synthetic", axis="roll")
@@ -88,19 +89,38 @@ def test_specs_validation():
                                  "roll"),
     lambda: betaflight.controller({**BF, "feedforward_weight": "100,0,0", "d_min": "20,0,0"}, "roll"),
 ])
-def test_linear_block_is_the_controller(make):
+def test_firmware_block_is_the_controller(make):
     c = make()
-    blk = tune.linear_block(c, max_change=2.0)
     w = np.logspace(-1, np.log10(0.9 * np.pi / c.dt), 40)
-    want = ct.frequency_response(c.rate.controller(), w).complex
-    got = ct.frequency_response(blk.controller(), w).complex
-    np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-10)
-    # and at other gains it is the model rebuilt with those parameters
-    p = blk.init * 1.5
-    other = c.with_params(dict(zip(blk.names, p, strict=True)))
-    np.testing.assert_allclose(ct.frequency_response(blk.controller(p), w).complex,
-                               ct.frequency_response(other.rate.controller(), w).complex, rtol=1e-7, atol=1e-10)
-    assert np.all(blk.lower <= blk.init) and np.all(blk.init <= blk.upper)
+    for inputs, model in ((("r", "y"), c.rate.controller), (("e",), c.rate.feedback_tf)):
+        blk = tune.firmware_block(c, inputs=inputs, max_change=2.0)
+        assert blk.inputs == inputs and blk.dt == c.dt
+        np.testing.assert_allclose(ct.frequency_response(blk.value(blk.init), w).complex,
+                                   ct.frequency_response(model(), w).complex, rtol=1e-7, atol=1e-10)
+        # and at other gains it is the model rebuilt with those parameters
+        p = blk.init * 1.5
+        other = c.with_params(dict(zip(blk.names, p, strict=True)))
+        want = other.rate.controller() if inputs == ("r", "y") else other.rate.feedback_tf()
+        np.testing.assert_allclose(ct.frequency_response(blk.value(p), w).complex,
+                                   ct.frequency_response(want, w).complex, rtol=1e-7, atol=1e-10)
+        assert np.all(blk.lower < blk.init) and np.all(blk.init < blk.upper)
+        # within a factor 2
+        np.testing.assert_allclose(blk.upper, 2 * blk.init, rtol=1e-6)
+
+
+def test_firmware_block_stabilises_at_the_flown_gains():
+    """The flown gains stabilise the airframe they flew: hinfstruct must see that. A realisation with one integrator
+    per path left the setpoint path's integrator uncontrollable from the loop (a closed-loop pole at z = 1 for
+    every gain: "no stabilising start")."""
+    from quadhinf.design import hinfstruct
+
+    c = ardupilot.controller(AP, "roll")
+    blk = tune.firmware_block(c, inputs=("r", "y"))
+    K = blk.value(blk.init)
+    # one integrator, shared by the setpoint and measurement paths
+    assert np.sum(np.isclose(np.linalg.eigvals(K.A), 1.0)) == 1
+    d = hinfstruct(_truth(), blk, Ws=tune.performance_weight(10.0, 2.0), Wu=1.0, n_starts=1, max_iter=1)
+    assert np.isfinite(d.norm)
 
 
 def test_cli_on_a_dataflash_log_of_a_known_airframe(tmp_path, capsys):
@@ -112,7 +132,7 @@ def test_cli_on_a_dataflash_log_of_a_known_airframe(tmp_path, capsys):
     path = tmp_path / "synthetic.BIN"
     path.write_bytes(dataflash_log(c, params, G))
     out = tmp_path / "out"
-    assert main(["tune", str(path), "--axis", "roll", "--out", str(out), "-q", "--grid", "3"]) == 0, \
+    assert main(["tune", str(path), "--axis", "roll", "--out", str(out), "-q", "--starts", "1"]) == 0, \
         capsys.readouterr().err
     res = json.loads((out / "results.json").read_text())
     assert res["firmware"] == "ardupilot" and res["robust_stability"] is True

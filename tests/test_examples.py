@@ -59,6 +59,6 @@ def test_tuning(tmp_path):
     example = load("06_tuning")
     if not BIN.is_file():
         pytest.skip(f"shared flight log {BIN} not present")
-    results = example.main(["--log", str(BIN), "--grid", "3", "--out", str(tmp_path)])
+    results = example.main(["--log", str(BIN), "--starts", "1", "--out", str(tmp_path)])
     assert results["replay_fit_percent"] > 50 and set(results["new_gains"]) == set(results["old_gains"])
     assert (tmp_path / "results.json").is_file() and (tmp_path / "report.html").is_file()

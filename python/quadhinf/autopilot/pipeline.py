@@ -31,7 +31,7 @@ def _thirds(e) -> list:
 
 def tune_log(path, axis: str, *, autopilot: str = "auto", out=None, specs: Specs | None = None,
              threshold: float = DEFAULT_THRESHOLD, t0: float | None = None, t1: float | None = None,
-             n_grid: int = 7, progress=None) -> dict:
+             n_starts: int = 3, progress=None) -> dict:
     """Find the excitation, identify, replay, retune, verify and write.
 
     Parameters
@@ -50,8 +50,8 @@ def tune_log(path, axis: str, *, autopilot: str = "auto", out=None, specs: Specs
         Least replay fit (percent) for the log to be trusted.
     t0, t1 : float, optional
         A window (s, log time) instead of the excitation found.
-    n_grid : int
-        Candidate factors per gain axis of the retune (``tune.retune``).
+    n_starts : int
+        Starts of the retune's ``design.hinfstruct`` (the logged gains and seeded perturbations of them).
 
     Returns
     -------
@@ -114,7 +114,7 @@ def tune_log(path, axis: str, *, autopilot: str = "auto", out=None, specs: Specs
     if not rep.trusted(threshold):
         res = write_outputs(out, rep, None, log=name, axis=axis) if out is not None else None
         raise CannotTune(rep.verdict(threshold), res)
-    tuned = retune(rep, others, specs=specs, n_grid=n_grid, progress=say)
+    tuned = retune(rep, others, specs=specs, n_starts=n_starts, progress=say)
     if out is not None:
         res = write_outputs(out, rep, tuned, log=name, axis=axis)
     else:

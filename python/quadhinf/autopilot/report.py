@@ -115,6 +115,11 @@ def figures(replay: Replay, tuned: TuneResult | None, out: pathlib.Path) -> list
     return paths
 
 
+def _fmt(v, spec: str) -> str:
+    """A number of results.json as text (``-`` where it is missing or was not finite)."""
+    return "-" if v is None else format(v, spec)
+
+
 def report_html(res: dict, figs: list[pathlib.Path]) -> str:
     """A one-page HTML report of ``results`` with the figures."""
     e = html.escape
@@ -131,10 +136,11 @@ def report_html(res: dict, figs: list[pathlib.Path]) -> str:
         m = ch.get("metrics", {})
         worst = min(ch.get("margins", []), key=lambda x: x.get("gain_margin_db") or 0.0, default={})
         mc = ch.get("monte_carlo", {}) or {}
-        checks += (f"<tr><td>{k}</td><td>{ch.get('rs_peak', float('nan')):.3f}</td>"
-                   f"<td>{worst.get('gain_margin_db') or 0:.1f} dB / {worst.get('phase_margin_deg') or 0:.1f} deg</td>"
-                   f"<td>{m.get('overshoot') or 0:.1f} %</td><td>{m.get('settling_time') or float('nan'):.3f} s</td>"
-                   f"<td>{m.get('disturbance_peak') or 0:.3g}</td><td>{mc.get('stable_fraction', '')}</td></tr>")
+        checks += (f"<tr><td>{k}</td><td>{_fmt(ch.get('rs_peak'), '.3f')}</td>"
+                   f"<td>{_fmt(worst.get('gain_margin_db'), '.1f')} dB / {_fmt(worst.get('phase_margin_deg'), '.1f')}"
+                   f" deg</td><td>{_fmt(m.get('overshoot'), '.1f')} %</td><td>{_fmt(m.get('settling_time'), '.3f')} s"
+                   f"</td><td>{_fmt(m.get('disturbance_peak'), '.3g')}</td>"
+                   f"<td>{mc.get('stable_fraction', '')}</td></tr>")
     imgs = "".join(f'<p><img src="{e(p.name)}"></p>' for p in figs)
     verdict = e(res.get("replay_verdict", ""))
     reason = e(res.get("tune_reason") or "")

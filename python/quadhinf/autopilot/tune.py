@@ -26,6 +26,10 @@ from quadhinf.autopilot.model import FirmwareController
 from quadhinf.autopilot.replay import Replay, fit_closed_loop
 
 DEFAULT_MAX_CHANGE = 2.0
+# fractions of the way (log scale) from the flown gains to the H-inf optimum tried, first to last
+BLEND_STEPS = (1.0, 0.75, 0.5, 0.25)
+# bisection steps on the performance bandwidth (each a warm-started design.hinfstruct call)
+BANDWIDTH_STEPS = 4
 
 
 @dataclass(frozen=True)
@@ -42,6 +46,8 @@ class Specs:
         Least disk-based gain (dB) and phase (deg) margins on the nominal and every identified airframe.
     max_change : float
         Largest factor any gain may move by in one retune (> 1).
+    bandwidth : float or None
+        Least rate-loop bandwidth (rad/s: |S| <= 1/sqrt 2 below it), a hard constraint of the tuning.
     """
 
     settling_time: float | None = None
@@ -49,6 +55,7 @@ class Specs:
     min_gain_margin_db: float = 6.0
     min_phase_margin_deg: float = 35.0
     max_change: float = DEFAULT_MAX_CHANGE
+    bandwidth: float | None = None
 
     def __post_init__(self):
         if self.settling_time is not None and not (math.isfinite(self.settling_time) and self.settling_time > 0):
@@ -59,6 +66,8 @@ class Specs:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a number >= 0, got {v}")
+        if self.bandwidth is not None and not (math.isfinite(self.bandwidth) and self.bandwidth > 0):
+            raise ValueError(f"bandwidth must be a positive number of rad/s, got {self.bandwidth}")
         if not (math.isfinite(self.max_change) and self.max_change > 1.0):
             raise ValueError(f"max_change must be a factor > 1, got {self.max_change}")
 
@@ -156,6 +165,50 @@ def step_response(ctrl: FirmwareController, G, *, horizon: float = 1.0, disturba
     return t, y, u
 
 
+def bandwidth_met(ctrl: FirmwareController, plants, peak: float) -> float:
+    """The widest ``bandwidth`` (rad/s) whose :func:`performance_weight` ``ctrl`` meets on every one of
+    ``plants`` (``|Ws S| <= 1``): the current tune's performance in the weight's terms."""
+    w = _grid(ctrl.dt)
+    S = np.max([np.abs(1.0 / (1.0 + ct.frequency_response(ct.sample_system(ct.tf(G), ctrl.dt, method="zoh")
+                                                          * ctrl.rate.feedback_tf(), w).complex.ravel()))
+                for G in plants], axis=0)
+    s = 1j * w
+
+    def worst(wb: float) -> float:
+        return float(np.max(np.abs((s / peak + wb) / (s + 1e-3 * wb)) * S))
+
+    lo, hi = 1e-3 * w[0], w[-1]
+    for _ in range(50):  # bisection on log wb: |Ws S| grows with wb
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if worst(mid) <= 1.0 else (lo, mid)
+    return lo
+
+
+def bandwidth_for_settling(settling_time: float, overshoot: float) -> float:
+    """The sensitivity bandwidth (rad/s) of ``design.ideal_loop`` with ``settling_time`` (s) and ``overshoot``."""
+    from quadhinf.design.weights import ideal_loop
+
+    # S_id's bandwidth scales as 1/ts: measure it at ts = 1 s
+    T = ideal_loop(ts=1.0, overshoot=max(overshoot, 1e-6))
+    w = np.logspace(-2, 3, 2000)
+    S = np.abs(1.0 - ct.frequency_response(T, w).complex.ravel())
+    return float(w[np.nonzero(S >= 1.0 / math.sqrt(2.0))[0][0]] / settling_time)
+
+
+def performance_weight(bandwidth: float, peak: float, low: float = 1e-3) -> ct.TransferFunction:
+    """``Ws = (s / peak + bandwidth) / (s + low bandwidth)``: ``|Ws S| <= 1`` keeps ``|S|`` below ``w / bandwidth``
+    under the bandwidth (rad/s; ``low`` at DC) and below ``peak`` above it (Skogestad and Postlethwaite, 2.105)."""
+    return ct.tf([1.0 / peak, bandwidth], [1.0, low * bandwidth])  # keep `low` in step with bandwidth_met
+
+
+def _sensitivity_allowance(specs: Specs) -> float:
+    """The largest ``|S|`` the margin specs allow: the balanced disk of the smaller of the two margins,
+    ``|S - 1/2| <= 1/alpha``."""
+    g = 10.0 ** (specs.min_gain_margin_db / 20.0)
+    alpha = min(2.0 * (g - 1.0) / (g + 1.0), 2.0 * math.tan(math.radians(specs.min_phase_margin_deg) / 2.0))
+    return 0.5 + 1.0 / alpha if alpha > 0 else 10.0
+
+
 def loop_metrics(ctrl: FirmwareController, G) -> dict:
     """Step metrics (``analysis.step_metrics``) of the rate setpoint step and the peak of the torque-disturbance
     response."""
@@ -195,7 +248,10 @@ class TuneResult:
     reason: str = ""
 
 
-def _clip_params(ctrl: FirmwareController, values: dict, max_change: float) -> dict:
+def firmware_values(ctrl: FirmwareController, values: dict, max_change: float) -> dict:
+    """Tuned gains as the firmware's parameter values: within its ranges and a factor ``max_change`` of the
+    current ones, whole numbers for Betaflight, whose boosted D (``d_<axis>``) keeps its ratio to a tuned
+    D-min (``d_min_<axis>``)."""
     out = {}
     for name, v in values.items():
         lo, hi = ctrl.tunable[name]
@@ -206,39 +262,13 @@ def _clip_params(ctrl: FirmwareController, values: dict, max_change: float) -> d
         if ctrl.firmware == "betaflight":
             v = float(round(v))
         out[name] = v
-    return out
-
-
-def _scaled(ctrl: FirmwareController, k: float, max_change: float, ki: float | None = None
-            ) -> tuple[dict, FirmwareController]:
-    """P and D times ``k``, I times ``ki`` (default ``k``), within the ranges and ``max_change``."""
-    ki = k if ki is None else ki
-    vals = _clip_params(ctrl, {n: float(ctrl.params[n]) * (ki if _is_i(ctrl, n) else k) for n in ctrl.tunable},
-                        max_change)
     if ctrl.firmware == "betaflight":
         from quadhinf.autopilot.betaflight import params_from_gains
 
-        # D-min and the boosted D move together (params_from_gains keeps their ratio)
-        d_name = next((n for n in ctrl.tunable if n.startswith("d_min_")), None)
+        d_name = next((n for n in out if n.startswith("d_min_")), None)
         if d_name is not None:
-            probe = ctrl.with_params(vals)
-            vals.update(params_from_gains(ctrl, {"kd": probe.gains["kd"]}))
-    return vals, ctrl.with_params(vals)
-
-
-def _is_i(ctrl: FirmwareController, name: str) -> bool:
-    """Whether tunable parameter ``name`` is the integral gain (``*_I``, ``MC_*RATE_I``, ``i_<axis>``)."""
-    return name.endswith("_I") or name.startswith("i_")
-
-
-def _screen(ctrl, plants, specs) -> bool:
-    """The cheap tests first: every identified airframe closed-loop stable with the margins."""
-    for G in plants:
-        m = disk_margin(G, ctrl)
-        if not (m["stable"] and m["gain_margin_db"] >= specs.min_gain_margin_db
-                and m["phase_margin_deg"] >= specs.min_phase_margin_deg):
-            return False
-    return True
+            out.update(params_from_gains(ctrl, {"kd": ctrl.with_params(out).gains["kd"]}))
+    return out
 
 
 def _evaluate(ctrl, plants, W, Ws, Wu, specs) -> dict:
@@ -250,6 +280,13 @@ def _evaluate(ctrl, plants, W, Ws, Wu, specs) -> dict:
         rs, rp = float(m["rs_peak"]), float(m["rp_peak"])
     except (ValueError, np.linalg.LinAlgError):
         rs, rp = math.inf, math.inf
+    return {"margins": margins, "margins_ok": ok_margins, "rs_peak": rs, "rp_peak": rp,
+            "performance": performance(ctrl, plants, Ws),
+            "robust_stability": bool(rs < 1.0 and all(x["stable"] for x in margins))}
+
+
+def performance(ctrl: FirmwareController, plants, Ws) -> float:
+    """Worst ``|Ws S|`` over ``plants`` of the sampled loop (Ws Tustin-discretised at the loop rate)."""
     w = _grid(ctrl.dt)
     wsw = np.abs(ct.frequency_response(_discrete(Ws, ctrl.dt, "tustin"), w).complex.ravel())
     perf = 0.0
@@ -257,13 +294,36 @@ def _evaluate(ctrl, plants, W, Ws, Wu, specs) -> dict:
         L = ct.sample_system(ct.tf(G), ctrl.dt, method="zoh") * ctrl.rate.feedback_tf()
         S = 1.0 / (1.0 + ct.frequency_response(L, w).complex.ravel())
         perf = max(perf, float(np.max(wsw * np.abs(S))))
-    return {"margins": margins, "margins_ok": ok_margins, "rs_peak": rs, "rp_peak": rp, "performance": perf,
-            "robust_stability": bool(rs < 1.0 and all(x["stable"] for x in margins))}
+    return perf
+
+
+def loop_constraints(specs: Specs, max_t: float | None = None) -> dict:
+    """The specs as ``design.hinfstruct`` hard constraints on every identified airframe's loop: the disk-based
+    gain and phase margins, the bandwidth (|S| <= 1/sqrt 2 below it) when asked, and a peak ``|T|`` of at most
+    ``max_t`` (the resonance that makes a step overshoot)."""
+    out = {} if max_t is None else {"max_complementary": float(max_t)}
+    if specs.min_gain_margin_db > 0:
+        out["gain_margin_db"] = specs.min_gain_margin_db
+    if specs.min_phase_margin_deg > 0:
+        out["phase_margin_deg"] = specs.min_phase_margin_deg
+    if specs.bandwidth is not None:
+        out["bandwidth"] = specs.bandwidth
+    return out
 
 
 def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_hz: float | None = None,
-           n_grid: int = 7, structured: bool = False, progress=None) -> TuneResult:
-    """Retune the firmware of ``replay.controller`` around the replayed airframe.
+           n_starts: int = 3, max_iter: int = 60, progress=None) -> TuneResult:
+    """Retune the firmware of ``replay.controller`` around the replayed airframe with ``design.hinfstruct`` on the
+    firmware's own structure, and verify the result.
+
+    The block is the firmware's feedback path (:func:`firmware_block`: its filters at its loop rate, its gain
+    parameters bounded to the firmware's ranges and ``specs.max_change``), started from the logged gains (they
+    flew the aircraft, so they stabilise every airframe that replays the flight). It minimises the worst
+    ``||[Ws S; Wu K S; W T]||`` over the nominal and per-window airframes with the margins (and bandwidth) as hard
+    constraints; ``Ws`` asks for the settling time (default the current tune's), ``Wu`` lets the control effort
+    double, ``W`` covers the airframes' spread. The gains are then verified: mu, disk margins on every airframe,
+    the rate step's overshoot (no more than the current tune's or the spec's) and settling time (the spec's, when
+    given), Monte-Carlo with the actuator limits.
 
     Parameters
     ----------
@@ -275,22 +335,22 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
     log_nyquist_hz : float, optional
         Half the log's sample rate (Hz): beyond it the log says nothing about the airframe, so the uncertainty
         floor reaches 100 % there. Default half the replayed record's rate.
-    n_grid : int
-        Candidate factors per axis of the grid (P and D together, I) within ``max_change``.
-    structured : bool
-        Also tune the firmware's structure with ``design.hinfstruct`` (:func:`structured_gains`) and let that
-        candidate compete under the same checks (off by default: on the logs tried so far the tuner finds no
-        stabilising start from the firmware's discrete two-degree-of-freedom block, and says so).
+    n_starts, max_iter : int
+        ``design.hinfstruct``'s starts (the logged gains and seeded perturbations of them) and iterations per start.
 
     Returns
     -------
     TuneResult
     """
-    from quadhinf.design import sensitivity_weight
+    import warnings
+
+    from quadhinf._validate import as_int
+    from quadhinf.design import hinfstruct
+    from quadhinf.errors import SynthesisError
 
     specs = specs or Specs()
-    if isinstance(n_grid, bool) or not isinstance(n_grid, int) or n_grid < 2:
-        raise ValueError(f"n_grid must be an integer >= 2, got {n_grid!r}")
+    n_starts = as_int("n_starts", n_starts, minimum=1)
+    max_iter = as_int("max_iter", max_iter, minimum=1)
     say = progress or (lambda msg: None)
     old = replay.controller
     G0 = replay.plant
@@ -300,69 +360,127 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
     W = uncertainty_weight(G0, models, omega_hi=2 * math.pi * nyq)
     plants = [G0] + models
     cur = loop_metrics(old, G0)
-    ts = specs.settling_time or (cur["settling_time"] if math.isfinite(cur["settling_time"]) else 0.3)
-    Ws = sensitivity_weight(ts=ts, overshoot=max(specs.overshoot, 1e-6))
+    # the sensitivity bound 1/Ws: |S| <= w/wb below the bandwidth wb, up to the margins' disk above it
+    m_s = _sensitivity_allowance(specs)
+    wb_now = bandwidth_met(old, plants, m_s)
+    wanted = specs.bandwidth or (bandwidth_for_settling(specs.settling_time, specs.overshoot)
+                                 if specs.settling_time is not None else None)
     # control effort: the current tune's peak |K S| may double
     Wu = 0.5 / max(_ks_peak(old, G0), 1e-9)
-    base = _evaluate(old, plants, W, Ws, Wu, specs)
-    checks = {"old": {**base, "metrics": cur}}
-
-    # candidates: P and D scaled together by k (bandwidth), I by ki (integral action), each within max_change.
-    # Kept: robustly stable with the margins and no more overshoot than the current tune or the spec allows.
+    Ws = performance_weight(wanted or wb_now, m_s)
+    checks = {"old": {**_evaluate(old, plants, W, Ws, Wu, specs), "metrics": cur}}
     max_overshoot = max(cur["overshoot"] if math.isfinite(cur["overshoot"]) else 0.0, 100.0 * specs.overshoot) + 0.5
-    feasible = []
-    factors = np.geomspace(1.0 / specs.max_change, specs.max_change, n_grid)
-    for k in factors:
-        for ki in factors:
-            vals, cand = _scaled(old, float(k), specs.max_change, float(ki))
-            if not _screen(cand, plants, specs):
-                continue
-            met = loop_metrics(cand, G0)
-            if met["overshoot"] > max_overshoot:
-                continue
-            ev = _evaluate(cand, plants, W, Ws, Wu, specs)
-            if ev["robust_stability"] and ev["margins_ok"]:
-                feasible.append((float(k), vals, cand, ev, met))
-    say(f"retune: {len(feasible)} of {n_grid * n_grid} candidate gain sets robustly stable within the specs")
-    method = "grid"
-    if structured:
-        vals = structured_gains(old, plants, W, Ws, Wu, specs, progress=say)
-        if vals is not None:
-            cand = old.with_params(vals)
-            if _screen(cand, plants, specs):
-                met = loop_metrics(cand, G0)
-                ev = _evaluate(cand, plants, W, Ws, Wu, specs)
-                if met["overshoot"] <= max_overshoot and ev["robust_stability"] and ev["margins_ok"]:
-                    feasible.append((max(vals[n] / float(old.params[n]) for n in vals if float(old.params[n]) > 0),
-                                     vals, cand, ev, met))
-                    method = "grid+hinfstruct"
+
+    def refuse(reason: str) -> TuneResult:
+        return TuneResult(old, old, {}, plants, W, Ws, Wu, "hinfstruct", checks, False, reason)
+
+    block = firmware_block(old, max_change=specs.max_change)
+    # no more resonance than now (or than the overshoot spec's ideal loop has): the step overshoots no more
+    t_peak = max(max(_t_peak(old, G) for G in plants), _t_peak_ideal(specs.overshoot))
+    cons = loop_constraints(specs, t_peak)
+
+    def solve(wb: float, x0, starts: int):
+        if x0 is not None:
+            # a warm start from the last optimum: strictly inside the (open) bounds it may have reached
+            x0 = {p.name: min(max(float(x0[p.name]), p.lower + 1e-6 * (p.upper - p.lower)),
+                              p.upper - 1e-6 * (p.upper - p.lower)) for p in block.params}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # unmet constraints are judged below
+            return hinfstruct(plants, block, Ws=performance_weight(wb, m_s), Wu=Wu, W=W, constraints=cons, x0=x0,
+                              n_starts=starts, max_iter=max_iter)
+
+    try:
+        design, wb = solve(wanted or wb_now, None, n_starts), wanted or wb_now
+        if wanted is None:
+            # no bandwidth asked: the widest (as design.tune_a does with the performance gain) for which the
+            # structured optimum's stacked norm stays <= 1, by bisection on log wb from the current one
+            lo, hi = (wb, None) if design.norm <= 1.0 else (None, wb)
+            for _ in range(BANDWIDTH_STEPS):
+                w_try = (lo * 2.0 if hi is None else math.sqrt(lo * hi)) if lo is not None else hi / 2.0
+                d = solve(w_try, design.gains, 1)
+                if d.norm <= 1.0:
+                    lo, design, wb = w_try, d, w_try
+                elif lo is None:
+                    hi, design, wb = w_try, d, w_try
+                else:
+                    hi = w_try
+    except (SynthesisError, ValueError) as exc:
+        return refuse(f"hinfstruct on the {old.firmware} structure found no gains: {exc}")
+    Ws = performance_weight(wb, m_s)
+    say(f"hinfstruct: bandwidth {wb:.3g} rad/s (now {wb_now:.3g}), worst stacked norm {design.norm:.3f} over "
+        f"{len(plants)} airframe(s)")
+    # the H-inf optimum, or the largest step from the flown gains towards it (log scale) that meets the checks
+    # the norm does not see (the rate step's overshoot and settling)
     best = None
-    if feasible and specs.settling_time is not None:
-        meets = [f for f in feasible if f[4]["settling_time"] <= specs.settling_time]
-        best = min(meets, key=lambda f: abs(math.log(f[0])), default=None)
+    for step in BLEND_STEPS:
+        gains = {k: float(old.params[k]) ** (1.0 - step) * float(v) ** step if float(old.params[k]) > 0 else v
+                 for k, v in design.gains.items()}
+        vals = firmware_values(old, gains, specs.max_change)
+        new = old.with_params(vals)
+        cand = _verify(old, new, vals, plants, W, Ws, Wu, specs, G0, max_overshoot)
+        cand.checks["new"].update({"hinfstruct_norm": float(design.norm), "blend": step,
+                                   "hinfstruct_constraints": dict(design.constraints)})
         if best is None:
-            reason = (f"no robustly stable gains within a factor {specs.max_change:g} settle the rate loop within "
-                      f"{specs.settling_time:g} s on the identified airframe")
-            return TuneResult(old, old, {}, plants, W, Ws, Wu, "grid", checks, False, reason)
-    elif feasible:
-        # the best rejection of a torque disturbance (its peak rate), the wider bandwidth on ties
-        best = min(feasible, key=lambda f: (round(f[4]["disturbance_peak"], 6), -f[0]))
-    if best is None:
-        reason = ("no gains within the firmware's ranges and a factor "
-                  f"{specs.max_change:g} of the current ones are robustly stable with the required margins "
-                  f"(gain {specs.min_gain_margin_db:g} dB, phase {specs.min_phase_margin_deg:g} deg) and an "
-                  f"overshoot within {max_overshoot:.1f} % on the identified uncertainty")
-        return TuneResult(old, old, {}, plants, W, Ws, Wu, "grid", checks, False, reason)
-    _, vals, new, ev, _ = best
-    if method == "grid+hinfstruct" and best is feasible[-1]:
-        method = "hinfstruct"
-    checks["new"] = {**ev, "metrics": loop_metrics(new, G0)}
-    checks["new"]["monte_carlo"] = monte_carlo_check(new, G0, W)
+            best = cand
+        if not cand.reason:
+            best = cand
+            break
+    if best.reason:
+        return _rejected(old, best.new, best.new_params, plants, W, Ws, Wu, {**checks, "new": best.checks["new"]},
+                         best.reason)
+    if step < 1.0:
+        say(f"the H-inf optimum failed its step checks; {step:.0%} of the way from the flown gains to it passes")
+    checks["new"] = best.checks["new"]
+    checks["new"]["monte_carlo"] = monte_carlo_check(best.new, G0, W)
     checks["old"]["monte_carlo"] = monte_carlo_check(old, G0, W)
-    mc_ok = checks["new"]["monte_carlo"]["stable_fraction"] == 1.0
-    accepted = bool(ev["robust_stability"] and ev["margins_ok"] and mc_ok)
-    reason = "" if accepted else "Monte-Carlo found unstable plants in the uncertain set"
-    return TuneResult(old, new, vals, plants, W, Ws, Wu, method, checks, accepted, reason)
+    if checks["new"]["monte_carlo"]["stable_fraction"] < 1.0:
+        return _rejected(old, best.new, best.new_params, plants, W, Ws, Wu, checks,
+                         "Monte-Carlo found unstable plants in the uncertain set")
+    return TuneResult(old, best.new, best.new_params, plants, W, Ws, Wu, "hinfstruct", checks, True, "")
+
+
+def _verify(old, new, vals, plants, W, Ws, Wu, specs: Specs, G0, max_overshoot: float) -> TuneResult:
+    """The linear checks of gains ``vals``: robust stability (mu), disk margins on every airframe, the rate step's
+    overshoot and settling time; ``reason`` empty when all pass (no Monte-Carlo here)."""
+    ev = _evaluate(new, plants, W, Ws, Wu, specs)
+    met = loop_metrics(new, G0)
+    reason = ""
+    if not ev["robust_stability"]:
+        reason = f"the tuned gains are not robustly stable (mu peak {ev['rs_peak']:.3g})"
+    elif not ev["margins_ok"]:
+        worst = min(ev["margins"], key=lambda m: (m["gain_margin_db"], m["phase_margin_deg"]))
+        reason = (f"no gains within the firmware's ranges and a factor {specs.max_change:g} of the current ones "
+                  f"keep the required margins (gain {specs.min_gain_margin_db:g} dB, phase "
+                  f"{specs.min_phase_margin_deg:g} deg) on every identified airframe: the tuned ones reach "
+                  f"{worst['gain_margin_db']:.1f} dB, {worst['phase_margin_deg']:.1f} deg")
+    elif met["overshoot"] > max_overshoot:
+        reason = f"the tuned rate step overshoots {met['overshoot']:.1f} %, more than {max_overshoot:.1f} %"
+    elif specs.settling_time is not None and not met["settling_time"] <= specs.settling_time:
+        reason = (f"no robustly stable gains within a factor {specs.max_change:g} settle the rate loop within "
+                  f"{specs.settling_time:g} s on the identified airframe (the tuned ones: "
+                  f"{met['settling_time']:.3g} s)")
+    return TuneResult(old, new, vals, plants, W, Ws, Wu, "hinfstruct", {"new": {**ev, "metrics": met}},
+                      not reason, reason)
+
+
+def _rejected(old, new, vals, plants, W, Ws, Wu, checks, reason: str) -> TuneResult:
+    """A retune that failed verification: the tuned gains are kept for the report, never written."""
+    return TuneResult(old, new, vals, plants, W, Ws, Wu, "hinfstruct", checks, False, reason)
+
+
+def _t_peak(ctrl: FirmwareController, G) -> float:
+    """Peak ``|T|`` of the sampled loop (T = L / (1 + L), L = zoh(G) C_y)."""
+    L = ct.sample_system(ct.tf(G), ctrl.dt, method="zoh") * ctrl.rate.feedback_tf()
+    Lw = ct.frequency_response(L, _grid(ctrl.dt)).complex.ravel()
+    return float(np.max(np.abs(Lw / (1.0 + Lw))))
+
+
+def _t_peak_ideal(overshoot: float) -> float:
+    """Peak ``|T_id|`` of the ideal second-order loop with ``overshoot`` (fraction)."""
+    from quadhinf.design.weights import damping_from_overshoot
+
+    z = damping_from_overshoot(max(overshoot, 1e-6))
+    return 1.0 if z >= math.sqrt(0.5) else 1.0 / (2.0 * z * math.sqrt(1.0 - z * z))
 
 
 def _ks_peak(ctrl: FirmwareController, G) -> float:
@@ -386,37 +504,7 @@ def monte_carlo_check(ctrl: FirmwareController, G, W, *, n: int = 100, seed: int
 # ------------------------------------------------------------------ the firmware's structure as a tunable block
 
 
-@dataclass(frozen=True)
-class LinearBlock:
-    """The firmware's rate controller as a state-space model linear in its tunable gain parameters:
-    ``x+ = A x + B [r; y]``, ``u = (C0 + sum_i p_i C_i) x + (D0 + sum_i p_i D_i) [r; y]``, ``p`` the firmware
-    parameters ``names`` (raw values, e.g. ``ATC_RAT_RLL_P`` or Betaflight's ``p_roll``) with their ranges.
-
-    The filters and integrators are fixed (A, B); the gains only scale outputs. This is the user-defined tunable
-    block a fixed-structure H-inf tuner (``design.hinfstruct``) takes: entries of C and D are affine in ``p``.
-    """
-
-    dt: float
-    A: np.ndarray
-    B: np.ndarray
-    C0: np.ndarray
-    D0: np.ndarray
-    C: tuple
-    D: tuple
-    names: tuple
-    init: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
-
-    def controller(self, p=None) -> ct.StateSpace:
-        """The controller (inputs ``[r, y]``) at parameters ``p`` (default ``init``)."""
-        p = self.init if p is None else np.asarray(p, float)
-        C = self.C0 + sum(pi * Ci for pi, Ci in zip(p, self.C, strict=True))
-        D = self.D0 + sum(pi * Di for pi, Di in zip(p, self.D, strict=True))
-        return ct.ss(self.A, self.B, C, D, self.dt)
-
-
-def _factors_ss(factors, dt: float):
+def _factors_ss(factors, dt: float) -> ct.StateSpace:
     """A realisation of the product of ``factors`` (each (num, den) in z)."""
     from quadhinf.autopilot.filters import cascade
 
@@ -424,10 +512,64 @@ def _factors_ss(factors, dt: float):
     return ct.ss(ct.tf(num, den, dt))
 
 
-def linear_block(ctrl: FirmwareController, max_change: float | None = None) -> LinearBlock:
-    """:class:`LinearBlock` of ``ctrl``'s rate loop; bounds are the firmware ranges, narrowed to a factor
-    ``max_change`` of the current values when given."""
-    roles = {"P": "P", "I": "I", "D": "D"}
+def _split_common(setpoint, measurement) -> tuple[tuple, tuple, tuple]:
+    """(common, setpoint-only, measurement-only) factors of a term's two paths (exact matches)."""
+    from quadhinf.autopilot.model import _normalised, _same
+
+    if setpoint is None or measurement is None:
+        return (), tuple(setpoint or ()), tuple(measurement or ())
+    rest = list(measurement)
+    common, own = [], []
+    for f in setpoint:
+        n, d = _normalised(f)
+        hit = next((k for k, g in enumerate(rest) if _same(_normalised(g)[0], n) and _same(_normalised(g)[1], d)),
+                   None)
+        if hit is None:
+            own.append(f)
+        else:
+            common.append(rest.pop(hit))
+    return tuple(common), tuple(own), tuple(rest)
+
+
+def _term_ss(term, dt: float, inputs: tuple) -> ct.StateSpace:
+    """One term's filters, unit gain: ``R r - Y y`` (``inputs`` ("r", "y")) or ``Y e`` (``("e",)``: the feedback
+    path alone). The factors the two paths share (the integrator, the error filter) are one set of states after
+    the paths' own ones: a separate copy per path would leave the setpoint path's integrator uncontrollable from
+    the loop, a closed-loop pole fixed at z = 1 for every gain."""
+    if inputs == ("e",):
+        return _factors_ss(term.measurement or (), dt) if term.measurement is not None else None
+    common, own_r, own_y = _split_common(term.setpoint, term.measurement)
+    parts = []
+    for col, factors, path, sign in ((0, own_r, term.setpoint, 1.0), (1, own_y, term.measurement, -1.0)):
+        if path is None:
+            continue
+        s = _factors_ss(factors, dt)
+        B = np.zeros((s.nstates, 2))
+        B[:, col] = np.ravel(s.B)
+        D = np.zeros((1, 2))
+        D[0, col] = sign * float(np.ravel(s.D)[0])
+        parts.append(ct.ss(s.A, B, sign * np.atleast_2d(s.C), D, dt))
+    pre = parts[0] if len(parts) == 1 else ct.parallel(*parts)
+    return ct.series(pre, _factors_ss(common, dt))
+
+
+def firmware_block(ctrl: FirmwareController, *, inputs=("e",), max_change: float | None = None):
+    """The firmware's rate controller as a ``design.hinfstruct`` tunable block (``TunableSS`` at the loop rate),
+    its parameters the firmware's own gain parameters (raw values: ``ATC_RAT_RLL_P``, ``MC_ROLLRATE_D``,
+    ``p_roll``...) bounded by the firmware's ranges, narrowed to a factor ``max_change`` of the current values
+    when given. The filters and integrators are fixed; each gain scales its term's output, so the block's
+    C and D entries are affine in the parameters.
+
+    ``inputs=("e",)``: the feedback path ``C_y`` as error feedback ``u = C_y e``; its loop has the firmware loop's
+    sensitivity, complementary sensitivity and control sensitivity exactly (they depend on ``C_y`` alone), so
+    the mixed-sensitivity stack and its robust-stability channel ``W T`` are the firmware loop's.
+    ``inputs=("r", "y")``: the whole two-degree-of-freedom controller ``u = C_r r - C_y y``.
+    """
+    from quadhinf.design import TunableSS, realp
+
+    inputs = tuple(inputs)
+    if inputs not in (("e",), ("r", "y")):
+        raise ValueError(f"inputs must be ('e',) or ('r', 'y'), got {inputs!r}")
     units: dict[str, tuple[str, float]] = {}
     for name in ctrl.tunable:
         # the slope of the term's gain in the parameter, probed locally (Betaflight's D-min switches regime at D)
@@ -436,89 +578,55 @@ def linear_block(ctrl: FirmwareController, max_change: float | None = None) -> L
         probe = ctrl.with_params({name: p0 + step})
         for term, t in probe.rate.terms.items():
             dg = t.gain - ctrl.rate.terms[term].gain
-            if term in roles and abs(dg) > 0:
+            if term in ("P", "I", "D") and abs(dg) > 0:
                 units[name] = (term, dg / step)
-    blocks = []  # (A, B (n x 2), C (1 x n), D (1 x 2), owner param or None)
-    for term, t in ctrl.rate.terms.items():
-        owner = next((n for n, (tm, _) in units.items() if tm == term), None)
-        scale = units[owner][1] if owner else t.gain
-        if owner is not None:
-            # the part of the gain not proportional to the parameter stays constant
-            offset = t.gain - scale * float(ctrl.params[owner])
-            if abs(offset) > 1e-12 * max(1.0, abs(t.gain)):
-                raise ValueError(f"{owner} does not scale the {term} gain proportionally")
-        for col, factors, sign in ((0, t.setpoint, 1.0), (1, t.measurement, -1.0)):
-            if factors is None or scale == 0.0:
-                continue
-            s = _factors_ss(factors, ctrl.dt)
-            B = np.zeros((s.nstates, 2))
-            B[:, col] = np.ravel(s.B)
-            D = np.zeros((1, 2))
-            D[0, col] = float(np.ravel(s.D)[0])
-            blocks.append((s.A, B, sign * scale * np.atleast_2d(s.C), sign * scale * D, owner))
-    n = sum(b[0].shape[0] for b in blocks)
-    A = np.zeros((n, n))
-    B = np.zeros((n, 2))
     names = tuple(units)
-    C0, D0 = np.zeros((1, n)), np.zeros((1, 2))
-    C = [np.zeros((1, n)) for _ in names]
-    Dp = [np.zeros((1, 2)) for _ in names]
-    i = 0
-    for a, b, c, d, owner in blocks:
-        k = a.shape[0]
-        A[i:i + k, i:i + k] = a
-        B[i:i + k] = b
-        if owner is None:
-            C0[:, i:i + k] += c
-            D0 += d
-        else:
-            j = names.index(owner)
-            C[j][:, i:i + k] += c
-            Dp[j] += d
-        i += k
     init = np.array([float(ctrl.params[nm]) for nm in names])
-    lo = np.array([ctrl.tunable[nm][0] for nm in names])
-    hi = np.array([ctrl.tunable[nm][1] for nm in names])
+    lo = np.array([ctrl.tunable[nm][0] for nm in names], float)
+    hi = np.array([ctrl.tunable[nm][1] for nm in names], float)
     if max_change is not None:
         lo = np.where(init > 0, np.maximum(lo, init / max_change), lo)
         hi = np.where(init > 0, np.minimum(hi, init * max_change), hi)
-    return LinearBlock(ctrl.dt, A, B, C0, D0, tuple(C), tuple(Dp), names, init, lo, hi)
+    span = np.maximum(hi - lo, 1e-12)
+    # realp bounds are open; the firmware's closed range (and a current value on its edge) stays inside
+    params = {nm: realp(nm, float(x), lower=float(a - 1e-9 * s), upper=float(b + 1e-9 * s))
+              for nm, x, a, b, s in zip(names, init, lo, hi, span, strict=True)}
+    blocks = []  # (realisation, gain: a number or an expression of one parameter)
+    for term, t in ctrl.rate.terms.items():
+        owner = next((n for n, (tm, _) in units.items() if tm == term), None)
+        if owner is None and t.gain == 0.0:
+            continue
+        s = _term_ss(t, ctrl.dt, inputs)
+        if s is None:
+            continue
+        gain = t.gain
+        if owner is not None:
+            slope = units[owner][1]
+            # the part of the gain not proportional to the parameter stays constant
+            if abs(t.gain - slope * float(ctrl.params[owner])) > 1e-12 * max(1.0, abs(t.gain)):
+                raise ValueError(f"{owner} does not scale the {term} gain proportionally")
+            gain = slope * params[owner]
+        blocks.append((s, gain))
+    n = sum(s.nstates for s, _ in blocks)
+    ny = len(inputs)
+    A, B = np.zeros((n, n)), np.zeros((n, ny))
+    C: list = [0.0] * n
+    D: list = [0.0] * ny
+    i = 0
+    for s, gain in blocks:
+        k = s.nstates
+        A[i:i + k, i:i + k] = s.A
+        B[i:i + k] = s.B
+        for j in range(k):
+            C[i + j] = _affine(C[i + j], gain, float(s.C[0, j]))
+        for j in range(ny):
+            D[j] = _affine(D[j], gain, float(s.D[0, j]))
+        i += k
+    return TunableSS(A.tolist(), B.tolist(), [C], [D], inputs=inputs, dt=ctrl.dt, name=ctrl.firmware)
 
 
-def structured_gains(ctrl: FirmwareController, plants, W, Ws, Wu, specs: Specs, *, n_starts: int = 3,
-                     max_iter: int = 80, progress=None) -> dict | None:
-    """The firmware's tunable gains minimising the worst ``||[Ws S; Wu K S; W T]||`` over ``plants`` with
-    ``design.hinfstruct`` on :func:`linear_block` (the firmware's own filters, at its loop rate), bounded to the
-    ranges and ``max_change``; None (with a progress line) when the tuner cannot run on this loop."""
-    from quadhinf.design import TunableSS, hinfstruct, realp
-
-    say = progress or (lambda msg: None)
-    blk = linear_block(ctrl, max_change=specs.max_change)
-    params = []
-    for name, x0, lo, hi in zip(blk.names, blk.init, blk.lower, blk.upper, strict=True):
-        span = max(hi - lo, 1e-12)
-        lo_open, hi_open = lo - 1e-9 * span, hi + 1e-9 * span  # realp bounds are open
-        params.append(realp(name, float(x0), lower=float(lo_open), upper=float(hi_open)))
-
-    def entry(c0, ci):
-        e = float(c0)
-        terms = [(p, float(c)) for p, c in zip(params, ci, strict=True) if c != 0.0]
-        if not terms:
-            return e
-        out = e
-        for p, c in terms:
-            out = out + c * p
-        return out
-
-    C = [[entry(blk.C0[0, j], [Ci[0, j] for Ci in blk.C]) for j in range(blk.A.shape[0])]]
-    D = [[entry(blk.D0[0, j], [Di[0, j] for Di in blk.D]) for j in range(2)]]
-    try:
-        block = TunableSS(blk.A.tolist(), blk.B.tolist(), C, D, inputs=("r", "y"), dt=ctrl.dt, name=ctrl.firmware)
-        design = hinfstruct(list(plants), block, Ws=Ws, Wu=Wu, W=W, n_starts=n_starts, max_iter=max_iter,
-                            dt=ctrl.dt)
-    except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
-        say(f"hinfstruct on the {ctrl.firmware} structure did not run: {exc}")
-        return None
-    say(f"hinfstruct: worst stacked norm {design.norm:.3f} over {len(plants)} airframe(s)")
-    return _clip_params(ctrl, {k: float(v) for k, v in design.gains.items() if k in ctrl.tunable},
-                        specs.max_change)
+def _affine(acc, gain, c: float):
+    """``acc + gain c`` keeping plain numbers plain (zero entries stay structural zeros of the block)."""
+    if c == 0.0:
+        return acc
+    return acc + gain * c

@@ -13,8 +13,9 @@ EPILOG = """examples:
   quadhinf tune flight.ulg --axis pitch --max-change 1.5 # PX4: tuned_pitch.params (QGroundControl)
 
 finds the excitation, identifies the airframe, replays the logged loop with the firmware's own controller model
-(refuses below --threshold % fit), retunes P/I/D against the uncertainty from the log's windows, verifies robust
-stability (mu), disk margins and Monte-Carlo, and writes the parameter file only for gains that pass.
+(refuses below --threshold % fit), retunes P/I/D with hinfstruct on the firmware's own structure against the
+uncertainty from the log's windows, verifies robust stability (mu), disk margins and Monte-Carlo, and writes
+the parameter file only for gains that pass.
 writes (with --out): the parameter file, results.json, report.html, replay.png, steps.png"""
 
 
@@ -33,8 +34,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-gain-margin", type=float, default=6.0, help="least disk gain margin (dB, default 6)")
     p.add_argument("--min-phase-margin", type=float, default=35.0, help="least disk phase margin (deg, default 35)")
     p.add_argument("--max-change", type=float, default=2.0, help="largest factor a gain may change by (default 2)")
-    p.add_argument("--grid", type=int, default=7, help="candidate factors per gain axis (P and D together, I; "
-                   "default 7)")
+    p.add_argument("--bandwidth", type=float, help="least rate-loop bandwidth (rad/s; default: the current one's "
+                   "is the yardstick)")
+    p.add_argument("--starts", type=int, default=3, help="hinfstruct starts: the logged gains and seeded "
+                   "perturbations of them (default 3)")
     p.add_argument("--threshold", type=float, default=50.0, help="least replay fit to trust the log (percent)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
 
@@ -50,11 +53,11 @@ def run(args) -> int:
     prog = Progress(args.quiet)
     specs = Specs(settling_time=args.settling_time, overshoot=args.overshoot / 100.0,
                   min_gain_margin_db=args.min_gain_margin, min_phase_margin_deg=args.min_phase_margin,
-                  max_change=args.max_change)
+                  max_change=args.max_change, bandwidth=args.bandwidth)
     out = out_dir(args.out)
     try:
         res = tune_log(args.log, as_axis(args.axis), autopilot=args.autopilot, out=out, specs=specs,
-                       threshold=args.threshold, t0=args.t0, t1=args.t1, n_grid=args.grid,
+                       threshold=args.threshold, t0=args.t0, t1=args.t1, n_starts=args.starts,
                        progress=prog)
     except CannotTune as exc:
         print(f"quadhinf tune: {exc}", file=sys.stderr)

@@ -100,13 +100,31 @@ def _split_plant(i: int, G) -> tuple[ct.StateSpace, np.ndarray | None]:
     return Gs, None
 
 
+def _sampled(name: str, W, dt: float, method: str):
+    """A weight or plant sampled at ``dt`` (a number stays a number)."""
+    if isinstance(W, numbers.Real):
+        return W
+    return ct.sample_system(as_ss(name, W), dt, method=method)
+
+
 def _generalized(i: int, G, Ws, Wu, W, block: TunableSS) -> GeneralizedPlant:
-    """The mixsyn generalized plant of plant i with the measurement rows the block's inputs ask for."""
+    """The mixsyn generalized plant of plant i with the measurement rows the block's inputs ask for; for a
+    discrete block, sampled at its rate: the plant zero-order held (its input is the held command; the states
+    keep their coordinates, so the rate row below holds at the samples) and the weights by Tustin (they weigh
+    the continuous signals: a zero-order hold of a weight with poles beyond Nyquist distorts it well below)."""
     Gs, rate_row = _split_plant(i, G)
-    P = GeneralizedPlant.mixsyn(Gs, Ws=Ws, Wu=Wu, W=0.0 if W is None else W)
+    W = 0.0 if W is None else W
+    if block.dt is None:
+        Gp = Gs
+        P = GeneralizedPlant.mixsyn(Gs, Ws=Ws, Wu=Wu, W=W)
+    else:
+        dt = block.dt
+        Gp = ct.c2d(Gs, dt, method="zoh")
+        P = GeneralizedPlant.mixsyn(Gp, Ws=_sampled("Ws", Ws, dt, "tustin"), Wu=_sampled("Wu", Wu, dt, "tustin"),
+                                    W=_sampled("W", W, dt, "tustin"))
     Ag, Bg, Cg, Dg = matrices(Gs)
     ng = Ag.shape[0]
-    if not np.allclose(P.A[:ng, :ng], Ag):
+    if not np.allclose(P.A[:ng, :ng], matrices(Gp)[0]):
         raise RuntimeError("GeneralizedPlant.mixsyn no longer keeps G's states first")
     n = P.nstates
     Ce, De = P.C2[0], P.D[P.nz]  # e = w - y
@@ -132,11 +150,6 @@ def _generalized(i: int, G, Ws, Wu, W, block: TunableSS) -> GeneralizedPlant:
     C = np.vstack([P.C1, np.array(rows_c)])
     D = np.vstack([P.D[: P.nz], np.array(rows_d)])
     return GeneralizedPlant(P.A, P.B, C, D, P.nw, P.nu, P.nz, len(rows_c), P.z_names)
-
-
-def _discrete(P: GeneralizedPlant, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    Pd = ct.c2d(P.ss, dt, method="zoh")
-    return matrices(Pd)
 
 
 #: Hard loop constraints ``hinfstruct(constraints={...})`` accepts (loop broken at the plant input, L = K G).
@@ -368,7 +381,7 @@ def hinfstruct(plants, structure="pid", *, Ws, Wu, W=None, x0=None, n_starts: in
     gps = tuple(_generalized(i, G, Ws, Wu, W, block) for i, G in enumerate(models))
     core_plants = []
     for P in gps:
-        A, B, C, D = (P.A, P.B, P.C, P.D) if dt is None else _discrete(P, dt)
+        A, B, C, D = P.A, P.B, P.C, P.D
         core_plants.append((np.ascontiguousarray(A), np.ascontiguousarray(B), np.ascontiguousarray(C),
                             np.ascontiguousarray(D), P.nw, P.ny, dt))
     tp = block.tape()
