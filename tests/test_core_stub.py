@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from quadhinf import _core
+from quadhinf.sim.monte_carlo import _run_settings
 
 STUB = Path(__file__).resolve().parents[1] / "python" / "quadhinf" / "_core.pyi"
 TREE = ast.parse(STUB.read_text())
@@ -134,8 +135,12 @@ def test_results_follow_the_documented_schemas():
     _check_schema(_core.mu_loop(dict(G=lag, K=gain, W=gain, Ws=gain, Wu=gain), np.array([1.0, 10.0])), "MuCurves")
     _check_schema(_core.ssv(np.eye(2, dtype=complex)[None], [("real", 1), ("complex", 1)]), "SsvBounds")
     k = _core.RuntimeController(pi, dt, -np.inf, np.inf)
-    mc = _core.monte_carlo_linear(lag, gain, k, n=2, horizon=0.05, dt=dt, disturbance=0.0, noise=0.0, seed=1,
-                                  u_limits=None, keep=1, nominal=False)
+    settings = dict(horizon=0.05, dt=dt, disturbance=0.0, disturbance_time=None, noise=0.0, seed=1, u_limits=None,
+                    keep=1)
+    mc = _core.monte_carlo_linear(lag, gain, k, settings, n=2, nominal=False)
+    _check_schema(settings, "RunSettings")
+    _check_schema(_run_settings(horizon=0.05, dt=dt, disturbance=0.0, disturbance_time=None, noise=0.0, seed=1,
+                                u_limits=None, u_min=None, u_max=None, keep=1), "RunSettings")
     _check_schema(mc, "McColumns")
     _check_schema(mc["traces"][0], "McTrace")
     _check_schema(_core.simulate_flight(0.01, np.zeros(0), np.zeros(0)), "Flight")

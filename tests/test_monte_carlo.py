@@ -100,9 +100,10 @@ def test_deterministic_per_seed_and_shard_independent():
     # Runs 40..63 computed alone are the same runs.
     from quadhinf.runtime import ss_arrays
     from quadhinf.sim.monte_carlo import _continuous
-    params = dict(horizon=2.0, dt=DT, disturbance=0.1, noise=0.02, seed=3, u_limits=None, keep=0, nominal=False,
-                  corner=(1.0, 1000.0))
-    part = _linear_shard(_continuous("G", G), _continuous("W", W), (*ss_arrays(Kd), DT), params, 40, 24)
+    settings = dict(horizon=2.0, dt=DT, disturbance=0.1, disturbance_time=None, noise=0.02, seed=3, u_limits=None,
+                    keep=0)
+    part = _linear_shard(_continuous("G", G), _continuous("W", W), (*ss_arrays(Kd), DT), settings,
+                         dict(nominal=False, corner=(1.0, 1000.0)), 40, 24)
     np.testing.assert_array_equal(part["iae"], a.iae[40:])
 
 

@@ -50,8 +50,9 @@ from quadhinf import _core
 from quadhinf.sim.monte_carlo import _controller_arrays, _continuous
 (a, b, c, d, dt), _ = _controller_arrays(Kd, None)
 k = _core.RuntimeController((a, b, c, d), dt, -np.inf, np.inf)
-_core.monte_carlo_linear(_continuous("G", G), _continuous("W", W), k, n=2**62, horizon=0.002, dt=1e-3,
-                         disturbance=0.0, noise=0.0, seed=0, u_limits=None, keep=0, nominal=False)
+settings = dict(horizon=0.002, dt=1e-3, disturbance=0.0, disturbance_time=None, noise=0.0, seed=0, u_limits=None,
+                keep=0)
+_core.monte_carlo_linear(_continuous("G", G), _continuous("W", W), k, settings, n=2**62, nominal=False)
 """, ("cannot be allocated",)),
     "flight_fs": ("sim.simulate_flight(np.zeros(100), fs=1e-3)", ("fs=", "bytes")),
     "flight_duration": ("sim.simulate_flight(lambda t: 0 * t, duration=1e9)", ("duration=",)),

@@ -104,6 +104,17 @@ class MuCurves(TypedDict):
     d_scale: NDArray[np.float64]
     nominal_performance: NDArray[np.float64]
 
+class RunSettings(TypedDict):
+    # what both kinds of Monte-Carlo run share (sim.monte_carlo._run_settings builds it)
+    horizon: float  # s
+    dt: float  # s
+    disturbance: float
+    disturbance_time: float | None  # s; None: horizon / 2
+    noise: float
+    seed: int
+    u_limits: tuple[float, float] | None
+    keep: int  # runs whose traces are kept
+
 class McTrace(TypedDict):
     index: int
     r: NDArray[np.float64]
@@ -340,25 +351,19 @@ def monte_carlo_linear(
     g: Model,
     w: Model,
     k: RuntimeController,
+    settings: RunSettings,
     *,
     n: int,
-    horizon: float,
-    dt: float,
-    disturbance: float,
-    noise: float,
-    seed: int,
-    u_limits: tuple[float, float] | None,
-    keep: int,
     nominal: bool,
     start: int = 0,
     corner: tuple[float, float] = (1.0, 1000.0),
     progress: Progress | None = None,
     batch: int = 8192,
-    disturbance_time: float | None = None,
     check_poles: bool = True,
 ) -> McColumns: ...
 def monte_carlo_nonlinear(
     k: RuntimeController,
+    settings: RunSettings,
     *,
     axis: Literal["roll", "pitch"],
     n: int,
@@ -366,17 +371,9 @@ def monte_carlo_nonlinear(
     spread: float = 0.1,
     cog: float = 0.0,
     step: float = 0.1,
-    horizon: float = 2.0,
-    dt: float = 1e-3,
-    disturbance: float = 0.0,
-    noise: float = 0.0,
-    seed: int = 0,
-    u_limits: tuple[float, float] | None = None,
-    keep: int = 0,
     start: int = 0,
     progress: Progress | None = None,
     batch: int = 256,
-    disturbance_time: float | None = None,
 ) -> McColumns: ...
 
 # ------------------------------------------------------------------------------------------------------------ logs

@@ -14,6 +14,7 @@ use pyo3::prelude::*;
 use quadcore::analysis::mu::UncertainLoop;
 use quadcore::ident::Hold;
 use quadcore::lti::{StateSpace, TimeBase};
+use quadcore::sim::monte_carlo::Scenario;
 use quadcore::sim::Axis;
 use quadcore::QuadError;
 
@@ -162,6 +163,39 @@ impl LoopArg {
             self.wu.siso("Wu", dt)?,
         )
         .map_err(to_py)
+    }
+}
+
+/// The settings both kinds of Monte-Carlo run share, as the dict `quadhinf.sim.monte_carlo._run_settings` builds
+/// (extra keys are ignored): `horizon`, `dt` (s), `disturbance` from `disturbance_time` (s; None: horizon / 2),
+/// `noise`, `seed`, `u_limits` (None: unlimited) and `keep`, the number of leading runs whose traces are kept.
+#[derive(FromPyObject)]
+#[pyo3(from_item_all)]
+pub struct RunSettings {
+    horizon: f64,
+    dt: f64,
+    disturbance: f64,
+    disturbance_time: Option<f64>,
+    noise: f64,
+    seed: u64,
+    u_limits: Option<(f64, f64)>,
+    pub keep: i64,
+}
+
+impl RunSettings {
+    /// The scenario of these settings with a reference step of `step`.
+    pub fn scenario(&self, step: f64) -> Scenario {
+        Scenario {
+            horizon: self.horizon,
+            dt: self.dt,
+            step,
+            disturbance: self.disturbance,
+            disturbance_time: self.disturbance_time,
+            noise: self.noise,
+            seed: self.seed,
+            u_limits: self.u_limits,
+            ..Default::default()
+        }
     }
 }
 

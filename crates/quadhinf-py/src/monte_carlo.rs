@@ -13,7 +13,7 @@ use quadcore::sim::uncertainty_sampling::DeltaSampler;
 use quadcore::sim::Axis;
 use quadcore::QuadError;
 
-use crate::conversion::{ModelArg, Wrap};
+use crate::conversion::{ModelArg, RunSettings, Wrap};
 use crate::errors::to_py;
 use crate::flight::airframe_from_dict;
 use crate::runtime::PyController;
@@ -131,30 +131,6 @@ fn execute(
     Ok(cols)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn scenario(
-    horizon: f64,
-    dt: f64,
-    step: f64,
-    disturbance: f64,
-    disturbance_time: Option<f64>,
-    noise: f64,
-    seed: u64,
-    u_limits: Option<(f64, f64)>,
-) -> Scenario {
-    Scenario {
-        horizon,
-        dt,
-        step,
-        disturbance,
-        disturbance_time,
-        noise,
-        seed,
-        u_limits,
-        ..Default::default()
-    }
-}
-
 /// Runs `n` runs from `start` with progress, then re-runs the first `keep` of them with traces (a run is a pure
 /// function of its index, so the traced re-run is the same run), and returns the result columns as a dict.
 fn run_and_trace<'py>(
@@ -192,44 +168,30 @@ fn check_n(n: i64, start: i64, keep: i64) -> PyResult<(usize, usize, usize)> {
     Ok((n as usize, start as usize, keep as usize))
 }
 
-/// Linear Monte-Carlo of G (1 + W Delta) under the controller `k`; runs start .. start + n of `seed`.
+/// Linear Monte-Carlo of G (1 + W Delta) under the controller `k`; runs start .. start + n of the settings' seed.
 #[pyfunction]
-#[pyo3(signature = (g, w, k, *, n, horizon, dt, disturbance, noise, seed, u_limits, keep, nominal,
-                    start = 0, corner = (1.0, 1000.0), progress = None, batch = 8192, disturbance_time = None, check_poles = true))]
+#[pyo3(signature = (g, w, k, settings, *, n, nominal, start = 0, corner = (1.0, 1000.0), progress = None,
+                    batch = 8192, check_poles = true))]
 #[allow(clippy::too_many_arguments)]
 fn monte_carlo_linear<'py>(
     py: Python<'py>,
     g: ModelArg,
     w: ModelArg,
     k: &PyController,
+    settings: RunSettings,
     n: i64,
-    horizon: f64,
-    dt: f64,
-    disturbance: f64,
-    noise: f64,
-    seed: u64,
-    u_limits: Option<(f64, f64)>,
-    keep: i64,
     nominal: bool,
     start: i64,
     corner: (f64, f64),
     progress: Option<PyObject>,
     batch: usize,
-    disturbance_time: Option<f64>,
     check_poles: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let (n, start, keep) = check_n(n, start, keep)?;
-    let mut sc = scenario(
-        horizon,
-        dt,
-        1.0,
-        disturbance,
-        disturbance_time,
-        noise,
-        seed,
-        u_limits,
-    );
-    sc.check_poles = check_poles;
+    let (n, start, keep) = check_n(n, start, settings.keep)?;
+    let sc = Scenario {
+        check_poles,
+        ..settings.scenario(1.0)
+    };
     let sampler = DeltaSampler::new(corner.0, corner.1).map_err(to_py)?;
     let mc = LinearMc::new(
         g.siso("G", None)?,
@@ -250,47 +212,35 @@ fn monte_carlo_linear<'py>(
     )
 }
 
-/// Nonlinear Monte-Carlo: `k` drives the `axis` reference of the attitude simulator, airframes randomised.
+/// Nonlinear Monte-Carlo: `k` drives the `axis` reference (a step of `step` rad) of the attitude simulator,
+/// airframes randomised by `spread` and `cog`.
 #[pyfunction]
-#[pyo3(signature = (k, *, axis, n, airframe = None, spread = 0.1, cog = 0.0, step = 0.1, horizon = 2.0,
-                    dt = 1e-3, disturbance = 0.0, noise = 0.0, seed = 0, u_limits = None, keep = 0, start = 0,
-                    progress = None, batch = 256, disturbance_time = None))]
+#[pyo3(signature = (k, settings, *, axis, n, airframe = None, spread = 0.1, cog = 0.0, step = 0.1, start = 0,
+                    progress = None, batch = 256))]
 #[allow(clippy::too_many_arguments)]
 fn monte_carlo_nonlinear<'py>(
     py: Python<'py>,
     k: &PyController,
+    settings: RunSettings,
     axis: Wrap<Axis>,
     n: i64,
     airframe: Option<&Bound<'py, PyDict>>,
     spread: f64,
     cog: f64,
     step: f64,
-    horizon: f64,
-    dt: f64,
-    disturbance: f64,
-    noise: f64,
-    seed: u64,
-    u_limits: Option<(f64, f64)>,
-    keep: i64,
     start: i64,
     progress: Option<PyObject>,
     batch: usize,
-    disturbance_time: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let (n, start, keep) = check_n(n, start, keep)?;
+    let (n, start, keep) = check_n(n, start, settings.keep)?;
     let base = airframe_from_dict(airframe)?;
-    let sc = scenario(
-        horizon,
-        dt,
-        step,
-        disturbance,
-        disturbance_time,
-        noise,
-        seed,
-        u_limits,
-    );
-    let mc = NonlinearMc::new(k.base(), axis.0, AirframeSampler { base, spread, cog }, sc)
-        .map_err(to_py)?;
+    let mc = NonlinearMc::new(
+        k.base(),
+        axis.0,
+        AirframeSampler { base, spread, cog },
+        settings.scenario(step),
+    )
+    .map_err(to_py)?;
     run_and_trace(
         py,
         (n, batch, start, keep),

@@ -235,16 +235,16 @@ def _progress(progress):
 
 # ---------------------------------------------------------------------------------------------------- shard runners
 
-def _linear_shard(g, w, karr, params: dict, start: int, count: int, progress=None) -> dict:
+def _linear_shard(g, w, karr, settings: dict, options: dict, start: int, count: int, progress=None) -> dict:
     *model, kdt = karr
     k = _core.RuntimeController(tuple(model), kdt, -math.inf, math.inf)
-    return _core.monte_carlo_linear(g, w, k, n=count, start=start, progress=progress, **params)
+    return _core.monte_carlo_linear(g, w, k, settings, n=count, start=start, progress=progress, **options)
 
 
-def _nonlinear_shard(karr, params: dict, start: int, count: int, progress=None) -> dict:
+def _nonlinear_shard(karr, settings: dict, options: dict, start: int, count: int, progress=None) -> dict:
     *model, kdt = karr
     k = _core.RuntimeController(tuple(model), kdt, -math.inf, math.inf)
-    return _core.monte_carlo_nonlinear(k, n=count, start=start, progress=progress, **params)
+    return _core.monte_carlo_nonlinear(k, settings, n=count, start=start, progress=progress, **options)
 
 
 def _dispatch(fn, args: tuple, n: int, backend: str, client, n_shards, progress) -> list[dict]:
@@ -329,20 +329,17 @@ def monte_carlo(G, W, K, *, n: int, horizon: float = 2.0, dt: float = 1e-3, dist
     n = _int("n", n, minimum=1)
     seed = as_seed(seed)
     keep = _int("keep", keep, minimum=0)
-    params = {
-        **_run_settings(horizon=horizon, dt=dt, disturbance=disturbance, disturbance_time=disturbance_time,
-                        noise=noise, seed=seed, u_limits=u_limits, u_min=u_min, u_max=u_max, keep=keep),
-        "nominal": bool(nominal),
-        "check_poles": bool(check_poles),
-        "corner": _corner(corner),
-    }
+    settings = _run_settings(horizon=horizon, dt=dt, disturbance=disturbance, disturbance_time=disturbance_time,
+                             noise=noise, seed=seed, u_limits=u_limits, u_min=u_min, u_max=u_max, keep=keep)
+    options = {"nominal": bool(nominal), "check_poles": bool(check_poles), "corner": _corner(corner)}
     g = _continuous("G", G)
     w = _continuous("W", W)
     if np.any(np.real(ct.poles(W)) >= 0):
         raise ValueError("W must be stable (all poles in the open left half-plane)")
-    karr = _bind_controller(K, params, n)
-    parts = _dispatch(_linear_shard, (g, w, karr, params), n, backend, client, n_shards, _progress(progress))
-    return MonteCarloResult._from_parts(parts, params["dt"], seed, label)
+    karr = _bind_controller(K, settings, n)
+    parts = _dispatch(_linear_shard, (g, w, karr, settings, options), n, backend, client, n_shards,
+                      _progress(progress))
+    return MonteCarloResult._from_parts(parts, settings["dt"], seed, label)
 
 
 def monte_carlo_nonlinear(K, *, axis: str = "pitch", n: int, airframe=None, spread: float = 0.1, cog: float = 0.0,
@@ -372,17 +369,18 @@ def monte_carlo_nonlinear(K, *, axis: str = "pitch", n: int, airframe=None, spre
         frame = airframe.to_dict()
     else:
         raise TypeError(f"airframe must be None, a dict or a quadhinf.sim.Airframe, got {type(airframe).__name__}")
-    params = {
+    options = {
         "axis": as_axis(axis),
         "airframe": frame,
         "spread": _real("spread", spread, non_negative=True),
         "cog": _real("cog", cog, non_negative=True),
         "step": _real("step", step),
-        **_run_settings(horizon=horizon, dt=dt, disturbance=disturbance, disturbance_time=disturbance_time,
-                        noise=noise, seed=seed, u_limits=u_limits, u_min=u_min, u_max=u_max, keep=keep),
     }
-    if params["spread"] >= 1:
-        raise ValueError(f"spread must be < 1, got {params['spread']}")
-    karr = _bind_controller(K, params, n)
-    parts = _dispatch(_nonlinear_shard, (karr, params), n, backend, client, n_shards, _progress(progress))
-    return MonteCarloResult._from_parts(parts, params["dt"], seed, label)
+    settings = _run_settings(horizon=horizon, dt=dt, disturbance=disturbance, disturbance_time=disturbance_time,
+                             noise=noise, seed=seed, u_limits=u_limits, u_min=u_min, u_max=u_max, keep=keep)
+    if options["spread"] >= 1:
+        raise ValueError(f"spread must be < 1, got {options['spread']}")
+    karr = _bind_controller(K, settings, n)
+    parts = _dispatch(_nonlinear_shard, (karr, settings, options), n, backend, client, n_shards,
+                      _progress(progress))
+    return MonteCarloResult._from_parts(parts, settings["dt"], seed, label)
