@@ -321,12 +321,10 @@ def fig_fit_vs_data(results) -> Figure:
          "Profiles |G_i/G_0 - 1| of every flight's best model, our 2nd-order cover W and the paper's W.")
 def fig_uncertainty(results) -> Figure:
     """Fig. 2.9: multiplicative uncertainty profiles |G_i/G0 - 1|, our cover W and the paper's W."""
-    def covered(ar):
-        W = ar.identified.W if ar.identified else None
-        return None if ar.profiles is None or W is None else (ar, W)
-
     fig, ax, _ = _grid(results)
-    for j, a, (ar, W) in _panels(results, ax, covered, ("uncertainty",), what="uncertainty"):
+    for j, a, ar in _panels(results, ax, lambda ar: ar if ar.profiles is not None and ar.identified
+                            and ar.identified.W is not None else None, ("uncertainty",), what="uncertainty"):
+        W = ar.identified.W
         om = ar.omega
         for k, p in enumerate(ar.profiles):
             ax[0, j].semilogx(om, 20 * np.log10(np.maximum(p, 1e-12)), color="0.55", lw=0.8,
@@ -378,13 +376,11 @@ def fig_weighted_loops(results) -> Figure:
          "The 1 kHz reduced controller on the nominal model (red) and on uncertain plants (grey).")
 def fig_step_uncertain(results) -> Figure:
     """Figs. 3.3/3.5: unit-step response and control effort, nominal (red) and uncertain plants (grey)."""
-    def loop(ar):
-        nom = ar.identified.loops.get("hinf_1khz") if ar.identified else None
-        return None if nom is None else (ar.identified, nom)
-
     fig, ax, _ = _grid(results, 2, height=3.3)
-    for j, a, (tr, nom) in _panels(results, ax, loop, ("synthesis", "reduce", "step"), "identified",
-                                   what="1 kHz loop"):
+    for j, a, tr in _panels(results, ax, lambda ar: ar.identified if ar.identified
+                            and ar.identified.loops.get("hinf_1khz") is not None else None,
+                            ("synthesis", "reduce", "step"), "identified", what="1 kHz loop"):
+        nom = tr.loops["hinf_1khz"]
         for k, trace in enumerate(tr.uncertain):
             lab = f"uncertain plants ({len(tr.uncertain)})" if k == 0 else None
             kw = dict(color="0.6", lw=0.7, alpha=0.8, label=lab)
