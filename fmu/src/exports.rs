@@ -30,6 +30,13 @@ unsafe fn instance<'a>(c: Fmi2Component) -> Option<&'a mut Instance> {
     Some(&mut *(c as *mut Instance))
 }
 
+/// `inst` as a component of the live-instance registry.
+fn register(inst: Instance) -> Fmi2Component {
+    let p = Box::into_raw(Box::new(inst));
+    live().push(p as usize);
+    p as Fmi2Component
+}
+
 fn panic_text(payload: &(dyn std::any::Any + Send)) -> String {
     payload
         .downcast_ref::<&str>()
@@ -199,11 +206,7 @@ pub unsafe extern "C" fn fmi2Instantiate(
         }
         let log = Logger::new(callbacks, &name, logging_on != FMI2_FALSE);
         match Instance::new(&spec, log) {
-            Ok(inst) => {
-                let p = Box::into_raw(Box::new(inst));
-                live().push(p as usize);
-                p as Fmi2Component
-            }
+            Ok(inst) => register(inst),
             Err(e) => fail(e),
         }
     })
@@ -556,68 +559,44 @@ fn discard(inst: &Instance, what: &str) -> Result<Fmi2Status, String> {
     Ok(Fmi2Status::Discard)
 }
 
-#[no_mangle]
-pub unsafe extern "C" fn fmi2GetStatus(
-    c: Fmi2Component,
-    _s: Fmi2StatusKind,
-    _value: *mut Fmi2Status,
-) -> Fmi2Status {
-    with_instance(c, "fmi2GetStatus", Call::GetStatus, |inst| {
-        discard(inst, "fmi2GetStatus")
-    })
-}
+/// A status kind and how an instance answers it.
+type StatusAnswer<T> = (Fmi2StatusKind, fn(&Instance) -> T);
 
-#[no_mangle]
-pub unsafe extern "C" fn fmi2GetRealStatus(
+/// The `fmi2Get*Status` frame: the value of the one status kind `provided` answers for this value type (the
+/// others, and `fmi2GetStatus`'s pending-step status, are `fmi2Discard`).
+unsafe fn get_status<T>(
     c: Fmi2Component,
+    name: &str,
     s: Fmi2StatusKind,
-    value: *mut Fmi2Real,
+    value: *mut T,
+    provided: Option<StatusAnswer<T>>,
 ) -> Fmi2Status {
-    with_instance(c, "fmi2GetRealStatus", Call::GetStatus, |inst| {
-        if s != FMI2_LAST_SUCCESSFUL_TIME {
-            return discard(inst, &format!("fmi2GetRealStatus({s})"));
+    with_instance(c, name, Call::GetStatus, |inst| match provided {
+        Some((kind, answer)) if s == kind => {
+            *out_ptr(value, "value")? = answer(inst);
+            Ok(Fmi2Status::Ok)
         }
-        *out_ptr(value, "value")? = inst.time();
-        Ok(Fmi2Status::Ok)
+        _ => discard(inst, &format!("{name}({s})")),
     })
 }
 
-#[no_mangle]
-pub unsafe extern "C" fn fmi2GetIntegerStatus(
-    c: Fmi2Component,
-    s: Fmi2StatusKind,
-    _value: *mut Fmi2Integer,
-) -> Fmi2Status {
-    with_instance(c, "fmi2GetIntegerStatus", Call::GetStatus, |inst| {
-        discard(inst, &format!("fmi2GetIntegerStatus({s})"))
-    })
-}
-
-#[no_mangle]
-pub unsafe extern "C" fn fmi2GetBooleanStatus(
-    c: Fmi2Component,
-    s: Fmi2StatusKind,
-    value: *mut Fmi2Boolean,
-) -> Fmi2Status {
-    with_instance(c, "fmi2GetBooleanStatus", Call::GetStatus, |inst| {
-        if s != FMI2_TERMINATED {
-            return discard(inst, &format!("fmi2GetBooleanStatus({s})"));
+/// The exported `fmi2Get*Status` functions, one per value type, each with the status kind it provides.
+macro_rules! status_getters {
+    ($($name:ident: $value:ty => $provided:expr;)*) => {$(
+        #[no_mangle]
+        pub unsafe extern "C" fn $name(c: Fmi2Component, s: Fmi2StatusKind, value: *mut $value) -> Fmi2Status {
+            get_status(c, stringify!($name), s, value, $provided)
         }
-        // The slave never asks to end the simulation.
-        *out_ptr(value, "value")? = FMI2_FALSE;
-        Ok(Fmi2Status::Ok)
-    })
+    )*};
 }
 
-#[no_mangle]
-pub unsafe extern "C" fn fmi2GetStringStatus(
-    c: Fmi2Component,
-    s: Fmi2StatusKind,
-    _value: *mut Fmi2String,
-) -> Fmi2Status {
-    with_instance(c, "fmi2GetStringStatus", Call::GetStatus, |inst| {
-        discard(inst, &format!("fmi2GetStringStatus({s})"))
-    })
+status_getters! {
+    fmi2GetStatus: Fmi2Status => None;
+    fmi2GetRealStatus: Fmi2Real => Some((FMI2_LAST_SUCCESSFUL_TIME, Instance::time));
+    fmi2GetIntegerStatus: Fmi2Integer => None;
+    // the slave never asks to end the simulation
+    fmi2GetBooleanStatus: Fmi2Boolean => Some((FMI2_TERMINATED, |_| FMI2_FALSE));
+    fmi2GetStringStatus: Fmi2String => None;
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -723,31 +702,14 @@ fn install_panic_hook() {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::ffi::CString;
 
     #[test]
     fn a_panic_becomes_fmi2_error_and_the_error_state() {
-        let dir = std::env::temp_dir().join(format!("quadfmu-panic-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        std::fs::write(
-            dir.join("model.txt"),
+        let spec = resources::parse(
             "quadfmu 2\nkind plant\nguid g\ntime discrete\ndt 0.001\nstates 0\ninputs 2\na\nb\nc\nd 1 0\n",
         )
         .unwrap();
-        let uri = CString::new(format!("file://{}", dir.display())).unwrap();
-        let (name, guid) = (CString::new("p").unwrap(), CString::new("g").unwrap());
-        let c = unsafe {
-            fmi2Instantiate(
-                name.as_ptr(),
-                FMI2_CO_SIMULATION,
-                guid.as_ptr(),
-                uri.as_ptr(),
-                ptr::null(),
-                0,
-                0,
-            )
-        };
-        assert!(!c.is_null());
+        let c = register(Instance::new(&spec, Logger::new(None, "p", false)).unwrap());
         let status = with_instance(
             c,
             "fmi2Test",

@@ -2,7 +2,7 @@
 
 use crate::logging::Logger;
 use crate::model::{self, Model};
-use crate::resources::{Kind, ModelSpec, Timing};
+use crate::resources::{Kind, ModelSpec};
 use crate::state_machine::State;
 
 /// Tolerance, in ticks (of the communication step for continuous models), for two times to count as the same:
@@ -67,10 +67,7 @@ impl Instance {
 
     /// The tick of a sampled model, None for a continuous one.
     fn dt(&self) -> Option<f64> {
-        match self.model.timing() {
-            Timing::Sampled { dt } => Some(dt),
-            Timing::Continuous => None,
-        }
+        self.model.timing().dt()
     }
 
     /// How far apart two times near `t` may be and still count as equal (s); `scale` is a tick or a step.
@@ -324,25 +321,9 @@ impl Instance {
     }
 }
 
-fn state_code(s: State) -> u8 {
-    s as u8
-}
-
+/// The state a snapshot may restore from its code: any but a step in progress (steps run synchronously) or fatal.
 fn state_from_code(c: u8) -> Option<State> {
-    use State::*;
-    [
-        Instantiated,
-        InitializationMode,
-        StepComplete,
-        StepInProgress,
-        StepFailed,
-        StepCanceled,
-        Terminated,
-        Error,
-    ]
-    .into_iter()
-    .find(|s| *s as u8 == c)
-    .filter(|s| *s != StepInProgress)
+    State::from_code(c).filter(|s| !matches!(s, State::StepInProgress | State::Fatal))
 }
 
 impl Snapshot {
@@ -355,7 +336,7 @@ impl Snapshot {
             Kind::Controller => 0,
             Kind::Plant => 1,
         });
-        out.push(state_code(self.fsm));
+        out.push(self.fsm as u8);
         out.push(self.stop_time.is_some() as u8);
         out.push(self.held.is_some() as u8);
         out.extend_from_slice(&(self.inputs.len() as u32).to_le_bytes());

@@ -3,7 +3,8 @@
 
 use crate::model_controller::ControllerModel;
 use crate::model_plant::PlantModel;
-use crate::resources::{Kind, ModelSpec, Timing};
+use crate::resources::{Kind, ModelSpec};
+use quadcore::lti::TimeBase;
 
 /// A single-output model, sampled (ticking every `dt`) or continuous, with its inputs held over each step.
 ///
@@ -19,7 +20,7 @@ pub trait Model: Send {
     /// The output at the current state and inputs (direct feedthrough included).
     fn output(&mut self) -> f64;
     /// Sampled (the instance ticks it at start + j dt and holds its output between ticks) or continuous.
-    fn timing(&self) -> Timing;
+    fn timing(&self) -> TimeBase;
     /// Advance `h` seconds with the current inputs held: a sampled model by exactly one tick (the instance only
     /// passes its `dt`), a continuous one by any `h > 0`.
     fn advance(&mut self, h: f64) -> Result<(), String>;

@@ -4,7 +4,8 @@
 //! computes from the same matrices.
 
 use crate::model::Model;
-use crate::resources::{ModelSpec, Timing};
+use crate::resources::ModelSpec;
+use quadcore::lti::TimeBase;
 use quadcore::runtime::Controller;
 
 pub struct ControllerModel {
@@ -18,19 +19,17 @@ pub struct ControllerModel {
 
 impl ControllerModel {
     pub fn new(spec: &ModelSpec) -> Result<ControllerModel, String> {
-        let Timing::Sampled { dt } = spec.timing else {
+        let TimeBase::Discrete(dt) = spec.model.time() else {
             return Err("a controller must be discrete".into());
         };
-        if spec.m != 1 || spec.d.len() != 1 {
+        if spec.model.inputs() != 1 {
             return Err(format!(
                 "a controller has one (error) input, got {}",
-                spec.m
+                spec.model.inputs()
             ));
         }
-        let ctrl = Controller::from_state_space(
-            &spec.a, &spec.b, &spec.c, spec.d[0], dt, spec.u_min, spec.u_max,
-        )
-        .map_err(|e| format!("controller coefficients rejected: {e}"))?;
+        let ctrl = Controller::from_model(&spec.model, spec.u_min, spec.u_max)
+            .map_err(|e| format!("controller coefficients rejected: {e}"))?;
         Ok(ControllerModel {
             ctrl,
             dt,
@@ -74,8 +73,8 @@ impl Model for ControllerModel {
         u
     }
 
-    fn timing(&self) -> Timing {
-        Timing::Sampled { dt: self.dt }
+    fn timing(&self) -> TimeBase {
+        TimeBase::Discrete(self.dt)
     }
 
     /// One tick (`h` is always this controller's dt).

@@ -4,9 +4,9 @@
 //! cached. A discrete plant (x+ = A x + B u) is ticked by the instance like the controller.
 
 use crate::model::Model;
-use crate::resources::{ModelSpec, Timing};
+use crate::resources::ModelSpec;
 use nalgebra::DMatrix;
-use quadcore::lti::zoh_matrices;
+use quadcore::lti::{zoh_matrices, TimeBase};
 
 /// Step lengths whose discretisation is kept: a fixed-step master needs one, plus one for a shortened last step;
 /// masters that vary the step recompute (one small matrix exponential each).
@@ -14,7 +14,7 @@ const CACHE_SIZE: usize = 8;
 
 pub struct PlantModel {
     n: usize,
-    timing: Timing,
+    timing: TimeBase,
     /// Row-major n x n and n x 2: the discrete matrices (sampled) or the continuous ones.
     a: Vec<f64>,
     b: Vec<f64>,
@@ -29,22 +29,24 @@ pub struct PlantModel {
 
 impl PlantModel {
     pub fn new(spec: &ModelSpec) -> Result<PlantModel, String> {
-        if spec.m != 2 || spec.d.len() != 2 {
+        let (sys, n) = (&spec.model, spec.model.order());
+        if sys.inputs() != 2 || sys.outputs() != 1 {
             return Err(format!(
-                "a plant needs 2 inputs (command, disturbance), got {}",
-                spec.m
+                "a plant needs 2 inputs (command, disturbance) and one output, got {} x {}",
+                sys.outputs(),
+                sys.inputs()
             ));
         }
         Ok(PlantModel {
-            n: spec.n,
-            timing: spec.timing,
-            a: spec.a.clone(),
-            b: spec.b.clone(),
-            c: spec.c.clone(),
-            d: [spec.d[0], spec.d[1]],
+            n,
+            timing: sys.time(),
+            a: sys.a_row_major(),
+            b: sys.b().transpose().as_slice().to_vec(),
+            c: sys.c_row(),
+            d: [sys.d()[(0, 0)], sys.d()[(0, 1)]],
             cache: Vec::new(),
-            x: vec![0.0; spec.n],
-            x_next: vec![0.0; spec.n],
+            x: vec![0.0; n],
+            x_next: vec![0.0; n],
             u: [0.0; 2],
         })
     }
@@ -106,16 +108,16 @@ impl Model for PlantModel {
         cx + self.d[0] * self.u[0] + self.d[1] * self.u[1]
     }
 
-    fn timing(&self) -> Timing {
+    fn timing(&self) -> TimeBase {
         self.timing
     }
 
     fn advance(&mut self, h: f64) -> Result<(), String> {
         match self.timing {
-            Timing::Sampled { .. } => {
+            TimeBase::Discrete(_) => {
                 Self::update(self.n, &self.a, &self.b, &self.x, self.u, &mut self.x_next)
             }
-            Timing::Continuous => {
+            TimeBase::Continuous => {
                 let i = self.discretisation(h)?;
                 let (_, phi, gamma) = &self.cache[i];
                 Self::update(self.n, phi, gamma, &self.x, self.u, &mut self.x_next);
@@ -156,12 +158,18 @@ mod tests {
     use super::*;
     use crate::resources::parse;
 
+    /// The first-order plant of `model.txt` lines `abc` (no feedthrough) on time base `time`.
+    fn first_order(time: &str, abc: &str) -> PlantModel {
+        let text = format!(
+            "quadfmu 2\nkind plant\nguid g\ntime {time}\nstates 1\ninputs 2\n{abc}\nd 0 0\n"
+        );
+        PlantModel::new(&parse(&text).unwrap()).unwrap()
+    }
+
     #[test]
     fn steps_a_first_order_plant() {
         // x+ = 0.5 x + u + 2 d, y = 3 x
-        let spec = parse("quadfmu 2\nkind plant\nguid g\ntime discrete\ndt 0.001\nstates 1\ninputs 2\na 0.5\nb 1 2\nc 3\nd 0 0\n")
-            .unwrap();
-        let mut p = PlantModel::new(&spec).unwrap();
+        let mut p = first_order("discrete\ndt 0.001", "a 0.5\nb 1 2\nc 3");
         p.set_input(0, 1.0);
         p.set_input(1, 0.25);
         assert_eq!(p.output(), 0.0);
@@ -180,11 +188,7 @@ mod tests {
     #[test]
     fn integrates_a_continuous_plant_exactly_over_any_step() {
         // x' = -2 x + u + 3 d, y = x: x(h) = e^{-2h} x0 + (1 - e^{-2h}) / 2 (u + 3 d)
-        let spec = parse(
-            "quadfmu 2\nkind plant\nguid g\ntime continuous\nstates 1\ninputs 2\na -2\nb 1 3\nc 1\nd 0 0\n",
-        )
-        .unwrap();
-        let mut p = PlantModel::new(&spec).unwrap();
+        let mut p = first_order("continuous", "a -2\nb 1 3\nc 1");
         p.set_input(0, 1.0);
         p.set_input(1, 0.5);
         let mut x = 0.0f64;
@@ -202,11 +206,7 @@ mod tests {
 
     #[test]
     fn an_overflowing_discretisation_is_an_error() {
-        let spec = parse(
-            "quadfmu 2\nkind plant\nguid g\ntime continuous\nstates 1\ninputs 2\na 50\nb 1 1\nc 1\nd 0 0\n",
-        )
-        .unwrap();
-        let mut p = PlantModel::new(&spec).unwrap();
+        let mut p = first_order("continuous", "a 50\nb 1 1\nc 1");
         assert!(p.advance(1e-3).is_ok());
         assert!(p.advance(1e3).unwrap_err().contains("overflows"));
     }

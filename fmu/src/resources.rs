@@ -20,6 +20,8 @@
 //! ```
 //! Numbers are written with Python's `repr`, which Rust parses back to the same `f64` bit for bit.
 
+use nalgebra::DMatrix;
+use quadcore::lti::{StateSpace, TimeBase};
 use std::path::PathBuf;
 
 /// Name of the model file inside `resources/`.
@@ -42,27 +44,14 @@ impl Kind {
     }
 }
 
-/// How a model moves in time.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Timing {
-    /// x+ = a x + b u once per tick of `dt` seconds, at start + j dt; the output is held between ticks.
-    Sampled { dt: f64 },
-    /// x' = a x + b u, integrated exactly over any step with the inputs held (zero-order hold).
-    Continuous,
-}
-
-/// A state space model read from `model.txt`.
+/// A model read from `model.txt`: its state-space description (A n x n, B n x inputs, C 1 x n, D 1 x inputs;
+/// discrete models tick every `dt` s at start + j dt and hold their output between ticks, continuous ones are
+/// integrated exactly over any step with the inputs held) and a controller's output limits.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ModelSpec {
     pub kind: Kind,
     pub guid: String,
-    pub timing: Timing,
-    pub n: usize,
-    pub m: usize,
-    pub a: Vec<f64>,
-    pub b: Vec<f64>,
-    pub c: Vec<f64>,
-    pub d: Vec<f64>,
+    pub model: StateSpace,
     pub u_min: f64,
     pub u_max: f64,
 }
@@ -210,19 +199,19 @@ pub fn parse(text: &str) -> Result<ModelSpec, String> {
         k => return Err(format!("kind must be 'controller' or 'plant', got {k:?}")),
     };
     let guid = one("guid")?.to_string();
-    let timing = match (one("time")?, kind) {
+    let time = match (one("time")?, kind) {
         ("discrete", _) => {
             let dt = num("dt")?;
             if !(dt.is_finite() && dt > 0.0) {
                 return Err(format!("dt must be positive and finite, got {dt}"));
             }
-            Timing::Sampled { dt }
+            TimeBase::Discrete(dt)
         }
         ("continuous", Kind::Plant) => {
             if get("dt").is_ok() {
                 return Err("dt is for discrete models only".into());
             }
-            Timing::Continuous
+            TimeBase::Continuous
         }
         ("continuous", Kind::Controller) => {
             return Err("a controller must be discrete ('time discrete')".into())
@@ -259,16 +248,18 @@ pub fn parse(text: &str) -> Result<ModelSpec, String> {
             "need u_min <= u_max, got u_min={u_min}, u_max={u_max}"
         ));
     }
+    let model = StateSpace::new(
+        DMatrix::from_row_slice(n, n, &vector("a", n * n)?),
+        DMatrix::from_row_slice(n, m, &vector("b", n * m)?),
+        DMatrix::from_row_slice(1, n, &vector("c", n)?),
+        DMatrix::from_row_slice(1, m, &vector("d", m)?),
+        time,
+    )
+    .map_err(|e| e.to_string())?;
     Ok(ModelSpec {
         kind,
         guid,
-        timing,
-        n,
-        m,
-        a: vector("a", n * n)?,
-        b: vector("b", n * m)?,
-        c: vector("c", n)?,
-        d: vector("d", m)?,
+        model,
         u_min,
         u_max,
     })
@@ -286,9 +277,9 @@ mod tests {
     fn parses_a_controller() {
         let m = parse(CONTROLLER).unwrap();
         assert_eq!(m.kind, Kind::Controller);
-        assert_eq!((m.n, m.m), (2, 1));
-        assert_eq!(m.timing, Timing::Sampled { dt: 0.001 });
-        assert_eq!(m.a, vec![0.5, 0.1, 0.0, 0.25]);
+        assert_eq!((m.model.order(), m.model.inputs()), (2, 1));
+        assert_eq!(m.model.time(), TimeBase::Discrete(0.001));
+        assert_eq!(m.model.a_row_major(), vec![0.5, 0.1, 0.0, 0.25]);
         assert_eq!(m.u_min, f64::NEG_INFINITY);
         assert_eq!(m.u_max, 2.5);
         assert_eq!(m.guid, "{abc}");
@@ -297,7 +288,7 @@ mod tests {
     #[test]
     fn parses_a_continuous_plant() {
         let p = "quadfmu 2\nkind plant\nguid g\ntime continuous\nstates 1\ninputs 2\na -2\nb 1 1\nc 1\nd 0 0\n";
-        assert_eq!(parse(p).unwrap().timing, Timing::Continuous);
+        assert_eq!(parse(p).unwrap().model.time(), TimeBase::Continuous);
         let with_dt = p.replace("states", "dt 0.001\nstates");
         assert!(parse(&with_dt)
             .unwrap_err()
@@ -308,7 +299,10 @@ mod tests {
     fn round_trips_python_repr() {
         let x = 0.1f64 + 0.2;
         let text = CONTROLLER.replace("d 0.3", &format!("d {x:?}"));
-        assert_eq!(parse(&text).unwrap().d[0].to_bits(), x.to_bits());
+        assert_eq!(
+            parse(&text).unwrap().model.feedthrough().to_bits(),
+            x.to_bits()
+        );
     }
 
     #[test]

@@ -1,18 +1,38 @@
 //! The FMI 2.0 co-simulation state machine (standard section 4.2.4): which function may be called in which state.
 
-/// States of a co-simulation slave. `StepInProgress` and `StepCanceled` never occur: `fmi2DoStep` runs
-/// synchronously, but they are kept so the table below is the standard's table.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum State {
-    Instantiated,
-    InitializationMode,
-    StepComplete,
-    StepInProgress,
-    StepFailed,
-    StepCanceled,
-    Terminated,
-    Error,
-    Fatal,
+/// Declares [`State`] with its names and the list of every state, from one list.
+macro_rules! states {
+    ($($state:ident => $name:literal),* $(,)?) => {
+        /// States of a co-simulation slave. `StepInProgress` and `StepCanceled` never occur: `fmi2DoStep` runs
+        /// synchronously, but they are kept so the table below is the standard's table.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+        pub enum State {
+            $($state),*
+        }
+
+        impl State {
+            /// Every state, in the order of their codes (`state as u8`).
+            pub const ALL: &'static [State] = &[$(State::$state),*];
+
+            pub fn name(self) -> &'static str {
+                match self {
+                    $(State::$state => $name),*
+                }
+            }
+        }
+    };
+}
+
+states! {
+    Instantiated => "instantiated",
+    InitializationMode => "initialization mode",
+    StepComplete => "step complete",
+    StepInProgress => "step in progress",
+    StepFailed => "step failed",
+    StepCanceled => "step canceled",
+    Terminated => "terminated",
+    Error => "error",
+    Fatal => "fatal",
 }
 
 impl State {
@@ -20,18 +40,9 @@ impl State {
         1 << (self as u16)
     }
 
-    pub fn name(self) -> &'static str {
-        match self {
-            State::Instantiated => "instantiated",
-            State::InitializationMode => "initialization mode",
-            State::StepComplete => "step complete",
-            State::StepInProgress => "step in progress",
-            State::StepFailed => "step failed",
-            State::StepCanceled => "step canceled",
-            State::Terminated => "terminated",
-            State::Error => "error",
-            State::Fatal => "fatal",
-        }
+    /// The state of code `c` (`state as u8`), if any.
+    pub fn from_code(c: u8) -> Option<State> {
+        State::ALL.iter().copied().find(|s| *s as u8 == c)
     }
 }
 
@@ -72,25 +83,9 @@ const fn mask(states: &[State]) -> u16 {
     m
 }
 
-const ALL_BUT_FATAL: u16 = mask(&[
-    Instantiated,
-    InitializationMode,
-    StepComplete,
-    StepInProgress,
-    StepFailed,
-    StepCanceled,
-    Terminated,
-    Error,
-]);
-const LIVE: u16 = mask(&[
-    Instantiated,
-    InitializationMode,
-    StepComplete,
-    StepFailed,
-    StepCanceled,
-    Terminated,
-    Error,
-]);
+const ALL_BUT_FATAL: u16 = mask(State::ALL) & !Fatal.bit();
+/// Every state a live instance can be in (`StepInProgress` never is: steps run synchronously).
+const LIVE: u16 = ALL_BUT_FATAL & !StepInProgress.bit();
 
 impl Call {
     /// The states the standard allows this call in.
@@ -160,6 +155,15 @@ mod tests {
         for s in [Instantiated, InitializationMode, StepComplete] {
             assert!(Call::set_for(s).is_allowed_in(s), "{s:?}");
         }
+    }
+
+    #[test]
+    fn codes_round_trip() {
+        for (i, s) in State::ALL.iter().enumerate() {
+            assert_eq!(State::from_code(*s as u8), Some(*s));
+            assert_eq!(*s as usize, i);
+        }
+        assert_eq!(State::from_code(State::ALL.len() as u8), None);
     }
 
     #[test]

@@ -44,6 +44,14 @@ fn instantiate(uri: &CString, guid: &str) -> Fmi2Component {
     }
 }
 
+/// An instance of `model` (resources tagged `tag`), initialised: the resources' directory, URI and the instance.
+fn started(tag: &str, model: &str) -> (PathBuf, CString, Fmi2Component) {
+    let (dir, uri) = resources(tag, model);
+    let c = instantiate(&uri, GUID);
+    init(c);
+    (dir, uri, c)
+}
+
 fn init(c: Fmi2Component) {
     unsafe {
         assert_eq!(fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0), Fmi2Status::Ok);
@@ -125,9 +133,7 @@ fn the_state_machine_refuses_out_of_order_calls() {
 
 #[test]
 fn rejected_inputs_change_nothing() {
-    let (_d, uri) = resources("inputs", PLANT);
-    let c = instantiate(&uri, GUID);
-    init(c);
+    let (_d, _, c) = started("inputs", PLANT);
     assert_eq!(set(c, &[0, 1], &[0.5, 0.25]), Fmi2Status::Ok);
     assert_eq!(set(c, &[0, 1], &[1.0, f64::NAN]), Fmi2Status::Error);
     assert_eq!((get(c, 0), get(c, 1)), (0.5, 0.25));
@@ -267,9 +273,7 @@ fn the_controller_takes_any_step_and_matches_the_runtime() {
 
 #[test]
 fn between_ticks_the_controller_holds_its_output() {
-    let (_d, uri) = resources("hold", CONTROLLER);
-    let c = instantiate(&uri, GUID);
-    init(c);
+    let (_d, _, c) = started("hold", CONTROLLER);
     set(c, &[0, 1], &[1.0, 0.0]);
     unsafe {
         assert_eq!(fmi2DoStep(c, 0.0, 0.4e-3, 1), Fmi2Status::Ok);
@@ -349,9 +353,7 @@ fn multi_tick_steps_equal_single_ones_and_points_must_match() {
 
 #[test]
 fn fmu_state_round_trips_through_serialisation() {
-    let (_d, uri) = resources("state", CONTROLLER);
-    let c = instantiate(&uri, GUID);
-    init(c);
+    let (_d, uri, c) = started("state", CONTROLLER);
     set(c, &[0, 1], &[1.0, 0.0]);
     unsafe {
         // saved mid-tick, where the output is the held one
@@ -443,9 +445,7 @@ fn instantiation_checks_guid_type_and_resources() {
 
 #[test]
 fn model_exchange_functions_are_exported_and_refuse() {
-    let (_d, uri) = resources("me", PLANT);
-    let c = instantiate(&uri, GUID);
-    init(c);
+    let (_d, _, c) = started("me", PLANT);
     let mut x = [0.0; 1];
     unsafe {
         assert_eq!(fmi2SetTime(c, 0.0), Fmi2Status::Error);
