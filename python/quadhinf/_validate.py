@@ -35,6 +35,17 @@ def as_1d_finite(name: str, value, *, min_len: int = 1, copy: bool = False) -> n
     return np.ascontiguousarray(arr)
 
 
+def as_samples(name: str, value, n: int | None = None) -> np.ndarray:
+    """``value`` as a finite 1-D float64 array of samples; with ``n``, a scalar is held for ``n`` samples and an
+    array must have ``n`` (one per step)."""
+    if n is not None and np.ndim(value) == 0 and not isinstance(value, (str, bytes)):
+        value = np.full(n, as_real(name, value))
+    arr = as_1d_finite(name, value, min_len=0)
+    if n is not None and arr.size != n:
+        raise ValueError(f"{name} must be a scalar or an array of {n} samples (one per step), got {arr.size}")
+    return arr
+
+
 def as_positive(name: str, value, *, allow_zero: bool = False) -> float:
     """Return ``value`` as a finite positive float or raise naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):

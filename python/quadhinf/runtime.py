@@ -18,7 +18,7 @@ import numpy as np
 
 from quadhinf import _core
 from quadhinf._lti import as_ss, siso_arrays
-from quadhinf._validate import as_real
+from quadhinf._validate import as_real, as_samples
 
 __all__ = ["Controller", "as_discrete_siso", "ss_arrays"]
 
@@ -35,18 +35,6 @@ def ss_arrays(sys, name: str = "K") -> tuple[np.ndarray, np.ndarray, np.ndarray,
     ``quadhinf._core``."""
     arr = siso_arrays(name, sys)
     return arr.a, arr.b, arr.c, arr.d
-
-
-def _signal(name: str, value, n: int | None = None) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.ndim == 0 and n is not None:
-        arr = np.full(n, float(arr))
-    if arr.ndim != 1:
-        raise ValueError(f"{name} must be a 1-D array (or a scalar), got shape {arr.shape}")
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        raise ValueError(f"{name} has a non-finite value at index {int(np.argmax(bad))}")
-    return np.ascontiguousarray(arr)
 
 
 def _core_attribute(name: str, doc: str) -> property:
@@ -89,7 +77,7 @@ class Controller:
 
     @state.setter
     def state(self, value) -> None:
-        self._k.set_state(_signal("state", value))
+        self._k.set_state(as_samples("state", value))
 
     def step(self, reference: float, measurement: float) -> float:
         """One control step: the (clipped) output for this sample; advances the state."""
@@ -100,8 +88,8 @@ class Controller:
 
     def run(self, reference, measurement) -> np.ndarray:
         """Steps over whole arrays in the compiled core (a scalar reference is held); returns u, float64."""
-        y = _signal("measurement", measurement)
-        r = _signal("reference", reference, n=y.size)
+        y = as_samples("measurement", measurement)
+        r = as_samples("reference", reference, y.size if np.ndim(reference) == 0 else None)
         if r.size != y.size:
             raise ValueError(f"reference ({r.size}) and measurement ({y.size}) must have the same length")
         return self._k.run(r, y)

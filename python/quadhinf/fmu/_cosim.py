@@ -10,19 +10,8 @@ import tempfile
 
 import numpy as np
 
-from quadhinf._validate import require_memory
+from quadhinf._validate import as_samples, require_memory
 from quadhinf.fmu._library import check_library
-
-
-def _signal(name: str, value, n: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        arr = np.full(n, float(arr))
-    if arr.shape != (n,):
-        raise ValueError(f"{name} must be a scalar or an array of {n} samples (one per step), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} has a non-finite value at index {int(np.argmax(~np.isfinite(arr)))}")
-    return arr
 
 
 class _Slave:
@@ -126,8 +115,8 @@ def cosimulate(
             raise ValueError(f"horizon must be finite and at least one step ({h} s), got {horizon}")
         n = int(round(horizon / h))
         require_memory("horizon", horizon, n * 5 * 8.0, f"{n} co-simulation steps of {h:g} s")
-        r = _signal("reference", reference, n)
-        d = _signal("disturbance", disturbance, n)
+        r = as_samples("reference", reference, n)
+        d = as_samples("disturbance", disturbance, n)
         y = np.empty(n)
         u = np.empty(n)
         ctrl.start(n * h)
