@@ -180,22 +180,19 @@ def fig_coupling(results) -> Figure:
 
 
 def _off_axis(e) -> np.ndarray | None:
-    """The non-excited axis' angle, where the flight record carries it (``meta``)."""
-    meta = getattr(e, "meta", {}) or {}
-    other = "roll" if e.axis == "pitch" else "pitch"
-    for key in ("off_axis", "off_axis_output", "other_output", "cross_output", other):
-        v = meta.get(key)
-        if v is not None:
-            v = np.asarray(v, dtype=float)
-            if v.shape == e.t.shape:
-                return v
-    return None
+    """The non-excited axis' angle where the flight record carries it (``meta["other_output"]``, as
+    ``sim.simulate_flight`` writes it and ``ident.coupling_ratio`` reads it)."""
+    v = e.meta.get("other_output")
+    if v is None:
+        return None
+    v = np.asarray(v, dtype=float)
+    return v if v.shape == e.t.shape else None
 
 
 def _pole_errorbars(axis, table, top: float) -> None:
     """Each 3-pole / 0-zero fit's poles with their +-1 standard deviation (the fit's covariance) as horizontal
     bars stacked above the histogram, one row per flight."""
-    rows = [r for r in getattr(table, "rows", []) if r.get("n_poles") == 3 and r.get("n_zeros") == 0
+    rows = [r for r in table.rows if r.get("n_poles") == 3 and r.get("n_zeros") == 0
             and r.get("model") is not None]
     if not rows:
         return
