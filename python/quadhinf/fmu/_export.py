@@ -49,7 +49,8 @@ def export_controller(
 
     Returns
     -------
-    pathlib.Path of the written FMU.
+    pathlib.Path
+        The written controller FMU.
     """
     model = controller_model(K)
     u_min, u_max = as_float("u_min", u_min), as_float("u_max", u_max)
@@ -113,18 +114,17 @@ def export_plant(
     ----------
     G : control.StateSpace or control.TransferFunction
         SISO plant, continuous or discrete with sample time ``dt``.
-    path : str or pathlib.Path
-        Target ``.fmu`` file, or an existing directory to write ``<name>.fmu`` into.
     dt : float
         The default communication step (s) of the FMU's DefaultExperiment; for a discrete ``G`` also its tick.
-    name : str, optional
-        modelIdentifier (a C identifier); default ``"QuadhinfPlant"``.
-    stop_time : float
-        stopTime of the FMU's default experiment (s).
+    disturbance : {"input", "output"}
+        Where the disturbance input adds: to the command at the plant input, or to the angle.
+    path, name, stop_time
+        As for :func:`export_controller`; ``name`` defaults to ``"QuadhinfPlant"``.
 
     Returns
     -------
-    pathlib.Path of the written FMU.
+    pathlib.Path
+        The written plant FMU.
     """
     model = plant_model(G, dt, disturbance)
     ident = check_identifier("QuadhinfPlant" if name is None else name)
