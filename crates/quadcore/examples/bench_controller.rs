@@ -5,12 +5,24 @@
 //! here it is built from its discrete poles/zeros to stay self-contained).
 
 use quadcore::linalg::C64;
-use quadcore::runtime::{Controller, Controller32};
+use quadcore::runtime::{Controller, Controller32, ControllerT, Real};
 use std::hint::black_box;
 use std::time::Instant;
 
 fn tustin(s: C64, dt: f64) -> C64 {
     (C64::new(1.0, 0.0) + s * (dt / 2.0)) / (C64::new(1.0, 0.0) - s * (dt / 2.0))
+}
+
+/// ns per `step` over `n` steps of a square-wave measurement, and the sum of the outputs (keeps the work alive).
+fn ns_per_step<F: Real>(k: &mut ControllerT<F>, n: usize) -> (f64, f64) {
+    let (r, hi, lo) = (F::from_f64(1.0), F::from_f64(0.1), F::from_f64(-0.1));
+    let t0 = Instant::now();
+    let mut acc = F::default();
+    for i in 0..n {
+        let y = if i & 1024 == 0 { hi } else { lo };
+        acc = acc + k.step(black_box(r), black_box(y));
+    }
+    (t0.elapsed().as_secs_f64() * 1e9 / n as f64, acc.to_f64())
 }
 
 fn main() {
@@ -46,20 +58,8 @@ fn main() {
     .unwrap();
     let mut k32: Controller32 = k.cast();
     let n = 20_000_000usize;
-    let t0 = Instant::now();
-    let mut acc = 0.0;
-    for i in 0..n {
-        let y = if i & 1024 == 0 { 0.1 } else { -0.1 };
-        acc += k.step(black_box(1.0), black_box(y));
-    }
-    let ns64 = t0.elapsed().as_secs_f64() * 1e9 / n as f64;
-    let t0 = Instant::now();
-    let mut acc32 = 0.0f32;
-    for i in 0..n {
-        let y = if i & 1024 == 0 { 0.1 } else { -0.1 };
-        acc32 += k32.step(black_box(1.0), black_box(y));
-    }
-    let ns32 = t0.elapsed().as_secs_f64() * 1e9 / n as f64;
+    let (ns64, acc) = ns_per_step(&mut k, n);
+    let (ns32, acc32) = ns_per_step(&mut k32, n);
     println!(
         "Controller::step, order {}: f64 {ns64:.1} ns/step, f32 {ns32:.1} ns/step (target <= 30 ns) [{:.3e} {:.3e}]",
         k.order(),

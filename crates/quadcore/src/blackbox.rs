@@ -277,39 +277,18 @@ impl Stream<'_> {
         result
     }
 
-    fn elias_delta_u32(&mut self) -> u32 {
-        let mut len_bits = 0u32;
-        while len_bits <= 32 && self.bits(1) == 0 && !self.eof {
-            len_bits += 1;
-        }
-        if self.eof || len_bits > 32 {
-            return 0;
-        }
-        let low = self.bits(len_bits);
-        let length = ((1u64 << len_bits) | u64::from(low)) - 1;
-        if self.eof || length > 32 {
-            return 0;
-        }
-        let rest = self.bits(length as u32);
-        let result = (1u64 << length) | u64::from(rest);
-        if result == 0xFFFF_FFFF {
-            return if self.bits(1) == 0 {
-                0xFFFF_FFFE
-            } else {
-                0xFFFF_FFFF
-            };
-        }
-        (result - 1) as u32
-    }
-
-    fn elias_gamma_u32(&mut self) -> u32 {
+    /// The length prefix of an Elias code: the number of zero bits before the first one (at most 32; None past
+    /// the end or beyond 32).
+    fn zero_run(&mut self) -> Option<u32> {
         let mut n = 0u32;
         while n <= 32 && self.bits(1) == 0 && !self.eof {
             n += 1;
         }
-        if self.eof || n > 32 {
-            return 0;
-        }
+        (!self.eof && n <= 32).then_some(n)
+    }
+
+    /// The value `(1 << n | next n bits) - 1`; its all-ones form is followed by one escape bit (0: 0xFFFF_FFFE).
+    fn elias_value(&mut self, n: u32) -> u32 {
         let rest = self.bits(n);
         let result = (1u64 << n) | u64::from(rest);
         if result == 0xFFFF_FFFF {
@@ -320,6 +299,25 @@ impl Stream<'_> {
             };
         }
         (result - 1) as u32
+    }
+
+    fn elias_delta_u32(&mut self) -> u32 {
+        let Some(len_bits) = self.zero_run() else {
+            return 0;
+        };
+        let low = self.bits(len_bits);
+        let length = ((1u64 << len_bits) | u64::from(low)) - 1;
+        if self.eof || length > 32 {
+            return 0;
+        }
+        self.elias_value(length as u32)
+    }
+
+    fn elias_gamma_u32(&mut self) -> u32 {
+        match self.zero_run() {
+            Some(n) => self.elias_value(n),
+            None => 0,
+        }
     }
 
     fn tag2_3s32(&mut self, v: &mut [i64; 8]) {

@@ -11,6 +11,20 @@ use crate::error::{invalid, QuadError, Result};
 /// A complex number in f64.
 pub type C64 = Complex<f64>;
 
+/// A real matrix as a complex one.
+pub fn complex(m: &DMatrix<f64>) -> DMatrix<C64> {
+    m.map(|v| C64::new(v, 0.0))
+}
+
+/// `x I - A` for a square real `A` at a complex point `x` (s or z): the matrix of a frequency response's solve.
+pub fn shifted(x: C64, a: &DMatrix<f64>) -> DMatrix<C64> {
+    let mut m = a.map(|v| C64::new(-v, 0.0));
+    for i in 0..a.nrows() {
+        m[(i, i)] += x;
+    }
+    m
+}
+
 /// `num / den`, or 0 where `den` is not positive: the power iterations' normalisations, where a zero block norm
 /// means the block carries nothing (a ratio of zero, not a NaN).
 pub fn ratio_or_zero(num: f64, den: f64) -> f64 {

@@ -230,20 +230,15 @@ impl StateSpace {
     /// G = C (x I - A)^-1 B + D at a complex point x (s or z).
     pub fn eval(&self, x: C64) -> Result<DMatrix<C64>> {
         let n = self.order();
-        let mut g = self.d.map(|v| C64::new(v, 0.0));
+        let mut g = linalg::complex(&self.d);
         if n == 0 {
             return Ok(g);
         }
-        let mut m = self.a.map(|v| C64::new(-v, 0.0));
-        for i in 0..n {
-            m[(i, i)] += x;
-        }
-        let rhs = self.b.map(|v| C64::new(v, 0.0));
-        let sol = m
+        let sol = linalg::shifted(x, &self.a)
             .lu()
-            .solve(&rhs)
+            .solve(&linalg::complex(&self.b))
             .ok_or_else(|| QuadError::Numerical(format!("x I - A is singular at x = {x}")))?;
-        g += self.c.map(|v| C64::new(v, 0.0)) * sol;
+        g += linalg::complex(&self.c) * sol;
         Ok(g)
     }
 

@@ -37,7 +37,7 @@ fn largest_singular_value(g: &DMatrix<C64>) -> Result<f64> {
 }
 
 fn real_largest_singular_value(d: &DMatrix<f64>) -> Result<f64> {
-    largest_singular_value(&d.map(|v| C64::new(v, 0.0)))
+    largest_singular_value(&linalg::complex(d))
 }
 
 /// The Hamiltonian whose imaginary eigenvalues j w are the frequencies where G(j w) has singular value gamma
@@ -103,15 +103,12 @@ impl FreqEval {
 
     fn eval(&self, s: C64) -> Result<DMatrix<C64>> {
         let n = self.h.nrows();
-        let mut g = self.d.map(|v| C64::new(v, 0.0));
+        let mut g = linalg::complex(&self.d);
         if n == 0 {
             return Ok(g);
         }
-        let mut m = self.h.map(|v| C64::new(-v, 0.0));
-        for i in 0..n {
-            m[(i, i)] += s;
-        }
-        let mut x = self.b.map(|v| C64::new(v, 0.0));
+        let mut m = linalg::shifted(s, &self.h);
+        let mut x = linalg::complex(&self.b);
         let nrhs = x.ncols();
         // Gaussian elimination with partial pivoting: only one subdiagonal entry per column
         for k in 0..n.saturating_sub(1) {
@@ -150,7 +147,7 @@ impl FreqEval {
                 x[(i, j)] = acc / piv;
             }
         }
-        g += self.c.map(|v| C64::new(v, 0.0)) * x;
+        g += linalg::complex(&self.c) * x;
         Ok(g)
     }
 

@@ -490,24 +490,28 @@ fn quad_roots(c0: f64, c1: f64, c2: f64) -> (Vec<C64>, f64) {
     }
 }
 
+/// Controllers for the crate's tests.
+#[cfg(test)]
+pub(crate) mod test_support {
+    use super::Controller;
+
+    /// The first-order controller `x+ = a x + b e`, `u = c x + d e` at 1 kHz without output limits.
+    pub fn first_order(a: f64, b: f64, c: f64, d: f64) -> Controller {
+        Controller::from_state_space(&[a], &[b], &[c], d, 1e-3, f64::NEG_INFINITY, f64::INFINITY)
+            .unwrap()
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::test_support::first_order;
     use super::*;
     use crate::error::QuadError;
 
     #[test]
     fn f32_cast_refuses_coefficients_beyond_its_range() {
         // x+ = 0.5 x + e, u = 1e39 x: fine in f64, inf in f32
-        let k = Controller::from_state_space(
-            &[0.5],
-            &[1.0],
-            &[1e39],
-            0.0,
-            1e-3,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-        )
-        .unwrap();
+        let k = first_order(0.5, 1.0, 1e39, 0.0);
         assert!(k.try_cast::<f64>().is_ok());
         assert!(matches!(
             k.try_cast::<f32>(),
@@ -520,16 +524,7 @@ mod tests {
 
     #[test]
     fn a_diverging_controller_reports_a_non_finite_state() {
-        let mut k = Controller::from_state_space(
-            &[2.0],
-            &[1.0],
-            &[1.0],
-            0.0,
-            1e-3,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-        )
-        .unwrap();
+        let mut k = first_order(2.0, 1.0, 1.0, 0.0);
         assert!(k.state_is_finite());
         for _ in 0..2000 {
             k.step(1.0, 0.0);

@@ -339,27 +339,20 @@ mod tests {
 
     #[test]
     fn validation_names_the_field() {
+        let error = |p: Airframe| p.validate().unwrap_err().to_string();
         let mut p = Airframe::default();
         p.inertia[1] = -1.0;
-        assert!(p.validate().unwrap_err().to_string().contains("inertia[1]"));
+        assert!(error(p).contains("inertia[1]"));
         let p = Airframe {
             internal_rate: 1700.0,
             ..Airframe::default()
         };
-        assert!(p
-            .validate()
-            .unwrap_err()
-            .to_string()
-            .contains("internal_rate"));
+        assert!(error(p).contains("internal_rate"));
         let p = Airframe {
             mass: 1.0,
             ..Airframe::default()
         };
-        assert!(p
-            .validate()
-            .unwrap_err()
-            .to_string()
-            .contains("cannot lift"));
+        assert!(error(p).contains("cannot lift"));
         assert!(Axis::parse("yaw").is_err());
         assert_eq!(Axis::parse(" Pitch").unwrap(), Axis::Pitch);
     }

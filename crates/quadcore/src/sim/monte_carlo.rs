@@ -757,6 +757,7 @@ pub fn interrupted() -> QuadError {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::runtime::controller::test_support::first_order;
 
     fn siso(name: &str, a: &[f64], b: &[f64], c: &[f64], d: f64) -> Result<StateSpace> {
         StateSpace::siso(name, a, b, c, d, TimeBase::Continuous)
@@ -767,21 +768,19 @@ mod tests {
         setup_w(0.2, nominal, sc)
     }
 
+    /// G = 10 / (s + 10) and the static weight W = `w_gain`.
+    fn plant_and_weight(w_gain: f64) -> (StateSpace, StateSpace) {
+        (
+            siso("G", &[-10.0], &[1.0], &[10.0], 0.0).unwrap(),
+            siso("W", &[], &[], &[], w_gain).unwrap(),
+        )
+    }
+
     /// The same loop with a static weight W = `w_gain`.
     fn setup_w(w_gain: f64, nominal: bool, sc: Scenario) -> LinearMc {
-        let g = siso("G", &[-10.0], &[1.0], &[10.0], 0.0).unwrap();
-        let w = siso("W", &[], &[], &[], w_gain).unwrap();
+        let (g, w) = plant_and_weight(w_gain);
         // PI: u = 2 e + 20 int e (forward Euler): x+ = x + dt e, u = 20 x + 2 e.
-        let k = Controller::from_state_space(
-            &[1.0],
-            &[1e-3],
-            &[20.0],
-            2.0,
-            1e-3,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-        )
-        .unwrap();
+        let k = first_order(1.0, 1e-3, 20.0, 2.0);
         LinearMc::new(g, w, &k, sc, DeltaSampler::default(), nominal).unwrap()
     }
 
@@ -887,18 +886,8 @@ mod tests {
     #[test]
     fn unstable_loop_is_flagged() {
         // A huge integral gain destabilises the loop: flagged, NaN metrics, no panic.
-        let g = siso("G", &[-10.0], &[1.0], &[10.0], 0.0).unwrap();
-        let w = siso("W", &[], &[], &[], 0.2).unwrap();
-        let k = Controller::from_state_space(
-            &[1.0],
-            &[1e-3],
-            &[1e6],
-            300.0,
-            1e-3,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-        )
-        .unwrap();
+        let (g, w) = plant_and_weight(0.2);
+        let k = first_order(1.0, 1e-3, 1e6, 300.0);
         let mc =
             LinearMc::new(g, w, &k, Scenario::default(), DeltaSampler::default(), true).unwrap();
         let m = mc.run(0, None);
@@ -907,18 +896,8 @@ mod tests {
 
     #[test]
     fn bad_scenarios_rejected() {
-        let g = siso("G", &[-10.0], &[1.0], &[10.0], 0.0).unwrap();
-        let w = siso("W", &[], &[], &[], 0.2).unwrap();
-        let k = Controller::from_state_space(
-            &[0.5],
-            &[1.0],
-            &[1.0],
-            0.0,
-            1e-3,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-        )
-        .unwrap();
+        let (g, w) = plant_and_weight(0.2);
+        let k = first_order(0.5, 1.0, 1.0, 0.0);
         let mk = |sc: Scenario| {
             LinearMc::new(g.clone(), w.clone(), &k, sc, DeltaSampler::default(), false)
         };
