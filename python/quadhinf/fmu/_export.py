@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 import pathlib
 
-from quadhinf.fmu._lti import as_float, controller_model, plant_model
+from quadhinf._validate import as_real
+from quadhinf.fmu._lti import controller_model, plant_model
 from quadhinf.fmu._model_description import Variable, model_description
 from quadhinf.fmu._package import (
     check_identifier,
@@ -53,7 +54,7 @@ def export_controller(
         The written controller FMU.
     """
     model = controller_model(K)
-    u_min, u_max = as_float("u_min", u_min), as_float("u_max", u_max)
+    u_min, u_max = as_real("u_min", u_min), as_real("u_max", u_max)
     if u_min > u_max:
         raise ValueError(f"u_min ({u_min}) must not exceed u_max ({u_max})")
     ident = check_identifier("QuadhinfController" if name is None else name)
@@ -148,7 +149,7 @@ def export_plant(
 
 
 def _stop_time(value) -> float:
-    v = as_float("stop_time", value)
+    v = as_real("stop_time", value)
     if not (math.isfinite(v) and v > 0):
         raise ValueError(f"stop_time must be positive and finite (s), got {v}")
     return v

@@ -9,7 +9,7 @@ import control as ct
 import numpy as np
 
 from quadhinf._lti import as_ss, is_discrete, sample_time
-from quadhinf._validate import as_real as as_float
+from quadhinf._validate import as_real
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ def plant_model(G, dt: float, disturbance: str) -> FmuModel:
     ``disturbance="input"`` adds the disturbance to the command at the plant input, ``"output"`` to the angle.
     """
     ss = _ss("G", G)
-    dt = as_float("dt", dt)
+    dt = as_real("dt", dt)
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be positive and finite (s), got {dt}")
     if disturbance not in ("input", "output"):
