@@ -6,8 +6,9 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use quadcore::sim::{self, Airframe, Axis};
+use quadcore::QuadError;
 
-use crate::conversion::Wrap;
+use crate::conversion::{ModelArg, Wrap};
 use crate::errors::to_py;
 
 /// Scalar fields: (name, getter, setter).
@@ -146,9 +147,18 @@ fn simulate_flight<'py>(
     seed: u64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let p = airframe_from_dict(params)?;
-    let f = py
-        .allow_threads(|| sim::simulate(&p, t_end, &ref_roll, &ref_pitch, seed))
-        .map_err(to_py)?;
+    let mut err = None;
+    let res = py.allow_threads(|| {
+        sim::simulate_checked(
+            &p,
+            t_end,
+            &ref_roll,
+            &ref_pitch,
+            seed,
+            &mut signals(&mut err),
+        )
+    });
+    let f = finish(res, err)?;
     let out = PyDict::new(py);
     let n = f.t.len();
     let motors = f.motors.into_pyarray(py).reshape([n, 4])?;
@@ -165,6 +175,73 @@ fn simulate_flight<'py>(
         ("true_pitch", f.true_pitch),
         ("cmd_roll", f.cmd_roll),
         ("cmd_pitch", f.cmd_pitch),
+    ] {
+        out.set_item(name, v.into_pyarray(py))?;
+    }
+    Ok(out)
+}
+
+/// The `check` of a core loop running with the GIL released: re-takes the GIL to look for Ctrl-C, as the
+/// Monte-Carlo's batches do; the Python error is kept in `err` and the loop stopped with `Interrupted`.
+fn signals(err: &mut Option<PyErr>) -> impl FnMut() -> quadcore::Result<()> + '_ {
+    move || {
+        Python::with_gil(|py| py.check_signals()).map_err(|e| {
+            *err = Some(e);
+            QuadError::Interrupted
+        })
+    }
+}
+
+/// The result of a checked loop: the Python error that stopped it (KeyboardInterrupt) first.
+fn finish<T>(res: quadcore::Result<T>, err: Option<PyErr>) -> PyResult<T> {
+    if let Some(e) = err {
+        return Err(e);
+    }
+    res.map_err(to_py)
+}
+
+/// An external rate controller `k` (model tuple, discrete at `dt`, inputs [rate setpoint, rate], output the
+/// axis command) flown on both axes; `axis` follows `rate_ref` (rad/s, one sample per period) with
+/// `disturbance` added to its command. Interruptible by Ctrl-C.
+#[pyfunction]
+#[pyo3(signature = (k, dt, axis, rate_ref, disturbance, params=None, seed=0))]
+#[allow(clippy::too_many_arguments)]
+fn fly_rate_controller<'py>(
+    py: Python<'py>,
+    k: ModelArg,
+    dt: f64,
+    axis: Wrap<Axis>,
+    rate_ref: Wrap<Vec<f64>>,
+    disturbance: Wrap<Vec<f64>>,
+    params: Option<&Bound<'py, PyDict>>,
+    seed: u64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let p = airframe_from_dict(params)?;
+    let k = k.model("k", Some(dt))?;
+    let mut err = None;
+    let res = py.allow_threads(|| {
+        sim::fly_rate_controller(
+            &p,
+            &k,
+            axis.0,
+            &rate_ref,
+            &disturbance,
+            seed,
+            &mut signals(&mut err),
+        )
+    });
+    let f = finish(res, err)?;
+    let out = PyDict::new(py);
+    let n = f.t.len();
+    let motors: Bound<'py, PyArray2<f64>> = f.motors.into_pyarray(py).reshape([n, 4])?;
+    out.set_item("motors", motors)?;
+    for (name, v) in [
+        ("t", f.t),
+        ("rate_ref", f.rate_ref),
+        ("rate", f.rate),
+        ("true_rate", f.true_rate),
+        ("true_angle", f.true_angle),
+        ("command", f.command),
     ] {
         out.set_item(name, v.into_pyarray(py))?;
     }
@@ -212,6 +289,18 @@ impl PyFlightSim {
     /// Integrates dt seconds holding the references (rad).
     fn advance(&mut self, dt: f64, ref_roll: f64, ref_pitch: f64) -> PyResult<()> {
         self.inner.advance(dt, ref_roll, ref_pitch).map_err(to_py)
+    }
+
+    /// Integrates dt seconds under external roll/pitch axis commands (the built-in roll/pitch loop bypassed).
+    fn advance_commanded(&mut self, dt: f64, cmd_roll: f64, cmd_pitch: f64) -> PyResult<()> {
+        self.inner
+            .advance_commanded(dt, cmd_roll, cmd_pitch)
+            .map_err(to_py)
+    }
+
+    /// Gyro (roll, pitch) rates in rad/s from the latest IMU sample.
+    fn gyro(&self) -> (f64, f64) {
+        self.inner.gyro()
     }
 
     /// Measured (roll, pitch) in rad.
@@ -274,6 +363,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(airframe_validate, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_flight, m)?)?;
     m.add_function(wrap_pyfunction!(linear_frf, m)?)?;
+    m.add_function(wrap_pyfunction!(fly_rate_controller, m)?)?;
     m.add_class::<PyFlightSim>()?;
     Ok(())
 }

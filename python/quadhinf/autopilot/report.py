@@ -58,7 +58,7 @@ def results(replay: Replay, tuned: TuneResult | None, *, log: str, axis: str, wr
             ch = tuned.checks.get(k)
             if ch:
                 out[f"{k}_checks"] = {key: ch[key] for key in ("rs_peak", "rp_peak", "performance", "margins",
-                                                               "metrics", "monte_carlo") if key in ch}
+                                                               "metrics", "monte_carlo", "nonlinear") if key in ch}
         out["uncertainty_plants"] = len(tuned.plants)
     return _num(out)
 
@@ -136,11 +136,13 @@ def report_html(res: dict, figs: list[pathlib.Path]) -> str:
         m = ch.get("metrics", {})
         worst = min(ch.get("margins", []), key=lambda x: x.get("gain_margin_db") or 0.0, default={})
         mc = ch.get("monte_carlo", {}) or {}
+        nl = (ch.get("nonlinear") or {}).get("step") or {}
         checks += (f"<tr><td>{k}</td><td>{_fmt(ch.get('rs_peak'), '.3f')}</td>"
                    f"<td>{_fmt(worst.get('gain_margin_db'), '.1f')} dB / {_fmt(worst.get('phase_margin_deg'), '.1f')}"
                    f" deg</td><td>{_fmt(m.get('overshoot'), '.1f')} %</td><td>{_fmt(m.get('settling_time'), '.3f')} s"
                    f"</td><td>{_fmt(m.get('disturbance_peak'), '.3g')}</td>"
-                   f"<td>{mc.get('stable_fraction', '')}</td></tr>")
+                   f"<td>{mc.get('stable_fraction', '')}</td><td>{_fmt(nl.get('overshoot'), '.1f')} % / "
+                   f"{_fmt(nl.get('settling_time'), '.3f')} s</td></tr>")
     imgs = "".join(f'<p><img src="{e(p.name)}"></p>' for p in figs)
     verdict = e(res.get("replay_verdict", ""))
     reason = e(res.get("tune_reason") or "")
@@ -152,7 +154,8 @@ def report_html(res: dict, figs: list[pathlib.Path]) -> str:
 <h2>Gains</h2><table><tr><th>parameter</th><th>old</th><th>new</th></tr>{rows}</table>
 <p>robust stability of the new gains: <b>{res['robust_stability']}</b> {reason}</p>
 <h2>Checks</h2><table><tr><th></th><th>mu (RS) peak</th><th>worst disk margins</th><th>overshoot</th>
-<th>settling</th><th>disturbance peak</th><th>Monte-Carlo stable</th></tr>{checks}</table>
+<th>settling</th><th>disturbance peak</th><th>Monte-Carlo stable</th><th>nonlinear sim: overshoot / settling</th>
+</tr>{checks}</table>
 {imgs}</body></html>"""
 
 

@@ -8,7 +8,9 @@ times up or down, keeps the filters and the feed-forward, and is verified on the
 
 - robust stability: the structured singular value (``analysis.mu``) below 1 at every frequency;
 - disk margins (balanced, Seiler-Packard-Gahinet) of the nominal and every identified airframe;
-- Monte-Carlo (``sim.monte_carlo``) of random plants of the set with the actuator limits (+-1).
+- Monte-Carlo (``sim.monte_carlo``) of random plants of the set with the actuator limits (+-1);
+- the nonlinear simulator (``autopilot.nonlinear``): the firmware's loop at its rate on an airframe matched to the
+  nominal, rate-setpoint and torque-disturbance steps with the motor limits.
 
 Gains that fail robust stability are never returned as a retune (``TuneResult.accepted`` is False, ``reason``
 says why).
@@ -436,6 +438,14 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
     if checks["new"]["monte_carlo"]["stable_fraction"] < 1.0:
         return _rejected(old, best.new, best.new_params, plants, W, Ws, Wu, checks,
                          "Monte-Carlo found unstable plants in the uncertain set")
+    # the nonlinear simulator: the firmware's loop at its rate on an airframe matched to the nominal, motor limits
+    from quadhinf.autopilot import nonlinear
+
+    checks["new"]["nonlinear"] = nonlinear.check(best.new, G0)
+    checks["old"]["nonlinear"] = nonlinear.check(old, G0)
+    if not checks["new"]["nonlinear"]["ok"]:
+        return _rejected(old, best.new, best.new_params, plants, W, Ws, Wu, checks,
+                         checks["new"]["nonlinear"]["reason"])
     return TuneResult(old, best.new, best.new_params, plants, W, Ws, Wu, "hinfstruct", checks, True, "")
 
 

@@ -277,6 +277,52 @@ def simulate_flight(
     return Experiment(f["t"], f[f"ref_{axis}"], y, axis=axis, input=f[f"cmd_{axis}"], name=name, meta=meta)
 
 
+def fly_rate_controller(K, rate_ref, *, axis: str = "roll", disturbance=None, params: Airframe | dict | None = None,
+                        seed: int = 0, noise: bool = True) -> dict:
+    """Fly an external discrete rate controller on the simulated quadrotor, the built-in inner loop bypassed.
+
+    Parameters
+    ----------
+    K : control.StateSpace
+        Discrete (its ``dt`` is the loop period, a multiple of the airframe's RK4 step), inputs ``[rate setpoint,
+        rate]`` (rad/s), one output: the axis command (normalised motor-command difference, as the inner loop's),
+        e.g. a firmware's rate loop (``autopilot.FirmwareController.rate.controller()``). It flies both roll and
+        pitch; yaw PD, altitude hold, the mixer and the motor limits stay.
+    rate_ref : 1-D array
+        Rate setpoint of ``axis`` (rad/s), one sample per controller period; the other axis holds zero rate.
+    disturbance : 1-D array, optional
+        Added to ``axis``'s command each period (an input, torque-command, disturbance).
+    params : Airframe or dict, optional
+    seed : int
+        Sensor-noise stream. noise : False switches the IMU noise off.
+
+    Returns
+    -------
+    dict of arrays (one sample per period): ``t`` (s), ``rate_ref``, ``rate`` (gyro, rad/s), ``true_rate``,
+    ``true_angle`` (rad), ``command`` (the controller's output) and ``motors`` (n x 4, after the limits).
+    """
+    from quadhinf._lti import as_ss, is_discrete, matrices
+
+    axis = as_axis(axis)
+    seed = as_seed(seed)
+    if not isinstance(noise, bool):
+        raise TypeError(f"noise must be a bool, got {type(noise).__name__}")
+    Ks = as_ss("K", K, siso=False)
+    if not is_discrete(Ks) or Ks.ninputs != 2 or Ks.noutputs != 1:
+        raise ValueError("K must be a discrete controller with inputs [rate setpoint, rate] and one output")
+    r = as_1d_finite("rate_ref", rate_ref, min_len=1)
+    d = np.zeros(0) if disturbance is None else as_1d_finite("disturbance", disturbance, min_len=1)
+    if d.size and d.size != r.size:
+        raise ValueError(f"disturbance has {d.size} samples but rate_ref has {r.size}")
+    require_memory("rate_ref", r.size, r.size * 12 * 8, f"a {r.size}-period rate flight")
+    p = _params(params)
+    if not noise:
+        p = p.replace(angle_noise=0.0, gyro_noise=0.0)
+    A, B, C, D = (np.ascontiguousarray(m) for m in matrices(Ks))
+    return _core.fly_rate_controller((A, B, C, D), float(Ks.dt), axis, np.ascontiguousarray(r),
+                                     np.ascontiguousarray(d), p.to_dict(), int(seed))
+
+
 def coupling(on_axis, off_axis) -> float:
     """Cross-axis leakage: RMS of the off-axis angle over RMS of the on-axis angle (means removed)."""
     a = as_1d_finite("on_axis", on_axis, min_len=2)
@@ -305,6 +351,16 @@ class FlightSim:
 
     def advance(self, dt: float, ref_roll: float = 0.0, ref_pitch: float = 0.0) -> None:
         self._sim.advance(float(dt), float(ref_roll), float(ref_pitch))
+
+    def advance_commanded(self, dt: float, cmd_roll: float = 0.0, cmd_pitch: float = 0.0) -> None:
+        """Integrate ``dt`` seconds under external roll/pitch axis commands (normalised motor-command
+        differences) instead of the built-in roll/pitch loop, then sample the IMU: an external rate controller
+        calling this every ``dt`` runs at ``1 / dt`` (:func:`fly_rate_controller` does it in the core)."""
+        self._sim.advance_commanded(float(dt), float(cmd_roll), float(cmd_pitch))
+
+    def gyro(self) -> tuple[float, float]:
+        """Roll and pitch rates (rad/s) of the latest IMU sample, with gyro noise."""
+        return self._sim.gyro()
 
     def angles(self) -> tuple[float, float]:
         return self._sim.angles()

@@ -8,6 +8,8 @@
 use super::airframe::{Airframe, Axis, GRAVITY};
 use super::rng::Rng;
 use crate::error::{invalid, try_with_capacity, Result};
+use crate::lti::StateSpace;
+use nalgebra::DVector;
 
 /// State: roll, pitch, yaw (rad), their rates (rad/s), rotor speeds W1..W4 (rad/s).
 type State = [f64; 10];
@@ -189,6 +191,51 @@ impl FlightSim {
                 "references must be finite, got roll = {ref_roll}, pitch = {ref_pitch}"
             ));
         }
+        let steps = self.steps_in(dt)?;
+        for _ in 0..steps {
+            if self.step.is_multiple_of(self.steps_per_tick) {
+                self.tick(ref_roll, ref_pitch);
+            }
+            self.rk4_step();
+            self.step += 1;
+            if self.step.is_multiple_of(self.steps_per_tick) {
+                // Once per tick is enough to catch a blow-up before it reaches the controller.
+                self.check_finite_state()?;
+                self.sample_imu();
+            }
+        }
+        Ok(())
+    }
+
+    /// Integrates `dt` seconds (a positive multiple of the internal step) under external roll and pitch axis
+    /// commands (normalised motor-command differences, as the inner loop's), held over `dt`: the built-in
+    /// roll/pitch loop is bypassed (yaw PD, altitude hold, mixer and motor limits stay), then the IMU is
+    /// sampled. An external rate controller calling this every `dt` runs at `1 / dt`.
+    pub fn advance_commanded(&mut self, dt: f64, cmd_roll: f64, cmd_pitch: f64) -> Result<()> {
+        if !cmd_roll.is_finite() || !cmd_pitch.is_finite() {
+            return invalid(format!(
+                "axis commands must be finite, got roll = {cmd_roll}, pitch = {cmd_pitch}"
+            ));
+        }
+        let steps = self.steps_in(dt)?;
+        let v = [cmd_roll, cmd_pitch, self.yaw_command()];
+        self.command_motors(v, dt);
+        for _ in 0..steps {
+            self.rk4_step();
+            self.step += 1;
+        }
+        self.check_finite_state()?;
+        self.sample_imu();
+        Ok(())
+    }
+
+    /// Body rates (roll, pitch) from the latest IMU sample (rad/s, with gyro noise).
+    pub fn gyro(&self) -> (f64, f64) {
+        (self.imu.rate[0], self.imu.rate[1])
+    }
+
+    /// The number of RK4 steps in `dt` (s), which must be a positive whole multiple of the step.
+    fn steps_in(&self, dt: f64) -> Result<u64> {
         if !(dt.is_finite() && dt > 0.0) {
             return invalid(format!("dt must be positive and finite, got {dt}"));
         }
@@ -200,24 +247,18 @@ impl FlightSim {
                 self.h
             ));
         }
-        for _ in 0..steps as u64 {
-            if self.step.is_multiple_of(self.steps_per_tick) {
-                self.tick(ref_roll, ref_pitch);
-            }
-            self.rk4_step();
-            self.step += 1;
-            if self.step.is_multiple_of(self.steps_per_tick) {
-                // Once per tick is enough to catch a blow-up before it reaches the controller.
-                if !self.x.iter().all(|v| v.is_finite()) {
-                    return Err(crate::QuadError::Numerical(format!(
-                        "simulation diverged at t = {:.4} s",
-                        self.time()
-                    )));
-                }
-                self.sample_imu();
-            }
+        Ok(steps as u64)
+    }
+
+    fn check_finite_state(&self) -> Result<()> {
+        if self.x.iter().all(|v| v.is_finite()) {
+            Ok(())
+        } else {
+            Err(crate::QuadError::Numerical(format!(
+                "simulation diverged at t = {:.4} s",
+                self.time()
+            )))
         }
-        Ok(())
     }
 
     fn sample_imu(&mut self) {
@@ -245,7 +286,17 @@ impl FlightSim {
             v[i] = g.kp * (g.kr * refs[i] - self.imu.angle[i]) + g.ki * self.integral[i]
                 - g.kd * self.imu.rate[i];
         }
-        v[2] = -self.p.yaw_kp * self.imu.angle[2] - self.p.yaw_kd * self.imu.rate[2];
+        v[2] = self.yaw_command();
+        self.command_motors(v, ts);
+    }
+
+    fn yaw_command(&self) -> f64 {
+        -self.p.yaw_kp * self.imu.angle[2] - self.p.yaw_kd * self.imu.rate[2]
+    }
+
+    /// Axis commands `v` (roll, pitch, yaw) to motor commands held for `ts` seconds: ideal altitude hold, the
+    /// mixer, the motor limits, and the next gust sample.
+    fn command_motors(&mut self, v: [f64; 3], ts: f64) {
         // Altitude hold: collective for m g / (cos roll cos pitch) with the current thrust factor.
         let tilt = (self.imu.angle[0].cos() * self.imu.angle[1].cos()).max(0.5);
         let b = self.thrust_factor_now();
@@ -309,6 +360,9 @@ pub struct Flight {
     pub motors: Vec<f64>,
 }
 
+/// Ticks between two calls of a long simulation's `check` (a few milliseconds of work).
+pub const CHECK_EVERY: usize = 4096;
+
 /// Simulates `t_end` seconds; `ref_roll`/`ref_pitch` (rad) hold one sample per inner-loop tick
 /// (`round(t_end * control_rate)` samples) or are empty for zero.
 pub fn simulate(
@@ -317,6 +371,19 @@ pub fn simulate(
     ref_roll: &[f64],
     ref_pitch: &[f64],
     seed: u64,
+) -> Result<Flight> {
+    simulate_checked(params, t_end, ref_roll, ref_pitch, seed, &mut || Ok(()))
+}
+
+/// [`simulate`], calling `check` every [`CHECK_EVERY`] ticks; an error from it (e.g.
+/// `QuadError::Interrupted` on Ctrl-C) stops the flight and is returned.
+pub fn simulate_checked(
+    params: &Airframe,
+    t_end: f64,
+    ref_roll: &[f64],
+    ref_pitch: &[f64],
+    seed: u64,
+    check: &mut dyn FnMut() -> Result<()>,
 ) -> Result<Flight> {
     params.validate()?;
     if !(t_end.is_finite() && t_end > 0.0) {
@@ -356,6 +423,9 @@ pub fn simulate(
         motors: try_with_capacity(what, n.saturating_mul(4))?,
     };
     for k in 0..n {
+        if k > 0 && k % CHECK_EVERY == 0 {
+            check()?;
+        }
         let rr = ref_roll.get(k).copied().unwrap_or(0.0);
         let rp = ref_pitch.get(k).copied().unwrap_or(0.0);
         let (mr, mp) = sim.angles();
@@ -372,6 +442,105 @@ pub fn simulate(
         let v = sim.axis_commands();
         f.cmd_roll.push(v[0]);
         f.cmd_pitch.push(v[1]);
+        f.motors.extend_from_slice(&sim.motor_commands());
+    }
+    Ok(f)
+}
+
+/// A flight under an external rate controller, one sample per controller period: sample k is what the
+/// controller read at t_k (setpoint, gyro) and the command it then held until t_{k+1}.
+#[derive(Debug, Clone, Default)]
+pub struct RateFlight {
+    pub t: Vec<f64>,
+    /// Rate setpoint of the flown axis (rad/s).
+    pub rate_ref: Vec<f64>,
+    /// Gyro rate of the flown axis (rad/s, with noise): the controller's measurement.
+    pub rate: Vec<f64>,
+    /// True body rate and angle of the flown axis (rad/s, rad).
+    pub true_rate: Vec<f64>,
+    pub true_angle: Vec<f64>,
+    /// The controller's output (axis command before the disturbance, mixer and motor limits).
+    pub command: Vec<f64>,
+    /// Motor commands after the limits, row-major n x 4.
+    pub motors: Vec<f64>,
+}
+
+/// Flies an external discrete rate controller `k` (inputs [rate setpoint, gyro rate] in rad/s, one output:
+/// the axis command) on both roll and pitch at its sample time, the built-in roll/pitch loop bypassed:
+/// `axis` follows `rate_ref` (rad/s, one sample per controller period) with `disturbance` added to its axis
+/// command (an input disturbance, or empty for none); the other axis holds a zero rate. Motor limits apply.
+/// `check` is called every [`CHECK_EVERY`] periods (an error stops the flight and is returned).
+pub fn fly_rate_controller(
+    params: &Airframe,
+    k: &StateSpace,
+    axis: Axis,
+    rate_ref: &[f64],
+    disturbance: &[f64],
+    seed: u64,
+    check: &mut dyn FnMut() -> Result<()>,
+) -> Result<RateFlight> {
+    let dt = match k.dt() {
+        Some(dt) => dt,
+        None => return invalid("k must be a discrete controller (its sample time is the loop's)"),
+    };
+    if k.inputs() != 2 || k.outputs() != 1 {
+        return invalid(format!(
+            "k must have inputs [rate setpoint, rate] and one output, got {} inputs, {} outputs",
+            k.inputs(),
+            k.outputs()
+        ));
+    }
+    crate::error::check_finite("rate_ref", rate_ref)?;
+    crate::error::check_finite("disturbance", disturbance)?;
+    let n = rate_ref.len();
+    if n < 1 {
+        return invalid("rate_ref needs at least one sample");
+    }
+    if !disturbance.is_empty() && disturbance.len() != n {
+        return invalid(format!(
+            "disturbance has {} samples; rate_ref has {n} (or give none)",
+            disturbance.len()
+        ));
+    }
+    let mut sim = FlightSim::new(params, seed)?;
+    sim.steps_in(dt)?;
+    let what = "the rate flight record";
+    let mut f = RateFlight {
+        t: try_with_capacity(what, n)?,
+        rate_ref: try_with_capacity(what, n)?,
+        rate: try_with_capacity(what, n)?,
+        true_rate: try_with_capacity(what, n)?,
+        true_angle: try_with_capacity(what, n)?,
+        command: try_with_capacity(what, n)?,
+        motors: try_with_capacity(what, n.saturating_mul(4))?,
+    };
+    let on = if axis == Axis::Roll { 0 } else { 1 };
+    // one controller state per axis
+    let mut x = [DVector::zeros(k.order()), DVector::zeros(k.order())];
+    for (step, &r_on) in rate_ref.iter().enumerate() {
+        if step > 0 && step % CHECK_EVERY == 0 {
+            check()?;
+        }
+        let (gr, gp) = sim.gyro();
+        let gyro = [gr, gp];
+        let mut cmd = [0.0; 2];
+        for (i, xi) in x.iter_mut().enumerate() {
+            let r = if i == on { r_on } else { 0.0 };
+            let inp = DVector::from_column_slice(&[r, gyro[i]]);
+            cmd[i] = (k.c() * &*xi + k.d() * &inp)[0];
+            *xi = k.a() * &*xi + k.b() * &inp;
+        }
+        let (_, rates) = sim.true_yaw_and_rates();
+        let (tr, tp) = sim.true_angles();
+        f.t.push(sim.time());
+        f.rate_ref.push(r_on);
+        f.rate.push(gyro[on]);
+        f.true_rate.push(rates[on]);
+        f.true_angle.push(if on == 0 { tr } else { tp });
+        f.command.push(cmd[on]);
+        let mut held = cmd;
+        held[on] += disturbance.get(step).copied().unwrap_or(0.0);
+        sim.advance_commanded(dt, held[0], held[1])?;
         f.motors.extend_from_slice(&sim.motor_commands());
     }
     Ok(f)
@@ -568,6 +737,80 @@ mod tests {
         };
         let without = simulate(&no_gyro, 5.0, &r, &[], 0).unwrap();
         assert_eq!(peak(&without), 0.0);
+    }
+
+    /// A discrete PI on the rate error at 400 Hz as a [r, y] -> u state-space controller.
+    fn rate_pi(kp: f64, ki: f64, dt: f64) -> StateSpace {
+        use nalgebra::DMatrix;
+        // x+ = x + dt (r - y); u = ki x + kp (r - y)
+        StateSpace::new(
+            DMatrix::from_element(1, 1, 1.0),
+            DMatrix::from_row_slice(1, 2, &[dt, -dt]),
+            DMatrix::from_element(1, 1, ki),
+            DMatrix::from_row_slice(1, 2, &[kp, -kp]),
+            crate::lti::TimeBase::Discrete(dt),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn external_rate_controller_tracks_and_is_checked() {
+        let p = quiet();
+        let dt = 1.0 / 400.0;
+        let k = rate_pi(0.02, 0.2, dt);
+        let n = 400;
+        let r = vec![0.5; n];
+        let f = fly_rate_controller(&p, &k, Axis::Roll, &r, &[], 0, &mut || Ok(())).unwrap();
+        assert_eq!(f.t.len(), n);
+        assert!((f.t[1] - dt).abs() < 1e-12);
+        let last = f.true_rate[n - 1];
+        assert!((last - 0.5).abs() < 0.02, "rate {last}");
+        assert!((f.true_angle[n - 1] - 0.5 * (n as f64) * dt).abs() < 0.1);
+        // an input disturbance: the integral action brings the rate back
+        let d = vec![0.01; 4 * n];
+        let z = vec![0.0; 4 * n];
+        let f = fly_rate_controller(&p, &k, Axis::Pitch, &z, &d, 0, &mut || Ok(())).unwrap();
+        let peak = f.true_rate.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(
+            peak > 0.0 && f.true_rate[4 * n - 1].abs() < 0.2 * peak,
+            "{peak}"
+        );
+        // the loop rate must be a multiple of the RK4 step, and the controller discrete with [r, y] inputs
+        assert!(fly_rate_controller(
+            &p,
+            &rate_pi(0.02, 0.2, 0.0007),
+            Axis::Roll,
+            &r,
+            &[],
+            0,
+            &mut || Ok(())
+        )
+        .is_err());
+        assert!(fly_rate_controller(&p, &k, Axis::Roll, &r, &[0.0; 3], 0, &mut || Ok(())).is_err());
+        // an interruption stops it
+        let long = vec![0.0; 3 * CHECK_EVERY];
+        let mut calls = 0;
+        let res = fly_rate_controller(&p, &k, Axis::Roll, &long, &[], 0, &mut || {
+            calls += 1;
+            Err(crate::QuadError::Interrupted)
+        });
+        assert!(matches!(res, Err(crate::QuadError::Interrupted)) && calls == 1);
+    }
+
+    #[test]
+    fn simulate_stops_when_checked_says_so() {
+        let p = quiet();
+        let t_end = 3.0 * CHECK_EVERY as f64 / p.control_rate;
+        let mut calls = 0;
+        let res = simulate_checked(&p, t_end, &[], &[], 0, &mut || {
+            calls += 1;
+            if calls == 2 {
+                Err(crate::QuadError::Interrupted)
+            } else {
+                Ok(())
+            }
+        });
+        assert!(matches!(res, Err(crate::QuadError::Interrupted)) && calls == 2);
     }
 
     #[test]

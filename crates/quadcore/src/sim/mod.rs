@@ -8,5 +8,7 @@ pub mod stability;
 pub mod uncertainty_sampling;
 
 pub use airframe::{Airframe, Axis, AxisGains};
-pub use flight::{linear_frf, simulate, Flight, FlightSim};
+pub use flight::{
+    fly_rate_controller, linear_frf, simulate, simulate_checked, Flight, FlightSim, RateFlight,
+};
 pub use rng::Rng;
