@@ -4,7 +4,7 @@
 
 use quadcore::lti::{StateSpace, TimeBase};
 use quadcore::runtime::Controller;
-use quadcore::sim::monte_carlo::{LinearMc, RunMetrics, Scenario};
+use quadcore::sim::monte_carlo::{Campaign, LinearMc, RunMetrics, Scenario};
 use quadcore::sim::uncertainty_sampling::DeltaSampler;
 use std::time::Instant;
 

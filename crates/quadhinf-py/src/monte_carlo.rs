@@ -7,7 +7,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use quadcore::error::try_with_capacity;
 use quadcore::sim::monte_carlo::{
-    drive, AirframeSampler, LinearMc, NonlinearMc, RunMetrics, Scenario, Trace,
+    drive, AirframeSampler, Campaign, LinearMc, NonlinearMc, RunMetrics, Scenario, Trace,
 };
 use quadcore::sim::uncertainty_sampling::DeltaSampler;
 use quadcore::sim::Axis;
@@ -92,15 +92,13 @@ impl Columns {
     }
 }
 
-/// Runs `start .. start + n` through `run_batch` with the GIL released, batch by batch; between batches,
-/// re-takes the GIL to check Ctrl-C and call `progress(done, n)`.
+/// Runs `start .. start + n` of `mc` with the GIL released, batch by batch; between batches, re-takes the GIL to
+/// check Ctrl-C and call `progress(done, n)`.
 fn execute(
     py: Python<'_>,
-    n: usize,
-    batch: usize,
-    start: usize,
+    (n, batch, start): (usize, usize, usize),
     progress: Option<PyObject>,
-    run_batch: &(dyn Fn(usize, &mut [RunMetrics]) + Sync),
+    mc: &impl Campaign,
 ) -> PyResult<Columns> {
     let mut cols = Columns::new(n).map_err(to_py)?;
     let mut py_err: Option<PyErr> = None;
@@ -108,7 +106,7 @@ fn execute(
         drive(
             n,
             batch,
-            |s, out| run_batch(start + s, out),
+            |s, out| mc.run_batch(start + s, out),
             |s, rs| {
                 cols.push(rs);
                 Python::with_gil(|py| -> quadcore::Result<()> {
@@ -131,23 +129,21 @@ fn execute(
     Ok(cols)
 }
 
-/// Runs `n` runs from `start` with progress, then re-runs the first `keep` of them with traces (a run is a pure
-/// function of its index, so the traced re-run is the same run), and returns the result columns as a dict.
+/// Runs `n` runs of `mc` from `start` with progress, then re-runs the first `keep` of them with traces (a run is
+/// a pure function of its index, so the traced re-run is the same run), and returns the result columns as a dict.
 fn run_and_trace<'py>(
     py: Python<'py>,
     (n, batch, start, keep): (usize, usize, usize, usize),
     progress: Option<PyObject>,
-    run_batch: &(dyn Fn(usize, &mut [RunMetrics]) + Sync),
-    run: &(dyn Fn(usize, Option<&mut Trace>) -> RunMetrics + Sync),
-    steps: usize,
+    mc: &impl Campaign,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let cols = execute(py, n, batch, start, progress, run_batch)?;
+    let cols = execute(py, (n, batch, start), progress, mc)?;
     let traces = py
         .allow_threads(|| {
             (start..(start + n).min(keep))
                 .map(|i| {
-                    let mut t = Trace::with_steps(steps)?;
-                    run(i, Some(&mut t));
+                    let mut t = Trace::with_steps(mc.n_steps())?;
+                    mc.run(i, Some(&mut t));
                     Ok((i, t))
                 })
                 .collect::<quadcore::Result<Vec<_>>>()
@@ -202,14 +198,7 @@ fn monte_carlo_linear<'py>(
         nominal,
     )
     .map_err(to_py)?;
-    run_and_trace(
-        py,
-        (n, batch, start, keep),
-        progress,
-        &|s, out| mc.run_batch(s, out),
-        &|i, t| mc.run(i, t),
-        mc.n_steps(),
-    )
+    run_and_trace(py, (n, batch, start, keep), progress, &mc)
 }
 
 /// Nonlinear Monte-Carlo: `k` drives the `axis` reference (a step of `step` rad) of the attitude simulator,
@@ -241,14 +230,7 @@ fn monte_carlo_nonlinear<'py>(
         settings.scenario(step),
     )
     .map_err(to_py)?;
-    run_and_trace(
-        py,
-        (n, batch, start, keep),
-        progress,
-        &|s, out| mc.run_batch(s, out),
-        &|i, t| mc.run(i, t),
-        mc.n_steps(),
-    )
+    run_and_trace(py, (n, batch, start, keep), progress, &mc)
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

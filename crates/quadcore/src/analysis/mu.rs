@@ -409,26 +409,45 @@ pub struct MuCurves {
     pub nominal_performance: Vec<f64>,
 }
 
-/// The SISO uncertain loop of the module docs: nominal plant `g` with the multiplicative cover `(1 + w Delta)`,
-/// controller `k` (`u = k (r - y)`), performance weights `ws` on the error and `wu` on the control, all on one
-/// time base.
-#[derive(Clone, Debug)]
-pub struct UncertainLoop {
-    pub g: StateSpace,
-    pub k: StateSpace,
-    pub w: StateSpace,
-    pub ws: StateSpace,
-    pub wu: StateSpace,
+/// One value per model of the SISO uncertain loop of the module docs: nominal plant `g` with the multiplicative
+/// cover `(1 + w Delta)`, controller `k` (`u = k (r - y)`), performance weights `ws` on the error and `wu` on the
+/// control.
+#[derive(Clone, Debug, Default)]
+pub struct Loop<T> {
+    pub g: T,
+    pub k: T,
+    pub w: T,
+    pub ws: T,
+    pub wu: T,
 }
 
-/// Frequency responses of the five models of an [`UncertainLoop`] on one grid.
-#[derive(Clone, Debug, Default)]
-pub struct LoopResponses {
-    pub g: Vec<C64>,
-    pub k: Vec<C64>,
-    pub w: Vec<C64>,
-    pub ws: Vec<C64>,
-    pub wu: Vec<C64>,
+/// The loop's models, all on one time base (built by [`UncertainLoop::new`]).
+pub type UncertainLoop = Loop<StateSpace>;
+/// The loop's frequency responses on one grid.
+pub type LoopResponses = Loop<Vec<C64>>;
+
+impl<T> Loop<T> {
+    /// The parts with the names errors use.
+    fn named(&self) -> [(&'static str, &T); 5] {
+        [
+            ("G", &self.g),
+            ("K", &self.k),
+            ("W", &self.w),
+            ("Ws", &self.ws),
+            ("Wu", &self.wu),
+        ]
+    }
+
+    /// `f(name, part)` of every part.
+    fn try_map<U>(&self, f: impl Fn(&'static str, &T) -> Result<U>) -> Result<Loop<U>> {
+        Ok(Loop {
+            g: f("G", &self.g)?,
+            k: f("K", &self.k)?,
+            w: f("W", &self.w)?,
+            ws: f("Ws", &self.ws)?,
+            wu: f("Wu", &self.wu)?,
+        })
+    }
 }
 
 impl UncertainLoop {
@@ -440,7 +459,7 @@ impl UncertainLoop {
         ws: StateSpace,
         wu: StateSpace,
     ) -> Result<Self> {
-        let lp = UncertainLoop { g, k, w, ws, wu };
+        let lp = Loop { g, k, w, ws, wu };
         for (name, sys) in lp.named() {
             sys.require_siso(name)?;
             if sys.time() != lp.g.time() {
@@ -459,26 +478,9 @@ impl UncertainLoop {
         self.g.time()
     }
 
-    fn named(&self) -> [(&'static str, &StateSpace); 5] {
-        [
-            ("G", &self.g),
-            ("K", &self.k),
-            ("W", &self.w),
-            ("Ws", &self.ws),
-            ("Wu", &self.wu),
-        ]
-    }
-
     /// The five frequency responses on `omega` (rad/s).
     pub fn responses(&self, omega: &[f64]) -> Result<LoopResponses> {
-        let fr = |name, s| freqresp(name, s, omega, self.time());
-        Ok(LoopResponses {
-            g: fr("G", &self.g)?,
-            k: fr("K", &self.k)?,
-            w: fr("W", &self.w)?,
-            ws: fr("Ws", &self.ws)?,
-            wu: fr("Wu", &self.wu)?,
-        })
+        self.try_map(|name, sys| freqresp(name, sys, omega, self.time()))
     }
 }
 
@@ -486,7 +488,7 @@ impl UncertainLoop {
 /// here; [`mu_loop`] checks it).
 pub fn mu_from_responses(r: &LoopResponses) -> Result<MuCurves> {
     let n = r.g.len();
-    for (name, v) in [("K", &r.k), ("W", &r.w), ("Ws", &r.ws), ("Wu", &r.wu)] {
+    for (name, v) in r.named() {
         if v.len() != n {
             return invalid(format!(
                 "{name} has {} frequency points but G has {n}",
@@ -565,7 +567,7 @@ pub fn mixed_loop_matrices(
     if !spread.is_finite() || spread < 0.0 {
         return invalid(format!("spread must be finite and >= 0, got {spread}"));
     }
-    let LoopResponses {
+    let Loop {
         g: gr,
         k: kr,
         w: wr,

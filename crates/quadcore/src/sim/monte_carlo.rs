@@ -340,10 +340,6 @@ impl LinearMc {
         })
     }
 
-    pub fn n_steps(&self) -> usize {
-        self.n_steps
-    }
-
     pub fn scenario(&self) -> &Scenario {
         &self.sc
     }
@@ -459,14 +455,6 @@ impl LinearMc {
                 c,
             }),
             _ => Err(fail),
-        }
-    }
-
-    /// One run; fills `trace` when given.
-    pub fn run(&self, index: usize, trace: Option<&mut Trace>) -> RunMetrics {
-        match self.prepare(index) {
-            Ok(mut p) => self.simulate_prepared(&mut p, trace),
-            Err(m) => m,
         }
     }
 
@@ -591,9 +579,21 @@ impl LinearMc {
         }
         acc.finish(delta)
     }
+}
 
-    /// Runs `start .. start + out.len()` in parallel into `out`.
-    pub fn run_batch(&self, start: usize, out: &mut [RunMetrics]) {
+impl Campaign for LinearMc {
+    fn n_steps(&self) -> usize {
+        self.n_steps
+    }
+
+    fn run(&self, index: usize, trace: Option<&mut Trace>) -> RunMetrics {
+        match self.prepare(index) {
+            Ok(mut p) => self.simulate_prepared(&mut p, trace),
+            Err(m) => m,
+        }
+    }
+
+    fn run_batch(&self, start: usize, out: &mut [RunMetrics]) {
         out.par_chunks_mut(LANES)
             .enumerate()
             .for_each(|(ci, chunk)| self.run_chunk(start + ci * LANES, chunk));
@@ -663,13 +663,14 @@ impl NonlinearMc {
             n_steps,
         })
     }
+}
 
-    pub fn n_steps(&self) -> usize {
+impl Campaign for NonlinearMc {
+    fn n_steps(&self) -> usize {
         self.n_steps
     }
 
-    /// One run; fills `trace` when given.
-    pub fn run(&self, index: usize, mut trace: Option<&mut Trace>) -> RunMetrics {
+    fn run(&self, index: usize, mut trace: Option<&mut Trace>) -> RunMetrics {
         let mut rng = Rng::substream(self.sc.seed, index as u64);
         let frame = self.sampler.draw(&mut rng);
         let fail = RunMetrics::default();
@@ -719,11 +720,22 @@ impl NonlinearMc {
         acc.finish(Delta::ZERO)
     }
 
-    pub fn run_batch(&self, start: usize, out: &mut [RunMetrics]) {
+    fn run_batch(&self, start: usize, out: &mut [RunMetrics]) {
         out.par_iter_mut()
             .enumerate()
             .for_each(|(i, m)| *m = self.run(start + i, None));
     }
+}
+
+/// A Monte-Carlo campaign, linear or nonlinear: runs numbered from 0, each a pure function of the scenario's seed
+/// and its index (so a run re-run with a trace is the same run).
+pub trait Campaign: Sync {
+    /// Steps per run (horizon / dt).
+    fn n_steps(&self) -> usize;
+    /// One run; fills `trace` when given.
+    fn run(&self, index: usize, trace: Option<&mut Trace>) -> RunMetrics;
+    /// Runs `start .. start + out.len()` in parallel into `out`.
+    fn run_batch(&self, start: usize, out: &mut [RunMetrics]);
 }
 
 /// Drives `n` runs in batches of `batch`, calling `on_batch(start, results)` after each (progress, Ctrl-C:
