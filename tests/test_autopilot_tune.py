@@ -1,14 +1,12 @@
-"""End to end on synthetic logs: a known airframe (the nonlinear simulator's hover linearisation) flown by a
-firmware's controller model -> replay -> retune -> verify; the tuned gains must meet the specs on the truth."""
+"""The retune's pieces: the firmware's structure as hinfstruct's block, refusals, specs (end to end on simulated
+logs: test_autopilot_end_to_end.py)."""
 
-import json
-import math
 
 import control as ct
 import numpy as np
 import pytest
-from autopilot_synth import AP, BF, dataflash_log, synthetic_log
-from quadhinf.autopilot import ardupilot, betaflight, paramfile, replay, report, tune
+from autopilot_synth import AP, BF, synthetic_log
+from quadhinf.autopilot import ardupilot, betaflight, replay, report, tune
 from quadhinf.sim import Airframe
 
 
@@ -18,45 +16,6 @@ def _truth(axis="roll") -> ct.TransferFunction:
     t2 = 0.5 * (af.rotor_pole[1] + af.rotor_pole[3])
     a = 4.0 * af.arm_length * af.thrust_factor * af.hover_command * af.omega_max * t2 * af.omega_max / af.inertia[0]
     return ct.tf([a], [1.0, t2, 0.0])
-
-
-@pytest.mark.parametrize("firmware", ["ardupilot", "betaflight"])
-def test_end_to_end_on_synthetic_logs(firmware, tmp_path):
-    G = _truth()
-    if firmware == "ardupilot":
-        c = ardupilot.controller(AP, "roll")
-    else:
-        c = betaflight.controller({**BF, "rollPID": "20,40,12"}, "roll")
-    logs = [synthetic_log(c, G, duration=8.0, seed=s) for s in (0, 1)]
-    rep = replay.replay(c, logs[0]["actuator"], logs[0]["rate"], angle=logs[0].get("angle"))
-    assert rep.trusted() and rep.fit_percent > 85
-    specs = tune.Specs(max_change=2.0)
-    res = tune.retune(rep, [logs[1]["rate"]], specs=specs, n_starts=1)
-    assert res.accepted, res.reason
-    assert res.method == "hinfstruct" and res.checks["new"]["hinfstruct_norm"] <= 1.0 + 1e-6
-    new = res.new
-    # within the firmware's ranges and a factor 2 of the old gains
-    for name, v in res.new_params.items():
-        lo, hi = c.tunable[name]
-        old = c.params[name]
-        assert lo <= v <= hi and old / 2 - 1e-9 <= v <= 2 * old + 1e-9
-    # the specs hold on the true airframe
-    m = tune.disk_margin(G, new)
-    assert m["gain_margin_db"] >= specs.min_gain_margin_db and m["phase_margin_deg"] >= specs.min_phase_margin_deg
-    cur = tune.loop_metrics(c, G)
-    got = tune.loop_metrics(new, G)
-    assert got["overshoot"] <= max(cur["overshoot"], 100 * specs.overshoot) + 2.0
-    assert math.isfinite(got["settling_time"])
-    assert res.checks["new"]["rs_peak"] < 1.0
-    assert res.checks["new"]["monte_carlo"]["stable_fraction"] == 1.0
-    # outputs
-    out = report.write_outputs(tmp_path, rep, res, log="synthetic", axis="roll")
-    assert out["robust_stability"] is True
-    assert json.loads((tmp_path / "results.json").read_text())["replay_fit_percent"] == pytest.approx(
-        rep.fit_percent)
-    written = paramfile.read(tmp_path / out["parameter_file"])
-    assert written == pytest.approx(res.new_params, rel=1e-6)
-    assert (tmp_path / "report.html").read_text().count("<img") == 2
 
 
 def test_refuses_unverified_gains(tmp_path):
@@ -121,24 +80,3 @@ def test_firmware_block_stabilises_at_the_flown_gains():
     assert np.sum(np.isclose(np.linalg.eigvals(K.A), 1.0)) == 1
     d = hinfstruct(_truth(), blk, Ws=tune.performance_weight(10.0, 2.0), Wu=1.0, n_starts=1, max_iter=1)
     assert np.isfinite(d.norm)
-
-
-def test_cli_on_a_dataflash_log_of_a_known_airframe(tmp_path, capsys):
-    from quadhinf.cli import main
-
-    G = _truth()
-    params = {**AP, "ATC_RAT_RLL_IMAX": 0.222}
-    c = ardupilot.controller(params, "roll")
-    path = tmp_path / "synthetic.BIN"
-    path.write_bytes(dataflash_log(c, params, G))
-    out = tmp_path / "out"
-    assert main(["tune", str(path), "--axis", "roll", "--out", str(out), "-q", "--starts", "1"]) == 0, \
-        capsys.readouterr().err
-    res = json.loads((out / "results.json").read_text())
-    assert res["firmware"] == "ardupilot" and res["robust_stability"] is True
-    assert res["replay_fit_percent"] > 80
-    new = paramfile.read(out / "tuned_roll.param")
-    assert set(new) == {"ATC_RAT_RLL_P", "ATC_RAT_RLL_I", "ATC_RAT_RLL_D"}
-    # the written gains meet the margins on the true airframe
-    m = tune.disk_margin(G, c.with_params(new))
-    assert m["gain_margin_db"] >= 6.0 and m["phase_margin_deg"] >= 35.0

@@ -28,16 +28,14 @@ def matched_airframe(G, loop_rate_hz: float):
     (normalised command -> rate, rad/s): the integrating gain ``lim s G(s)`` and its lags as one (the sum of
     their time constants); the RK4
     rate a whole multiple of ``loop_rate_hz`` (at least 2 kHz)."""
+    from quadhinf.autopilot.replay import integrating_gain
     from quadhinf.sim import Airframe
 
-    G = ct.tf(G)
-    poles = np.sort(np.abs(ct.poles(G)))
+    poles = np.abs(ct.poles(ct.tf(G)))
     lags = poles[poles > 1e-6 * max(1.0, poles.max())]
     # the lags as one (the simulator's rotor lag): the sum of their time constants, as a first-order equivalent
     t2 = float(1.0 / np.sum(1.0 / lags)) if lags.size else 100.0
-    # integrating gain: |s G| well below the lags
-    w0 = 1e-3 * t2
-    b = float(abs(ct.evalfr(G, 1j * w0)) * w0)
+    b = integrating_gain(G)
     internal = loop_rate_hz * max(1, math.ceil(2000.0 / loop_rate_hz - 1e-9))
     t2 = min(t2, 0.45 * internal)
     base = Airframe()

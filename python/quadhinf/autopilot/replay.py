@@ -286,6 +286,16 @@ def _lag_plant(x: np.ndarray) -> ct.TransferFunction:
     return ct.tf([b], np.polymul(np.polymul([t1, 1.0], [t2, 1.0]), [1.0, 0.0]))
 
 
+def integrating_gain(G) -> float:
+    """``lim s G(s)`` of an airframe (command -> rate, rad/s^2 per unit command) that integrates, or its
+    ``|s G|`` three decades below its slowest lag: the gain ``b`` of :func:`fit_closed_loop`'s model."""
+    G = ct.tf(G)
+    poles = np.abs(ct.poles(G))
+    lags = poles[poles > 1e-6 * max(1.0, float(poles.max(initial=0.0)))]
+    w0 = 1e-3 * (float(lags.min()) if lags.size else 1.0)
+    return float(abs(ct.evalfr(G, 1j * w0)) * w0)
+
+
 def fit_closed_loop(ctrl: FirmwareController, rate: Experiment, *, t_end: float | None = None,
                     b0: float | None = None) -> ct.TransferFunction:
     """Closed-loop output-error identification of the airframe ``b / (s (t1 s + 1)(t2 s + 1))``: the firmware

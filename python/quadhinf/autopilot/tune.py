@@ -25,7 +25,7 @@ import control as ct
 import numpy as np
 
 from quadhinf.autopilot.model import FirmwareController
-from quadhinf.autopilot.replay import Replay, fit_closed_loop
+from quadhinf.autopilot.replay import Replay, fit_closed_loop, integrating_gain
 
 DEFAULT_MAX_CHANGE = 2.0
 # fractions of the way (log scale) from the flown gains to the H-inf optimum tried, first to last
@@ -78,14 +78,17 @@ class Specs:
 
 
 def segment_plants(ctrl: FirmwareController, rates, nominal) -> list[ct.TransferFunction]:
-    """One airframe per rate experiment (the log's windows), fitted in closed loop like the nominal."""
-    b0 = float(np.ravel(ct.tf(nominal).num[0][0])[-1])
+    """One airframe per rate experiment (the log's windows), fitted in closed loop like the nominal, started from
+    its integrating gain. A fit the logged gains do not stabilise is dropped: the aircraft flew with them."""
+    b0 = integrating_gain(nominal)
     out = []
     for e in rates:
         try:
-            out.append(fit_closed_loop(ctrl, e, b0=b0))
+            G = fit_closed_loop(ctrl, e, b0=b0)
         except (ValueError, np.linalg.LinAlgError):
             continue
+        if disk_margin(G, ctrl)["stable"]:
+            out.append(G)
     return out
 
 
@@ -119,16 +122,22 @@ def _grid(dt: float) -> np.ndarray:
     return np.logspace(-1, math.log10(0.99 * math.pi / dt), 300)
 
 
+def _loop(ctrl: FirmwareController, G) -> ct.TransferFunction:
+    """The sampled loop ``L = zoh(G) C_y`` (broken at the plant input; S = 1/(1 + L))."""
+    return ct.sample_system(ct.tf(G), ctrl.dt, method="zoh") * ctrl.rate.feedback_tf()
+
+
+def _loop_response(ctrl: FirmwareController, G, omega=None) -> np.ndarray:
+    """``L(e^{j w dt})`` on ``omega`` (rad/s, default the analysis grid)."""
+    return ct.frequency_response(_loop(ctrl, G), _grid(ctrl.dt) if omega is None else omega).complex.ravel()
+
+
 def disk_margin(G, ctrl: FirmwareController, omega=None) -> dict:
     """Balanced disk margin of the discrete loop ``L = zoh(G) C_y``: ``alpha = 1 / max |S - 1/2|`` and the gain
     (dB) and phase (deg) variations it guarantees together; zeros for an unstable loop."""
-    Gd = ct.sample_system(ct.tf(G), ctrl.dt, method="zoh")
-    L = Gd * ctrl.rate.feedback_tf()
-    cl = ct.feedback(L, 1)
-    if np.any(np.abs(ct.poles(cl)) >= 1.0):
+    if np.any(np.abs(ct.poles(ct.feedback(_loop(ctrl, G), 1))) >= 1.0):
         return {"alpha": 0.0, "gain_margin_db": 0.0, "phase_margin_deg": 0.0, "stable": False}
-    w = _grid(ctrl.dt) if omega is None else omega
-    Lw = ct.frequency_response(L, w).complex.ravel()
+    Lw = _loop_response(ctrl, G, omega)
     S = 1.0 / (1.0 + Lw)
     alpha = 1.0 / float(np.max(np.abs(S - 0.5)))
     if alpha >= 2.0:
@@ -171,9 +180,7 @@ def bandwidth_met(ctrl: FirmwareController, plants, peak: float) -> float:
     """The widest ``bandwidth`` (rad/s) whose :func:`performance_weight` ``ctrl`` meets on every one of
     ``plants`` (``|Ws S| <= 1``): the current tune's performance in the weight's terms."""
     w = _grid(ctrl.dt)
-    S = np.max([np.abs(1.0 / (1.0 + ct.frequency_response(ct.sample_system(ct.tf(G), ctrl.dt, method="zoh")
-                                                          * ctrl.rate.feedback_tf(), w).complex.ravel()))
-                for G in plants], axis=0)
+    S = np.max([np.abs(1.0 / (1.0 + _loop_response(ctrl, G))) for G in plants], axis=0)
     s = 1j * w
 
     def worst(wb: float) -> float:
@@ -291,12 +298,7 @@ def performance(ctrl: FirmwareController, plants, Ws) -> float:
     """Worst ``|Ws S|`` over ``plants`` of the sampled loop (Ws Tustin-discretised at the loop rate)."""
     w = _grid(ctrl.dt)
     wsw = np.abs(ct.frequency_response(_discrete(Ws, ctrl.dt, "tustin"), w).complex.ravel())
-    perf = 0.0
-    for G in plants:
-        L = ct.sample_system(ct.tf(G), ctrl.dt, method="zoh") * ctrl.rate.feedback_tf()
-        S = 1.0 / (1.0 + ct.frequency_response(L, w).complex.ravel())
-        perf = max(perf, float(np.max(wsw * np.abs(S))))
-    return perf
+    return max(float(np.max(wsw * np.abs(1.0 / (1.0 + _loop_response(ctrl, G))))) for G in plants)
 
 
 def loop_constraints(specs: Specs, max_t: float | None = None) -> dict:
@@ -364,7 +366,8 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
     cur = loop_metrics(old, G0)
     # the sensitivity bound 1/Ws: |S| <= w/wb below the bandwidth wb, up to the margins' disk above it
     m_s = _sensitivity_allowance(specs)
-    wb_now = bandwidth_met(old, plants, m_s)
+    # (a current tune already past the margins' peak allowance is measured on its low-frequency part)
+    wb_now = bandwidth_met(old, plants, max(m_s, 1.01 * max(_s_peak(old, G) for G in plants)))
     wanted = specs.bandwidth or (bandwidth_for_settling(specs.settling_time, specs.overshoot)
                                  if specs.settling_time is not None else None)
     # control effort: the current tune's peak |K S| may double
@@ -479,10 +482,14 @@ def _rejected(old, new, vals, plants, W, Ws, Wu, checks, reason: str) -> TuneRes
 
 
 def _t_peak(ctrl: FirmwareController, G) -> float:
-    """Peak ``|T|`` of the sampled loop (T = L / (1 + L), L = zoh(G) C_y)."""
-    L = ct.sample_system(ct.tf(G), ctrl.dt, method="zoh") * ctrl.rate.feedback_tf()
-    Lw = ct.frequency_response(L, _grid(ctrl.dt)).complex.ravel()
+    """Peak ``|T|`` of the sampled loop (T = L / (1 + L))."""
+    Lw = _loop_response(ctrl, G)
     return float(np.max(np.abs(Lw / (1.0 + Lw))))
+
+
+def _s_peak(ctrl: FirmwareController, G) -> float:
+    """Peak ``|S|`` of the sampled loop (S = 1 / (1 + L))."""
+    return float(np.max(np.abs(1.0 / (1.0 + _loop_response(ctrl, G)))))
 
 
 def _t_peak_ideal(overshoot: float) -> float:
