@@ -1,6 +1,7 @@
 //! The exported FMI functions called the way an importer calls them (no logger: Rust cannot define the
 //! C-variadic callback; the Python tests check the messages).
 
+use quadcore::lti::{StateSpace, TimeBase};
 use quadcore::runtime::Controller;
 use quadfmu::exports::*;
 use quadfmu::fmi2_types::*;
@@ -203,8 +204,8 @@ fn drive(c: Fmi2Component, points: &[f64]) -> Vec<f64> {
 /// The runtime controller ticking every ms on the inputs the master held at each tick, read at the points: the
 /// output at t_k is that of the last tick at or before t_k.
 fn runtime_reference(points: &[f64]) -> Vec<f64> {
-    let mut ctrl =
-        Controller::from_state_space(&[0.5], &[1.0], &[2.0], 0.5, DT, -10.0, 10.0).unwrap();
+    let k = StateSpace::siso("K", &[0.5], &[1.0], &[2.0], 0.5, TimeBase::Discrete(DT)).unwrap();
+    let mut ctrl = Controller::from_model(&k, -10.0, 10.0).unwrap();
     let tick_of = |t: f64| (t / DT + 1e-6).floor() as usize;
     let u: Vec<f64> = (0..=tick_of(*points.last().unwrap()))
         .map(|j| {

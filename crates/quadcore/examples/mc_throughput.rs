@@ -55,15 +55,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         1659.6,
         TimeBase::Continuous,
     )?;
-    let k = Controller::from_state_space(
+    let k_model = StateSpace::siso(
+        "K",
         &K_A,
         &K_B,
         &K_C,
         14.242087892340885,
-        1e-3,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
+        TimeBase::Discrete(1e-3),
     )?;
+    let k = Controller::from_model(&k_model, f64::NEG_INFINITY, f64::INFINITY)?;
     let n: usize = std::env::args()
         .nth(1)
         .map(|s| s.parse())

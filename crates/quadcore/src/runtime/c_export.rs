@@ -116,13 +116,13 @@ pub fn generate<F: Real>(k: &ControllerT<F>, name: &str) -> Result<CCode> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::runtime::controller::test_support::model;
     use crate::runtime::{Controller, Controller32};
 
     #[test]
     fn generates_both_precisions() {
-        let k =
-            Controller::from_state_space(&[0.9], &[1.0], &[0.5], 2.0, 1e-3, -1.0, f64::INFINITY)
-                .unwrap();
+        let sys = model(&[0.9], &[1.0], &[0.5], 2.0);
+        let k = Controller::from_model(&sys, -1.0, f64::INFINITY).unwrap();
         let code = generate(&k, "ctl").unwrap();
         assert!(code
             .header

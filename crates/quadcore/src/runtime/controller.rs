@@ -156,22 +156,7 @@ fn check_common(dt: f64, u_min: f64, u_max: f64) -> Result<()> {
 }
 
 impl<F: Real> ControllerT<F> {
-    /// From a discrete state-space model x+ = A x + B e, u = C x + D e (A row-major n x n) sampled every `dt` s.
-    pub fn from_state_space(
-        a: &[f64],
-        b: &[f64],
-        c: &[f64],
-        d: f64,
-        dt: f64,
-        u_min: f64,
-        u_max: f64,
-    ) -> Result<Self> {
-        check_common(dt, u_min, u_max)?;
-        let sys = StateSpace::siso("K", a, b, c, d, TimeBase::Discrete(dt))?;
-        Self::from_model(&sys, u_min, u_max)
-    }
-
-    /// From a discrete SISO model (its sample time is the controller's).
+    /// From a discrete SISO model x+ = A x + B e, u = C x + D e (its sample time is the controller's).
     pub fn from_model(sys: &StateSpace, u_min: f64, u_max: f64) -> Result<Self> {
         sys.require_siso("K")?;
         let dt = match sys.time() {
@@ -494,17 +479,23 @@ fn quad_roots(c0: f64, c1: f64, c2: f64) -> (Vec<C64>, f64) {
 #[cfg(test)]
 pub(crate) mod test_support {
     use super::Controller;
+    use crate::lti::{StateSpace, TimeBase};
+
+    /// The discrete SISO model (a row-major) at 1 kHz.
+    pub fn model(a: &[f64], b: &[f64], c: &[f64], d: f64) -> StateSpace {
+        StateSpace::siso("K", a, b, c, d, TimeBase::Discrete(1e-3)).unwrap()
+    }
 
     /// The first-order controller `x+ = a x + b e`, `u = c x + d e` at 1 kHz without output limits.
     pub fn first_order(a: f64, b: f64, c: f64, d: f64) -> Controller {
-        Controller::from_state_space(&[a], &[b], &[c], d, 1e-3, f64::NEG_INFINITY, f64::INFINITY)
-            .unwrap()
+        let k = model(&[a], &[b], &[c], d);
+        Controller::from_model(&k, f64::NEG_INFINITY, f64::INFINITY).unwrap()
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::test_support::first_order;
+    use super::test_support::{first_order, model};
     use super::*;
     use crate::error::QuadError;
 
@@ -517,8 +508,7 @@ mod tests {
             k.try_cast::<f32>(),
             Err(QuadError::InvalidInput(_))
         ));
-        let small =
-            Controller::from_state_space(&[0.5], &[1.0], &[2.0], 0.0, 1e-3, -1.0, 1.0).unwrap();
+        let small = Controller::from_model(&model(&[0.5], &[1.0], &[2.0], 0.0), -1.0, 1.0).unwrap();
         assert!(small.try_cast::<f32>().is_ok());
     }
 
@@ -530,6 +520,10 @@ mod tests {
             k.step(1.0, 0.0);
         }
         assert!(!k.state_is_finite());
+    }
+
+    fn unlimited(k: &StateSpace) -> Controller {
+        Controller::from_model(k, f64::NEG_INFINITY, f64::INFINITY).unwrap()
     }
 
     /// Plain state-space simulation of (A, B, C, D) for reference.
@@ -562,9 +556,7 @@ mod tests {
     #[test]
     fn matches_state_space_simulation() {
         let (a, b, c, d) = pid_like();
-        let mut k =
-            Controller::from_state_space(&a, &b, &c, d, 1e-3, f64::NEG_INFINITY, f64::INFINITY)
-                .unwrap();
+        let mut k = unlimited(&model(&a, &b, &c, d));
         assert_eq!(k.order(), 2);
         let e: Vec<f64> = (0..2000).map(|i| (i as f64 * 0.01).sin() + 0.3).collect();
         let want = ss_sim(&a, &b, &c, d, &e);
@@ -594,10 +586,8 @@ mod tests {
     #[test]
     fn clamps_and_recovers() {
         let (a, b, c, d) = pid_like();
-        let mut k = Controller::from_state_space(&a, &b, &c, d, 1e-3, -1.0, 1.0).unwrap();
-        let mut free =
-            Controller::from_state_space(&a, &b, &c, d, 1e-3, f64::NEG_INFINITY, f64::INFINITY)
-                .unwrap();
+        let mut k = Controller::from_model(&model(&a, &b, &c, d), -1.0, 1.0).unwrap();
+        let mut free = unlimited(&model(&a, &b, &c, d));
         for _ in 0..500 {
             assert!(k.step(1.0, 0.0) <= 1.0);
             free.step(1.0, 0.0);
@@ -612,8 +602,7 @@ mod tests {
     #[test]
     fn f32_close_to_f64_and_bad_input() {
         let (a, b, c, d) = pid_like();
-        let k = Controller::from_state_space(&a, &b, &c, d, 1e-3, f64::NEG_INFINITY, f64::INFINITY)
-            .unwrap();
+        let k = unlimited(&model(&a, &b, &c, d));
         let mut k64 = k.clone();
         let mut k32: Controller32 = k.cast();
         let mut worst = 0.0f64;
@@ -626,10 +615,10 @@ mod tests {
             scale = scale.max(u64v.abs());
         }
         assert!(worst <= 1e-4 * scale, "{worst} vs {scale}");
-        assert!(Controller::from_state_space(&a, &b, &c, d, 0.0, -1.0, 1.0).is_err());
-        assert!(Controller::from_state_space(&a, &b, &c, f64::NAN, 1e-3, -1.0, 1.0).is_err());
-        assert!(Controller::from_state_space(&a[..3], &b, &c, d, 1e-3, -1.0, 1.0).is_err());
-        assert!(Controller::from_state_space(&a, &b, &c, d, 1e-3, 1.0, -1.0).is_err());
+        let continuous = StateSpace::siso("K", &a, &b, &c, d, TimeBase::Continuous).unwrap();
+        assert!(Controller::from_model(&continuous, -1.0, 1.0).is_err());
+        assert!(Controller::from_model(&model(&a, &b, &c, d), 1.0, -1.0).is_err());
+        assert!(Controller::from_model(&model(&a, &b, &c, d), f64::NAN, 1.0).is_err());
     }
 
     #[test]
@@ -641,7 +630,7 @@ mod tests {
         assert!((u0 - 3.0).abs() < 1e-14);
         let u1 = k.step(1.0, 0.0);
         assert!((u1 - (3.0 + 3.0 * 0.4)).abs() < 1e-13);
-        let mut g = Controller::from_state_space(&[], &[], &[], 2.5, 1e-3, -1.0, 1.0).unwrap();
+        let mut g = Controller::from_model(&model(&[], &[], &[], 2.5), -1.0, 1.0).unwrap();
         assert_eq!(g.step(0.2, 0.0), 0.5);
         assert_eq!(g.step(1.0, 0.0), 1.0);
         assert_eq!(g.order(), 0);
