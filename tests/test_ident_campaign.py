@@ -14,11 +14,19 @@ def campaign(request):
     return axis, table
 
 
-def test_best_models_are_mostly_three_poles_no_zero(campaign):
+@pytest.mark.parametrize("criterion", ["evidence", "fit"])
+def test_best_models_are_mostly_three_poles_no_zero(campaign, criterion):
+    # The paper's finding, under both rules: the default evidence rule (BIC on the effective sample count) is the
+    # one a user gets and the one that is statistically sound here (the simulated closed loop is of higher order
+    # than every candidate, so the residuals stay coloured and the plain BIC on all 30-60k samples would reward
+    # 4-5 poles); "fit" is the paper's own rule (best fit percent), the one the reproduction pipeline applies.
     axis, table = campaign
-    rows = table.best_rows()
+    rows = table.best_rows(criterion=criterion)
     n30 = sum((r["n_poles"], r["n_zeros"]) == (3, 0) for r in rows)
     assert n30 > len(rows) / 2, [(r["n_poles"], r["n_zeros"]) for r in rows]
+    assert all(r["method"] == "output error" and r["converged"] for r in rows)
+    # The residuals are coloured: far fewer effective samples than samples.
+    assert all(r["n_eff"] < 0.2 * r["n_residuals"] for r in rows)
 
 
 def test_nominal_is_close_to_the_papers_model(campaign):

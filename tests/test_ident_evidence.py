@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from ident_synth import TRUTHS, chirp_flight
 from quadhinf import Experiment
-from quadhinf.ident import estimate_frf, fit_tf, select_nominal
+from quadhinf.ident import effective_samples, estimate_frf, fit_tf, select_nominal
 
 s = ct.tf("s")
 
@@ -46,7 +46,7 @@ def test_frf_bounds_cover_the_truth_at_their_level():
 
 def test_criteria_follow_matlab_definitions_and_repr_shows_them():
     e = chirp_flight(TRUTHS["2p"], seed=1, periods=1, period_s=20.0, fs=100.0)
-    table = fit_tf(e, poles=[1, 2, 3], zeros=[0, 1], refine="time")
+    table = fit_tf(e, poles=[1, 2, 3], zeros=[0, 1])
     y = np.asarray(e.output)
     for r in table.rows:
         n, d = y.size, r["n_poles"] + r["n_zeros"] + 1
@@ -55,9 +55,12 @@ def test_criteria_follow_matlab_definitions_and_repr_shows_them():
         assert r["aic"] == pytest.approx(n * np.log(v) + 2 * d + n * (np.log(2 * np.pi) + 1), rel=1e-9)
         assert r["bic"] == pytest.approx(n * np.log(v) + n * (np.log(2 * np.pi) + 1) + d * np.log(n), rel=1e-9)
         assert r["fpe"] == pytest.approx(v * (1 + d / n) / (1 - d / n), rel=1e-9)
-    best = table.best_rows(criterion="bic")[0]
-    assert (best["n_poles"], best["n_zeros"]) == (2, 0)
-    assert "bic" in repr(table) and "aic" in repr(table)
+        ne = r["n_eff"]
+        assert r["bic_eff"] == pytest.approx(ne * np.log(v) + ne * (np.log(2 * np.pi) + 1) + d * np.log(ne), rel=1e-9)
+    for criterion in ("evidence", "bic"):
+        best = table.best_rows(criterion=criterion)[0]
+        assert (best["n_poles"], best["n_zeros"]) == (2, 0)
+    assert "bic" in repr(table) and "aic" in repr(table) and "bic_eff" in repr(table)
     with pytest.raises(ValueError, match="criterion"):
         table.best_rows(criterion="r2")
 
@@ -65,7 +68,7 @@ def test_criteria_follow_matlab_definitions_and_repr_shows_them():
 def test_cross_validation_matrix_and_nominal_choice():
     flights = [chirp_flight(TRUTHS["2p"], seed=i, periods=1, period_s=20.0, fs=100.0) for i in range(3)]
     flights.append(chirp_flight(TRUTHS["3p"], seed=5, periods=1, period_s=20.0, fs=100.0))
-    table = fit_tf(flights, poles=[2, 3], zeros=[0], refine="time")
+    table = fit_tf(flights, poles=[2, 3], zeros=[0])
     cv = table.cross_validation()
     assert cv.shape == (4, 4)
     fp = [r["fit_percent"] for r in table.best_rows()]
@@ -76,12 +79,35 @@ def test_cross_validation_matrix_and_nominal_choice():
     assert i in (0, 1, 2)
 
 
+def test_effective_samples_of_white_and_coloured_residuals():
+    rng = np.random.default_rng(3)
+    white = rng.standard_normal(20000)
+    assert 0.9 < effective_samples(white) / white.size <= 1.0
+    # An AR(1) with coefficient a: N_eff / N -> (1 - a) / (1 + a) = 1/19 for a = 0.9.
+    ar = np.zeros(20000)
+    for k in range(1, ar.size):
+        ar[k] = 0.9 * ar[k - 1] + white[k]
+    assert 0.035 < effective_samples(ar) / ar.size < 0.075
+
+
+def test_frf_only_rows_report_the_frequency_fit_uncertainty():
+    e = chirp_flight(TRUTHS["2p"], seed=4, noise=0.05, periods=1, period_s=20.0, fs=100.0)
+    frf = estimate_frf(e)
+    bare = type(frf)(frf.omega, frf.response, frf.coherence)
+    r = fit_tf(bare, poles=2, zeros=0).rows[0]
+    assert r["method"] == "frequency"
+    assert np.isfinite(r["dc_gain_std"]) and r["dc_gain_std"] > 0
+    assert np.all(np.isfinite(r["pole_std"].real)) and np.all(r["pole_std"].real > 0)
+    # The truth lies within a few standard deviations of the frequency-domain estimate.
+    assert abs(r["dc_gain"] - ct.dcgain(TRUTHS["2p"])) < 5 * r["dc_gain_std"] + 0.01
+
+
 def test_reported_std_matches_the_spread_over_noise_realisations():
     G = TRUTHS["2p"]
     dc, dc_std, pre, pre_std = [], [], [], []
     for seed in range(16):
         e = chirp_flight(G, seed=seed, noise=0.05, periods=1, period_s=20.0, fs=100.0)
-        r = fit_tf(e, poles=2, zeros=0, refine="time").rows[0]
+        r = fit_tf(e, poles=2, zeros=0).rows[0]
         assert r["method"] == "output error" and r["converged"]
         dc.append(r["dc_gain"])
         dc_std.append(r["dc_gain_std"])

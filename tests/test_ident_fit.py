@@ -21,7 +21,7 @@ from quadhinf.ident import (
 def table():
     flights = [chirp_flight(TRUTHS[k], seed=i, noise=noise, periods=1, period_s=60.0)
                for i, (k, noise) in enumerate((("3p", 0.02), ("4p1z", 0.05), ("2p", 0.03)))]
-    return fit_tf(flights, refine="time")
+    return fit_tf(flights)
 
 
 def _band(frf):
@@ -30,7 +30,7 @@ def _band(frf):
 
 @pytest.mark.parametrize("i,key", [(0, "3p"), (1, "4p1z"), (2, "2p")])
 def test_selected_model_matches_the_truth(table, i, key):
-    best = table.best_rows(criterion="bic")[i]
+    best = table.best_rows()[i]
     truth = TRUTHS[key]
     w = _band(table.frfs[i])
     g = np.asarray(best["model"](1j * w)).ravel()
@@ -44,7 +44,7 @@ def test_selected_model_matches_the_truth(table, i, key):
 
 
 def test_three_pole_truth_poles_within_3_percent(table):
-    best = table.best_rows(criterion="bic")[0]
+    best = table.best_rows()[0]
     assert (best["n_poles"], best["n_zeros"]) == (3, 0)
     for p0 in TRUTHS["3p"].poles():
         assert np.min(np.abs(best["poles"] - p0)) < 0.03 * abs(p0)
@@ -65,14 +65,16 @@ def test_table_shape_rows_and_repr(table):
 
 
 def test_best_is_the_smallest_structure_within_the_evidence_margin(table):
-    for i, best in enumerate(table.best_rows(criterion="bic")):
+    for i, best in enumerate(table.best_rows()):
         eligible = [r for r in table.item_rows(i) if r["model"] is not None and r["stable"] and r["rhp_zeros"] == 0
                     and r["converged"]]
-        top = min(r["bic"] for r in eligible)
-        assert best["bic"] <= top + EVIDENCE_MARGIN
-        assert all(r["n_params"] >= best["n_params"] for r in eligible if r["bic"] <= top + EVIDENCE_MARGIN)
+        top = min(r["bic_eff"] for r in eligible)
+        assert best["bic_eff"] <= top + EVIDENCE_MARGIN
+        assert all(r["n_params"] >= best["n_params"] for r in eligible if r["bic_eff"] <= top + EVIDENCE_MARGIN)
         # The evidence separates the truth from the structures around it (nested ones are worse or penalised).
-        assert sum(r["bic"] <= top + EVIDENCE_MARGIN for r in eligible) <= 3
+        assert sum(r["bic_eff"] <= top + EVIDENCE_MARGIN for r in eligible) <= 3
+        # White residuals at the truth's structure: the effective sample count is close to the sample count.
+        assert best["n_eff"] > 0.8 * best["n_residuals"]
 
 
 def test_nominal_and_pole_distribution(table):

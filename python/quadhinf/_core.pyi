@@ -303,6 +303,17 @@ def ident_fit_percent(
     hold: Hold = "foh",
     estimate_initial: bool = True,
 ) -> float: ...
+def ident_residual(
+    num: Array,
+    den: Array,
+    u: Array,
+    y: Array,
+    dt: float,
+    *,
+    delay: float = 0.0,
+    hold: Hold = "foh",
+    estimate_initial: bool = True,
+) -> Array: ...
 def ident_estimate_delay(
     u: Array, y: Array, dt: float, *, decimate: int = 1, max_lag: int = 50, ar_order: int = 10
 ) -> DelayEstimate: ...

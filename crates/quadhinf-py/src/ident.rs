@@ -44,6 +44,7 @@ fn fit_dict<'py>(py: Python<'py>, f: &TfFit, d: &Bound<'py, PyDict>) -> PyResult
     match &f.uncertainty {
         Some(u) => {
             let ud = PyDict::new(py);
+            ud.set_item("time_domain", u.time_domain)?;
             ud.set_item("n_samples", u.n_samples)?;
             ud.set_item("sse", u.sse)?;
             ud.set_item("n_params", u.n_params)?;
@@ -380,6 +381,32 @@ fn fit_percent(
         .map_err(to_py)
 }
 
+/// Simulation error y - y_hat of num/den on `u` against `y` (initial state estimated by default).
+#[pyfunction]
+#[pyo3(name = "ident_residual")]
+#[pyo3(signature = (num, den, u, y, dt, *, delay=0.0, hold=Wrap(Hold::Foh), estimate_initial=true))]
+#[allow(clippy::too_many_arguments)]
+fn residual<'py>(
+    py: Python<'py>,
+    num: Wrap<Vec<f64>>,
+    den: Wrap<Vec<f64>>,
+    u: Wrap<Vec<f64>>,
+    y: Wrap<Vec<f64>>,
+    dt: f64,
+    delay: f64,
+    hold: Wrap<Hold>,
+    estimate_initial: bool,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let sim = SimOptions {
+        hold: hold.0,
+        estimate_initial,
+    };
+    let e = py
+        .allow_threads(|| ident::residual(&num, &den, delay, &u, &y, dt, &sim))
+        .map_err(to_py)?;
+    Ok(PyArray1::from_vec(py, e))
+}
+
 /// Correlation-analysis delay estimate.
 #[pyfunction]
 #[pyo3(name = "ident_estimate_delay")]
@@ -450,6 +477,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fit_batch, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_tf, m)?)?;
     m.add_function(wrap_pyfunction!(fit_percent, m)?)?;
+    m.add_function(wrap_pyfunction!(residual, m)?)?;
     m.add_function(wrap_pyfunction!(estimate_delay, m)?)?;
     Ok(())
 }

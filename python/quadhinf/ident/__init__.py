@@ -8,7 +8,15 @@ response), ``compare`` (MATLAB ``compare``: simulated fit percent), ``estimate_d
 
 from quadhinf.ident.checks import Coupling, DelayEstimate, coupling_ratio, estimate_delay
 from quadhinf.ident.compare import Comparison, compare
-from quadhinf.ident.fitting import EVIDENCE_MARGIN, FIT_TIE_POINTS, FitTable, fit_frequency_response, fit_tf
+from quadhinf.ident.fitting import (
+    EVIDENCE_MARGIN,
+    FIT_TIE_POINTS,
+    FitRow,
+    FitTable,
+    effective_samples,
+    fit_frequency_response,
+    fit_tf,
+)
 from quadhinf.ident.frf import FRF, estimate_frf
 from quadhinf.ident.selection import (
     cancellation_report,
@@ -19,8 +27,8 @@ from quadhinf.ident.selection import (
 )
 
 __all__ = [
-    "EVIDENCE_MARGIN", "FIT_TIE_POINTS", "FRF", "Comparison", "Coupling", "DelayEstimate", "FitTable",
-    "cancellation_report", "compare", "coupling_ratio",
+    "EVIDENCE_MARGIN", "FIT_TIE_POINTS", "FRF", "Comparison", "Coupling", "DelayEstimate", "FitRow", "FitTable",
+    "cancellation_report", "compare", "coupling_ratio", "effective_samples",
     "estimate_delay", "estimate_frf", "fit_frequency_response", "fit_tf", "median_response",
     "near_cancellations", "pole_distribution", "select_nominal",
 ]

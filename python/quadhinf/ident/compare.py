@@ -24,12 +24,15 @@ class Comparison(Record):
     y_hat: np.ndarray
 
 
-def compare(model, experiment: Experiment, *, hold: str = "foh", estimate_initial: bool = True) -> Comparison:
+def compare(model, experiment: Experiment, *, hold: str = "foh", estimate_initial: bool = True,
+            detrend: bool = True) -> Comparison:
     """Simulate the continuous SISO ``model`` (reference -> output) on ``experiment`` and score it.
 
     ``hold`` is the inter-sample behaviour of the reference ("foh" linear, "zoh" held), as in ``fit_tf``;
     ``estimate_initial`` fits the initial state before scoring (MATLAB ``compare``'s default), so a record that
-    does not start at rest is not penalised. The same computation gives ``FitTable`` rows their ``fit_percent``.
+    does not start at rest is not penalised; ``detrend`` removes the means of reference and output first, as
+    ``fit_tf`` does (``y_hat`` is then the response to the centred reference, plus the output's mean). The same
+    computation gives ``FitTable`` rows their ``fit_percent``.
     """
     if not isinstance(experiment, Experiment):
         raise TypeError(f"experiment must be a quadhinf.Experiment, got {type(experiment).__name__}")
@@ -38,7 +41,14 @@ def compare(model, experiment: Experiment, *, hold: str = "foh", estimate_initia
     tf = ct.tf(as_ss("model", model, time="continuous"))
     num = np.ascontiguousarray(np.ravel(tf.num[0][0]), dtype=float)
     den = np.ascontiguousarray(np.ravel(tf.den[0][0]), dtype=float)
-    u, y = np.ascontiguousarray(experiment.reference), np.ascontiguousarray(experiment.output)
+    if detrend:
+        from quadhinf.ident.fitting import centred
+
+        u, y = centred(experiment)
+        offset = float(np.mean(experiment.output))
+    else:
+        u, y = np.ascontiguousarray(experiment.reference), np.ascontiguousarray(experiment.output)
+        offset = 0.0
     fit = _core.ident_fit_percent(num, den, u, y, experiment.dt, hold=hold, estimate_initial=bool(estimate_initial))
-    y_hat = _core.ident_simulate_tf(num, den, u, experiment.dt, hold=hold)
+    y_hat = _core.ident_simulate_tf(num, den, u, experiment.dt, hold=hold) + offset
     return Comparison(float(fit), np.asarray(y_hat))

@@ -6,11 +6,13 @@ import itertools
 import numbers
 import warnings
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field, fields
 
 import control as ct
 import numpy as np
 
 from quadhinf import _core
+from quadhinf._results import Record
 from quadhinf._validate import as_1d_finite, as_int
 from quadhinf.experiment import Experiment
 from quadhinf.ident.frf import FRF, _from_core, _options
@@ -59,91 +61,73 @@ def _status(row: dict) -> str:
     return "converged"
 
 
-class FitRow(dict):
-    """One fit's record: a dict whose keys also read as attributes (``row["fit_percent"]`` or ``row.fit_percent``).
+@dataclass(frozen=True, repr=False, eq=False)
+class FitRow(Record):
+    """One fit's record (a frozen dataclass that also reads as a mapping: ``row["fit_percent"]`` or
+    ``row.fit_percent``; the keys are the fields below and ``model``). See :class:`FitTable` for the meaning
+    of each field. ``model`` (a control.TransferFunction of the rational part, None when the fit failed) is
+    built on first access, since most rows of a campaign are looked at only through their numbers."""
 
-    The ``model`` (a control.TransferFunction) is built on first access - by key, ``get``, attribute, or any
-    view or copy of the row - since most rows of a campaign are looked at only through their numbers.
-    """
+    index: int
+    n_poles: int
+    n_zeros: int
+    fit_percent: float
+    frf_error: float
+    stable: bool
+    rhp_zeros: int
+    poles: np.ndarray
+    zeros: np.ndarray
+    delay: float
+    converged: bool
+    iterations: int
+    status: str
+    dc_gain: float
+    dc_gain_std: float
+    pole_std: np.ndarray
+    zero_std: np.ndarray
+    delay_std: float
+    sse: float
+    method: str
+    n_params: int
+    n_residuals: int
+    n_eff: float
+    loss: float
+    aic: float
+    bic: float
+    fpe: float
+    bic_eff: float
+    _coefficients: tuple | None = field(default=None, compare=False)
 
-    __slots__ = ("_pending",)
+    @classmethod
+    def _field_names(cls) -> tuple[str, ...]:
+        names = tuple(n for n in super()._field_names() if not n.startswith("_"))
+        return names[:3] + ("model",) + names[3:]
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self._pending = None
-
-    def _defer_model(self, num: np.ndarray, den: np.ndarray) -> None:
-        self._pending = (num, den)
-
-    def _materialize(self) -> None:
-        if self._pending is not None:
-            num, den = self._pending
-            self._pending = None
-            dict.__setitem__(self, "model", ct.tf(num, den))
+    @property
+    def model(self) -> ct.TransferFunction | None:
+        """The fitted rational transfer function (None when the fit failed)."""
+        cached = self.__dict__.get("_model", _UNSET)
+        if cached is _UNSET:
+            cached = None if self._coefficients is None else ct.tf(*self._coefficients)
+            object.__setattr__(self, "_model", cached)
+        return cached
 
     def has_model(self) -> bool:
         """Whether the fit produced a model (without building it)."""
-        return self._pending is not None or dict.get(self, "model") is not None
+        return self._coefficients is not None
 
-    def __missing__(self, key):
-        if key == "model" and self._pending is not None:
-            self._materialize()
-            return dict.__getitem__(self, key)
-        raise KeyError(key)
+    def __reduce__(self):
+        return (_row_from_state, (self._state(),))
 
-    def __contains__(self, key) -> bool:
-        return (key == "model" and self._pending is not None) or dict.__contains__(self, key)
-
-    def get(self, key, default=None):
-        if key == "model":
-            self._materialize()
-        return dict.get(self, key, default)
-
-    def __getattr__(self, name):
-        try:
-            return self[name]
-        except KeyError:
-            raise AttributeError(name) from None
-
-    def __iter__(self):
-        self._materialize()
-        return dict.__iter__(self)
-
-    def __len__(self) -> int:
-        return dict.__len__(self) + (self._pending is not None)
-
-    def __eq__(self, other) -> bool:
-        self._materialize()
-        if isinstance(other, FitRow):
-            other._materialize()
-        return dict.__eq__(self, other)
-
-    __hash__ = None
-
-    def __repr__(self) -> str:
-        self._materialize()
-        return dict.__repr__(self)
-
-    def __reduce_ex__(self, protocol):
-        self._materialize()
-        return (FitRow, (dict(self.items()),))
+    def _state(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-for _name in ("keys", "values", "items", "copy", "pop", "popitem", "setdefault", "update", "__ior__", "__or__",
-              "__ror__"):
-    def _wrap(name=_name):
-        base = getattr(dict, name)
+_UNSET = object()
 
-        def method(self, *args, **kwargs):
-            self._materialize()
-            return base(self, *args, **kwargs)
 
-        method.__name__ = name
-        method.__doc__ = base.__doc__
-        return method
-
-    setattr(FitRow, _name, _wrap())
-del _name, _wrap
+def _row_from_state(state: dict) -> FitRow:
+    return FitRow(**state)
 
 
 #: A pole counts as stable when Re p < -STABILITY_MARGIN * max(|p|, 1 rad/s): the constrained fit keeps every
@@ -155,33 +139,39 @@ def _stable(poles: np.ndarray) -> bool:
     return bool(poles.size == 0 or np.all(poles.real < -STABILITY_MARGIN * np.maximum(np.abs(poles), 1.0)))
 
 
-def _row(raw: dict) -> FitRow:
-    row = FitRow(index=raw["index"], n_poles=raw["n_poles"], n_zeros=raw["n_zeros"])
+def centred(experiment: Experiment) -> tuple[np.ndarray, np.ndarray]:
+    """(reference, output) of ``experiment`` with their means removed: the records every fit, fit percent and
+    criterion of :func:`fit_tf` works on."""
+    u = np.asarray(experiment.reference, float)
+    y = np.asarray(experiment.output, float)
+    return u - u.mean(), y - y.mean()
+
+
+def _row_fields(raw: dict) -> dict:
+    """A core row as the fields of :class:`FitRow` (criteria still to add)."""
+    nan = float("nan")
+    out = dict(index=raw["index"], n_poles=raw["n_poles"], n_zeros=raw["n_zeros"], status=_status(raw))
     if raw.get("error"):
-        row.update(model=None, fit_percent=float("nan"), frf_error=float("nan"), stable=False, rhp_zeros=0,
+        out.update(_coefficients=None, fit_percent=nan, frf_error=nan, stable=False, rhp_zeros=0,
                    poles=np.array([], complex), zeros=np.array([], complex), delay=0.0, converged=False,
-                   iterations=0, status=_status(raw), dc_gain=float("nan"), dc_gain_std=float("nan"),
-                   pole_std=np.array([], complex), zero_std=np.array([], complex), delay_std=float("nan"),
-                   sse=float("nan"), method="failed")
-        return row
+                   iterations=0, dc_gain=nan, dc_gain_std=nan, pole_std=np.array([], complex),
+                   zero_std=np.array([], complex), delay_std=nan, sse=nan, method="failed")
+        return out
     poles = np.asarray(raw["poles"], complex)
     zeros = np.asarray(raw["zeros"], complex)
     num, den = np.asarray(raw["num"], float), np.asarray(raw["den"], float)
-    row._defer_model(num, den)
     unc = raw.get("uncertainty")
-    nan_c = np.full(poles.size, complex(np.nan, np.nan))
-    dict.update(
-        row,
-        dc_gain=float(num[-1] / den[-1]) if den[-1] != 0 else float("nan"),
-        dc_gain_std=float(unc["dc_gain_std"]) if unc else float("nan"),
-        pole_std=np.asarray(unc["pole_std"], complex) if unc else nan_c,
-        zero_std=np.asarray(unc["zero_std"], complex) if unc else np.full(zeros.size, complex(np.nan, np.nan)),
-        delay_std=float(unc["delay_std"]) if unc else float("nan"),
-        sse=float(unc["sse"]) if unc else float("nan"),
-        method="output error" if unc else "frequency",
-    )
-    dict.update(
-        row,
+    nan_c = complex(nan, nan)
+    out.update(
+        _coefficients=(num, den),
+        dc_gain=float(num[-1] / den[-1]) if den[-1] != 0 else nan,
+        dc_gain_std=float(unc["dc_gain_std"]) if unc else nan,
+        pole_std=np.asarray(unc["pole_std"], complex) if unc else np.full(poles.size, nan_c),
+        zero_std=np.asarray(unc["zero_std"], complex) if unc else np.full(zeros.size, nan_c),
+        delay_std=float(unc["delay_std"]) if unc else nan,
+        # The output-error optimum's residual sum of squares (frequency-domain fits: from the fit percent).
+        sse=float(unc["sse"]) if unc and unc["time_domain"] else nan,
+        method="output error" if unc and unc["time_domain"] else "frequency",
         fit_percent=float(raw["fit_percent"]),
         frf_error=float(raw["frf_error"]),
         stable=_stable(poles),
@@ -191,9 +181,8 @@ def _row(raw: dict) -> FitRow:
         delay=float(raw["delay"]),
         converged=bool(raw["converged"]),
         iterations=int(raw["lm_iterations"]),
-        status=_status(raw),
     )
-    return row
+    return out
 
 
 def _n_params(row: dict, delay_estimated: bool) -> int:
@@ -202,44 +191,101 @@ def _n_params(row: dict, delay_estimated: bool) -> int:
     return row["n_poles"] + row["n_zeros"] + 1 + int(delay_estimated)
 
 
-def _set_criteria(row: dict, sse: float, n: int, delay_estimated: bool) -> None:
+def _set_criteria(row: dict, sse: float, n: int, n_eff: float, delay_estimated: bool) -> None:
     """MATLAB's criteria from the loss V = sse / N of N residuals and d free parameters:
-    aic = N ln V + 2 d + N (ln 2 pi + 1), bic = N ln V + N (ln 2 pi + 1) + d ln N, fpe = V (1 + d/N) / (1 - d/N)."""
+    aic = N ln V + 2 d + N (ln 2 pi + 1), bic = N ln V + N (ln 2 pi + 1) + d ln N, fpe = V (1 + d/N) / (1 - d/N);
+    and bic_eff, the bic with the effective sample count N_eff in place of N."""
     d = _n_params(row, delay_estimated)
+    nan = float("nan")
+    row.update(n_params=d, n_residuals=n, n_eff=float(n_eff))
     if not (np.isfinite(sse) and sse > 0 and n > d):
-        nan = float("nan")
-        dict.update(row, n_params=d, n_residuals=n, loss=nan, aic=nan, bic=nan, fpe=nan)
+        row.update(loss=nan, aic=nan, bic=nan, fpe=nan, bic_eff=nan)
         return
     v = sse / n
     const = n * (np.log(2 * np.pi) + 1.0)
-    dict.update(row, n_params=d, n_residuals=n, loss=float(v), aic=float(n * np.log(v) + 2 * d + const),
-                bic=float(n * np.log(v) + const + d * np.log(n)), fpe=float(v * (1 + d / n) / (1 - d / n)))
+    ne = float(n_eff) if np.isfinite(n_eff) else float(n)
+    row.update(loss=float(v), aic=float(n * np.log(v) + 2 * d + const),
+               bic=float(n * np.log(v) + const + d * np.log(n)), fpe=float(v * (1 + d / n) / (1 - d / n)),
+               bic_eff=float(ne * np.log(v) + ne * (np.log(2 * np.pi) + 1.0) + d * np.log(ne)))
 
 
-def _add_criteria(rows: list[dict], frfs: Sequence[FRF], delay_estimated: bool) -> None:
+def effective_samples(residual: np.ndarray) -> float:
+    """Effective number of independent samples of a residual sequence: N_eff = N / (1 + 2 sum_k w_k rho_k),
+    rho_k its autocorrelation at lag k = 1..M and w_k = 1 - k / (M + 1) the Bartlett window, M = floor(sqrt(N))
+    (the variance of a mean of correlated samples, as for the effective sample size of a time series). White
+    residuals give N_eff close to N; residuals coloured by unmodelled dynamics give far fewer. Clipped to
+    [1, N]."""
+    e = np.asarray(residual, float)
+    n = e.size
+    if n < 4:
+        return float(n)
+    e = e - e.mean()
+    m = int(np.sqrt(n))
+    spec = np.fft.rfft(e, 2 * n)
+    ac = np.fft.irfft(np.abs(spec) ** 2, 2 * n)[: m + 1]
+    if not ac[0] > 0:
+        return float(n)
+    k = np.arange(1, m + 1)
+    tau = 1.0 + 2.0 * float(np.sum((1.0 - k / (m + 1.0)) * ac[1:] / ac[0]))
+    return float(min(n, max(1.0, n / max(tau, 1e-12))))
+
+
+def _eligible(r: dict) -> bool:
+    return _has_model(r) and r["stable"] and r["rhp_zeros"] == 0 and r["status"] == "converged"
+
+
+def _item_n_eff(rows: list[dict], experiment, hold: str) -> float:
+    """N_eff of an item: from the simulation error of its best-fitting (lowest loss) eligible model, the one
+    whose residual is closest to the noise; common to all its structures so their criteria compare."""
+    cand = [r for r in rows if _eligible(r) and np.isfinite(r["_sse"])] or \
+        [r for r in rows if _has_model(r) and np.isfinite(r["_sse"])]
+    if not cand:
+        return float("nan")
+    ref = min(cand, key=lambda r: (r["_sse"], r["n_poles"] + r["n_zeros"]))
+    num, den = ref["_coefficients"]
+    try:
+        e = _core.ident_residual(num, den, *centred(experiment), experiment.dt, delay=ref["delay"], hold=hold)
+    except ValueError:
+        return float("nan")
+    return effective_samples(e)
+
+
+def _add_criteria(rows: list[dict], frfs: Sequence[FRF], delay_estimated: bool, hold: str) -> None:
     """Each row's criteria on its item's time-domain residual (the simulation error of the fit percent, N
-    samples), or without an experiment on the weighted complex FRF residual (N = 2 x used frequencies)."""
+    samples), or without an experiment on the weighted complex FRF residual (N = 2 x used frequencies, taken
+    as independent: N_eff = N)."""
     stats = []
     for f in frfs:
         if f.experiment is not None:
-            y = np.asarray(f.experiment.output, float)
-            stats.append(("time", float(np.sum((y - y.mean()) ** 2)), y.size))
+            y = centred(f.experiment)[1]
+            stats.append(("time", float(np.sum(y ** 2)), y.size))
         else:
             w = f.weights()
             stats.append(("frf", float(np.sum((w * np.abs(f.response)) ** 2)), 2 * int(np.sum(w > 0))))
     for r in rows:
-        kind, scale, n = stats[r["index"]]
+        kind, scale, _ = stats[r["index"]]
         if kind == "time" and np.isfinite(r.get("sse", np.nan)):
-            sse = r["sse"]  # the output-error optimum's own residual
+            r["_sse"] = r["sse"]  # the output-error optimum's own residual
         elif kind == "time":
-            sse = ((1.0 - r["fit_percent"] / 100.0) ** 2) * scale
+            r["_sse"] = ((1.0 - r["fit_percent"] / 100.0) ** 2) * scale
         else:
-            sse = r["frf_error"] ** 2 * scale
-        _set_criteria(r, sse, n, delay_estimated)
+            r["_sse"] = r["frf_error"] ** 2 * scale
+    by_item: dict[int, list[dict]] = {}
+    for r in rows:
+        by_item.setdefault(r["index"], []).append(r)
+    for i, item_rows in by_item.items():
+        kind, _, n = stats[i]
+        n_eff = _item_n_eff(item_rows, frfs[i].experiment, hold) if kind == "time" else float(n)
+        for r in item_rows:
+            _set_criteria(r, r.pop("_sse"), n, n_eff, delay_estimated)
 
 
-def _has_model(r: dict) -> bool:
-    return r.has_model() if isinstance(r, FitRow) else r.get("model") is not None
+def _has_model(r) -> bool:
+    if isinstance(r, FitRow):
+        return r.has_model()
+    if "_coefficients" in r:
+        return r["_coefficients"] is not None
+    return r.get("model") is not None
 
 
 def _why_rejected(r: dict) -> str:
@@ -259,13 +305,18 @@ class FitTable:
     Evidence per row (MATLAB's definitions, from the loss V = sse / N of the N residuals - the simulation error
     of the fit percent, or without an experiment the weighted complex FRF residual - and d = ``n_params`` =
     n_poles + n_zeros + 1 (+1 for an estimated delay)): ``loss`` V, ``aic`` = N ln V + 2 d + N (ln 2 pi + 1),
-    ``bic`` = N ln V + N (ln 2 pi + 1) + d ln N and ``fpe`` = V (1 + d/N) / (1 - d/N).
+    ``bic`` = N ln V + N (ln 2 pi + 1) + d ln N and ``fpe`` = V (1 + d/N) / (1 - d/N); ``n_eff``, the item's
+    effective sample count (:func:`effective_samples` of the simulation error of its best-fitting eligible
+    model; N for FRF-only items), and ``bic_eff``, the bic with ``n_eff`` in place of N (the default selection
+    criterion, see :meth:`best_rows`).
 
-    Uncertainty per row (output-error fits; NaN for frequency-domain ones, ``method`` says which): ``dc_gain``
-    and ``dc_gain_std``, ``pole_std`` and ``zero_std`` aligned with ``poles``/``zeros`` (complex: std of the real
-    part + 1j std of the imaginary part, rad/s), ``delay_std`` (s, NaN unless the delay was estimated): the
-    parameter covariance noise variance x (J'J)^-1 from the simulation-error Jacobian at the optimum (initial
-    condition projected out), propagated to first order, as MATLAB's ``getcov``/``present``.
+    Uncertainty per row (``method`` says which residual it comes from): ``dc_gain`` and ``dc_gain_std``,
+    ``pole_std`` and ``zero_std`` aligned with ``poles``/``zeros`` (complex: std of the real part + 1j std of
+    the imaginary part, rad/s), ``delay_std`` (s, NaN unless the delay was estimated): the parameter covariance
+    residual variance x (J'J)^-1 from the Jacobian at the optimum, propagated to first order, as MATLAB's
+    ``getcov``/``present``. For output-error fits ("output error") J is the simulation error's (initial
+    condition projected out); for frequency-domain fits ("frequency", FRF-only data) the weighted complex
+    response error's, its real and imaginary parts counted as independent residuals.
     """
 
     def __init__(self, rows: list[dict], frfs: list[FRF], *, hold: str = "foh"):
@@ -286,25 +337,31 @@ class FitTable:
             raise ValueError(f"index must be in 0..{self.n_items - 1}, got {index}")
         return [r for r in self.rows if r["index"] == index]
 
-    @staticmethod
-    def _eligible(r: dict) -> bool:
-        return _has_model(r) and r["stable"] and r["rhp_zeros"] == 0 and r["status"] == "converged"
+    _eligible = staticmethod(_eligible)
 
-    def best_rows(self, *, criterion: str = "fit", margin: float | None = None) -> list[dict]:
+    def best_rows(self, *, criterion: str = "evidence", margin: float | None = None) -> list[dict]:
         """The selected row of every data item.
 
         Rule: drop failed, unstable and right-half-plane-zero models (the quadrotor shows no non-minimum-phase
         behaviour), and models whose fit did not converge (used only, with a warning, when nothing else is
         left). Among the rest, every structure whose ``criterion`` is within ``margin`` of the best is supported
         equally well by the data; of those the one with the fewest parameters wins (then fewer poles, then the
-        better criterion). ``criterion`` "bic", "aic" or "fpe" (see the class; margin default
-        :data:`EVIDENCE_MARGIN`; for "fpe", whose scale is the loss, read on N ln(fpe)) is the evidence rule for
-        output-error fits (``fit_tf(..., refine="time")``); "fit" (default) ranks by minus the fit percent
-        with margin :data:`FIT_TIE_POINTS` points (by ``frf_error`` relative margin of that many percent for
-        items without an experiment). Raises ValueError naming the item when no stable minimum-phase model exists.
+        better criterion).
+
+        ``criterion="evidence"`` (the default) ranks by ``bic_eff``: the BIC with the effective sample count
+        N_eff of the item's residuals (see :class:`FitTable`), margin :data:`EVIDENCE_MARGIN`. With white
+        residuals (the model class holds the truth) N_eff = N and this is the BIC; when the best model still
+        leaves coloured residuals (unmodelled dynamics, e.g. a closed loop of higher order than every candidate)
+        its N samples carry only about N_eff independent pieces of evidence, and the plain BIC, counting all N,
+        would reward every extra parameter that follows the unmodelled part. The rule is then "the smallest
+        structure whose evidence is within the noise of the best". "bic", "aic" and "fpe" use MATLAB's
+        criteria with all N residuals (for "fpe", whose scale is the loss, read on N ln(fpe)); "fit" is the
+        paper's rule, the best fit percent, with margin :data:`FIT_TIE_POINTS` points (by ``frf_error``
+        relative margin of that many percent for items without an experiment). Raises ValueError naming the
+        item when no stable minimum-phase model exists.
         """
-        if criterion not in ("fit", "bic", "aic", "fpe"):
-            raise ValueError(f"criterion must be 'fit', 'bic', 'aic' or 'fpe', got {criterion!r}")
+        if criterion not in ("evidence", "fit", "bic", "aic", "fpe"):
+            raise ValueError(f"criterion must be 'evidence', 'fit', 'bic', 'aic' or 'fpe', got {criterion!r}")
         if margin is None:
             margin = FIT_TIE_POINTS if criterion == "fit" else EVIDENCE_MARGIN
         if isinstance(margin, bool) or not isinstance(margin, numbers.Real) or not margin >= 0:
@@ -318,7 +375,7 @@ class FitTable:
                 else:
                     v = -r["fit_percent"]
                 return v if np.isfinite(v) else np.inf
-            v = r.get(criterion, np.nan)
+            v = r.get("bic_eff" if criterion == "evidence" else criterion, np.nan)
             if criterion == "fpe":
                 v = r["n_residuals"] * np.log(v)
             return v if np.isfinite(v) else np.inf
@@ -340,7 +397,7 @@ class FitTable:
             out.append(min(close, key=lambda r: (r.get("n_params", 0), r["n_poles"], score(r))))
         return out
 
-    def best(self, *, criterion: str = "fit", margin: float | None = None) -> list[ct.TransferFunction]:
+    def best(self, *, criterion: str = "evidence", margin: float | None = None) -> list[ct.TransferFunction]:
         """One model per data item, chosen by :meth:`best_rows`'s rule."""
         return [r["model"] for r in self.best_rows(criterion=criterion, margin=margin)]
 
@@ -360,8 +417,7 @@ class FitTable:
             for j, f in enumerate(self.frfs):
                 e = f.experiment
                 try:
-                    out[i, j] = _core.ident_fit_percent(num, den, np.asarray(e.reference, float),
-                                                        np.asarray(e.output, float), e.dt, delay=r["delay"],
+                    out[i, j] = _core.ident_fit_percent(num, den, *centred(e), e.dt, delay=r["delay"],
                                                         hold=self.hold)
                 except ValueError:
                     out[i, j] = np.nan  # a model too fast for item j's sample time
@@ -371,7 +427,7 @@ class FitTable:
         """The rows as a pandas DataFrame (pandas is optional; ImportError without it)."""
         import pandas as pd
 
-        cols = ["index", "n_poles", "n_zeros", "fit_percent", "frf_error", "aic", "bic", "fpe", "stable",
+        cols = ["index", "n_poles", "n_zeros", "fit_percent", "frf_error", "aic", "bic", "fpe", "bic_eff", "stable",
                 "rhp_zeros", "delay", "converged", "iterations", "status", "model"]
         return pd.DataFrame([{c: r[c] for c in cols} for r in self.rows], columns=cols)
 
@@ -381,14 +437,15 @@ class FitTable:
         except ValueError:
             chosen = set()
         lines = [f"FitTable: {self.n_items} data item(s) x {len(self.rows) // max(self.n_items, 1)} structures "
-                 f"(* = best: fewest parameters within {FIT_TIE_POINTS} fit points of the best)",
+                 f"(* = best: fewest parameters within {EVIDENCE_MARGIN} of the lowest bic_eff)",
                  f"{'item':>4} {'poles':>5} {'zeros':>5} {'fit %':>8} {'frf err':>8} {'aic':>11} {'bic':>11} "
-                 f"{'fpe':>10} {'stable':>6} {'rhp z':>5}  status"]
+                 f"{'fpe':>10} {'bic_eff':>11} {'stable':>6} {'rhp z':>5}  status"]
         for r in self.rows:
             mark = "*" if id(r) in chosen else " "
             lines.append(f"{r['index']:>4} {r['n_poles']:>5} {r['n_zeros']:>5} {r['fit_percent']:>8.2f} "
                          f"{r['frf_error']:>8.4f} {r.get('aic', np.nan):>11.5g} {r.get('bic', np.nan):>11.5g} "
-                         f"{r.get('fpe', np.nan):>10.4g} {('yes' if r['stable'] else 'no'):>6} {r['rhp_zeros']:>5} "
+                         f"{r.get('fpe', np.nan):>10.4g} {r.get('bic_eff', np.nan):>11.5g} "
+                         f"{('yes' if r['stable'] else 'no'):>6} {r['rhp_zeros']:>5} "
                          f"{mark} {r['status']}")
         return "\n".join(lines)
 
@@ -420,29 +477,35 @@ def _delay_for(item, delay) -> float:
 
 def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[int] | int = range(0, 4),
            delay: float | str = 0.0, fmin_hz: float | None = None, fmax_hz: float | None = None,
-           hold: str = "foh", refine: str | None = None) -> FitTable:
+           hold: str = "foh", refine: str | None = "time") -> FitTable:
     """Fit every structure (n_poles in ``poles``, n_zeros in ``zeros``, n_zeros <= n_poles) to every item of
     ``data`` (an Experiment, an FRF, or a list of either) in one parallel call into the Rust core.
 
     Experiments get their FRF by :func:`estimate_frf` (``fmin_hz``/``fmax_hz`` override the automatic band).
+    Their reference and output enter the fits with their means removed (MATLAB's ``detrend(data, 0)`` before
+    ``tfest``: a trim offset of the output, e.g. the steady angle a loop without integral action holds, is not
+    part of the reference -> output dynamics, and a model left to explain it would spend a slow pole-zero pair
+    on it); the fit percent, the criteria and :meth:`FitTable.cross_validation` use the same centred records,
+    as :func:`quadhinf.ident.compare` does by default.
     Each structure is first fitted to the FRF (coherence-weighted relative error over the band, stable-by-
     construction parametrisation: vector fitting, then Levenberg-Marquardt). On an Experiment (``refine="time"``,
     the default) every fit then ends at the output-error optimum, the maximum-likelihood estimate under white
     output noise and what MATLAB's ``tfest`` computes from time-domain data: Levenberg-Marquardt on y - y_hat
     (exact discretisation with ``hold`` "foh" or "zoh", initial condition estimated, exact Jacobian from the
     sensitivity equations), started from the best of the frequency-domain fit and the smaller neighbouring
-    structures' optima, stopped by a gradient criterion (the Gauss-Newton decrease left is below 1e-4 of the
-    residual variance cost / N: the parameters are within 1 % of a standard deviation of the optimum) or a
-    relative-cost one (the last three accepted steps together gain less than 1e-2 of it), not an iteration cap
-    (100 is a safety limit reported as non-convergence). ``refine="time+delay"`` also estimates an input delay
-    (0..0.5 s; in the rows' ``delay``, the ``model`` being the rational part); ``refine=None`` (the default for
-    now: the paper campaign's structure check is calibrated on it) keeps the frequency-domain fits (FRF-only
-    data always does). The fit percent is the model simulated on the experiment's reference (initial
-    state estimated) against its output. ``delay`` (s) is modelled as exp(-s delay); "auto" uses the estimate
-    of :func:`quadhinf.ident.estimate_delay` (phase excess over minimum-phase models) where it is significant.
-    Rows carry the evidence (``aic``, ``bic``, ``fpe``) and the uncertainty (``dc_gain_std``, ``pole_std``,
-    ``zero_std``) described in :class:`FitTable`. One parallel task per fit; the rows do not depend on the
-    thread count.
+    structures' optima (on a long, fast-sampled record first on its means over blocks that still resolve the
+    band, then on every sample), stopped by a gradient criterion (the Gauss-Newton decrease left is below
+    1e-2 of the residual variance cost / N: the parameters are within 10 % of a standard deviation of the
+    optimum) or a relative-cost one (the last two accepted steps together gain less than 0.1 of it: far below
+    the criteria's resolution), not an iteration cap (100 is a safety limit reported as non-convergence).
+    ``refine="time+delay"`` also estimates an input delay (0..0.5 s; in the rows' ``delay``, the ``model``
+    being the rational part); ``refine=None`` keeps the frequency-domain fits (FRF-only data always does; their
+    rows' uncertainty then comes from the frequency-domain fit's Jacobian). The fit percent is the model
+    simulated on the experiment's reference (initial state estimated) against its output. ``delay`` (s) is
+    modelled as exp(-s delay); "auto" uses the estimate of :func:`quadhinf.ident.estimate_delay` (phase excess
+    over minimum-phase models) where it is significant. Rows carry the evidence (``aic``, ``bic``, ``fpe``,
+    ``bic_eff``) and the uncertainty (``dc_gain_std``, ``pole_std``, ``zero_std``) described in
+    :class:`FitTable`. One parallel task per fit; the rows do not depend on the thread count.
     """
     items = _items(data)
     p_list = _int_range("poles", poles)
@@ -462,7 +525,7 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
     refine_delay = refine == "time+delay"
     delays = [_delay_for(it, delay) for it in items]
     if all(isinstance(it, Experiment) for it in items):
-        records = [(np.asarray(e.reference), np.asarray(e.output), e.dt) for e in items]
+        records = [(*centred(e), e.dt) for e in items]
         fopts = [_options(fmin_hz, fmax_hz, None, e.dt) for e in items]
         try:
             raw_frfs, raw_rows = _core.ident_identify(records, structs, frf_options=fopts, delays=delays, hold=hold,
@@ -483,25 +546,25 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
             frfs.append(it)
         raw_rows = _core.ident_fit_batch(
             [(f.omega, f.response.real.copy(), f.response.imag.copy(), f.weights(),
-              None if f.experiment is None else (np.asarray(f.experiment.reference),
-                                                 np.asarray(f.experiment.output), f.experiment.dt), d)
+              None if f.experiment is None else (*centred(f.experiment), f.experiment.dt), d)
              for f, d in zip(frfs, delays, strict=True)],
             structs, hold=hold, refine_time=refine_time, refine_delay=refine_delay)
     _check_enough(frfs, structs)
-    rows = [_row(r) for r in raw_rows]
-    _add_criteria(rows, frfs, refine_delay)
-    return FitTable(rows, frfs, hold=hold)
+    fields_ = [_row_fields(r) for r in raw_rows]
+    _add_criteria(fields_, frfs, refine_delay, hold)
+    return FitTable([FitRow(**f) for f in fields_], frfs, hold=hold)
 
 
 def _check_enough(frfs: Sequence[FRF], structs) -> None:
-    """Too little data for the largest order asked is a usage error, not a per-fit failure."""
-    need = max(p + z + 2 for p, z in structs)
+    """Too little data for even the smallest order asked is a usage error, not a per-fit failure (larger
+    structures the data cannot carry fail in their own rows)."""
+    need = min(p + z + 2 for p, z in structs)
     for i, f in enumerate(frfs):
         n = int(np.sum(f.weights() > 0))
         if n < need:
-            big = max(structs, key=lambda s: s[0] + s[1])
+            small = min(structs, key=lambda s: s[0] + s[1])
             raise ValueError(f"data item {i}: too little data for the order: {n} usable frequency points for "
-                             f"{big[0]} poles and {big[1]} zeros (need at least {need})")
+                             f"{small[0]} poles and {small[1]} zeros (need at least {need})")
 
 
 def fit_frequency_response(omega, response, *, n_poles: int, n_zeros: int = 0, weights=None,

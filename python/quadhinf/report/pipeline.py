@@ -238,8 +238,10 @@ def _flights(axis: str, seed: int) -> list:
 
 
 def best_of(table) -> tuple[list, list]:
-    """(rows, models) of the selected fit of every data item."""
-    rows = list(table.best_rows())
+    """(rows, models) of the selected fit of every data item, by the paper's rule (the best fit percent per
+    package, REFERENCE.md), which the reproduction follows; ``FitTable.best_rows()``'s default is the evidence
+    rule."""
+    rows = list(table.best_rows(criterion="fit"))
     return rows, [r["model"] for r in rows]
 
 

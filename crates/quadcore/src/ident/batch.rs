@@ -105,10 +105,12 @@ fn output_error_fits(
     record: &Record,
     fit: &FitOptions,
     sim: &SimOptions,
+    decimate: usize,
 ) -> Vec<Result<TfFit>> {
     let opts = OeOptions {
         max_iter: fit.refine_time,
         fit_delay: fit.refine_delay,
+        decimate,
         ..OeOptions::default()
     };
     let mut levels: Vec<usize> = structs.iter().map(|(p, z)| p + z).collect();
@@ -146,6 +148,29 @@ fn output_error_fits(
         .collect()
 }
 
+/// Samples per kept sample in the coarse stage of the output-error fits: the kept rate stays at least
+/// `COARSE_RATE` times the highest frequency the item's data weigh, so the decimated record still resolves the
+/// excited band (the first-order hold's interpolation error there is then about 1 %).
+fn coarse_decimation(item: &FitItem, dt: f64) -> usize {
+    const COARSE_RATE: f64 = 20.0;
+    let top = item
+        .omega
+        .iter()
+        .zip(&item.weights)
+        .filter(|(_, w)| **w > 0.0)
+        .map(|(o, _)| *o)
+        .fold(0.0, f64::max);
+    if !(top > 0.0 && dt > 0.0) {
+        return 1;
+    }
+    let d = (2.0 * std::f64::consts::PI / (dt * COARSE_RATE * top)).floor();
+    if d.is_finite() && d >= 2.0 {
+        d.min(1e6) as usize
+    } else {
+        1
+    }
+}
+
 /// Weighted RMS error of a fit relative to the item's data.
 fn frf_error(item: &FitItem, f: &TfFit) -> f64 {
     let g = f.response(&item.omega);
@@ -174,7 +199,7 @@ fn fit_and_judge(
 ) -> Vec<FitRow> {
     let mut fits = fit_item(item, structs, fit);
     if let (Some(r), true) = (record, fit.refine_time > 0) {
-        fits = output_error_fits(fits, structs, r, fit, sim);
+        fits = output_error_fits(fits, structs, r, fit, sim, coarse_decimation(item, r.dt));
     }
     let mut fps: Vec<Option<Result<f64>>> = vec![None; fits.len()];
     if let Some(r) = record {

@@ -12,6 +12,7 @@
 // Index loops mirror the normal-equation formulas.
 #![allow(clippy::needless_range_loop)]
 
+use super::output_error::parameter_uncertainty;
 use crate::error::{check_finite, invalid, QuadError, Result};
 use nalgebra::{Complex, DMatrix, DVector};
 
@@ -70,7 +71,7 @@ pub struct TfFit {
     /// Whether Levenberg-Marquardt met its tolerance (otherwise `reason` says why it stopped).
     pub converged: bool,
     pub reason: String,
-    /// Parameter uncertainty of an output-error fit (None for frequency-domain fits).
+    /// Parameter uncertainty (from the fit's own residuals and Jacobian: output error or frequency response).
     pub uncertainty: Option<super::output_error::Uncertainty>,
 }
 
@@ -1024,6 +1025,17 @@ impl FitData {
                 "fit produced a non-finite cost".into(),
             ));
         }
+        // The covariance of the weighted complex residual (real and imaginary parts: 2 per point used).
+        let mut ne = Normal::new(params.to_vec().len());
+        pr.eval(&params, Some(&mut ne));
+        let m = ne.m;
+        for i in 0..m {
+            for j in 0..i {
+                ne.ata[i * m + j] = ne.ata[j * m + i];
+            }
+        }
+        let used = w.iter().filter(|v| **v > 0.0).count();
+        let unc = parameter_uncertainty(&params, omega0, &ne.ata, cost, 2 * used, None, false);
         let (num, den, poles, zeros) = params.physical(omega0);
         Ok(TfFit {
             num,
@@ -1038,7 +1050,7 @@ impl FitData {
             lm_iterations: lm_it,
             converged,
             reason,
-            uncertainty: None,
+            uncertainty: Some(unc),
         })
     }
 }

@@ -17,4 +17,4 @@ pub use fitting::{
 };
 pub use frf::{estimate_frf, Averaging, Frf, FrfOptions};
 pub use output_error::{fit_output_error, OeOptions, Uncertainty};
-pub use simulate::{discretize, fit_percent, simulate_tf, Hold, SimOptions};
+pub use simulate::{discretize, fit_percent, residual, simulate_tf, Hold, SimOptions};

@@ -22,6 +22,43 @@ use nalgebra::{Complex, DMatrix};
 
 type C = Complex<f64>;
 
+/// `body` with `$k` bound to the model order `n`, as a literal for the orders the campaigns fit (1..=6), so
+/// an `#[inline(always)]` kernel called in `body` is compiled once per order with its loops unrolled.
+macro_rules! by_order {
+    ($n:expr, |$k:ident| $body:expr) => {
+        match $n {
+            1 => {
+                let $k = 1;
+                $body
+            }
+            2 => {
+                let $k = 2;
+                $body
+            }
+            3 => {
+                let $k = 3;
+                $body
+            }
+            4 => {
+                let $k = 4;
+                $body
+            }
+            5 => {
+                let $k = 5;
+                $body
+            }
+            6 => {
+                let $k = 6;
+                $body
+            }
+            other => {
+                let $k = other;
+                $body
+            }
+        }
+    };
+}
+
 /// Largest delay (s) the fit may estimate.
 pub const MAX_DELAY: f64 = 0.5;
 
@@ -35,22 +72,29 @@ pub struct OeOptions {
     /// deviation parameter change costs, so the parameters are then within sqrt(grad_tol) standard deviations
     /// of the optimum).
     pub grad_tol: f64,
-    /// Relative-cost criterion: converged when the last three accepted steps together lowered the cost by less
+    /// Relative-cost criterion: converged when the last two accepted steps together lowered the cost by less
     /// than this fraction of the residual variance (progress far below what the data can resolve: a parameter
     /// drifting along a direction the data do not determine, such as a superfluous pole moving off to
     /// infinity).
     pub cost_tol: f64,
     /// Estimate the input delay too (within 0..=`MAX_DELAY` s).
     pub fit_delay: bool,
+    /// Coarse-to-fine: with `decimate` > 1 the fit first converges on the record's means over blocks of
+    /// `decimate` samples (the same output-error problem on a record `decimate` times shorter; only the
+    /// first-order hold's interpolation between the block means differs) and then continues on the whole
+    /// record from there, to the whole record's optimum and convergence criteria. Chosen so the block rate
+    /// still resolves the excited band.
+    pub decimate: usize,
 }
 
 impl Default for OeOptions {
     fn default() -> Self {
         OeOptions {
             max_iter: 100,
-            grad_tol: 1e-4,
-            cost_tol: 1e-2,
+            grad_tol: 1e-2,
+            cost_tol: 0.1,
             fit_delay: false,
+            decimate: 1,
         }
     }
 }
@@ -59,6 +103,9 @@ impl Default for OeOptions {
 /// optimum (initial condition projected out), propagated to DC gain, poles and zeros to first order.
 #[derive(Debug, Clone)]
 pub struct Uncertainty {
+    /// Whether the residuals are the time-domain simulation error (an output-error fit) rather than the
+    /// weighted frequency-response error (a frequency-domain fit).
+    pub time_domain: bool,
     /// Samples N and the residual sum of squares at the optimum.
     pub n_samples: usize,
     pub sse: f64,
@@ -158,18 +205,9 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// y <- phi x (n x n row-major).
-#[inline]
-fn matvec(phi: &[f64], x: &[f64], y: &mut [f64]) {
-    let n = x.len();
-    for i in 0..n {
-        y[i] = dot(&phi[i * n..(i + 1) * n], x);
-    }
-}
-
 /// Solves the symmetric positive (semi)definite system g x = r (m x m row-major) with Jacobi scaling and
 /// Cholesky, or a pseudo-inverse when it is singular.
-fn solve_spd(g: &[f64], r: &[f64], m: usize) -> Option<Vec<f64>> {
+pub(crate) fn solve_spd(g: &[f64], r: &[f64], m: usize) -> Option<Vec<f64>> {
     // Non-finite input would send the SVD fallback into an endless iteration.
     if !g.iter().chain(r).all(|v| v.is_finite()) {
         return None;
@@ -240,43 +278,18 @@ impl Problem<'_> {
         bv[n - 1] = 1.0;
         let (phi, ga, gb) = discretize_ss(&ac, &bv, dts, self.hold)?;
         let u = self.input(delay);
-        let (y, nn) = (self.y, self.y.len());
-        let mut x = vec![0.0; n];
-        let mut xn = vec![0.0; n];
-        let mut h = vec![0.0; n];
-        h[n - 1] = 1.0;
-        let mut hn = vec![0.0; n];
-        let mut hth = vec![0.0; n * n];
-        let mut hte = vec![0.0; n];
-        let mut ee = 0.0;
-        let mut h_live = self.initial;
-        let h0: f64 = 1.0;
-        for k in 0..nn {
-            let e = y[k] - dot(&m.c, &x) - m.d * u[k];
-            ee += e * e;
-            if h_live {
-                for i in 0..n {
-                    hte[i] += h[i] * e;
-                    for j in i..n {
-                        hth[i * n + j] += h[i] * h[j];
-                    }
-                }
-                matvec(&phi, &h, &mut hn);
-                std::mem::swap(&mut h, &mut hn);
-                // A free response that has decayed to rounding level contributes nothing more.
-                if k % 32 == 0 && h.iter().map(|v| v.abs()).sum::<f64>() < 1e-17 * h0 {
-                    h_live = false;
-                }
-            }
-            if k + 1 < nn {
-                matvec(&phi, &x, &mut xn);
-                let (u0, u1) = (u[k], u[k + 1]);
-                for i in 0..n {
-                    xn[i] += ga[i] * u0 + gb[i] * u1;
-                }
-                std::mem::swap(&mut x, &mut xn);
-            }
-        }
+        let (ee, mut hth, hte) = crate::linalg::vectorised(|| {
+            by_order!(n, |nc| simulation_pass(
+                nc,
+                &m,
+                &phi,
+                &ga,
+                &gb,
+                &u,
+                self.y,
+                self.initial
+            ))
+        });
         if !ee.is_finite() {
             return None;
         }
@@ -321,9 +334,12 @@ impl Problem<'_> {
         put_companion(&mut a, s, 0, 0, &m.a);
         put_companion(&mut a, s, n, n, &m.a);
         put_companion(&mut a, s, 2 * n, 2 * n, &m.a);
+        // The free responses enter scaled by ps (their initial state is ps instead of 1) so the coupling
+        // p / ps stays of order one: a large initial condition must not look like a fast system to expm.
+        let ps = pt.p.iter().fold(1.0f64, |acc, v| acc.max(v.abs()));
         for j in 0..n {
             a[(3 * n - 1) * s + j] += m.c[j];
-            a[(3 * n - 1) * s + n + j] += pt.p[j];
+            a[(3 * n - 1) * s + n + j] += pt.p[j] / ps;
         }
         let mut bv = vec![0.0; s];
         bv[n - 1] = 1.0;
@@ -344,100 +360,22 @@ impl Problem<'_> {
         let (gax, gbx) = (&ga[..n], &gb[..n]);
         let (gaz, gbz) = (&ga[2 * n..], &gb[2 * n..]);
         let u = self.input(pt.delay);
-        let (y, nn) = (self.y, self.y.len());
-        let mut x = vec![0.0; n];
-        let mut h = vec![0.0; n];
-        h[n - 1] = 1.0;
-        let mut z = vec![0.0; n];
-        let (mut t1, mut t2, mut t3) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-        let mut gram = vec![0.0; mm * mm];
-        let mut grad = vec![0.0; mm];
-        let mut col = vec![0.0; mm];
-        let mut cost = 0.0;
-        let mut h_live = self.initial;
-        for k in 0..nn {
-            let uk = u[k];
-            let yf = dot(&m.c, &x) + m.d * uk;
-            let yh = if h_live { dot(&pt.p, &h) } else { 0.0 };
-            let r = y[k] - yf - yh;
-            cost += r * r;
-            // s^n/A [u] = u - a.x (the last companion derivative).
-            let xn_top = uk - dot(&m.a, &x);
-            for i in 0..n {
-                col[i] = -z[i];
-            }
-            for j in 0..nb {
-                col[n + j] = if j < n { x[j] } else { xn_top };
-            }
-            if nd == 1 {
-                // d y_hat / d(delay in samples) = -dt' s'B/A [u]; s'^(j+1)/A [u] is x_{j+1}, the top one
-                // s'^n/A [u]; for a proper B the s'^(n+1)/A [u] term needs u' (the hold's slope).
-                let mut sd = 0.0;
-                for j in 0..nb {
-                    sd += m.b[j]
-                        * if j + 1 < n {
-                            x[j + 1]
-                        } else if j + 1 == n {
-                            xn_top
-                        } else {
-                            let du = if k + 1 < nn {
-                                (u[k + 1] - uk) / dts
-                            } else {
-                                0.0
-                            };
-                            let mut v = du;
-                            for i in 0..n {
-                                let xi1 = if i + 1 < n { x[i + 1] } else { xn_top };
-                                v -= m.a[i] * xi1;
-                            }
-                            v
-                        };
-                }
-                col[mt - 1] = -dts * sd;
-            }
-            let live_m = if h_live {
-                col[mt..mm].copy_from_slice(&h);
-                mm
-            } else {
-                mt
-            };
-            for i in 0..live_m {
-                let ci = col[i];
-                grad[i] += ci * r;
-                let row = &mut gram[i * mm..i * mm + live_m];
-                for j in i..live_m {
-                    row[j] += ci * col[j];
-                }
-            }
-            if k + 1 < nn {
-                let u1 = u[k + 1];
-                // z first: it reads the old x and h.
-                matvec(&pzz, &z, &mut t1);
-                matvec(&pzx, &x, &mut t2);
-                for i in 0..n {
-                    t1[i] += t2[i] + gaz[i] * uk + gbz[i] * u1;
-                }
-                if h_live {
-                    matvec(&pzh, &h, &mut t2);
-                    for i in 0..n {
-                        t1[i] += t2[i];
-                    }
-                }
-                std::mem::swap(&mut z, &mut t1);
-                matvec(&pxx, &x, &mut t3);
-                for i in 0..n {
-                    t3[i] += gax[i] * uk + gbx[i] * u1;
-                }
-                std::mem::swap(&mut x, &mut t3);
-                if h_live {
-                    matvec(&pxx, &h, &mut t2);
-                    std::mem::swap(&mut h, &mut t2);
-                    if k % 32 == 0 && h.iter().map(|v| v.abs()).sum::<f64>() < 1e-17 {
-                        h_live = false;
-                    }
-                }
-            }
-        }
+        let blocks = SensBlocks {
+            pxx: &pxx,
+            pzx: &pzx,
+            pzh: &pzh,
+            pzz: &pzz,
+            gax,
+            gbx,
+            gaz,
+            gbz,
+        };
+        // Inside the vectorised frame each arm inlines the kernel with a constant order (unrolled state loops).
+        let (mut gram, grad, cost) = crate::linalg::vectorised(|| {
+            by_order!(n, |nc| sensitivity_pass(
+                nc, &m, &pt.p, ps, &blocks, &u, self.y, nb, nd, nh, dts
+            ))
+        });
         for i in 0..mm {
             for j in 0..i {
                 gram[i * mm + j] = gram[j * mm + i];
@@ -507,6 +445,253 @@ impl Problem<'_> {
             .collect();
         Some((g_theta, grad_theta, cost))
     }
+}
+
+/// One simulation of the model (x+ = phi x + ga u_k + gb u_{k+1}, y_hat = c x + d u) on the record:
+/// (|y - y_hat|^2, upper triangle of H'H, H'e) with H the free responses of the companion form from the unit
+/// initial states (while `initial` and until they decay to rounding level). `n` is a constant after inlining.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn simulation_pass(
+    n: usize,
+    m: &Companion,
+    phi: &[f64],
+    ga: &[f64],
+    gb: &[f64],
+    u: &[f64],
+    y: &[f64],
+    initial: bool,
+) -> (f64, Vec<f64>, Vec<f64>) {
+    let nn = y.len().min(u.len());
+    let mut x = vec![0.0; n];
+    let mut xn = vec![0.0; n];
+    let mut h = vec![0.0; n];
+    h[n - 1] = 1.0;
+    let mut hn = vec![0.0; n];
+    let mut hth = vec![0.0; n * n];
+    let mut hte = vec![0.0; n];
+    let mut ee = 0.0;
+    let mut h_live = initial;
+    for k in 0..nn {
+        let e = y[k] - dot_n(&m.c, &x, n) - m.d * u[k];
+        ee += e * e;
+        if h_live {
+            for i in 0..n {
+                hte[i] += h[i] * e;
+                for j in i..n {
+                    hth[i * n + j] += h[i] * h[j];
+                }
+            }
+            matvec_n(phi, &h, &mut hn, n);
+            std::mem::swap(&mut h, &mut hn);
+            // A free response that has decayed to rounding level contributes nothing more.
+            if k % 32 == 0 && h.iter().map(|v| v.abs()).sum::<f64>() < 1e-17 {
+                h_live = false;
+            }
+        }
+        if k + 1 < nn {
+            matvec_n(phi, &x, &mut xn, n);
+            let (u0, u1) = (u[k], u[k + 1]);
+            for i in 0..n {
+                xn[i] += ga[i] * u0 + gb[i] * u1;
+            }
+            std::mem::swap(&mut x, &mut xn);
+        }
+    }
+    (ee, hth, hte)
+}
+
+/// The blocks of the augmented discretisation the sensitivity pass needs (n x n row-major): x and h evolve
+/// by `pxx`, z takes x (`pzx`), h (`pzh`) and itself (`pzz`); `ga*`/`gb*` are the hold's input vectors.
+struct SensBlocks<'a> {
+    pxx: &'a [f64],
+    pzx: &'a [f64],
+    pzh: &'a [f64],
+    pzz: &'a [f64],
+    gax: &'a [f64],
+    gbx: &'a [f64],
+    gaz: &'a [f64],
+    gbz: &'a [f64],
+}
+
+/// Samples per block of the Gram accumulation: the Jacobian columns of a block are stored and their dot
+/// products formed over contiguous samples (vectorised), instead of a rank-one update per sample.
+const GRAM_BLOCK: usize = 64;
+
+#[inline(always)]
+fn dot_n(a: &[f64], b: &[f64], n: usize) -> f64 {
+    let mut acc = 0.0;
+    for i in 0..n {
+        acc += a[i] * b[i];
+    }
+    acc
+}
+
+/// y <- phi x for the n x n row-major `phi` (n a constant after inlining).
+#[inline(always)]
+fn matvec_n(phi: &[f64], x: &[f64], y: &mut [f64], n: usize) {
+    for i in 0..n {
+        y[i] = dot_n(&phi[i * n..i * n + n], x, n);
+    }
+}
+
+/// Dot product over one block in four interleaved partial sums (a fixed order: the same data give the same
+/// bits on every machine and thread count).
+#[inline(always)]
+fn block_dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut s = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..4 {
+            s[l] += x[l] * y[l];
+        }
+    }
+    let mut tail = 0.0;
+    for (x, y) in ra.iter().zip(rb) {
+        tail += x * y;
+    }
+    (s[0] + s[1]) + (s[2] + s[3]) + tail
+}
+
+/// Upper triangle of the Gram matrix and the gradient from one block of `len` samples of the `live`
+/// Jacobian columns (`cols` holds column i at i * GRAM_BLOCK).
+#[inline(always)]
+fn flush_block(
+    cols: &[f64],
+    r: &[f64],
+    len: usize,
+    live: usize,
+    mm: usize,
+    gram: &mut [f64],
+    grad: &mut [f64],
+) {
+    let rb = &r[..len];
+    for i in 0..live {
+        let ci = &cols[i * GRAM_BLOCK..i * GRAM_BLOCK + len];
+        grad[i] += block_dot(ci, rb);
+        for j in i..live {
+            gram[i * mm + j] += block_dot(ci, &cols[j * GRAM_BLOCK..j * GRAM_BLOCK + len]);
+        }
+    }
+}
+
+/// One pass over the record with the sensitivity equations: (upper-triangular Gram matrix J'J of the model
+/// and nuisance columns, J'r, cost), columns [-z (n), x_j for the nb numerator coefficients, the delay (nd),
+/// the free responses (nh)]. `n` is the model order; the caller passes it as a constant.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn sensitivity_pass(
+    n: usize,
+    m: &Companion,
+    p: &[f64],
+    ps: f64,
+    bl: &SensBlocks,
+    u: &[f64],
+    y: &[f64],
+    nb: usize,
+    nd: usize,
+    nh: usize,
+    dts: f64,
+) -> (Vec<f64>, Vec<f64>, f64) {
+    let mt = n + nb + nd;
+    let mm = mt + nh;
+    let nn = y.len().min(u.len());
+    let pc: Vec<f64> = p.iter().map(|v| v / ps).collect();
+    let mut x = vec![0.0; n];
+    let mut h = vec![0.0; n];
+    h[n - 1] = ps;
+    let mut z = vec![0.0; n];
+    let (mut t1, mut t2, mut t3) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut gram = vec![0.0; mm * mm];
+    let mut grad = vec![0.0; mm];
+    let mut cols = vec![0.0; mm * GRAM_BLOCK];
+    let mut rbuf = vec![0.0; GRAM_BLOCK];
+    let mut cost = 0.0;
+    let mut h_live = nh > 0;
+    let mut block_live = if h_live { mm } else { mt };
+    let mut kb = 0;
+    for k in 0..nn {
+        let uk = u[k];
+        let yf = dot_n(&m.c, &x, n) + m.d * uk;
+        let yh = if h_live { dot_n(&pc, &h, n) } else { 0.0 };
+        let r = y[k] - yf - yh;
+        cost += r * r;
+        // s^n/A [u] = u - a.x (the last companion derivative).
+        let xn_top = uk - dot_n(&m.a, &x, n);
+        for i in 0..n {
+            cols[i * GRAM_BLOCK + kb] = -z[i];
+        }
+        for j in 0..nb {
+            cols[(n + j) * GRAM_BLOCK + kb] = if j < n { x[j] } else { xn_top };
+        }
+        if nd == 1 {
+            // d y_hat / d(delay in samples) = -dt' s'B/A [u]; s'^(j+1)/A [u] is x_{j+1}, the top one
+            // s'^n/A [u]; for a proper B the s'^(n+1)/A [u] term needs u' (the hold's slope).
+            let mut sd = 0.0;
+            for j in 0..nb {
+                sd += m.b[j]
+                    * if j + 1 < n {
+                        x[j + 1]
+                    } else if j + 1 == n {
+                        xn_top
+                    } else {
+                        let du = if k + 1 < nn {
+                            (u[k + 1] - uk) / dts
+                        } else {
+                            0.0
+                        };
+                        let mut v = du;
+                        for i in 0..n {
+                            let xi1 = if i + 1 < n { x[i + 1] } else { xn_top };
+                            v -= m.a[i] * xi1;
+                        }
+                        v
+                    };
+            }
+            cols[(mt - 1) * GRAM_BLOCK + kb] = -dts * sd;
+        }
+        for i in 0..nh {
+            cols[(mt + i) * GRAM_BLOCK + kb] = if h_live { h[i] } else { 0.0 };
+        }
+        rbuf[kb] = r;
+        kb += 1;
+        if kb == GRAM_BLOCK || k + 1 == nn {
+            flush_block(&cols, &rbuf, kb, block_live, mm, &mut gram, &mut grad);
+            kb = 0;
+            block_live = if h_live { mm } else { mt };
+        }
+        if k + 1 < nn {
+            let u1 = u[k + 1];
+            // z first: it reads the old x and h.
+            matvec_n(bl.pzz, &z, &mut t1, n);
+            matvec_n(bl.pzx, &x, &mut t2, n);
+            for i in 0..n {
+                t1[i] += t2[i] + bl.gaz[i] * uk + bl.gbz[i] * u1;
+            }
+            if h_live {
+                matvec_n(bl.pzh, &h, &mut t2, n);
+                for i in 0..n {
+                    t1[i] += t2[i];
+                }
+            }
+            std::mem::swap(&mut z, &mut t1);
+            matvec_n(bl.pxx, &x, &mut t3, n);
+            for i in 0..n {
+                t3[i] += bl.gax[i] * uk + bl.gbx[i] * u1;
+            }
+            std::mem::swap(&mut x, &mut t3);
+            if h_live {
+                matvec_n(bl.pxx, &h, &mut t2, n);
+                std::mem::swap(&mut h, &mut t2);
+                // A free response that has decayed to rounding level contributes nothing more.
+                if k % 32 == 0 && h.iter().map(|v| v.abs()).sum::<f64>() < 1e-17 * ps {
+                    h_live = false;
+                }
+            }
+        }
+    }
+    (gram, grad, cost)
 }
 
 /// A pole the fit may use: an oscillation faster than the Nyquist frequency `nyquist` aliases onto the band
@@ -627,10 +812,22 @@ fn complex_std(g: &[(usize, C)], cov: &[f64], m: usize) -> C {
     C::new(vr.max(0.0).sqrt(), vi.max(0.0).sqrt())
 }
 
-fn uncertainty(prob: &Problem, pt: &Point, g_theta: &[f64], n_samples: usize) -> Uncertainty {
-    let n = pt.params.n_den();
-    let mt = prob.n_theta(n);
-    let sse = pt.cost;
+/// The uncertainty of a least-squares estimate in the stable parametrisation `params` (scaled by `omega0`):
+/// covariance = sse / (N - d) x G^-1 with G = J'J (`n_theta` x `n_theta`, the model parameters in
+/// `Params::to_vec` order, then the delay in samples of `delay_dt` s when it was estimated), propagated to the
+/// DC gain, poles and zeros to first order. Output-error fits pass their simulation-error Jacobian (N samples),
+/// frequency-domain fits their weighted-response Jacobian (N = 2 x frequencies: real and imaginary parts).
+pub(crate) fn parameter_uncertainty(
+    params: &Params,
+    omega0: f64,
+    g_theta: &[f64],
+    sse: f64,
+    n_samples: usize,
+    delay_dt: Option<f64>,
+    time_domain: bool,
+) -> Uncertainty {
+    let n = params.n_den();
+    let mt = params.b.len() + n + usize::from(delay_dt.is_some());
     let dof = n_samples.saturating_sub(mt).max(1);
     let s2 = sse / dof as f64;
     // Covariance = s2 (J'J)^-1, column by column.
@@ -644,15 +841,15 @@ fn uncertainty(prob: &Problem, pt: &Point, g_theta: &[f64], n_samples: usize) ->
             }
         }
     }
-    let w0 = prob.omega0;
-    let pole_std: Vec<C> = pole_gradients(&pt.params)
+    let w0 = omega0;
+    let pole_std: Vec<C> = pole_gradients(params)
         .iter()
         .map(|(_, g)| {
             let gi: Vec<(usize, C)> = g.iter().enumerate().map(|(i, v)| (i, v * w0)).collect();
             complex_std(&gi, &cov, mt)
         })
         .collect();
-    let b = &pt.params.b;
+    let b = &params.b;
     let zero_std: Vec<C> = roots_ascending(b)
         .iter()
         .map(|&zr| {
@@ -667,22 +864,22 @@ fn uncertainty(prob: &Problem, pt: &Point, g_theta: &[f64], n_samples: usize) ->
         })
         .collect();
     // DC gain b_0 / a_0: a_0 is the product of the constant terms e^b (and e^c).
-    let a0 = pt.params.den_poly()[0];
+    let a0 = params.den_poly()[0];
     let dc = b[0] / a0;
     let mut gdc: Vec<(usize, C)> = vec![(n, C::new(1.0 / a0, 0.0))];
-    for q in 0..pt.params.quads.len() {
+    for q in 0..params.quads.len() {
         gdc.push((2 * q + 1, C::new(-dc, 0.0)));
     }
-    if pt.params.real.is_some() {
+    if params.real.is_some() {
         gdc.push((n - 1, C::new(-dc, 0.0)));
     }
     let dc_gain_std = complex_std(&gdc, &cov, mt).re;
-    let delay_std = if prob.fit_delay {
-        cov[(mt - 1) * mt + mt - 1].max(0.0).sqrt() * prob.dt
-    } else {
-        f64::NAN
+    let delay_std = match delay_dt {
+        Some(dt) => cov[(mt - 1) * mt + mt - 1].max(0.0).sqrt() * dt,
+        None => f64::NAN,
     };
     Uncertainty {
+        time_domain,
         n_samples,
         sse,
         n_params: mt,
@@ -705,7 +902,51 @@ fn geometric_mean_magnitude(poles: &[C]) -> f64 {
 /// Fits the structure of `starts[0]` to the record `u` -> `y` (sample time `dt`, s) by output error from
 /// the best of `starts` (fits of this structure, e.g. the frequency-domain fit and neighbouring structures'
 /// optima extended to it); returns the fit with its `uncertainty`, `cost` the residual sum of squares.
+/// With `opts.decimate` > 1 the optimum of the decimated record is one more start (see [`OeOptions`]); the
+/// result is always the whole record's optimum, `lm_iterations` counting both stages.
 pub fn fit_output_error(
+    starts: &[TfFit],
+    u: &[f64],
+    y: &[f64],
+    dt: f64,
+    sim: &SimOptions,
+    opts: &OeOptions,
+) -> Result<TfFit> {
+    let d = opts.decimate.max(1);
+    // The coarse stage only pays when the decimated record still holds many samples per parameter.
+    if d == 1 || y.len() / d < COARSE_MIN_SAMPLES || u.len() != y.len() {
+        return lm_fit(starts, u, y, dt, sim, opts);
+    }
+    // Block means of `d` samples: the same averaging of input and output commutes with the model, keeps the
+    // band's information (the mean of white noise over a block is white, with 1/d of the variance) and
+    // smooths the input the first-order hold interpolates.
+    let means = |v: &[f64]| -> Vec<f64> {
+        v.chunks_exact(d)
+            .map(|c| c.iter().sum::<f64>() / d as f64)
+            .collect()
+    };
+    let (ud, yd) = (means(u), means(y));
+    let coarse = OeOptions {
+        decimate: 1,
+        ..*opts
+    };
+    // The starts compete on the block means; the whole record continues from the winner's optimum (all
+    // the starts again only if the coarse stage failed).
+    let (mut f, coarse_it) = match lm_fit(starts, &ud, &yd, dt * d as f64, sim, &coarse) {
+        Ok(c) => {
+            let it = c.lm_iterations;
+            (lm_fit(std::slice::from_ref(&c), u, y, dt, sim, opts)?, it)
+        }
+        Err(_) => (lm_fit(starts, u, y, dt, sim, opts)?, 0),
+    };
+    f.lm_iterations += coarse_it;
+    Ok(f)
+}
+
+/// Fewest samples of a decimated record for the coarse stage of [`fit_output_error`].
+const COARSE_MIN_SAMPLES: usize = 2000;
+
+fn lm_fit(
     starts: &[TfFit],
     u: &[f64],
     y: &[f64],
@@ -846,12 +1087,13 @@ pub fn fit_output_error(
                     pt = c;
                     mu = (mu / 4.0).max(1e-9);
                     gains.push(gain);
-                    if gains.len() >= 3
-                        && gains[gains.len() - 3..].iter().sum::<f64>() < opts.cost_tol
+                    if gains.len() >= 2
+                        && gains[gains.len() - 2..].iter().sum::<f64>() < opts.cost_tol
                     {
+                        // The covariance keeps the Gauss-Newton matrix of the previous iterate: the last
+                        // step moved the cost by a small fraction of one residual variance.
                         converged = true;
                         reason = "converged (relative cost criterion)".into();
-                        last = None;
                         break 'outer;
                     }
                     break;
@@ -873,7 +1115,15 @@ pub fn fit_output_error(
             None => vec![f64::NAN; mt * mt],
         },
     };
-    let unc = uncertainty(&prob, &pt, &g_final, y.len());
+    let unc = parameter_uncertainty(
+        &pt.params,
+        prob.omega0,
+        &g_final,
+        pt.cost,
+        y.len(),
+        prob.fit_delay.then_some(dt),
+        true,
+    );
     let (num, den, poles, zeros) = pt.params.physical(prob.omega0);
     Ok(TfFit {
         num,

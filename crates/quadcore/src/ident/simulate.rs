@@ -784,6 +784,51 @@ fn sse_with_initial(n: usize, (ee, ata, atb): (f64, Vec<f64>, Vec<f64>), initial
     }
 }
 
+/// The simulation error y - y_hat of the model on `u` against `y`, with the initial state estimated by least
+/// squares when `opts.estimate_initial` (the residual whose norm the fit percent scores).
+pub fn residual(
+    num: &[f64],
+    den: &[f64],
+    delay: f64,
+    u: &[f64],
+    y: &[f64],
+    dt: f64,
+    opts: &SimOptions,
+) -> Result<Vec<f64>> {
+    check_finite("u", u)?;
+    check_finite("y", y)?;
+    if u.len() != y.len() {
+        return invalid(format!(
+            "u and y lengths differ ({} vs {})",
+            u.len(),
+            y.len()
+        ));
+    }
+    if !(delay.is_finite() && delay >= 0.0) {
+        return invalid(format!(
+            "delay must be non-negative and finite, got {delay}"
+        ));
+    }
+    let m = discretize(num, den, dt, opts.hold)?;
+    let yf = m.run(&delayed_cow(u, dt, delay));
+    let mut e: Vec<f64> = y.iter().zip(&yf).map(|(a, b)| a - b).collect();
+    if opts.estimate_initial && m.n > 0 {
+        if let Some(x0) = initial_state(&m, &e) {
+            let free = m.free(&x0, e.len());
+            let e2: Vec<f64> = e.iter().zip(&free).map(|(a, b)| a - b).collect();
+            if e2.iter().map(|v| v * v).sum::<f64>() < e.iter().map(|v| v * v).sum::<f64>() {
+                e = e2;
+            }
+        }
+    }
+    if e.iter().any(|v| !v.is_finite()) {
+        return Err(crate::error::QuadError::Numerical(
+            "simulation diverged (non-finite output)".into(),
+        ));
+    }
+    Ok(e)
+}
+
 /// The fit percent 100 (1 - |y - y_hat| / |y - mean(y)|) of the model simulated on `u` against `y`, with the
 /// initial state estimated by least squares when `opts.estimate_initial` (MATLAB `compare`'s default).
 pub fn fit_percent(
