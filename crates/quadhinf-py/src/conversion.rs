@@ -3,12 +3,15 @@
 //! `Wrap<Hold>`, a [`ModelArg`]) and none marshals by hand. A wrong type is a `TypeError` naming the argument
 //! (pyo3 adds the name); a wrong value a `ValueError` (via `errors::to_py`).
 //!
+//! Records go back the other way as dicts built by [`dict_of!`]: one item per field, keyed by the field's name, so
+//! the keys of a `_core.pyi` schema are the core's field names.
+//!
 //! A model crosses one way everywhere: the tuple `(A, B, C, D)` of float64 arrays that `quadhinf._lti` builds,
 //! A (n, n); B (n,) or (n, m); C (n,) or (p, n); D a number or (p, m). Its time base is a separate `dt` argument
 //! (None: continuous).
 
 use nalgebra::DMatrix;
-use numpy::{Complex64, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{Complex64, Element, IntoPyArray, PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use quadcore::analysis::mu::UncertainLoop;
@@ -19,6 +22,32 @@ use quadcore::sim::Axis;
 use quadcore::QuadError;
 
 use crate::errors::to_py;
+
+/// A dict with one item per listed field of a record, keyed by the field's name: `field` converts the value by
+/// pyo3's `IntoPyObject`, `field => f` by `f(py, value)` (e.g. [`array`]). Evaluates to the `Bound<PyDict>`; a
+/// conversion error returns from the enclosing function.
+macro_rules! dict_of {
+    ($py:expr, $record:expr, { $($field:ident $(=> $conv:expr)?),* $(,)? }) => {{
+        let record = $record;
+        let dict = pyo3::types::PyDict::new($py);
+        $(
+            pyo3::types::PyDictMethods::set_item(
+                &dict,
+                stringify!($field),
+                dict_of!(@value $py, record.$field $(, $conv)?),
+            )?;
+        )*
+        dict
+    }};
+    (@value $py:expr, $v:expr) => { $v };
+    (@value $py:expr, $v:expr, $conv:expr) => { $conv($py, $v) };
+}
+pub(crate) use dict_of;
+
+/// A vector as a 1-D numpy array (no copy).
+pub fn array<T: Element>(py: Python<'_>, v: Vec<T>) -> Bound<'_, PyArray1<T>> {
+    v.into_pyarray(py)
+}
 
 /// A core value extracted from a Python object; derefs to the value.
 pub struct Wrap<T>(pub T);

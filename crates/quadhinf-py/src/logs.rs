@@ -1,6 +1,7 @@
 //! Flight-log decoding for `quadhinf.io`: blackbox frames (`quadcore::blackbox`; the Python side reads the text
 //! headers itself and applies the units) and the DataFlash / ULog message walks (`quadcore::logscan`).
 
+use crate::conversion::{array, dict_of};
 use crate::errors::to_py;
 use numpy::ndarray::Array2;
 use numpy::IntoPyArray;
@@ -27,18 +28,11 @@ fn blackbox_decode<'py>(
     let log = py
         .allow_threads(|| blackbox::decode(data, index))
         .map_err(to_py)?;
-    let width = log.names.len();
     let values: Vec<f64> = log.values.iter().map(|&v| v as f64).collect();
-    let values = Array2::from_shape_vec((log.frames, width), values)
+    let values = Array2::from_shape_vec((log.frames, log.names.len()), values)
         .map_err(|e| PyValueError::new_err(format!("blackbox frames: {e}")))?;
-    let out = PyDict::new(py);
-    out.set_item("names", log.names)?;
+    let out = dict_of!(py, log, { names, ended, corrupt_frames, bytes_read, bytes_total, resumes });
     out.set_item("values", values.into_pyarray(py))?;
-    out.set_item("ended", log.ended)?;
-    out.set_item("corrupt_frames", log.corrupt_frames)?;
-    out.set_item("bytes_read", log.bytes_read)?;
-    out.set_item("bytes_total", log.bytes_total)?;
-    out.set_item("resumes", log.resumes)?;
     Ok(out)
 }
 
@@ -48,14 +42,9 @@ fn blackbox_decode<'py>(
 #[pyfunction]
 fn dataflash_walk<'py>(py: Python<'py>, data: &[u8]) -> PyResult<Bound<'py, PyDict>> {
     let w = py.allow_threads(|| logscan::dataflash_walk(data));
-    let out = PyDict::new(py);
-    out.set_item("offsets", w.offsets.into_pyarray(py))?;
-    out.set_item("types", w.types.into_pyarray(py))?;
-    out.set_item("skipped", w.skipped)?;
-    out.set_item("skip_places", w.skip_places)?;
-    out.set_item("first_skip", w.first_skip)?;
-    out.set_item("cut_short", w.cut_short)?;
-    Ok(out)
+    Ok(dict_of!(py, w, {
+        offsets => array, types => array, skipped, skip_places, first_skip, cut_short
+    }))
 }
 
 /// Follow a ULog's message headers: `(offset reached, how)` with how one of "complete", "cut", "corrupt".

@@ -1,7 +1,6 @@
 //! Binding of the Monte-Carlo runs (`quadcore::sim::monte_carlo`): runs in parallel with the GIL released,
 //! checks Ctrl-C and reports progress between batches, returns per-run numpy columns and the kept traces.
 
-use numpy::IntoPyArray;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -13,53 +12,55 @@ use quadcore::sim::uncertainty_sampling::DeltaSampler;
 use quadcore::sim::Axis;
 use quadcore::QuadError;
 
-use crate::conversion::{ModelArg, RunSettings, Wrap};
+use crate::conversion::{array, dict_of, ModelArg, RunSettings, Wrap};
 use crate::errors::to_py;
 use crate::flight::airframe_from_dict;
 use crate::runtime::PyController;
 
-/// Per-run result columns, filled batch by batch (no n x steps arrays).
+/// Per-run result columns, filled batch by batch (no n x steps arrays); the field names are the result's keys.
 struct Columns {
     overshoot: Vec<f64>,
-    settling: Vec<f64>,
+    settling_time: Vec<f64>,
     iae: Vec<f64>,
     u_peak: Vec<f64>,
-    d_peak: Vec<f64>,
+    disturbance_peak: Vec<f64>,
     stable: Vec<bool>,
-    kind: Vec<u8>,
+    delta_kind: Vec<u8>,
     // float32: the draws are diagnostics (a run is reproduced exactly from its seed and index), and 8 bytes less
     // per run keeps n = 1e6 well inside the memory budget.
-    gain: Vec<f32>,
-    corner: Vec<f32>,
+    delta_gain: Vec<f32>,
+    delta_corner: Vec<f32>,
 }
 
 impl Columns {
     fn new(n: usize) -> quadcore::Result<Self> {
-        const W: &str = "the per-run results of n runs";
+        fn column<T>(n: usize) -> quadcore::Result<Vec<T>> {
+            try_with_capacity("the per-run results of n runs", n)
+        }
         Ok(Self {
-            overshoot: try_with_capacity(W, n)?,
-            settling: try_with_capacity(W, n)?,
-            iae: try_with_capacity(W, n)?,
-            u_peak: try_with_capacity(W, n)?,
-            d_peak: try_with_capacity(W, n)?,
-            stable: try_with_capacity(W, n)?,
-            kind: try_with_capacity(W, n)?,
-            gain: try_with_capacity(W, n)?,
-            corner: try_with_capacity(W, n)?,
+            overshoot: column(n)?,
+            settling_time: column(n)?,
+            iae: column(n)?,
+            u_peak: column(n)?,
+            disturbance_peak: column(n)?,
+            stable: column(n)?,
+            delta_kind: column(n)?,
+            delta_gain: column(n)?,
+            delta_corner: column(n)?,
         })
     }
 
     fn push(&mut self, rs: &[RunMetrics]) {
         for m in rs {
             self.overshoot.push(m.overshoot);
-            self.settling.push(m.settling_time);
+            self.settling_time.push(m.settling_time);
             self.iae.push(m.iae);
             self.u_peak.push(m.u_peak);
-            self.d_peak.push(m.disturbance_peak);
+            self.disturbance_peak.push(m.disturbance_peak);
             self.stable.push(m.stable);
-            self.kind.push(m.delta.kind as u8);
-            self.gain.push(m.delta.gain as f32);
-            self.corner.push(m.delta.corner as f32);
+            self.delta_kind.push(m.delta.kind as u8);
+            self.delta_gain.push(m.delta.gain as f32);
+            self.delta_corner.push(m.delta.corner as f32);
         }
     }
 
@@ -68,23 +69,15 @@ impl Columns {
         py: Python<'py>,
         traces: Vec<(usize, Trace)>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let d = PyDict::new(py);
-        d.set_item("overshoot", self.overshoot.into_pyarray(py))?;
-        d.set_item("settling_time", self.settling.into_pyarray(py))?;
-        d.set_item("iae", self.iae.into_pyarray(py))?;
-        d.set_item("u_peak", self.u_peak.into_pyarray(py))?;
-        d.set_item("disturbance_peak", self.d_peak.into_pyarray(py))?;
-        d.set_item("stable", self.stable.into_pyarray(py))?;
-        d.set_item("delta_kind", self.kind.into_pyarray(py))?;
-        d.set_item("delta_gain", self.gain.into_pyarray(py))?;
-        d.set_item("delta_corner", self.corner.into_pyarray(py))?;
+        let d = dict_of!(py, self, {
+            overshoot => array, settling_time => array, iae => array, u_peak => array,
+            disturbance_peak => array, stable => array, delta_kind => array, delta_gain => array,
+            delta_corner => array
+        });
         let list = PyList::empty(py);
-        for (i, t) in traces {
-            let td = PyDict::new(py);
-            td.set_item("index", i)?;
-            td.set_item("r", t.r.into_pyarray(py))?;
-            td.set_item("y", t.y.into_pyarray(py))?;
-            td.set_item("u", t.u.into_pyarray(py))?;
+        for (index, t) in traces {
+            let td = dict_of!(py, t, { r => array, y => array, u => array });
+            td.set_item("index", index)?;
             list.append(td)?;
         }
         d.set_item("traces", list)?;

@@ -1,6 +1,6 @@
 //! Structured singular value of the SISO uncertain loop (`quadcore::analysis::mu`).
 
-use crate::conversion::{LoopArg, ModelArg, Wrap};
+use crate::conversion::{array, dict_of, LoopArg, ModelArg, Wrap};
 use crate::errors::to_py;
 use numpy::{Complex64, PyArray1};
 use pyo3::prelude::*;
@@ -22,19 +22,10 @@ fn mu_loop<'py>(
     let r = py
         .allow_threads(|| mu::mu_loop(&lp, &omega))
         .map_err(to_py)?;
-    let out = PyDict::new(py);
-    out.set_item(
-        "robust_stability",
-        PyArray1::from_vec(py, r.robust_stability),
-    )?;
-    out.set_item("rp_upper", PyArray1::from_vec(py, r.rp_upper))?;
-    out.set_item("rp_lower", PyArray1::from_vec(py, r.rp_lower))?;
-    out.set_item("d_scale", PyArray1::from_vec(py, r.d_scale))?;
-    out.set_item(
-        "nominal_performance",
-        PyArray1::from_vec(py, r.nominal_performance),
-    )?;
-    Ok(out)
+    Ok(dict_of!(py, r, {
+        robust_stability => array, rp_upper => array, rp_lower => array, d_scale => array,
+        nominal_performance => array
+    }))
 }
 
 /// Closed-loop poles of `u = K (r - y)`, `y = G u`, as a complex array.
