@@ -45,7 +45,8 @@ def test_ardupilot_dataflash_log(tmp_path, capsys):
     assert res["firmware"] == "ardupilot" and res["robust_stability"] is True
     assert res["replay_fit_percent"] > 90
     new = paramfile.read(out / "tuned_roll.param")
-    assert set(new) == {"ATC_RAT_RLL_P", "ATC_RAT_RLL_I", "ATC_RAT_RLL_D"}
+    assert {"ATC_RAT_RLL_P", "ATC_RAT_RLL_I", "ATC_RAT_RLL_D"} <= set(new) <= {
+        "ATC_RAT_RLL_P", "ATC_RAT_RLL_I", "ATC_RAT_RLL_D", "ATC_ANG_RLL_P"}
     _meets_specs_on_the_truth(c, c.with_params(new), flight)
 
 
@@ -75,3 +76,9 @@ def test_px4_flight():
         assert c.params[name] / 2 - 1e-9 <= v <= 2 * c.params[name] + 1e-9
     assert res.checks["new"]["nonlinear"]["ok"]
     _meets_specs_on_the_truth(c, res.new, flight)
+    # the angle loop retuned with the new rate loop fixed: MC_ROLL_P, within x2, margins on the truth
+    assert res.checks["angle"]["accepted"], res.checks["angle"]["reason"]
+    assert c.params["MC_ROLL_P"] / 2 <= res.new_params["MC_ROLL_P"] <= 2 * c.params["MC_ROLL_P"]
+    m = tune.disk_margin(truth(flight["airframe"]), res.new, loop="angle")
+    assert m["gain_margin_db"] >= SPECS.min_gain_margin_db and m["phase_margin_deg"] >= SPECS.min_phase_margin_deg
+    assert np.isfinite(tune.angle_metrics(res.new, truth(flight["airframe"]))["settling_time"])

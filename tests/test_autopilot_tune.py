@@ -67,6 +67,15 @@ def test_firmware_block_is_the_controller(make):
         np.testing.assert_allclose(blk.upper, 2 * blk.init, rtol=1e-6)
 
 
+def test_angle_block_is_the_angle_controller():
+    c = ardupilot.controller(AP, "roll")
+    blk = tune.firmware_block(c, loop="angle", max_change=2.0)
+    assert blk.names == ("ATC_ANG_RLL_P",) and blk.nk == 0
+    np.testing.assert_allclose(blk.value(blk.init).D, [[AP["ATC_ANG_RLL_P"]]])
+    with pytest.raises(ValueError, match="no tunable angle loop"):
+        tune.firmware_block(betaflight.controller(BF, "roll"), loop="angle")
+
+
 def test_firmware_block_stabilises_at_the_flown_gains():
     """The flown gains stabilise the airframe they flew: hinfstruct must see that. A realisation with one integrator
     per path left the setpoint path's integrator uncontrollable from the loop (a closed-loop pole at z = 1 for

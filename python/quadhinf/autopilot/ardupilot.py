@@ -155,7 +155,8 @@ def controller(params: Mapping[str, float], axis: str, *, loop_rate_hz: float | 
         merged.update(p)
         return controller(merged, axis, loop_rate_hz=loop_rate_hz)
 
-    return FirmwareController(NAME, version, axis, dt, params, rate, angle, gains, tunable, rebuild)
+    angle_tunable = {nm["ANG_P"]: _widen(ranges["ANG_P"], ang_p)}
+    return FirmwareController(NAME, version, axis, dt, params, rate, angle, gains, tunable, rebuild, angle_tunable)
 
 
 def _widen(rng: tuple[float, float], value: float) -> tuple[float, float]:

@@ -156,6 +156,8 @@ class FirmwareController:
         Betaflight), ``angle_p`` (1/s), all per unit of full-scale actuator command.
     tunable : dict
         The gain parameters a retune may change, each with the firmware's allowed ``(min, max)``.
+    angle_tunable : dict
+        The same for the angle loop (``ATC_ANG_*_P``, ``MC_*_P``; empty without an angle loop).
     """
 
     firmware: str
@@ -168,6 +170,7 @@ class FirmwareController:
     gains: dict[str, float]
     tunable: dict[str, tuple[float, float]]
     _rebuild: Callable[[Mapping[str, float]], FirmwareController] = field(repr=False, compare=False)
+    angle_tunable: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     @property
     def loop_rate_hz(self) -> float:
@@ -184,8 +187,8 @@ class FirmwareController:
         return self._rebuild(merged)
 
     def tuned_values(self) -> dict[str, float]:
-        """The current values of the tunable parameters."""
-        return {k: float(self.params[k]) for k in self.tunable}
+        """The current values of the tunable parameters (rate loop, then angle loop)."""
+        return {k: float(self.params[k]) for k in (*self.tunable, *self.angle_tunable)}
 
 
 def param(params: Mapping[str, float], name: str, default: float | None = None) -> float:

@@ -101,7 +101,9 @@ def controller(params: Mapping[str, float], axis: str, *, loop_rate_hz: float | 
         merged.update(p)
         return controller(merged, axis, loop_rate_hz=loop_rate_hz)
 
-    return FirmwareController(NAME, "PX4 parameters", axis, dt, params, rate, angle, gains, tunable, rebuild)
+    angle_tunable = {nm["ANG_P"]: (min(RANGES["ANG_P"][0], ang_p), max(RANGES["ANG_P"][1], ang_p))}
+    return FirmwareController(NAME, "PX4 parameters", axis, dt, params, rate, angle, gains, tunable, rebuild,
+                              angle_tunable)
 
 
 def _ratio(num_filter, den_filter):

@@ -122,22 +122,45 @@ def _grid(dt: float) -> np.ndarray:
     return np.logspace(-1, math.log10(0.99 * math.pi / dt), 300)
 
 
-def _loop(ctrl: FirmwareController, G) -> ct.TransferFunction:
-    """The sampled loop ``L = zoh(G) C_y`` (broken at the plant input; S = 1/(1 + L))."""
-    return ct.sample_system(ct.tf(G), ctrl.dt, method="zoh") * ctrl.rate.feedback_tf()
+def angle_plant(ctrl: FirmwareController, G) -> ct.StateSpace:
+    """Rate setpoint (rad/s) -> angle (rad) at the loop rate: ``ctrl``'s rate loop closed around ``G`` (zero-order
+    held), the angle the integral of the rate: the plant the angle loop sees."""
+    from quadhinf.autopilot.replay import _plant_ss
+
+    K = ctrl.rate.controller()
+    K = ct.ss(K.A, K.B, K.C, K.D, ctrl.dt, inputs=["rsp", "rate"], outputs=["u"])
+    Gd = _plant_ss(G, 0.0, ctrl.dt, with_angle=True)
+    Gd = ct.ss(Gd.A, Gd.B, Gd.C, Gd.D, ctrl.dt, inputs=["u"], outputs=["rate", "angle"])
+    return ct.interconnect([K, Gd], inplist=["rsp"], outlist=["angle"])
 
 
-def _loop_response(ctrl: FirmwareController, G, omega=None) -> np.ndarray:
+def _sampled_plant(ctrl: FirmwareController, G, loop: str):
+    """The plant of ``loop`` at the loop rate: ``zoh(G)`` for the rate loop, :func:`angle_plant` for the angle."""
+    return ct.sample_system(ct.tf(G), ctrl.dt, method="zoh") if loop == "rate" else angle_plant(ctrl, G)
+
+
+def _feedback(ctrl: FirmwareController, loop: str) -> ct.TransferFunction:
+    """The feedback path ``C_y`` of ``loop`` ("rate" or "angle")."""
+    return (ctrl.rate if loop == "rate" else ctrl.angle).feedback_tf()
+
+
+def _loop(ctrl: FirmwareController, G, loop: str = "rate"):
+    """The sampled loop ``L = P C_y`` of ``loop`` (broken at its plant input; S = 1/(1 + L))."""
+    return _sampled_plant(ctrl, G, loop) * _feedback(ctrl, loop)
+
+
+def _loop_response(ctrl: FirmwareController, G, omega=None, loop: str = "rate") -> np.ndarray:
     """``L(e^{j w dt})`` on ``omega`` (rad/s, default the analysis grid)."""
-    return ct.frequency_response(_loop(ctrl, G), _grid(ctrl.dt) if omega is None else omega).complex.ravel()
+    return ct.frequency_response(_loop(ctrl, G, loop), _grid(ctrl.dt) if omega is None else omega).complex.ravel()
 
 
-def disk_margin(G, ctrl: FirmwareController, omega=None) -> dict:
-    """Balanced disk margin of the discrete loop ``L = zoh(G) C_y``: ``alpha = 1 / max |S - 1/2|`` and the gain
-    (dB) and phase (deg) variations it guarantees together; zeros for an unstable loop."""
-    if np.any(np.abs(ct.poles(ct.feedback(_loop(ctrl, G), 1))) >= 1.0):
+def disk_margin(G, ctrl: FirmwareController, omega=None, *, loop: str = "rate") -> dict:
+    """Balanced disk margin of the discrete ``loop`` ("rate": ``L = zoh(G) C_y``; "angle": the angle loop around
+    the closed rate loop): ``alpha = 1 / max |S - 1/2|`` and the gain (dB) and phase (deg) variations it
+    guarantees together; zeros for an unstable loop."""
+    if np.any(np.abs(ct.poles(ct.feedback(_loop(ctrl, G, loop), 1))) >= 1.0):
         return {"alpha": 0.0, "gain_margin_db": 0.0, "phase_margin_deg": 0.0, "stable": False}
-    Lw = _loop_response(ctrl, G, omega)
+    Lw = _loop_response(ctrl, G, omega, loop)
     S = 1.0 / (1.0 + Lw)
     alpha = 1.0 / float(np.max(np.abs(S - 0.5)))
     if alpha >= 2.0:
@@ -176,11 +199,11 @@ def step_response(ctrl: FirmwareController, G, *, horizon: float = 1.0, disturba
     return t, y, u
 
 
-def bandwidth_met(ctrl: FirmwareController, plants, peak: float) -> float:
-    """The widest ``bandwidth`` (rad/s) whose :func:`performance_weight` ``ctrl`` meets on every one of
+def bandwidth_met(ctrl: FirmwareController, plants, peak: float, loop: str = "rate") -> float:
+    """The widest ``bandwidth`` (rad/s) whose :func:`performance_weight` ``ctrl``'s ``loop`` meets on every one of
     ``plants`` (``|Ws S| <= 1``): the current tune's performance in the weight's terms."""
     w = _grid(ctrl.dt)
-    S = np.max([np.abs(1.0 / (1.0 + _loop_response(ctrl, G))) for G in plants], axis=0)
+    S = np.max([np.abs(1.0 / (1.0 + _loop_response(ctrl, G, loop=loop))) for G in plants], axis=0)
     s = 1j * w
 
     def worst(wb: float) -> float:
@@ -263,7 +286,7 @@ def firmware_values(ctrl: FirmwareController, values: dict, max_change: float) -
     D-min (``d_min_<axis>``)."""
     out = {}
     for name, v in values.items():
-        lo, hi = ctrl.tunable[name]
+        lo, hi = ctrl.tunable[name] if name in ctrl.tunable else ctrl.angle_tunable[name]
         old = float(ctrl.params[name])
         if old > 0:
             lo, hi = max(lo, old / max_change), min(hi, old * max_change)
@@ -316,7 +339,7 @@ def loop_constraints(specs: Specs, max_t: float | None = None) -> dict:
 
 
 def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_hz: float | None = None,
-           n_starts: int = 3, max_iter: int = 60, progress=None) -> TuneResult:
+           n_starts: int = 3, max_iter: int = 60, angle: bool = True, progress=None) -> TuneResult:
     """Retune the firmware of ``replay.controller`` around the replayed airframe with ``design.hinfstruct`` on the
     firmware's own structure, and verify the result.
 
@@ -341,15 +364,15 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
         floor reaches 100 % there. Default half the replayed record's rate.
     n_starts, max_iter : int
         ``design.hinfstruct``'s starts (the logged gains and seeded perturbations of them) and iterations per start.
+    angle : bool
+        Then retune the angle loop's gain with the new rate loop fixed (:func:`retune_angle`), where the firmware
+        has one; kept as it is (``checks["angle"]`` says why) when that fails its checks.
 
     Returns
     -------
     TuneResult
     """
-    import warnings
-
     from quadhinf._validate import as_int
-    from quadhinf.design import hinfstruct
     from quadhinf.errors import SynthesisError
 
     specs = specs or Specs()
@@ -382,33 +405,10 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
     block = firmware_block(old, max_change=specs.max_change)
     # no more resonance than now (or than the overshoot spec's ideal loop has): the step overshoots no more
     t_peak = max(max(_t_peak(old, G) for G in plants), _t_peak_ideal(specs.overshoot))
-    cons = loop_constraints(specs, t_peak)
-
-    def solve(wb: float, x0, starts: int):
-        if x0 is not None:
-            # a warm start from the last optimum: strictly inside the (open) bounds it may have reached
-            x0 = {p.name: min(max(float(x0[p.name]), p.lower + 1e-6 * (p.upper - p.lower)),
-                              p.upper - 1e-6 * (p.upper - p.lower)) for p in block.params}
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # unmet constraints are judged below
-            return hinfstruct(plants, block, Ws=performance_weight(wb, m_s), Wu=Wu, W=W, constraints=cons, x0=x0,
-                              n_starts=starts, max_iter=max_iter)
-
     try:
-        design, wb = solve(wanted or wb_now, None, n_starts), wanted or wb_now
-        if wanted is None:
-            # no bandwidth asked: the widest (as design.tune_a does with the performance gain) for which the
-            # structured optimum's stacked norm stays <= 1, by bisection on log wb from the current one
-            lo, hi = (wb, None) if design.norm <= 1.0 else (None, wb)
-            for _ in range(BANDWIDTH_STEPS):
-                w_try = (lo * 2.0 if hi is None else math.sqrt(lo * hi)) if lo is not None else hi / 2.0
-                d = solve(w_try, design.gains, 1)
-                if d.norm <= 1.0:
-                    lo, design, wb = w_try, d, w_try
-                elif lo is None:
-                    hi, design, wb = w_try, d, w_try
-                else:
-                    hi = w_try
+        design, wb = structured(plants, block, Wu=Wu, W=W, constraints=loop_constraints(specs, t_peak), peak=m_s,
+                                bandwidth=wanted or wb_now, search=wanted is None, n_starts=n_starts,
+                                max_iter=max_iter)
     except (SynthesisError, ValueError) as exc:
         return refuse(f"hinfstruct on the {old.firmware} structure found no gains: {exc}")
     Ws = performance_weight(wb, m_s)
@@ -449,7 +449,108 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
     if not checks["new"]["nonlinear"]["ok"]:
         return _rejected(old, best.new, best.new_params, plants, W, Ws, Wu, checks,
                          checks["new"]["nonlinear"]["reason"])
-    return TuneResult(old, best.new, best.new_params, plants, W, Ws, Wu, "hinfstruct", checks, True, "")
+    result = TuneResult(old, best.new, best.new_params, plants, W, Ws, Wu, "hinfstruct", checks, True, "")
+    if angle and best.new.angle_tunable:
+        ang = retune_angle(result, specs=specs, n_starts=n_starts, max_iter=max_iter)
+        checks["angle"] = {**ang.checks, "accepted": ang.accepted, "reason": ang.reason}
+        say(f"angle loop: {ang.new_params}" if ang.accepted else f"angle loop kept: {ang.reason}")
+        if ang.accepted:
+            result = TuneResult(old, ang.new, {**best.new_params, **ang.new_params}, plants, W, Ws, Wu,
+                                "hinfstruct", checks, True, "")
+    return result
+
+
+def angle_metrics(ctrl: FirmwareController, G, *, horizon: float = 2.0) -> dict:
+    """``analysis.step_metrics`` of the angle loop's unit setpoint step (rad) around ``G`` (firmware's angle and
+    rate loops, feed-forward included)."""
+    from quadhinf.analysis import step_metrics
+    from quadhinf.autopilot.replay import closed_loop
+
+    n = int(round(horizon / ctrl.dt)) + 1
+    t = ctrl.dt * np.arange(n)
+    y = ct.forced_response(closed_loop(ctrl, G, angle=True), T=t, U=np.ones(n)).outputs[0]
+    return {k: float(v) for k, v in dict(step_metrics(t, y)).items()}
+
+
+def retune_angle(rate: TuneResult, *, specs: Specs | None = None, n_starts: int = 3,
+                 max_iter: int = 60) -> TuneResult:
+    """Retune the angle loop's gain (``ATC_ANG_*_P``, ``MC_*_P``) with the rate loop of ``rate.new`` fixed:
+    ``design.hinfstruct`` on :func:`firmware_block` ``(loop="angle")`` over every identified airframe's angle plant
+    (:func:`angle_plant`), the bandwidth searched from the current angle loop's as for the rate loop, the disk
+    margins and ``|T|`` as constraints; verified by the margins on every airframe and the angle step's overshoot
+    (no more than the current angle loop's, or the spec's)."""
+    from quadhinf.errors import SynthesisError
+
+    specs = specs or Specs()
+    old = rate.new
+    plants = [angle_plant(old, G) for G in rate.plants]
+    m_s = _sensitivity_allowance(specs)
+    wb_now = bandwidth_met(old, rate.plants, max(m_s, 1.01 * max(_s_peak(old, G, "angle") for G in rate.plants)),
+                           loop="angle")
+    Wu = 0.5 / max(_ks_peak(old, rate.plants[0], "angle"), 1e-9)
+    t_peak = max(max(_t_peak(old, G, "angle") for G in rate.plants), _t_peak_ideal(specs.overshoot))
+    cur = angle_metrics(old, rate.plants[0])
+    checks = {"old": {"metrics": cur,
+                      "margins": [disk_margin(G, old, loop="angle") for G in rate.plants]}}
+    try:
+        design, wb = structured(plants, firmware_block(old, loop="angle", max_change=specs.max_change), Wu=Wu,
+                                W=None, constraints=loop_constraints(specs, t_peak), peak=m_s, bandwidth=wb_now,
+                                search=True, n_starts=n_starts, max_iter=max_iter)
+    except (SynthesisError, ValueError) as exc:
+        return TuneResult(old, old, {}, rate.plants, None, None, Wu, "hinfstruct", checks, False,
+                          f"hinfstruct on the {old.firmware} angle loop found no gain: {exc}")
+    vals = firmware_values(old, design.gains, specs.max_change)
+    new = old.with_params(vals)
+    margins = [disk_margin(G, new, loop="angle") for G in rate.plants]
+    met = angle_metrics(new, rate.plants[0])
+    checks["new"] = {"metrics": met, "margins": margins, "bandwidth": wb, "hinfstruct_norm": float(design.norm)}
+    max_overshoot = max(cur["overshoot"] if math.isfinite(cur["overshoot"]) else 0.0, 100.0 * specs.overshoot) + 0.5
+    reason = ""
+    if not all(m["stable"] and m["gain_margin_db"] >= specs.min_gain_margin_db
+               and m["phase_margin_deg"] >= specs.min_phase_margin_deg for m in margins):
+        reason = "the tuned angle gain misses the margins on an identified airframe"
+    elif met["overshoot"] > max_overshoot:
+        reason = f"the tuned angle step overshoots {met['overshoot']:.1f} %, more than {max_overshoot:.1f} %"
+    elif not math.isfinite(met["settling_time"]):
+        reason = "the tuned angle step does not settle"
+    return TuneResult(old, new if not reason else old, vals if not reason else {}, rate.plants, None,
+                      performance_weight(wb, m_s), Wu, "hinfstruct", checks, not reason, reason)
+
+
+def structured(plants, block, *, Wu, W, constraints: dict, peak: float, bandwidth: float, search: bool,
+               n_starts: int, max_iter: int):
+    """``design.hinfstruct`` of ``block`` over ``plants`` against ``[Ws S; Wu K S; W T]`` with
+    ``Ws = performance_weight(bandwidth, peak)`` and the hard ``constraints``; with ``search``, the widest
+    bandwidth (as ``design.tune_a`` does with its performance gain) whose optimum keeps the stacked norm <= 1, by
+    bisection on log bandwidth from ``bandwidth``, each step warm-started from the last optimum. Returns
+    ``(design, bandwidth)``."""
+    import warnings
+
+    from quadhinf.design import hinfstruct
+
+    def solve(wb: float, x0, starts: int):
+        if x0 is not None:
+            # a warm start from the last optimum: strictly inside the (open) bounds it may have reached
+            x0 = {p.name: min(max(float(x0[p.name]), p.lower + 1e-6 * (p.upper - p.lower)),
+                              p.upper - 1e-6 * (p.upper - p.lower)) for p in block.params}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # unmet constraints are judged by the caller
+            return hinfstruct(plants, block, Ws=performance_weight(wb, peak), Wu=Wu, W=W,
+                              constraints=constraints or None, x0=x0, n_starts=starts, max_iter=max_iter)
+
+    design, wb = solve(bandwidth, None, n_starts), bandwidth
+    if search:
+        lo, hi = (wb, None) if design.norm <= 1.0 else (None, wb)
+        for _ in range(BANDWIDTH_STEPS):
+            w_try = (lo * 2.0 if hi is None else math.sqrt(lo * hi)) if lo is not None else hi / 2.0
+            d = solve(w_try, design.gains, 1)
+            if d.norm <= 1.0:
+                lo, design, wb = w_try, d, w_try
+            elif lo is None:
+                hi, design, wb = w_try, d, w_try
+            else:
+                hi = w_try
+    return design, wb
 
 
 def _verify(old, new, vals, plants, W, Ws, Wu, specs: Specs, G0, max_overshoot: float) -> TuneResult:
@@ -481,15 +582,15 @@ def _rejected(old, new, vals, plants, W, Ws, Wu, checks, reason: str) -> TuneRes
     return TuneResult(old, new, vals, plants, W, Ws, Wu, "hinfstruct", checks, False, reason)
 
 
-def _t_peak(ctrl: FirmwareController, G) -> float:
+def _t_peak(ctrl: FirmwareController, G, loop: str = "rate") -> float:
     """Peak ``|T|`` of the sampled loop (T = L / (1 + L))."""
-    Lw = _loop_response(ctrl, G)
+    Lw = _loop_response(ctrl, G, loop=loop)
     return float(np.max(np.abs(Lw / (1.0 + Lw))))
 
 
-def _s_peak(ctrl: FirmwareController, G) -> float:
+def _s_peak(ctrl: FirmwareController, G, loop: str = "rate") -> float:
     """Peak ``|S|`` of the sampled loop (S = 1 / (1 + L))."""
-    return float(np.max(np.abs(1.0 / (1.0 + _loop_response(ctrl, G)))))
+    return float(np.max(np.abs(1.0 / (1.0 + _loop_response(ctrl, G, loop=loop)))))
 
 
 def _t_peak_ideal(overshoot: float) -> float:
@@ -500,11 +601,11 @@ def _t_peak_ideal(overshoot: float) -> float:
     return 1.0 if z >= math.sqrt(0.5) else 1.0 / (2.0 * z * math.sqrt(1.0 - z * z))
 
 
-def _ks_peak(ctrl: FirmwareController, G) -> float:
-    Gd = ct.sample_system(ct.tf(G), ctrl.dt, method="zoh")
-    Cy = ctrl.rate.feedback_tf()
-    KS = ct.feedback(Cy, Gd)
-    return float(np.max(np.abs(ct.frequency_response(KS, _grid(ctrl.dt)).complex)))
+def _ks_peak(ctrl: FirmwareController, G, loop: str = "rate") -> float:
+    """Peak ``|C_y S|`` of the sampled loop (the control effort per unit of output disturbance)."""
+    w = _grid(ctrl.dt)
+    Cw = ct.frequency_response(_feedback(ctrl, loop), w).complex.ravel()
+    return float(np.max(np.abs(Cw / (1.0 + _loop_response(ctrl, G, w, loop)))))
 
 
 def monte_carlo_check(ctrl: FirmwareController, G, W, *, n: int = 100, seed: int = 0) -> dict:
@@ -570,7 +671,8 @@ def _term_ss(term, dt: float, inputs: tuple) -> ct.StateSpace:
     return ct.series(pre, _factors_ss(common, dt))
 
 
-def firmware_block(ctrl: FirmwareController, *, inputs=("e",), max_change: float | None = None):
+def firmware_block(ctrl: FirmwareController, *, inputs=("e",), max_change: float | None = None,
+                   loop: str = "rate"):
     """The firmware's rate controller as a ``design.hinfstruct`` tunable block (``TunableSS`` at the loop rate),
     its parameters the firmware's own gain parameters (raw values: ``ATC_RAT_RLL_P``, ``MC_ROLLRATE_D``,
     ``p_roll``...) bounded by the firmware's ranges, narrowed to a factor ``max_change`` of the current values
@@ -580,27 +682,34 @@ def firmware_block(ctrl: FirmwareController, *, inputs=("e",), max_change: float
     ``inputs=("e",)``: the feedback path ``C_y`` as error feedback ``u = C_y e``; its loop has the firmware loop's
     sensitivity, complementary sensitivity and control sensitivity exactly (they depend on ``C_y`` alone), so
     the mixed-sensitivity stack and its robust-stability channel ``W T`` are the firmware loop's.
-    ``inputs=("r", "y")``: the whole two-degree-of-freedom controller ``u = C_r r - C_y y``.
+    ``inputs=("r", "y")``: the whole two-degree-of-freedom controller ``u = C_r r - C_y y``. ``loop="angle"``: the
+    angle loop (angle setpoint and angle -> rate setpoint) and its gain (``ATC_ANG_*_P``, ``MC_*_P``).
     """
     from quadhinf.design import TunableSS, realp
 
     inputs = tuple(inputs)
     if inputs not in (("e",), ("r", "y")):
         raise ValueError(f"inputs must be ('e',) or ('r', 'y'), got {inputs!r}")
+    if loop not in ("rate", "angle"):
+        raise ValueError(f"loop must be 'rate' or 'angle', got {loop!r}")
+    two_dof = (lambda c: c.rate) if loop == "rate" else (lambda c: c.angle)
+    tunable = ctrl.tunable if loop == "rate" else ctrl.angle_tunable
+    if two_dof(ctrl) is None or not tunable:
+        raise ValueError(f"the {ctrl.firmware} model has no tunable {loop} loop")
     units: dict[str, tuple[str, float]] = {}
-    for name in ctrl.tunable:
+    for name in tunable:
         # the slope of the term's gain in the parameter, probed locally (Betaflight's D-min switches regime at D)
         p0 = float(ctrl.params[name])
         step = 0.01 * p0 if p0 > 0 else 1e-3
         probe = ctrl.with_params({name: p0 + step})
-        for term, t in probe.rate.terms.items():
-            dg = t.gain - ctrl.rate.terms[term].gain
+        for term, t in two_dof(probe).terms.items():
+            dg = t.gain - two_dof(ctrl).terms[term].gain
             if term in ("P", "I", "D") and abs(dg) > 0:
                 units[name] = (term, dg / step)
     names = tuple(units)
     init = np.array([float(ctrl.params[nm]) for nm in names])
-    lo = np.array([ctrl.tunable[nm][0] for nm in names], float)
-    hi = np.array([ctrl.tunable[nm][1] for nm in names], float)
+    lo = np.array([tunable[nm][0] for nm in names], float)
+    hi = np.array([tunable[nm][1] for nm in names], float)
     if max_change is not None:
         lo = np.where(init > 0, np.maximum(lo, init / max_change), lo)
         hi = np.where(init > 0, np.minimum(hi, init * max_change), hi)
@@ -609,7 +718,7 @@ def firmware_block(ctrl: FirmwareController, *, inputs=("e",), max_change: float
     params = {nm: realp(nm, float(x), lower=float(a - 1e-9 * s), upper=float(b + 1e-9 * s))
               for nm, x, a, b, s in zip(names, init, lo, hi, span, strict=True)}
     blocks = []  # (realisation, gain: a number or an expression of one parameter)
-    for term, t in ctrl.rate.terms.items():
+    for term, t in two_dof(ctrl).terms.items():
         owner = next((n for n, (tm, _) in units.items() if tm == term), None)
         if owner is None and t.gain == 0.0:
             continue

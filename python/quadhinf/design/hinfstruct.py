@@ -87,16 +87,18 @@ def _plant_list(plants) -> list:
     raise TypeError("plants must be a python-control model or a non-empty list of them")
 
 
-def _split_plant(i: int, G) -> tuple[ct.StateSpace, np.ndarray | None]:
+def _split_plant(i: int, G, dt: float | None = None) -> tuple[ct.StateSpace, np.ndarray | None]:
     """(SISO angle model, rate rows [C_rate, D_rate] or None): a model with two outputs gives the rate as its
-    second output."""
+    second output. A discrete plant is taken as it is when it is sampled at the structure's ``dt``."""
     name = f"plants[{i}]"
     if isinstance(G, ct.StateSpace) and G.noutputs == 2 and G.ninputs == 1:
         A, B, C, D = matrices(as_ss(name, G, siso=False))
         return ct.ss(A, B, C[:1], D[:1]), np.hstack([C[1], D[1]])
     Gs = as_ss(name, G)
-    if is_discrete(Gs):
-        raise ValueError(f"{name} is discrete; give the continuous model (a discrete structure discretises it)")
+    if is_discrete(Gs) and (dt is None or not math.isclose(float(Gs.dt), dt, rel_tol=1e-9)):
+        raise ValueError(f"{name} is discrete (dt={Gs.dt}) but the structure is "
+                         f"{'continuous' if dt is None else f'sampled at dt={dt}'}: give the continuous model (a "
+                         "discrete structure discretises it) or one sampled at the structure's dt")
     return Gs, None
 
 
@@ -112,14 +114,14 @@ def _generalized(i: int, G, Ws, Wu, W, block: TunableSS) -> GeneralizedPlant:
     discrete block, sampled at its rate: the plant zero-order held (its input is the held command; the states
     keep their coordinates, so the rate row below holds at the samples) and the weights by Tustin (they weigh
     the continuous signals: a zero-order hold of a weight with poles beyond Nyquist distorts it well below)."""
-    Gs, rate_row = _split_plant(i, G)
+    Gs, rate_row = _split_plant(i, G, block.dt)
     W = 0.0 if W is None else W
     if block.dt is None:
         Gp = Gs
         P = GeneralizedPlant.mixsyn(Gs, Ws=Ws, Wu=Wu, W=W)
     else:
         dt = block.dt
-        Gp = ct.c2d(Gs, dt, method="zoh")
+        Gp = Gs if is_discrete(Gs) else ct.c2d(Gs, dt, method="zoh")
         P = GeneralizedPlant.mixsyn(Gp, Ws=_sampled("Ws", Ws, dt, "tustin"), Wu=_sampled("Wu", Wu, dt, "tustin"),
                                     W=_sampled("W", W, dt, "tustin"))
     Ag, Bg, Cg, Dg = matrices(Gs)
@@ -138,6 +140,8 @@ def _generalized(i: int, G, Ws, Wu, W, block: TunableSS) -> GeneralizedPlant:
             c, d = -Ce, np.array([1.0, 0.0]) - De
         else:  # rate
             if rate_row is None:
+                if is_discrete(Gs):
+                    raise ValueError(f"plants[{i}] is discrete: give its rate as the plant's second output")
                 if abs(Dg[0, 0]) > 0:
                     raise ValueError(f"plants[{i}] has a feed-through: its rate (dy/dt) is improper; give the "
                                      "rate as the plant's second output")
@@ -346,7 +350,8 @@ def hinfstruct(plants, structure="pid", *, Ws, Wu, W=None, x0=None, n_starts: in
     ----------
     plants : a continuous python-control model (reference angle -> angle) or a non-empty list of them (e.g.
         every flight's model). For structures measuring ``"rate"`` a plant may be a 1-input 2-output StateSpace
-        [angle; rate]; a SISO strictly proper plant's rate is its output's derivative.
+        [angle; rate]; a SISO strictly proper plant's rate is its output's derivative. With a discrete
+        structure a plant may also be discrete at its ``dt`` (used as it is, e.g. an inner loop already closed).
     structure : ``"pid"`` (kp + ki/s + kd n s/(s+n), ``design.pid``'s form), ``"pi-d"`` (derivative on the
         measurement), ``"pdf"`` (kp + kd n s/(s+n)), ``"cascade"`` (angle P around a rate PID with the D-term
         low-pass at ``n``, plus a rate feed-forward with ``feedforward=True``), or a :class:`TunableSS`.
