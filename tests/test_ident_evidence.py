@@ -49,7 +49,7 @@ def test_criteria_follow_matlab_definitions_and_repr_shows_them():
     table = fit_tf(e, poles=[1, 2, 3], zeros=[0, 1])
     y = np.asarray(e.output)
     for r in table.rows:
-        n, d = y.size, r["n_poles"] + r["n_zeros"] + 1
+        n, d = y.size, r["n_poles"] + r["n_zeros"] + 2  # the delay is estimated too
         v = ((1 - r["fit_percent"] / 100) * np.linalg.norm(y - y.mean())) ** 2 / n
         assert r["loss"] == pytest.approx(v, rel=1e-6)
         assert r["aic"] == pytest.approx(n * np.log(v) + 2 * d + n * (np.log(2 * np.pi) + 1), rel=1e-9)

@@ -477,7 +477,7 @@ def _delay_for(item, delay) -> float:
 
 def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[int] | int = range(0, 4),
            delay: float | str = 0.0, fmin_hz: float | None = None, fmax_hz: float | None = None,
-           hold: str = "foh", refine: str | None = "time") -> FitTable:
+           hold: str = "foh", refine: str | None = "time+delay") -> FitTable:
     """Fit every structure (n_poles in ``poles``, n_zeros in ``zeros``, n_zeros <= n_poles) to every item of
     ``data`` (an Experiment, an FRF, or a list of either) in one parallel call into the Rust core.
 
@@ -488,18 +488,20 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
     on it); the fit percent, the criteria and :meth:`FitTable.cross_validation` use the same centred records,
     as :func:`quadhinf.ident.compare` does by default.
     Each structure is first fitted to the FRF (coherence-weighted relative error over the band, stable-by-
-    construction parametrisation: vector fitting, then Levenberg-Marquardt). On an Experiment (``refine="time"``,
-    the default) every fit then ends at the output-error optimum, the maximum-likelihood estimate under white
-    output noise and what MATLAB's ``tfest`` computes from time-domain data: Levenberg-Marquardt on y - y_hat
-    (exact discretisation with ``hold`` "foh" or "zoh", initial condition estimated, exact Jacobian from the
-    sensitivity equations), started from the best of the frequency-domain fit and the smaller neighbouring
+    construction parametrisation: vector fitting, then Levenberg-Marquardt). On an Experiment every fit then
+    ends at the output-error optimum, the maximum-likelihood estimate under white output noise and what
+    MATLAB's ``tfest`` computes from time-domain data (with ``IODelay`` free): Levenberg-Marquardt on
+    y - y_hat (exact discretisation with ``hold`` "foh" or "zoh", initial condition estimated, exact Jacobian
+    from the sensitivity equations), started from the best of the frequency-domain fit and the smaller neighbouring
     structures' optima (on a long, fast-sampled record first on its means over blocks that still resolve the
     band, then on every sample), stopped by a gradient criterion (the Gauss-Newton decrease left is below
     1e-2 of the residual variance cost / N: the parameters are within 10 % of a standard deviation of the
     optimum) or a relative-cost one (the last two accepted steps together gain less than 0.1 of it: far below
     the criteria's resolution), not an iteration cap (100 is a safety limit reported as non-convergence).
-    ``refine="time+delay"`` also estimates an input delay (0..0.5 s; in the rows' ``delay``, the ``model``
-    being the rational part); ``refine=None`` keeps the frequency-domain fits (FRF-only data always does; their
+    ``refine="time+delay"`` (the default) estimates the input delay with the rational part (0..0.5 s; in the
+    rows' ``delay`` and ``delay_std``, the ``model`` being the rational part: logged setpoints reach the
+    output through logging, scheduling and filter delays that a minimum-phase rational model cannot carry);
+    ``refine="time"`` keeps the delay at ``delay``; ``refine=None`` keeps the frequency-domain fits (FRF-only data always does; their
     rows' uncertainty then comes from the frequency-domain fit's Jacobian). The fit percent is the model
     simulated on the experiment's reference (initial state estimated) against its output. ``delay`` (s) is
     modelled as exp(-s delay); "auto" uses the estimate of :func:`quadhinf.ident.estimate_delay` (phase excess
