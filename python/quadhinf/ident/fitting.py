@@ -501,12 +501,13 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
     ``refine="time+delay"`` (the default) estimates the input delay with the rational part (0..0.5 s; in the
     rows' ``delay`` and ``delay_std``, the ``model`` being the rational part: logged setpoints reach the
     output through logging, scheduling and filter delays that a minimum-phase rational model cannot carry);
-    ``refine="time"`` keeps the delay at ``delay``; ``refine=None`` keeps the frequency-domain fits (FRF-only data always does; their
-    rows' uncertainty then comes from the frequency-domain fit's Jacobian). The fit percent is the model
-    simulated on the experiment's reference (initial state estimated) against its output. ``delay`` (s) is
-    modelled as exp(-s delay); "auto" uses the estimate of :func:`quadhinf.ident.estimate_delay` (phase excess
-    over minimum-phase models) where it is significant. Rows carry the evidence (``aic``, ``bic``, ``fpe``,
-    ``bic_eff``) and the uncertainty (``dc_gain_std``, ``pole_std``, ``zero_std``) described in
+    ``refine="time"`` keeps the delay at ``delay``; ``refine=None`` keeps the frequency-domain fits (FRF-only
+    data always does; their rows' uncertainty then comes from the frequency-domain fit's Jacobian). The fit
+    percent is the model simulated on the experiment's reference (initial state estimated) against its output.
+    ``delay`` (s) is modelled as exp(-s delay) (the start of the estimate with the default ``refine``); "auto"
+    uses the estimate of :func:`quadhinf.ident.estimate_delay` (phase excess over minimum-phase models) where it
+    is significant. Rows carry the evidence (``aic``, ``bic``, ``fpe``, ``bic_eff``) and the uncertainty
+    (``dc_gain_std``, ``pole_std``, ``zero_std``, ``delay_std``) described in
     :class:`FitTable`. One parallel task per fit; the rows do not depend on the thread count.
     """
     items = _items(data)
