@@ -28,6 +28,7 @@ import numpy as np
 
 from quadhinf import _core
 from quadhinf._lti import as_ss, is_discrete, matrices
+from quadhinf._validate import as_int, as_positive, as_seed
 from quadhinf.design.hinfstruct_blocks import (
     TunableSS,
     cascade_block,
@@ -42,18 +43,6 @@ __all__ = ["CONSTRAINTS", "STRUCTURES", "StructuredDesign", "hinfstruct", "struc
 
 #: Names accepted as ``structure``.
 STRUCTURES = ("pid", "pi-d", "pdf", "cascade")
-
-
-def _int(name: str, v, minimum: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {v!r}")
-    return int(v)
-
-
-def _pos(name: str, v) -> float:
-    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (v > 0 and math.isfinite(v)):
-        raise ValueError(f"{name} must be a positive finite number, got {v!r}")
-    return float(v)
 
 
 def structure_block(structure, *, n: float = 100.0, tune_n: bool = False, dt: float | None = None,
@@ -171,7 +160,7 @@ def _constraints(constraints) -> tuple:
     for name, v in constraints.items():
         if name not in CONSTRAINTS:
             raise ValueError(f"constraints: unknown key {name!r}; use {CONSTRAINTS}")
-        v = _pos(f"constraints[{name!r}]", v)
+        v = as_positive(f"constraints[{name!r}]", v)
         if name == "max_sensitivity":
             out.append((name, 0, v, math.inf))
         elif name == "max_complementary":
@@ -376,10 +365,10 @@ def hinfstruct(plants, structure="pid", *, Ws, Wu, W=None, x0=None, n_starts: in
     """
     block = structure_block(structure, n=n, tune_n=tune_n, dt=dt, feedforward=feedforward)
     dt = block.dt
-    n_starts = _int("n_starts", n_starts, 1)
-    seed = _int("seed", seed, 0)
-    max_iter = _int("max_iter", max_iter, 1)
-    per_decade = _int("per_decade", per_decade, 4)
+    n_starts = as_int("n_starts", n_starts, minimum=1)
+    seed = as_seed(seed)
+    max_iter = as_int("max_iter", max_iter, minimum=1)
+    per_decade = as_int("per_decade", per_decade, minimum=4)
     if isinstance(spread, bool) or not isinstance(spread, numbers.Real) or not (0 <= spread < 10):
         raise ValueError(f"spread must be in [0, 10), got {spread!r}")
     models = _plant_list(plants)
@@ -391,7 +380,7 @@ def hinfstruct(plants, structure="pid", *, Ws, Wu, W=None, x0=None, n_starts: in
                             np.ascontiguousarray(D), P.nw, P.ny, dt))
     tp = block.tape()
     cons = _constraints(constraints)
-    penalty = _pos("penalty", penalty)
+    penalty = as_positive("penalty", penalty)
     data = _ProblemData(tuple(core_plants), (tp.code, tp.a, tp.b, tp.value, *tp.entries), block.names,
                         (block.nk, block.ny, 1), tuple(block.lower), tuple(block.upper), per_decade, cons, penalty)
     problem = data.build()

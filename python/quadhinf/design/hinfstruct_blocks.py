@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
+from quadhinf._validate import as_real
+
 __all__ = [
     "INPUTS", "Expr", "Param", "TunableSS", "cascade_block", "exp", "pdf_block", "pi_d_block", "pid_block",
     "realp", "sqrt", "tan",
@@ -33,12 +35,6 @@ __all__ = [
 INPUTS = ("e", "r", "y", "rate")
 
 _CODES = {"const": 0, "param": 1, "add": 2, "sub": 3, "mul": 4, "div": 5, "neg": 6, "exp": 7, "tan": 8, "sqrt": 9}
-
-
-def _real(name: str, v) -> float:
-    if isinstance(v, bool) or not isinstance(v, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {type(v).__name__}")
-    return float(v)
 
 
 class Expr:
@@ -53,7 +49,7 @@ class Expr:
     def wrap(v) -> Expr:
         if isinstance(v, Expr):
             return v
-        x = _real("expression operand", v)
+        x = as_real("expression operand", v)
         if not math.isfinite(x):
             raise ValueError(f"expression constants must be finite, got {x}")
         return Expr("const", (), x)
@@ -139,9 +135,9 @@ class Param(Expr):
         if not isinstance(name, str) or not name:
             raise TypeError(f"a parameter needs a non-empty str name, got {name!r}")
         self.name = name
-        self.init = _real(f"{name} init", init)
-        self.lower = _real(f"{name} lower", lower)
-        self.upper = _real(f"{name} upper", upper)
+        self.init = as_real(f"{name} init", init)
+        self.lower = as_real(f"{name} lower", lower)
+        self.upper = as_real(f"{name} upper", upper)
         if math.isnan(self.lower) or math.isnan(self.upper) or not self.lower < self.upper:
             raise ValueError(f"bounds of {name}: lower {self.lower} must be below upper {self.upper} (the bounds "
                              "leave no value to tune)")
@@ -187,7 +183,7 @@ def _matrix(name: str, m, shape: tuple[int, int] | None) -> list[list]:
     for row in rows:
         for v in row:
             if not isinstance(v, Expr):
-                x = _real(f"{name} entry", v)
+                x = as_real(f"{name} entry", v)
                 if not math.isfinite(x):
                     raise ValueError(f"{name} has a non-finite entry {x}")
     return rows
@@ -227,7 +223,7 @@ class TunableSS:
         self.inputs = inputs
         self.nk, self.ny = nk, ny
         if dt is not None:
-            dt = _real("dt", dt)
+            dt = as_real("dt", dt)
             if not (dt > 0 and math.isfinite(dt)):
                 raise ValueError(f"dt must be a positive sample time (s) or None, got {dt}")
         self.dt = dt
@@ -269,7 +265,7 @@ class TunableSS:
             unknown = set(values) - set(self.names)
             if unknown:
                 raise ValueError(f"x0: unknown parameter(s) {sorted(unknown)}; the block has {list(self.names)}")
-            return np.array([_real(f"x0[{p.name!r}]", values.get(p.name, p.init)) for p in self.params])
+            return np.array([as_real(f"x0[{p.name!r}]", values.get(p.name, p.init)) for p in self.params])
         v = np.asarray(values, dtype=float).ravel()
         if v.size != len(self.params):
             raise ValueError(f"x0 needs {len(self.params)} values ({list(self.names)}), got {v.size}")
@@ -347,7 +343,7 @@ class TunableSS:
         have); give other blocks in discrete form directly."""
         if self.dt is not None:
             raise ValueError("the block is already discrete")
-        dt = _real("dt", dt)
+        dt = as_real("dt", dt)
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"dt must be a positive sample time (s), got {dt}")
         nk = self.nk
@@ -379,7 +375,7 @@ def _gain(name: str, init: float, lower: float = 0.0) -> Param:
 
 
 def _filter(n, tune_n: bool):
-    n = _real("n", n)
+    n = as_real("n", n)
     if not (n > 0 and math.isfinite(n)):
         raise ValueError(f"n (derivative filter, rad/s) must be positive, got {n}")
     return Param("n", n, lower=0.0) if tune_n else n

@@ -17,20 +17,18 @@ use crate::design::nonsmooth::{bfgs, BfgsOptions, Bounds};
 use crate::design::tunable::{BlockValue, TunableSs};
 use crate::error::{invalid, QuadError, Result};
 use crate::linalg::{eigenvalues, C64};
+use crate::lti::{StateSpace, TimeBase};
 use crate::sim::rng::Rng;
 
-/// A generalized plant x' = A x + B [w; u], [z; y] = C x + D [w; u] (or discrete with sample time `dt`).
+/// A generalized plant x' = A x + B [w; u], [z; y] = C x + D [w; u] (or discrete with sample time `dt`): the one
+/// state-space model (`lti::StateSpace`, with its time base) and the partition of its inputs and outputs.
 #[derive(Debug, Clone)]
 pub struct GenPlant {
-    pub a: DMatrix<f64>,
-    pub b: DMatrix<f64>,
-    pub c: DMatrix<f64>,
-    pub d: DMatrix<f64>,
+    pub sys: StateSpace,
     pub nw: usize,
     pub nu: usize,
     pub nz: usize,
     pub ny: usize,
-    pub dt: Option<f64>,
 }
 
 impl GenPlant {
@@ -44,110 +42,57 @@ impl GenPlant {
         ny: usize,
         dt: Option<f64>,
     ) -> Result<Self> {
-        let n = a.nrows();
-        if a.ncols() != n || b.nrows() != n || c.ncols() != n {
+        let sys = TimeBase::new(dt)
+            .and_then(|time| StateSpace::new(a, b, c, d, time))
+            .map_err(|e| match e {
+                QuadError::InvalidInput(m) => QuadError::InvalidInput(format!("plant: {m}")),
+                other => other,
+            })?;
+        let (ni, no) = (sys.inputs(), sys.outputs());
+        if nw == 0 || nw >= ni {
             return invalid(format!(
-                "plant: A {}x{}, B {}x{}, C {}x{} are not conformable",
-                a.nrows(),
-                a.ncols(),
-                b.nrows(),
-                b.ncols(),
-                c.nrows(),
-                c.ncols()
+                "plant: nw = {nw} exogenous inputs leaves no control input among {ni} inputs"
             ));
         }
-        if d.nrows() != c.nrows() || d.ncols() != b.ncols() {
+        if ny == 0 || ny >= no {
             return invalid(format!(
-                "plant: D must be {}x{}, got {}x{}",
-                c.nrows(),
-                b.ncols(),
-                d.nrows(),
-                d.ncols()
+                "plant: ny = {ny} measurements leaves no error output among {no} outputs"
             ));
         }
-        if nw == 0 || nw >= b.ncols() {
-            return invalid(format!(
-                "plant: nw = {nw} exogenous inputs leaves no control input among {} inputs",
-                b.ncols()
-            ));
-        }
-        if ny == 0 || ny >= c.nrows() {
-            return invalid(format!(
-                "plant: ny = {ny} measurements leaves no error output among {} outputs",
-                c.nrows()
-            ));
-        }
-        for (name, m) in [("A", &a), ("B", &b), ("C", &c), ("D", &d)] {
-            if m.iter().any(|v| !v.is_finite()) {
-                return invalid(format!("plant: {name} has a non-finite entry"));
-            }
-        }
-        if let Some(t) = dt {
-            if !(t > 0.0 && t.is_finite()) {
-                return invalid(format!("plant: dt must be positive (s), got {t}"));
-            }
-        }
-        let (nu, nz) = (b.ncols() - nw, c.nrows() - ny);
         Ok(Self {
-            a,
-            b,
-            c,
-            d,
+            sys,
             nw,
-            nu,
-            nz,
+            nu: ni - nw,
+            nz: no - ny,
             ny,
-            dt,
         })
     }
 
+    /// The sample time (s), `None` for a continuous plant.
+    pub fn dt(&self) -> Option<f64> {
+        self.sys.dt()
+    }
+
     fn point(&self, omega: f64) -> C64 {
-        match self.dt {
-            None => C64::new(0.0, omega),
-            Some(t) => C64::new(0.0, omega * t).exp(),
-        }
+        self.sys.time().point(omega)
     }
 
     /// P at frequency `omega` (rad/s), row-major (nz + ny) x (nw + nu).
     pub fn response(&self, omega: f64) -> Result<Vec<C64>> {
-        let n = self.a.nrows();
-        let (p, m) = (self.c.nrows(), self.b.ncols());
-        let mut out: Vec<C64> = (0..p * m)
-            .map(|k| C64::new(self.d[(k / m, k % m)], 0.0))
-            .collect();
-        if n == 0 {
-            return Ok(out);
-        }
-        let s = self.point(omega);
-        let mut lhs = self.a.map(|v| C64::new(-v, 0.0));
-        for i in 0..n {
-            lhs[(i, i)] += s;
-        }
-        let x = lhs
-            .lu()
-            .solve(&self.b.map(|v| C64::new(v, 0.0)))
-            .ok_or_else(|| {
-                QuadError::Numerical(format!("plant has a pole at omega = {omega} rad/s"))
-            })?;
-        for i in 0..p {
-            for j in 0..m {
-                let mut acc = C64::new(0.0, 0.0);
-                for k in 0..n {
-                    acc += x[(k, j)] * self.c[(i, k)];
-                }
-                out[i * m + j] += acc;
-            }
-        }
-        Ok(out)
+        let g = self.sys.eval(self.point(omega)).map_err(|_| {
+            QuadError::Numerical(format!("plant has a pole at omega = {omega} rad/s"))
+        })?;
+        let (p, m) = (g.nrows(), g.ncols());
+        Ok((0..p * m).map(|k| g[(k / m, k % m)]).collect())
     }
 
     /// The default grid: `per_decade` points per decade from 1/100 of the slowest pole to 100 times the
     /// fastest (continuous) or to the Nyquist frequency (discrete).
     pub fn default_grid(&self, per_decade: usize) -> Result<Vec<f64>> {
-        let ev = eigenvalues(&self.a)?;
+        let ev = self.sys.poles()?;
         let mags: Vec<f64> = ev
             .iter()
-            .map(|l| match self.dt {
+            .map(|l| match self.dt() {
                 None => l.norm(),
                 Some(t) => {
                     if l.norm() > 0.0 {
@@ -166,7 +111,7 @@ impl GenPlant {
             let mx = mags.iter().cloned().fold(0.0, f64::max);
             (mn / 100.0, mx * 100.0)
         };
-        if let Some(t) = self.dt {
+        if let Some(t) = self.dt() {
             hi = std::f64::consts::PI / t;
             lo = lo.min(hi * 1e-4);
         }
@@ -199,7 +144,7 @@ impl PlantGrid {
         {
             return invalid("frequency grid: must be positive and strictly increasing");
         }
-        if let Some(t) = plant.dt {
+        if let Some(t) = plant.dt() {
             if omega[omega.len() - 1] > std::f64::consts::PI / t * (1.0 + 1e-12) {
                 return invalid(
                     "frequency grid: exceeds the Nyquist frequency of the discrete plant",
@@ -403,11 +348,11 @@ fn sigma(t: &[C64], nz: usize, nw: usize, vectors: bool) -> (f64, Vec<C64>, Vec<
 /// Closed-loop stability from the poles of the interconnection; returns the spectral abscissa (continuous)
 /// or radius (discrete), infinite when the loop is not well posed.
 fn closed_loop_abscissa(pl: &GenPlant, bv: &BlockValue) -> Result<(f64, Vec<C64>)> {
-    let (n, nk) = (pl.a.nrows(), bv.a.nrows());
+    let (n, nk) = (pl.sys.order(), bv.a.nrows());
     let (nw, nz, ny) = (pl.nw, pl.nz, pl.ny);
-    let b2 = pl.b.columns(nw, 1);
-    let c2 = pl.c.rows(nz, ny);
-    let d22 = pl.d.view((nz, nw), (ny, 1));
+    let b2 = pl.sys.b().columns(nw, 1);
+    let c2 = pl.sys.c().rows(nz, ny);
+    let d22 = pl.sys.d().view((nz, nw), (ny, 1));
     let r = 1.0 - (&bv.d * d22)[(0, 0)];
     if r.abs() < 1e-12 {
         return Ok((f64::INFINITY, Vec::new()));
@@ -416,7 +361,7 @@ fn closed_loop_abscissa(pl: &GenPlant, bv: &BlockValue) -> Result<(f64, Vec<C64>
     let rr = DMatrix::<f64>::identity(ny, ny) + d22 * &bv.d / r;
     let mut acl = DMatrix::<f64>::zeros(n + nk, n + nk);
     acl.view_mut((0, 0), (n, n))
-        .copy_from(&(&pl.a + b2 * &bv.d * &rr * c2));
+        .copy_from(&(pl.sys.a() + b2 * &bv.d * &rr * c2));
     if nk > 0 {
         acl.view_mut((0, n), (n, nk)).copy_from(&(b2 * &bv.c / r));
         acl.view_mut((n, 0), (nk, n)).copy_from(&(&bv.b * &rr * c2));
@@ -427,7 +372,7 @@ fn closed_loop_abscissa(pl: &GenPlant, bv: &BlockValue) -> Result<(f64, Vec<C64>
         return Ok((f64::INFINITY, Vec::new()));
     }
     let ev = eigenvalues(&acl)?;
-    let a = match pl.dt {
+    let a = match pl.dt() {
         None => ev.iter().map(|l| l.re).fold(f64::NEG_INFINITY, f64::max),
         Some(_) => ev.iter().map(|l| l.norm()).fold(0.0, f64::max),
     };
@@ -735,7 +680,7 @@ impl Problem {
                     "plants[{i}] has other w/z dimensions than plants[0]"
                 ));
             }
-            if p.dt != plants[0].plant.dt {
+            if p.dt() != plants[0].plant.dt() {
                 return invalid(format!(
                     "plants[{i}] has another sample time than plants[0]"
                 ));
@@ -757,7 +702,7 @@ impl Problem {
     fn eval_plant(&self, pg: &PlantGrid, bv: &BlockValue, grad: bool) -> Result<PlantEval> {
         let pl = &pg.plant;
         let (abscissa, poles) = closed_loop_abscissa(pl, bv)?;
-        let stable = match pl.dt {
+        let stable = match pl.dt() {
             None => abscissa < 0.0,
             Some(_) => abscissa < 1.0,
         };
@@ -777,7 +722,7 @@ impl Problem {
             m: Vec::new(),
             y: Vec::new(),
         };
-        let res = resonances(&poles, pl.dt);
+        let res = resonances(&poles, pl.dt());
         // channel None: the stacked norm; Some(c): loop constraint c
         let value = |ch: Option<usize>, p: &[C64], w: f64, scratch: &mut Scratch| -> Option<f64> {
             let bf = block_at(bv, pl.point(w), scratch)?;
@@ -951,7 +896,7 @@ impl Problem {
         self.bounds.to_z(x0, "x0", &self.names)?;
         let ev = self.evaluate(x0, false)?;
         if let Some((i, e)) = ev.iter().enumerate().find(|(_, e)| !e.stable) {
-            let what = if self.plants[i].plant.dt.is_some() {
+            let what = if self.plants[i].plant.dt().is_some() {
                 "spectral radius"
             } else {
                 "spectral abscissa"
