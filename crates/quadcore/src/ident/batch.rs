@@ -148,6 +148,10 @@ fn output_error_fits(
         .collect()
 }
 
+/// Levenberg-Marquardt cap and tolerance of the frequency-domain fits when they start output-error fits.
+const START_LM_ITERATIONS: usize = 30;
+const START_TOLERANCE: f64 = 1e-6;
+
 /// Samples per kept sample in the coarse stage of the output-error fits: the kept rate stays at least
 /// `COARSE_RATE` times the highest frequency the item's data weigh, so the decimated record still resolves the
 /// excited band (the first-order hold's interpolation error there is then about 1 %).
@@ -197,8 +201,15 @@ fn fit_and_judge(
     fit: &FitOptions,
     sim: &SimOptions,
 ) -> Vec<FitRow> {
-    let mut fits = fit_item(item, structs, fit);
-    if let (Some(r), true) = (record, fit.refine_time > 0) {
+    let refine = record.is_some() && fit.refine_time > 0;
+    // Frequency-domain fits that only start the output-error ones need not be polished to 1e-9.
+    let start_opts = FitOptions {
+        lm_iterations: fit.lm_iterations.min(START_LM_ITERATIONS),
+        tolerance: fit.tolerance.max(START_TOLERANCE),
+        ..fit.clone()
+    };
+    let mut fits = fit_item(item, structs, if refine { &start_opts } else { fit });
+    if let (Some(r), true) = (record, refine) {
         fits = output_error_fits(fits, structs, r, fit, sim, coarse_decimation(item, r.dt));
     }
     let mut fps: Vec<Option<Result<f64>>> = vec![None; fits.len()];

@@ -77,6 +77,10 @@ pub struct OeOptions {
     /// drifting along a direction the data do not determine, such as a superfluous pole moving off to
     /// infinity).
     pub cost_tol: f64,
+    /// Stall criterion: converged when the last `STALL_STEPS` accepted steps together lowered the cost by less
+    /// than this fraction of the residual variance (a slow crawl along a valley the data hardly determine, e.g.
+    /// a superfluous fast pole trading places with the delay: a change of the log-likelihood below one half).
+    pub stall_tol: f64,
     /// Estimate the input delay too (within 0..=`MAX_DELAY` s).
     pub fit_delay: bool,
     /// Coarse-to-fine: with `decimate` > 1 the fit first converges on the record's means over blocks of
@@ -93,6 +97,7 @@ impl Default for OeOptions {
             max_iter: 100,
             grad_tol: 1e-2,
             cost_tol: 0.1,
+            stall_tol: 1.0,
             fit_delay: false,
             decimate: 1,
         }
@@ -928,11 +933,13 @@ pub fn fit_output_error(
     let (ud, yd) = (means(u), means(y));
     let coarse = OeOptions {
         decimate: 1,
+        max_iter: opts.max_iter.min(COARSE_MAX_ITER),
         ..*opts
     };
     // The starts compete on the block means; the whole record continues from the winner's optimum (all
     // the starts again only if the coarse stage failed).
     let (mut f, coarse_it) = match lm_fit(starts, &ud, &yd, dt * d as f64, sim, &coarse) {
+        // Converged or not, the coarse optimum is the start (the whole record's criteria decide).
         Ok(c) => {
             let it = c.lm_iterations;
             (lm_fit(std::slice::from_ref(&c), u, y, dt, sim, opts)?, it)
@@ -942,6 +949,12 @@ pub fn fit_output_error(
     f.lm_iterations += coarse_it;
     Ok(f)
 }
+
+/// Accepted steps the stall criterion of [`OeOptions`] sums over.
+const STALL_STEPS: usize = 5;
+
+/// Iteration cap of the coarse stage (a start for the whole record, not an estimate).
+const COARSE_MAX_ITER: usize = 40;
 
 /// Fewest samples of a decimated record for the coarse stage of [`fit_output_error`].
 const COARSE_MIN_SAMPLES: usize = 2000;
@@ -1014,6 +1027,9 @@ fn lm_fit(
     };
     let mt = prob.n_theta(np);
     let mut mu = 1e-4;
+    // Nielsen's damping update: mu follows the gain ratio of each accepted step, grows by nu (doubling) on
+    // each rejection.
+    let mut nu = 2.0;
     let mut iterations = 0;
     let mut converged = false;
     let mut reason = format!("not converged: {} iterations reached", opts.max_iter);
@@ -1083,9 +1099,19 @@ fn lm_fit(
             };
             if let Some(c) = prob.evaluate(q, delay) {
                 if c.cost < pt.cost {
+                    // Decrease the Gauss-Newton model predicts for this damped step: h'g + mu h'Dh.
+                    let pred: f64 = (0..mt)
+                        .map(|i| step[i] * (grad[i] + mu * g[i * mt + i].max(1e-12) * step[i]))
+                        .sum();
+                    let rho = if pred > 0.0 {
+                        (pt.cost - c.cost) / pred
+                    } else {
+                        1.0
+                    };
                     let gain = (pt.cost - c.cost) / variance;
                     pt = c;
-                    mu = (mu / 4.0).max(1e-9);
+                    mu = (mu * (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3))).max(1e-9);
+                    nu = 2.0;
                     gains.push(gain);
                     if gains.len() >= 2
                         && gains[gains.len() - 2..].iter().sum::<f64>() < opts.cost_tol
@@ -1096,10 +1122,18 @@ fn lm_fit(
                         reason = "converged (relative cost criterion)".into();
                         break 'outer;
                     }
+                    if gains.len() >= STALL_STEPS
+                        && gains[gains.len() - STALL_STEPS..].iter().sum::<f64>() < opts.stall_tol
+                    {
+                        converged = true;
+                        reason = "converged (stalled: progress below the stall tolerance)".into();
+                        break 'outer;
+                    }
                     break;
                 }
             }
-            mu *= 4.0;
+            mu *= nu;
+            nu *= 2.0;
             if mu > 1e10 {
                 // No step lowers the cost: a minimum to rounding level even though the decrement is not tiny.
                 converged = true;
