@@ -2,6 +2,7 @@
 on it (``autopilot.nonlinear``), and Ctrl-C during a long simulated flight."""
 
 import _thread
+import signal
 import threading
 import time
 
@@ -69,11 +70,17 @@ def test_fly_rate_controller_validates():
 
 
 def test_simulate_flight_is_interruptible():
+    # A shell starts background jobs (CI) with SIGINT ignored, and interrupt_main() then does nothing: install
+    # Python's own handler for this test, as an interactive session has it.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(0.05, _thread.interrupt_main)
     start = time.monotonic()
-    with pytest.raises(KeyboardInterrupt):
-        timer.start()
-        simulate_flight(lambda t: 0.0 * t, duration=600.0, seed=1)
-        time.sleep(5.0)  # a flight that ended before the interrupt: it still lands inside this block
-    timer.cancel()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            timer.start()
+            simulate_flight(lambda t: 0.0 * t, duration=600.0, seed=1)
+            time.sleep(5.0)  # a flight that ended before the interrupt: it still lands inside this block
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, previous)
     assert time.monotonic() - start < 5.0
