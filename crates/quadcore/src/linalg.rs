@@ -380,8 +380,10 @@ pub fn expm(a: &DMatrix<f64>) -> Result<DMatrix<f64>> {
 }
 
 /// Runs `kernel` compiled for AVX2 when the CPU has it, else as compiled for the baseline target: the one place
-/// that picks the SIMD variant. `kernel` should be a closure over an `#[inline(always)]` function, so that its body
-/// is inlined into (and vectorised for) the AVX2-enabled frame.
+/// that picks the SIMD variant. `kernel` should be an `#[inline(always)]` closure over an `#[inline(always)]`
+/// function, so that its body is inlined into (and vectorised for) the AVX2-enabled frame: left to the inliner, a
+/// large closure stays out of line, compiled for the baseline, and the AVX2 frame only calls it (the Monte-Carlo
+/// lanes ran at half speed that way).
 #[inline(always)]
 pub fn vectorised<R>(kernel: impl FnOnce() -> R) -> R {
     #[cfg(target_arch = "x86_64")]

@@ -39,7 +39,10 @@ pub fn spectral_radius(m: &DMatrix<f64>) -> Result<f64> {
 
 /// `Some(true)` when a power of `m` certifies rho < 1; `None` when the powers do not decide.
 fn power_certificate(m: &[f64], n: usize) -> Option<bool> {
-    crate::linalg::vectorised(|| power_certificate_kernel(m, n))
+    crate::linalg::vectorised(
+        #[inline(always)]
+        || power_certificate_kernel(m, n),
+    )
 }
 
 #[inline(always)]

@@ -228,7 +228,10 @@ impl<const N: usize> LaneState<'_, N> {
 impl LinearMc {
     /// LANES prepared runs of plant order N; `p.len() == LANES`.
     pub(super) fn simulate_lanes<const N: usize>(&self, p: &mut [Prepared]) -> [RunMetrics; L] {
-        crate::linalg::vectorised(|| self.lanes_kernel::<N>(p))
+        crate::linalg::vectorised(
+            #[inline(always)]
+            || self.lanes_kernel::<N>(p),
+        )
     }
 
     #[inline(always)]
