@@ -4,7 +4,8 @@
 
 1. 17 flights (8 pitch + 9 roll from quadhinf.datasets.paper_flights) x 15 structures in one fit_tf call,
    FRF estimation, output-error (maximum-likelihood) fits and fit-percent simulations included; target <= 1.5 s
-   on 2 cores (the frequency-domain fits alone, refine=None, printed too).
+   on 2 cores (the frequency-domain fits alone, refine=None, printed too). Then one 3-pole output-error fit
+   (refine="time") against scipy.optimize.least_squares on the same problem, as a ratio.
 2. One 3-pole fit to 400 noisy frequency points: quadhinf's core vs skrf.VectorFitting on the same data and
    pole count (strictly proper: 3 poles / 2 zeros vs skrf without constant term), unit weights for both, RMS
    error |G - H| reported for both; target >= 50x faster at equal or lower RMS error.
@@ -35,10 +36,17 @@ def campaign() -> None:
 
         flights = [chirp_flight(TRUTHS["3p"], seed=i) for i in range(17)]
         src = "synthetic"
-    t = best_of(lambda: fit_tf(flights, refine="time"), 3)
+    import os
+    import time
+
+    t = best_of(lambda: fit_tf(flights), 3)
+    c0 = time.process_time()
+    fit_tf(flights)
+    cpu = time.process_time() - c0
     tf = best_of(lambda: fit_tf(flights, refine=None), 3)
     n = sum(len(f) for f in flights)
-    print(f"campaign ({src}): {len(flights)} flights ({n} samples) x 15 structures, output error: {t * 1e3:.0f} ms "
+    print(f"campaign ({src}): {len(flights)} flights ({n} samples) x 15 structures, default fit_tf (maximum "
+          f"likelihood, delay estimated): {t * 1e3:.0f} ms wall, {cpu:.2f} s CPU on {os.cpu_count()} cores "
           f"(target 1500 ms: ratio {t / 1.5:.2f}); frequency-domain fits only: {tf * 1e3:.0f} ms")
     # What the same simulations cost with python-control: forced_response per model on its flight.
     table = fit_tf(flights[:1], poles=3, zeros=0)
@@ -61,9 +69,10 @@ def output_error_vs_scipy() -> None:
 
     sys.path.insert(0, "tests")
     from ident_synth import TRUTHS, chirp_flight
+    from quadhinf.ident.fitting import centred
 
     e = chirp_flight(TRUTHS["3p"], seed=1, noise=0.02, periods=1, period_s=60.0)
-    u, y, dt = np.asarray(e.reference), np.asarray(e.output), e.dt
+    (u, y), dt = centred(e), e.dt  # the records fit_tf works on
     start = fit_tf(e, poles=3, zeros=0, refine=None).rows[0]
     t_ours = best_of(lambda: fit_tf(e, poles=3, zeros=0, refine="time"), 3)
     ours = fit_tf(e, poles=3, zeros=0, refine="time").rows[0]
