@@ -1,5 +1,6 @@
-"""The same data give bit-identical fit rows whatever the thread count (one rayon task per fit, fixed order of
-every sum): the batch run in subprocesses with RAYON_NUM_THREADS=1 and 2, every number of every row compared."""
+"""The fit batch in subprocesses: the same data give bit-identical rows whatever the thread count (one rayon task
+per fit, a fixed order of every sum; RAYON_NUM_THREADS=1 and 2, every number of every row compared), and Ctrl-C
+stops a running batch."""
 
 import os
 import subprocess
@@ -40,3 +41,27 @@ def test_rows_are_bit_identical_on_one_and_two_threads():
     one, two = _run(1), _run(2)
     assert one.split()[0] == "24"
     assert one == two
+
+
+INTERRUPT = r"""
+import os, signal, sys, threading, traceback
+from quadhinf.datasets import paper_flights
+from quadhinf.ident import fit_tf
+
+flights = paper_flights("pitch") + paper_flights("roll")
+threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT)).start()
+try:
+    fit_tf(flights)
+except KeyboardInterrupt as exc:
+    print("raised in:", traceback.extract_tb(exc.__traceback__)[-1].line)
+else:
+    print("not interrupted")
+"""
+
+
+def test_ctrl_c_interrupts_a_fit_batch():
+    # The KeyboardInterrupt comes out of the core call itself (the batch checks for Ctrl-C between its fits),
+    # not from the next Python line once the whole campaign has been fitted.
+    out = subprocess.run([sys.executable, "-c", INTERRUPT], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "raised in:" in out.stdout and "_core.ident_identify" in out.stdout, out.stdout

@@ -10,6 +10,9 @@ use pyo3::types::{PyDict, PyList};
 use quadcore::ident::{
     self, Averaging, FitItem, FitOptions, FitRow, Frf, FrfOptions, Hold, Record, SimOptions, TfFit,
 };
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::Duration;
 
 fn frf_dict<'py>(py: Python<'py>, f: &Frf) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
@@ -110,7 +113,47 @@ fn fit_options(
         delay,
         refine_time,
         refine_delay,
+        cancel: None,
     })
+}
+
+/// Runs a batch `job` with the GIL released on a helper thread while this (the main) thread checks for Ctrl-C
+/// between waits, as the Monte-Carlo's batches do between theirs: on an interrupt the batch's cancel flag stops
+/// the fits not yet started and the KeyboardInterrupt is raised.
+fn interruptible<T: Send>(
+    py: Python<'_>,
+    fit: &mut FitOptions,
+    job: impl FnOnce(&FitOptions) -> T + Send,
+) -> PyResult<T> {
+    let flag = Arc::new(AtomicBool::new(false));
+    fit.cancel = Some(flag.clone());
+    let fit = &*fit;
+    let mut py_err: Option<PyErr> = None;
+    let out = py.allow_threads(|| {
+        std::thread::scope(|scope| {
+            let (tx, rx) = mpsc::channel();
+            let worker = scope.spawn(move || {
+                let r = job(fit);
+                let _ = tx.send(());
+                r
+            });
+            while let Err(mpsc::RecvTimeoutError::Timeout) =
+                rx.recv_timeout(Duration::from_millis(50))
+            {
+                if py_err.is_none() {
+                    if let Err(e) = Python::with_gil(|py| py.check_signals()) {
+                        py_err = Some(e);
+                        flag.store(true, Ordering::Relaxed);
+                    }
+                }
+            }
+            worker.join()
+        })
+    });
+    if let Some(e) = py_err {
+        return Err(e);
+    }
+    out.map_err(|_| PyValueError::new_err("identification batch panicked"))
 }
 
 /// H1 frequency-response estimate of reference `u` -> output `y` (sample time `dt`, s).
@@ -254,7 +297,7 @@ fn identify<'py>(
         }
     }
     let delays = delays.unwrap_or_else(|| vec![0.0; n]);
-    let fit = fit_options(
+    let mut fit = fit_options(
         vf_iterations,
         lm_iterations,
         tolerance,
@@ -266,9 +309,10 @@ fn identify<'py>(
         hold: hold.0,
         estimate_initial,
     };
-    let (frfs, rows) = py
-        .allow_threads(|| ident::identify(&recs, &fopts, &delays, &structs, &fit, &sim))
-        .map_err(to_py)?;
+    let (frfs, rows) = interruptible(py, &mut fit, |f| {
+        ident::identify(&recs, &fopts, &delays, &structs, f, &sim)
+    })?
+    .map_err(to_py)?;
     let fl = PyList::empty(py);
     for f in &frfs {
         fl.append(frf_dict(py, f)?)?;
@@ -318,7 +362,7 @@ fn fit_batch<'py>(
             delay,
         });
     }
-    let fit = fit_options(
+    let mut fit = fit_options(
         vf_iterations,
         lm_iterations,
         tolerance,
@@ -330,7 +374,7 @@ fn fit_batch<'py>(
         hold: hold.0,
         estimate_initial,
     };
-    let rows = py.allow_threads(|| ident::fit_batch(&its, &structs, &fit, &sim));
+    let rows = interruptible(py, &mut fit, |f| ident::fit_batch(&its, &structs, f, &sim))?;
     let rl = PyList::empty(py);
     for r in &rows {
         rl.append(row_dict(py, r)?)?;

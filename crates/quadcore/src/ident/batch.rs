@@ -5,7 +5,7 @@ use super::fitting::{FitData, FitOptions, TfFit};
 use super::frf::{estimate_frf, Frf, FrfOptions};
 use super::output_error::{extend, fit_output_error, OeOptions};
 use super::simulate::{fit_percents, SimOptions};
-use crate::error::{invalid, Result};
+use crate::error::{invalid, QuadError, Result};
 use nalgebra::Complex;
 use rayon::prelude::*;
 
@@ -125,6 +125,9 @@ fn output_error_fits(
             .par_iter()
             .with_max_len(1)
             .map(|&i| {
+                if fit.cancelled() {
+                    return Err(QuadError::Interrupted);
+                }
                 let (np, nz) = structs[i];
                 let mut starts: Vec<TfFit> = fd[i].as_ref().ok().cloned().into_iter().collect();
                 for (k, s) in structs.iter().enumerate() {
@@ -201,6 +204,19 @@ fn fit_and_judge(
     fit: &FitOptions,
     sim: &SimOptions,
 ) -> Vec<FitRow> {
+    if fit.cancelled() {
+        return structs
+            .iter()
+            .map(|&(np, nz)| FitRow {
+                item: index,
+                n_poles: np,
+                n_zeros: nz,
+                fit: Err(QuadError::Interrupted),
+                fit_percent: None,
+                frf_error: f64::NAN,
+            })
+            .collect();
+    }
     let refine = record.is_some() && fit.refine_time > 0;
     // Frequency-domain fits that only start the output-error ones need not be polished to 1e-9.
     let start_opts = FitOptions {
@@ -298,6 +314,9 @@ pub fn identify(
         let rows = fit_and_judge(&item, Some(r), i, structs, fit, sim);
         Ok((f, rows))
     });
+    if fit.cancelled() {
+        return Err(QuadError::Interrupted);
+    }
     let mut frfs = Vec::with_capacity(done.len());
     let mut rows = Vec::with_capacity(done.len() * structs.len());
     for (i, d) in done.into_iter().enumerate() {

@@ -34,6 +34,18 @@ pub struct FitOptions {
     pub refine_time: usize,
     /// Estimate the input delay in the time-domain refinement.
     pub refine_delay: bool,
+    /// Set by another thread (Ctrl-C in the binding) to stop a batch: fits not yet started fail with
+    /// `QuadError::Interrupted`.
+    pub cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+}
+
+impl FitOptions {
+    /// Whether the batch was asked to stop.
+    pub fn cancelled(&self) -> bool {
+        self.cancel
+            .as_ref()
+            .is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed))
+    }
 }
 
 impl Default for FitOptions {
@@ -45,6 +57,7 @@ impl Default for FitOptions {
             delay: 0.0,
             refine_time: 0,
             refine_delay: false,
+            cancel: None,
         }
     }
 }
