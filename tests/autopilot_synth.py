@@ -57,34 +57,6 @@ def _sweep(t: np.ndarray, t_on: float, t_off: float, *, f0: float = 0.2, rate: f
     return np.sin(2 * np.pi * (f0 + rate * tau) * tau) * 0.5 * (1 - np.cos(np.pi * fade))
 
 
-def dataflash_log(ctrl, params: dict, G, *, duration: float = 30.0, fs: float = 50.0, seed: int = 0) -> bytes:
-    """An ArduCopter 3.4 DataFlash log (PARM, MSG, ATT in deg, RATE in deg/s with ROut) of ``ctrl`` flying ``G``
-    on the roll axis: a sweep and, from half way, a second one (two excitation windows)."""
-    rng = np.random.default_rng(seed)
-    tf = np.arange(0.0, duration, ctrl.dt)
-    k = max(1, int(round(1.0 / (fs * ctrl.dt))))
-    h = duration / 2
-    tau = np.where(tf < h, tf, tf - h)
-    asp = 0.12 * _sweep(tau, 1.0, h - 1.0)
-    ang, rate, u, rsp = (x[::k] for x in replay.simulate(replay.closed_loop(ctrl, G, angle=True), tf, asp))
-    t, asp = tf[::k], asp[::k]
-    rate = rate + 0.005 * rng.standard_normal(t.size)
-    w = DataFlashWriter()
-    w.define(129, "PARM", "QNf", "TimeUS,Name,Value")
-    w.define(130, "MSG", "QZ", "TimeUS,Message")
-    w.define(131, "ATT", "QccccCCCC", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,ErrRP,ErrYaw")
-    w.define(132, "RATE", "Qffffffffffff", "TimeUS,RDes,R,ROut,PDes,P,POut,YDes,Y,YOut,ADes,A,AOut")
-    w.write("MSG", 1000, "ArduCopter V3.4.0 (abcdef12)")
-    for name, value in params.items():
-        w.write("PARM", 2000, name, value)
-    deg = np.degrees
-    for k in range(t.size):
-        us = int(round((t[k] + 1.0) * 1e6))
-        w.write("ATT", us, deg(asp[k]), deg(ang[k]), 0, 0, 0, 0, 0, 0)
-        w.write("RATE", us, deg(rsp[k]), deg(rate[k]), u[k], 0, 0, 0, 0, 0, 0, 0, 0, 0)
-    return w.bytes()
-
-
 def true_airframe(loop_rate_hz: float) -> Airframe:
     """The simulator's default quadrotor, its RK4 rate a whole multiple of the firmware's loop rate."""
     internal = loop_rate_hz * max(1, int(np.ceil(2000.0 / loop_rate_hz - 1e-9)))
@@ -99,7 +71,7 @@ def truth(af: Airframe, axis: str = "roll") -> ct.TransferFunction:
     return ct.tf([a], [1.0, t2, 0.0])
 
 
-def sim_flight(ctrl, *, duration: float = 16.0, amplitude: float = 0.8, seed: int = 0) -> dict:
+def sim_flight(ctrl, *, duration: float = 10.0, amplitude: float = 0.8, seed: int = 0) -> dict:
     """``ctrl``'s rate loop flying :func:`true_airframe` on quadhinf's nonlinear simulator (gyro noise on) at its
     loop rate: two rate-setpoint sweeps (two excitation windows) of ``amplitude`` rad/s on ``ctrl.axis``.
     Returns the controller-clock records ``t``, ``rsp``, ``rate`` (gyro), ``u`` (the controller's output)."""

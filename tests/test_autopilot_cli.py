@@ -6,12 +6,12 @@ import json
 import pytest
 from quadhinf.autopilot import paramfile
 from quadhinf.cli import main
-from shared_logs import BENCH, BFL, BIN, ULG, need
+from shared_logs import BENCH, BFL, ULG, need
 
 
-@pytest.mark.parametrize("log", [pytest.param(BIN, marks=need(BIN)), pytest.param(BFL, marks=need(BFL))],
-                         ids=["ardupilot", "betaflight"])
+@pytest.mark.parametrize("log", [pytest.param(BFL, marks=need(BFL))], ids=["betaflight"])
 def test_real_logs_retune_robustly(log, tmp_path, capsys):
+    """(the ArduPilot log: tests/test_examples.py::test_tuning runs the same pipeline on it)"""
     assert main(["tune", str(log), "--axis", "roll", "--out", str(tmp_path), "-q", "--starts", "1"]) == 0, \
         capsys.readouterr().err
     res = json.loads((tmp_path / "results.json").read_text())

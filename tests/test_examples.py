@@ -61,4 +61,5 @@ def test_tuning(tmp_path):
         pytest.skip(f"shared flight log {BIN} not present")
     results = example.main(["--log", str(BIN), "--starts", "1", "--out", str(tmp_path)])
     assert results["replay_fit_percent"] > 50 and set(results["new_gains"]) == set(results["old_gains"])
+    assert results["robust_stability"] is True and results["new_checks"]["rs_peak"] < 1
     assert (tmp_path / "results.json").is_file() and (tmp_path / "report.html").is_file()

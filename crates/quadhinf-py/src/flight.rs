@@ -159,23 +159,35 @@ fn simulate_flight<'py>(
         )
     });
     let f = finish(res, err)?;
+    record(
+        py,
+        f.motors,
+        [
+            ("t", f.t),
+            ("ref_roll", f.ref_roll),
+            ("ref_pitch", f.ref_pitch),
+            ("roll", f.roll),
+            ("pitch", f.pitch),
+            ("yaw", f.yaw),
+            ("true_roll", f.true_roll),
+            ("true_pitch", f.true_pitch),
+            ("cmd_roll", f.cmd_roll),
+            ("cmd_pitch", f.cmd_pitch),
+        ],
+    )
+}
+
+/// A flight record as a dict of numpy arrays: `motors` (n x 4, from its row-major samples) and the columns.
+fn record<'py, const N: usize>(
+    py: Python<'py>,
+    motors: Vec<f64>,
+    columns: [(&str, Vec<f64>); N],
+) -> PyResult<Bound<'py, PyDict>> {
     let out = PyDict::new(py);
-    let n = f.t.len();
-    let motors = f.motors.into_pyarray(py).reshape([n, 4])?;
-    let motors: Bound<'py, PyArray2<f64>> = motors;
+    let n = motors.len() / 4;
+    let motors: Bound<'py, PyArray2<f64>> = motors.into_pyarray(py).reshape([n, 4])?;
     out.set_item("motors", motors)?;
-    for (name, v) in [
-        ("t", f.t),
-        ("ref_roll", f.ref_roll),
-        ("ref_pitch", f.ref_pitch),
-        ("roll", f.roll),
-        ("pitch", f.pitch),
-        ("yaw", f.yaw),
-        ("true_roll", f.true_roll),
-        ("true_pitch", f.true_pitch),
-        ("cmd_roll", f.cmd_roll),
-        ("cmd_pitch", f.cmd_pitch),
-    ] {
+    for (name, v) in columns {
         out.set_item(name, v.into_pyarray(py))?;
     }
     Ok(out)
@@ -231,21 +243,18 @@ fn fly_rate_controller<'py>(
         )
     });
     let f = finish(res, err)?;
-    let out = PyDict::new(py);
-    let n = f.t.len();
-    let motors: Bound<'py, PyArray2<f64>> = f.motors.into_pyarray(py).reshape([n, 4])?;
-    out.set_item("motors", motors)?;
-    for (name, v) in [
-        ("t", f.t),
-        ("rate_ref", f.rate_ref),
-        ("rate", f.rate),
-        ("true_rate", f.true_rate),
-        ("true_angle", f.true_angle),
-        ("command", f.command),
-    ] {
-        out.set_item(name, v.into_pyarray(py))?;
-    }
-    Ok(out)
+    record(
+        py,
+        f.motors,
+        [
+            ("t", f.t),
+            ("rate_ref", f.rate_ref),
+            ("rate", f.rate),
+            ("true_rate", f.true_rate),
+            ("true_angle", f.true_angle),
+            ("command", f.command),
+        ],
+    )
 }
 
 /// Small-signal FRF (complex array) of the sampled inner loop, reference -> angle, at `omega` (rad/s).

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 
-import control as ct
 import numpy as np
 
 from quadhinf.autopilot.model import FirmwareController
@@ -25,16 +24,15 @@ STEP_DISTURBANCE = 0.05
 
 def matched_airframe(G, loop_rate_hz: float):
     """A ``sim.Airframe`` (noise and wind off) whose hover rate response to the axis command matches ``G``
-    (normalised command -> rate, rad/s): the integrating gain ``lim s G(s)`` and its lags as one (the sum of
-    their time constants); the RK4
-    rate a whole multiple of ``loop_rate_hz`` (at least 2 kHz)."""
-    from quadhinf.autopilot.replay import integrating_gain
+    (normalised command -> rate, rad/s): the integrating gain (``replay.integrating_gain``) and its lags
+    (``replay.lags``) as one, the sum of their time constants; the RK4 rate a whole multiple of ``loop_rate_hz``
+    (at least 2 kHz)."""
+    from quadhinf.autopilot.replay import integrating_gain, lags
     from quadhinf.sim import Airframe
 
-    poles = np.abs(ct.poles(ct.tf(G)))
-    lags = poles[poles > 1e-6 * max(1.0, poles.max())]
+    poles = lags(G)
     # the lags as one (the simulator's rotor lag): the sum of their time constants, as a first-order equivalent
-    t2 = float(1.0 / np.sum(1.0 / lags)) if lags.size else 100.0
+    t2 = float(1.0 / np.sum(1.0 / poles)) if poles.size else 100.0
     b = integrating_gain(G)
     internal = loop_rate_hz * max(1, math.ceil(2000.0 / loop_rate_hz - 1e-9))
     t2 = min(t2, 0.45 * internal)
@@ -65,14 +63,16 @@ def check(ctrl: FirmwareController, G, *, horizon: float = 1.0) -> dict:
     """Step and disturbance responses of ``ctrl`` on :func:`matched_airframe` (``G``): ``step`` metrics
     (``analysis.step_metrics`` of the true rate against the setpoint), ``disturbance_peak`` (rad/s per unit of
     command), ``saturated`` (fraction of periods with a motor at its limit), ``ok`` (finite, bounded, settled
-    within 5 % of the setpoint at the end) and ``reason`` when not."""
+    within 5 % of the setpoint at the end, a torque step brought back below half its peak within twice the
+    horizon) and ``reason`` when not."""
     from quadhinf.analysis import step_metrics
 
     af = matched_airframe(G, ctrl.loop_rate_hz)
     out: dict = {"ok": False, "reason": ""}
     try:
         s = fly(ctrl, af, horizon=horizon)
-        d = fly(ctrl, af, horizon=horizon, disturbance=True)
+        # the integral action brings a torque step back on its own, slower time scale
+        d = fly(ctrl, af, horizon=2.0 * horizon, disturbance=True)
     except (ValueError, ArithmeticError, RuntimeError) as exc:
         out["reason"] = f"the nonlinear simulation failed: {exc}"
         return out
@@ -89,7 +89,8 @@ def check(ctrl: FirmwareController, G, *, horizon: float = 1.0) -> dict:
         out["reason"] = (f"the rate step has not settled on the nonlinear simulator after {horizon:g} s "
                          f"({100 * out['final_error']:.0f} % off the setpoint)")
     elif abs(float(d["true_rate"][-1])) > 0.5 * out["disturbance_peak"] * STEP_DISTURBANCE:
-        out["reason"] = f"the nonlinear simulator does not reject a step torque disturbance within {horizon:g} s"
+        out["reason"] = ("the nonlinear simulator does not reject a step torque disturbance within "
+                         f"{2.0 * horizon:g} s")
     else:
         out["ok"] = True
     return out

@@ -286,13 +286,25 @@ def _lag_plant(x: np.ndarray) -> ct.TransferFunction:
     return ct.tf([b], np.polymul(np.polymul([t1, 1.0], [t2, 1.0]), [1.0, 0.0]))
 
 
+#: Poles slower than this (rad/s) are an airframe's integrator (torque -> rate), however a fit placed them:
+#: motor, filter and sensor lags are all faster.
+INTEGRATOR_BELOW = 1.0
+
+
+def lags(G) -> np.ndarray:
+    """The magnitudes (rad/s) of an airframe's lag poles: those at or above :data:`INTEGRATOR_BELOW`."""
+    p = np.abs(ct.poles(ct.tf(G)))
+    return np.sort(p[p >= INTEGRATOR_BELOW])
+
+
 def integrating_gain(G) -> float:
-    """``lim s G(s)`` of an airframe (command -> rate, rad/s^2 per unit command) that integrates, or its
-    ``|s G|`` three decades below its slowest lag: the gain ``b`` of :func:`fit_closed_loop`'s model."""
-    G = ct.tf(G)
-    poles = np.abs(ct.poles(G))
-    lags = poles[poles > 1e-6 * max(1.0, float(poles.max(initial=0.0)))]
-    w0 = 1e-3 * (float(lags.min()) if lags.size else 1.0)
+    """``|s G|`` between an airframe's integrator (exact, or a slow stable pole of a fit) and its lags: the gain
+    ``b`` (rad/s^2 per unit command) of :func:`fit_closed_loop`'s model."""
+    p = np.abs(ct.poles(ct.tf(G)))
+    slow = p[p < INTEGRATOR_BELOW]
+    fast = lags(G)
+    top = float(fast[0]) if fast.size else 100.0
+    w0 = math.sqrt(float(slow.max()) * top) if slow.size and slow.max() > 1e-3 * top else 1e-3 * top
     return float(abs(ct.evalfr(G, 1j * w0)) * w0)
 
 
@@ -388,7 +400,10 @@ def replay(ctrl: FirmwareController, actuator: Experiment | None, rate: Experime
         if inst is not None:
             data.append(inst)
         try:
-            table = fit_tf(data, poles=poles, zeros=zeros)
+            # frequency-domain fits: each candidate is judged by its closed-loop replay below, and the
+            # closed-loop output-error fit already refines in the time domain (ident's ML refinement and delay
+            # estimate would cost ~10x more here for a candidate the replay then ranks)
+            table = fit_tf(data, poles=poles, zeros=zeros, refine=None)
         except ValueError:
             table = None
         # strictly proper (torque does not reach the rate instantly), minimum phase, at most integrating

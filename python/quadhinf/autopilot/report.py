@@ -59,6 +59,8 @@ def results(replay: Replay, tuned: TuneResult | None, *, log: str, axis: str, wr
             if ch:
                 out[f"{k}_checks"] = {key: ch[key] for key in ("rs_peak", "rp_peak", "performance", "margins",
                                                                "metrics", "monte_carlo", "nonlinear") if key in ch}
+        if "angle" in tuned.checks:
+            out["angle_checks"] = tuned.checks["angle"]
         out["uncertainty_plants"] = len(tuned.plants)
     return _num(out)
 

@@ -111,6 +111,21 @@ def uncertainty_weight(nominal, models, *, omega_hi: float) -> ct.TransferFuncti
     return cover(list(models) + [floor_model], G0, order=2, omega=omega)
 
 
+def coverable(nominal, models) -> list:
+    """The ``models`` a stable multiplicative uncertainty of ``nominal`` covers (``uncertainty.cover`` accepts;
+    not, e.g., an integrator the nominal fitted as a slow stable pole)."""
+    from quadhinf.uncertainty import cover
+
+    out = []
+    for m in models:
+        try:
+            cover([m], nominal, order=1)
+        except ValueError:
+            continue
+        out.append(m)
+    return out
+
+
 # ------------------------------------------------------------------ loop analysis
 
 
@@ -381,7 +396,7 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
     say = progress or (lambda msg: None)
     old = replay.controller
     G0 = replay.plant
-    models = segment_plants(old, rates, G0)
+    models = coverable(G0, segment_plants(old, rates, G0))
     say(f"uncertainty: {len(models)} airframe(s) from the other windows")
     nyq = log_nyquist_hz or 0.5 / float(np.median(np.diff(replay.t)))
     W = uncertainty_weight(G0, models, omega_hi=2 * math.pi * nyq)
