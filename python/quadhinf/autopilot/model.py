@@ -197,13 +197,18 @@ def param(params: Mapping[str, float], name: str, default: float | None = None) 
         if default is None:
             raise ValueError(f"params lacks {name}, which the controller model needs")
         return float(default)
-    v = params[name]
+    return number(f"params[{name!r}]", params[name])
+
+
+def number(label: str, value) -> float:
+    """``value`` (a number, or its text as logs and parameter files hold it) as a finite float; a ValueError
+    naming ``label`` otherwise."""
     try:
-        v = float(v)
+        v = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"params[{name!r}] must be a number, got {v!r}") from None
+        raise ValueError(f"{label} must be a number, got {value!r}") from None
     if not math.isfinite(v):
-        raise ValueError(f"params[{name!r}] must be finite, got {v}")
+        raise ValueError(f"{label} must be finite, got {value}")
     return v
 
 

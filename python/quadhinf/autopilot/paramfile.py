@@ -9,9 +9,10 @@
 
 from __future__ import annotations
 
-import math
 import pathlib
 from collections.abc import Mapping
+
+from quadhinf.autopilot.model import number
 
 MAV_PARAM_TYPE_INT32 = 6
 MAV_PARAM_TYPE_REAL32 = 9
@@ -25,13 +26,7 @@ def _values(values: Mapping[str, float]) -> dict[str, float]:
     for k, v in values.items():
         if not isinstance(k, str) or not k or any(c.isspace() or c in ",#=" for c in k):
             raise ValueError(f"values has an invalid parameter name {k!r}")
-        try:
-            f = float(v)
-        except (TypeError, ValueError):
-            raise ValueError(f"values[{k!r}] must be a number, got {v!r}") from None
-        if not math.isfinite(f):
-            raise ValueError(f"values[{k!r}] must be finite, got {v}")
-        out[k] = f
+        out[k] = number(f"values[{k!r}]", v)
     return out
 
 
