@@ -93,6 +93,22 @@ fn row_dict<'py>(py: Python<'py>, r: &FitRow) -> PyResult<Bound<'py, PyDict>> {
     Ok(d)
 }
 
+/// The rows of a batch as a list of dicts.
+fn row_list<'py>(py: Python<'py>, rows: &[FitRow]) -> PyResult<Bound<'py, PyList>> {
+    let rl = PyList::empty(py);
+    for r in rows {
+        rl.append(row_dict(py, r)?)?;
+    }
+    Ok(rl)
+}
+
+fn sim_options(hold: Wrap<Hold>, estimate_initial: bool) -> SimOptions {
+    SimOptions {
+        hold: hold.0,
+        estimate_initial,
+    }
+}
+
 fn fit_options(
     vf_iterations: usize,
     lm_iterations: usize,
@@ -305,10 +321,7 @@ fn identify<'py>(
         refine_time,
         refine_delay,
     )?;
-    let sim = SimOptions {
-        hold: hold.0,
-        estimate_initial,
-    };
+    let sim = sim_options(hold, estimate_initial);
     let (frfs, rows) = interruptible(py, &mut fit, |f| {
         ident::identify(&recs, &fopts, &delays, &structs, f, &sim)
     })?
@@ -317,11 +330,7 @@ fn identify<'py>(
     for f in &frfs {
         fl.append(frf_dict(py, f)?)?;
     }
-    let rl = PyList::empty(py);
-    for r in &rows {
-        rl.append(row_dict(py, r)?)?;
-    }
-    Ok((fl, rl))
+    Ok((fl, row_list(py, &rows)?))
 }
 
 type ItemArg = (
@@ -370,16 +379,9 @@ fn fit_batch<'py>(
         refine_time,
         refine_delay,
     )?;
-    let sim = SimOptions {
-        hold: hold.0,
-        estimate_initial,
-    };
+    let sim = sim_options(hold, estimate_initial);
     let rows = interruptible(py, &mut fit, |f| ident::fit_batch(&its, &structs, f, &sim))?;
-    let rl = PyList::empty(py);
-    for r in &rows {
-        rl.append(row_dict(py, r)?)?;
-    }
-    Ok(rl)
+    row_list(py, &rows)
 }
 
 /// Simulates num/den (descending powers of s) with input delay on `u` sampled every `dt` s, from rest.
@@ -417,10 +419,7 @@ fn fit_percent(
     hold: Wrap<Hold>,
     estimate_initial: bool,
 ) -> PyResult<f64> {
-    let sim = SimOptions {
-        hold: hold.0,
-        estimate_initial,
-    };
+    let sim = sim_options(hold, estimate_initial);
     py.allow_threads(|| ident::fit_percent(&num, &den, delay, &u, &y, dt, &sim))
         .map_err(to_py)
 }
@@ -441,10 +440,7 @@ fn residual<'py>(
     hold: Wrap<Hold>,
     estimate_initial: bool,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let sim = SimOptions {
-        hold: hold.0,
-        estimate_initial,
-    };
+    let sim = sim_options(hold, estimate_initial);
     let e = py
         .allow_threads(|| ident::residual(&num, &den, delay, &u, &y, dt, &sim))
         .map_err(to_py)?;

@@ -16,7 +16,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::fitting::{roots_ascending, Params, TfFit};
-use super::simulate::{delayed, Hold, SimOptions};
+use super::simulate::{delayed, discretize_matrices, Hold, SimOptions};
 use crate::error::{check_finite, invalid, QuadError, Result};
 use nalgebra::{Complex, DMatrix};
 
@@ -156,42 +156,14 @@ impl Companion {
     }
 }
 
-/// Exact discretisation (hold `hold`, step `dt`) of x' = A x + B u (A m x m row-major):
-/// x+ = phi x + ga u_k + gb u_{k+1}.
+/// [`discretize_matrices`], None where it fails (the fit treats such a point as infeasible).
 fn discretize_ss(
     a: &[f64],
     bvec: &[f64],
     dt: f64,
     hold: Hold,
 ) -> Option<(Vec<f64>, Vec<f64>, Vec<f64>)> {
-    let m = bvec.len();
-    let mut big = DMatrix::<f64>::zeros(m + 2, m + 2);
-    for i in 0..m {
-        for j in 0..m {
-            big[(i, j)] = a[i * m + j] * dt;
-        }
-        big[(i, m)] = bvec[i] * dt;
-    }
-    big[(m, m + 1)] = 1.0;
-    if !big.iter().all(|v| v.is_finite()) || big.amax() > 1e6 {
-        return None;
-    }
-    let e = crate::linalg::expm(&big).ok()?;
-    if e.iter().any(|v| !v.is_finite()) {
-        return None;
-    }
-    let mut phi = vec![0.0; m * m];
-    for i in 0..m {
-        for j in 0..m {
-            phi[i * m + j] = e[(i, j)];
-        }
-    }
-    let g1: Vec<f64> = (0..m).map(|i| e[(i, m)]).collect();
-    let g2: Vec<f64> = (0..m).map(|i| e[(i, m + 1)]).collect();
-    Some(match hold {
-        Hold::Zoh => (phi, g1, vec![0.0; m]),
-        Hold::Foh => (phi, g1.iter().zip(&g2).map(|(x, y)| x - y).collect(), g2),
-    })
+    discretize_matrices(a, bvec, dt, hold).ok()
 }
 
 /// Companion matrix of A (row-major n x n) written into `out` at block offset (r0, c0) of an m-wide matrix.

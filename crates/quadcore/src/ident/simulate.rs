@@ -46,6 +46,52 @@ pub struct Discrete {
     pub d: f64,
 }
 
+/// Exact discretisation (hold `hold`, step `dt`) of x' = A x + B u (A m x m row-major, B m):
+/// x+ = phi x + ga u_k + gb u_{k+1} (gb = 0 for the zero-order hold), from one matrix exponential of the
+/// system augmented with the hold's input ramp. An error when |A dt| is too large (a model too fast for `dt`)
+/// or the exponential overflows.
+pub(crate) fn discretize_matrices(
+    a: &[f64],
+    bvec: &[f64],
+    dt: f64,
+    hold: Hold,
+) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>)> {
+    let m = bvec.len();
+    let mut big = DMatrix::<f64>::zeros(m + 2, m + 2);
+    for i in 0..m {
+        for j in 0..m {
+            big[(i, j)] = a[i * m + j] * dt;
+        }
+        big[(i, m)] = bvec[i] * dt;
+    }
+    big[(m, m + 1)] = 1.0;
+    if !big.iter().all(|v| v.is_finite()) || big.amax() > 1e6 {
+        return Err(crate::error::QuadError::Numerical(format!(
+            "model too fast or non-finite for dt = {dt} s (|A dt| = {:.3e})",
+            big.amax()
+        )));
+    }
+    // the core's own expm returns an error where nalgebra's `exp` would panic on a singular Pade denominator
+    let e = crate::linalg::expm(&big)?;
+    if e.iter().any(|v| !v.is_finite()) {
+        return Err(crate::error::QuadError::Numerical(
+            "matrix exponential overflowed (model too fast for dt?)".into(),
+        ));
+    }
+    let mut phi = vec![0.0; m * m];
+    for i in 0..m {
+        for j in 0..m {
+            phi[i * m + j] = e[(i, j)];
+        }
+    }
+    let g1: Vec<f64> = (0..m).map(|i| e[(i, m)]).collect();
+    let g2: Vec<f64> = (0..m).map(|i| e[(i, m + 1)]).collect();
+    Ok(match hold {
+        Hold::Zoh => (phi, g1, vec![0.0; m]),
+        Hold::Foh => (phi, g1.iter().zip(&g2).map(|(x, y)| x - y).collect(), g2),
+    })
+}
+
 /// Discretises num/den (descending powers of s, proper) with sample time `dt` (s).
 pub fn discretize(num: &[f64], den: &[f64], dt: f64, hold: Hold) -> Result<Discrete> {
     check_finite("num", num)?;
@@ -101,41 +147,17 @@ pub fn discretize(num: &[f64], den: &[f64], dt: f64, hold: Hold) -> Result<Discr
     let c: Vec<f64> = (0..n)
         .map(|i| (b[i] - d * a[i]) * omega.powi(i as i32 - n as i32))
         .collect();
-    let m = n + 2;
-    let mut big = DMatrix::<f64>::zeros(m, m);
+    // The companion form in the scaled time omega t: x' = omega (C(asc) x + e_n u).
+    let mut ac = vec![0.0; n * n];
     for i in 0..n - 1 {
-        big[(i, i + 1)] = omega * dt;
+        ac[i * n + i + 1] = omega;
     }
     for j in 0..n {
-        big[(n - 1, j)] = -asc[j] * omega * dt;
+        ac[(n - 1) * n + j] = -asc[j] * omega;
     }
-    big[(n - 1, n)] = omega * dt;
-    big[(n, n + 1)] = 1.0;
-    if !big.iter().all(|v| v.is_finite()) || big.amax() > 1e6 {
-        return Err(crate::error::QuadError::Numerical(format!(
-            "model too fast or non-finite for dt = {dt} s (|A dt| = {:.3e})",
-            big.amax()
-        )));
-    }
-    // the core's own expm returns an error where nalgebra's `exp` would panic on a singular Pade denominator
-    let e = crate::linalg::expm(&big)?;
-    if e.iter().any(|v| !v.is_finite()) {
-        return Err(crate::error::QuadError::Numerical(
-            "matrix exponential overflowed (model too fast for dt?)".into(),
-        ));
-    }
-    let mut phi = vec![0.0; n * n];
-    for i in 0..n {
-        for j in 0..n {
-            phi[i * n + j] = e[(i, j)];
-        }
-    }
-    let g1: Vec<f64> = (0..n).map(|i| e[(i, n)]).collect();
-    let g2: Vec<f64> = (0..n).map(|i| e[(i, n + 1)]).collect();
-    let (ga, gb) = match hold {
-        Hold::Zoh => (g1, vec![0.0; n]),
-        Hold::Foh => (g1.iter().zip(&g2).map(|(a, b)| a - b).collect(), g2),
-    };
+    let mut bv = vec![0.0; n];
+    bv[n - 1] = omega;
+    let (phi, ga, gb) = discretize_matrices(&ac, &bv, dt, hold)?;
     Ok(Discrete {
         n,
         phi,
