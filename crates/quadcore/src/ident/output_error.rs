@@ -77,7 +77,7 @@ pub struct OeOptions {
     /// drifting along a direction the data do not determine, such as a superfluous pole moving off to
     /// infinity).
     pub cost_tol: f64,
-    /// Stall criterion: converged when the last `STALL_STEPS` accepted steps together lowered the cost by less
+    /// Stall criterion: converged when the last `STALL_STEPS` (3) accepted steps together lowered the cost by less
     /// than this fraction of the residual variance (a slow crawl along a valley the data hardly determine, e.g.
     /// a superfluous fast pole trading places with the delay: a change of the log-likelihood below one half).
     pub stall_tol: f64,
@@ -923,7 +923,7 @@ pub fn fit_output_error(
 }
 
 /// Accepted steps the stall criterion of [`OeOptions`] sums over.
-const STALL_STEPS: usize = 5;
+const STALL_STEPS: usize = 3;
 
 /// Iteration cap of the coarse stage (a start for the whole record, not an estimate).
 const COARSE_MAX_ITER: usize = 40;
