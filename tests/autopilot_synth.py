@@ -1,7 +1,8 @@
 """Synthetic autopilot logs: a known airframe flown by a firmware's controller model, cut the way the log readers
 cut them (the linear loop, :func:`synthetic_log`); and flights of quadhinf's nonlinear simulator under each
 firmware's rate controller (:func:`sim_flight`) written as the firmware's own log: an ArduCopter 3.4 DataFlash
-file (:func:`dataflash_log`), a Betaflight blackbox (:func:`blackbox_log`), or the Experiments a PX4 log gives."""
+file (:func:`flight_dataflash`), a Betaflight blackbox (:func:`blackbox_log`), a PX4 ULog (:func:`flight_ulog`),
+or the Experiments a log gives (:func:`experiments`)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from dataflash_synth import DataFlashWriter
 from quadhinf import Experiment
 from quadhinf.autopilot import replay
 from quadhinf.sim import Airframe, fly_rate_controller
+from ulog_synth import ULogWriter
 
 AP = {"ATC_RAT_RLL_P": 0.0656, "ATC_RAT_RLL_I": 0.164, "ATC_RAT_RLL_D": 0.0036, "ATC_RAT_RLL_FILT": 20.0,
       "ATC_ANG_RLL_P": 8.34, "SCHED_LOOP_RATE": 400.0, "ATC_RATE_FF_ENAB": 1.0}
@@ -121,3 +123,24 @@ def blackbox_log(flight: dict, params: dict, *, fs: float = 500.0) -> bytes:
     header = {"Firmware revision": "Betaflight 4.2.0 (e7a9b4bb7) STM32F7X2", "gyro_scale": "0x3dcccccd",
               **{k_: str(v) for k_, v in params.items()}}
     return write_log((1_000_000 + np.round(t * 1e6)).astype(int), fields, version=2, firmware=header)
+
+
+def flight_ulog(flight: dict, params: dict, *, fs: float = 250.0) -> bytes:
+    """A PX4 ULog of ``flight`` (roll): vehicle_rates_setpoint, vehicle_angular_velocity (rad/s) and
+    actuator_controls_0 (normalised), logged at ``fs`` Hz, with ``params`` and the firmware's info keys."""
+    k = max(1, int(round(1.0 / (fs * (flight["t"][1] - flight["t"][0])))))
+    t, r, y, u = (flight[n][::k] for n in ("t", "rsp", "rate", "u"))
+    w = ULogWriter()
+    w.info("sys_name", "PX4")
+    w.info("ver_sw", "0123456789abcdef")
+    for name, value in params.items():
+        w.param(name, value)
+    w.topic("vehicle_rates_setpoint", ["uint64_t timestamp", "float roll", "float pitch", "float yaw",
+                                       "float[3] thrust_body"])
+    w.topic("vehicle_angular_velocity", ["uint64_t timestamp", "uint64_t timestamp_sample", "float[3] xyz"])
+    w.topic("actuator_controls_0", ["uint64_t timestamp", "uint64_t timestamp_sample", "float[8] control"])
+    for i, us in enumerate((1_000_000 + np.round(t * 1e6)).astype(int)):
+        w.data("vehicle_rates_setpoint", us, r[i], 0.0, 0.0, 0.0, 0.0, -0.5)
+        w.data("vehicle_angular_velocity", us, us, y[i], 0.0, 0.0)
+        w.data("actuator_controls_0", us, us, u[i], 0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0)
+    return w.bytes()

@@ -1,13 +1,13 @@
 """End to end on logs made by quadhinf's own nonlinear simulator flying each firmware's rate controller around a
-known true airframe, written in the firmware's log format where the test writers can (ArduPilot DataFlash,
-Betaflight blackbox; PX4 as the Experiments its log gives): the tune pipeline must replay the flight closely,
+known true airframe, written in the firmware's own log format (ArduPilot DataFlash, Betaflight blackbox, PX4
+ULog; the angle loop's retune on the Experiments a log gives): the tune pipeline must replay the flight closely,
 and the tuned gains must meet the specs on the TRUE airframe (its hover linearisation and the nonlinear
 simulator itself), not only on the model identified from the log."""
 
 import json
 
 import numpy as np
-from autopilot_synth import AP, BF, PX4, blackbox_log, experiments, flight_dataflash, sim_flight, truth
+from autopilot_synth import AP, BF, PX4, blackbox_log, experiments, flight_dataflash, flight_ulog, sim_flight, truth
 from quadhinf.autopilot import ardupilot, betaflight, nonlinear, paramfile, px4, replay, tune
 from quadhinf.autopilot.pipeline import _thirds, tune_log
 from quadhinf.cli import main
@@ -62,6 +62,19 @@ def test_betaflight_blackbox_log(tmp_path):
     m, got = _meets_specs_on_the_truth(c, new, flight)
     # the loosely damped tune is fixed on the truth
     assert m["gain_margin_db"] > tune.disk_margin(truth(flight["airframe"]), c)["gain_margin_db"] + 3
+
+
+def test_px4_ulog_log(tmp_path):
+    c = px4.controller(PX4, "roll")
+    flight = sim_flight(c)
+    path = tmp_path / "sim.ulg"
+    path.write_bytes(flight_ulog(flight, PX4))
+    res = tune_log(path, "roll", out=tmp_path / "out", n_starts=1)
+    assert res["firmware"] == "px4" and res["robust_stability"] is True
+    assert res["replay_fit_percent"] > 90
+    new = paramfile.read(tmp_path / "out" / res["parameter_file"])
+    assert {"MC_ROLLRATE_P", "MC_ROLLRATE_I", "MC_ROLLRATE_D"} <= set(new)
+    _meets_specs_on_the_truth(c, c.with_params(new), flight)
 
 
 def test_px4_flight():

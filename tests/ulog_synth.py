@@ -1,8 +1,10 @@
-"""Rewrite a real PX4 ULog into the topic layouts of other PX4 releases (with pyulog's writer)."""
+"""PX4 ULogs for the tests: a real log rewritten into the topic layouts of other PX4 releases (with pyulog's
+writer), and logs written from scratch (:class:`ULogWriter`, the ULog file format version 1)."""
 
 from __future__ import annotations
 
 import copy
+import struct
 
 import numpy as np
 from pyulog import ULog
@@ -64,3 +66,57 @@ def px4_114_layout(src, dst) -> None:
     spare.data = {k: (v + 100 if k.startswith("xyz") else v) for k, v in avel.data.items()}
     log._data_list = [*log.data_list, spare]
     log.write_ulog(str(dst))
+
+
+_CTYPES = {"uint64_t": "Q", "int64_t": "q", "uint32_t": "I", "int32_t": "i", "uint16_t": "H", "int16_t": "h",
+           "uint8_t": "B", "int8_t": "b", "float": "f", "double": "d", "bool": "?"}
+
+
+class ULogWriter:
+    """A ULog written from scratch: ``info``/``param`` (definitions), ``topic(name, fields)`` with fields as
+    ``"type name"`` strings (``"float[3] xyz"``; the first must be ``"uint64_t timestamp"``), then ``data(name,
+    *values)`` with arrays flattened in field order; ``bytes()`` is the file."""
+
+    def __init__(self, timestamp_us: int = 0):
+        self.definitions: list[bytes] = [self._message(b"B", bytes(16) + bytes(24))]  # flag bits: none set
+        self.data_section: list[bytes] = []
+        self.topics: dict[str, tuple[int, str]] = {}
+        self.header = b"ULog\x01\x12\x35\x01" + struct.pack("<Q", timestamp_us)
+
+    @staticmethod
+    def _message(kind: bytes, payload: bytes) -> bytes:
+        return struct.pack("<H", len(payload)) + kind + payload
+
+    def _key_value(self, kind: bytes, key: str, value: bytes) -> None:
+        k = key.encode()
+        self.definitions.append(self._message(kind, bytes([len(k)]) + k + value))
+
+    def info(self, key: str, value: str) -> None:
+        v = value.encode()
+        self._key_value(b"I", f"char[{len(v)}] {key}", v)
+
+    def param(self, name: str, value: float) -> None:
+        if isinstance(value, int):
+            self._key_value(b"P", f"int32_t {name}", struct.pack("<i", value))
+        else:
+            self._key_value(b"P", f"float {name}", struct.pack("<f", value))
+
+    def topic(self, name: str, fields: list[str]) -> None:
+        if fields[0] != "uint64_t timestamp":
+            raise ValueError("a ULog topic's first field is 'uint64_t timestamp'")
+        self.definitions.append(self._message(b"F", f"{name}:{';'.join(fields)};".encode()))
+        pack = ""
+        for f in fields:
+            typ, _ = f.split()
+            base, _, n = typ.partition("[")
+            pack += (n.rstrip("]") if n else "") + _CTYPES[base]
+        msg_id = len(self.topics)
+        self.topics[name] = (msg_id, "<" + pack)
+        self.data_section.append(self._message(b"A", struct.pack("<BH", 0, msg_id) + name.encode()))
+
+    def data(self, name: str, *values) -> None:
+        msg_id, pack = self.topics[name]
+        self.data_section.append(self._message(b"D", struct.pack("<H", msg_id) + struct.pack(pack, *values)))
+
+    def bytes(self) -> bytes:
+        return self.header + b"".join(self.definitions) + b"".join(self.data_section)
