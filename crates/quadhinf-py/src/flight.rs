@@ -147,18 +147,9 @@ fn simulate_flight<'py>(
     seed: u64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let p = airframe_from_dict(params)?;
-    let mut err = None;
-    let res = py.allow_threads(|| {
-        sim::simulate_checked(
-            &p,
-            t_end,
-            &ref_roll,
-            &ref_pitch,
-            seed,
-            &mut signals(&mut err),
-        )
-    });
-    let f = finish(res, err)?;
+    let f = interruptible(py, |check| {
+        sim::simulate_checked(&p, t_end, &ref_roll, &ref_pitch, seed, check)
+    })?;
     record(
         py,
         f.motors,
@@ -193,19 +184,22 @@ fn record<'py, const N: usize>(
     Ok(out)
 }
 
-/// The `check` of a core loop running with the GIL released: re-takes the GIL to look for Ctrl-C, as the
-/// Monte-Carlo's batches do; the Python error is kept in `err` and the loop stopped with `Interrupted`.
-fn signals(err: &mut Option<PyErr>) -> impl FnMut() -> quadcore::Result<()> + '_ {
-    move || {
-        Python::with_gil(|py| py.check_signals()).map_err(|e| {
-            *err = Some(e);
-            QuadError::Interrupted
+/// Runs a core loop with the GIL released, handing it a `check` that re-takes the GIL to look for Ctrl-C (as
+/// the Monte-Carlo's batches do; the loop is stopped with `Interrupted`). The Python error that stopped it
+/// (KeyboardInterrupt) is raised first, else the loop's own error.
+fn interruptible<T: Send>(
+    py: Python<'_>,
+    run: impl FnOnce(&mut dyn FnMut() -> quadcore::Result<()>) -> quadcore::Result<T> + Send,
+) -> PyResult<T> {
+    let mut err = None;
+    let res = py.allow_threads(|| {
+        run(&mut || {
+            Python::with_gil(|py| py.check_signals()).map_err(|e| {
+                err = Some(e);
+                QuadError::Interrupted
+            })
         })
-    }
-}
-
-/// The result of a checked loop: the Python error that stopped it (KeyboardInterrupt) first.
-fn finish<T>(res: quadcore::Result<T>, err: Option<PyErr>) -> PyResult<T> {
+    });
     if let Some(e) = err {
         return Err(e);
     }
@@ -230,19 +224,9 @@ fn fly_rate_controller<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let p = airframe_from_dict(params)?;
     let k = k.model("k", Some(dt))?;
-    let mut err = None;
-    let res = py.allow_threads(|| {
-        sim::fly_rate_controller(
-            &p,
-            &k,
-            axis.0,
-            &rate_ref,
-            &disturbance,
-            seed,
-            &mut signals(&mut err),
-        )
-    });
-    let f = finish(res, err)?;
+    let f = interruptible(py, |check| {
+        sim::fly_rate_controller(&p, &k, axis.0, &rate_ref, &disturbance, seed, check)
+    })?;
     record(
         py,
         f.motors,

@@ -54,29 +54,23 @@ class Expr:
             raise ValueError(f"expression constants must be finite, got {x}")
         return Expr("const", (), x)
 
-    def __add__(self, o):
-        return Expr("add", (self, Expr.wrap(o)))
+    def _binary(op: str):
+        """The forward and reflected operator methods that build an ``op`` node (the reflected one with the
+        operands swapped, so ``2 - x`` is ``sub(2, x)``)."""
 
-    def __radd__(self, o):
-        return Expr("add", (Expr.wrap(o), self))
+        def forward(self, o):
+            return Expr(op, (self, Expr.wrap(o)))
 
-    def __sub__(self, o):
-        return Expr("sub", (self, Expr.wrap(o)))
+        def reflected(self, o):
+            return Expr(op, (Expr.wrap(o), self))
 
-    def __rsub__(self, o):
-        return Expr("sub", (Expr.wrap(o), self))
+        return forward, reflected
 
-    def __mul__(self, o):
-        return Expr("mul", (self, Expr.wrap(o)))
-
-    def __rmul__(self, o):
-        return Expr("mul", (Expr.wrap(o), self))
-
-    def __truediv__(self, o):
-        return Expr("div", (self, Expr.wrap(o)))
-
-    def __rtruediv__(self, o):
-        return Expr("div", (Expr.wrap(o), self))
+    __add__, __radd__ = _binary("add")
+    __sub__, __rsub__ = _binary("sub")
+    __mul__, __rmul__ = _binary("mul")
+    __truediv__, __rtruediv__ = _binary("div")
+    del _binary
 
     def __neg__(self):
         return Expr("neg", (self,))

@@ -245,27 +245,27 @@ struct Scratch {
 }
 
 fn block_at(bv: &BlockValue, s: C64, scratch: &mut Scratch) -> Option<BlockFreq> {
-    let nk = bv.a.nrows();
-    let ny = bv.b.ncols();
+    let nk = bv.sys.a().nrows();
+    let ny = bv.sys.b().ncols();
     scratch.m.clear();
     for i in 0..nk {
         for j in 0..nk {
             let d = if i == j { s } else { C64::new(0.0, 0.0) };
-            scratch.m.push(d - bv.a[(i, j)]);
+            scratch.m.push(d - bv.sys.a()[(i, j)]);
         }
     }
     scratch.y.clear();
     scratch
         .y
-        .extend((0..nk).map(|j| C64::new(bv.c[(0, j)], 0.0)));
+        .extend((0..nk).map(|j| C64::new(bv.sys.c()[(0, j)], 0.0)));
     if nk > 0 && !solve_transposed(nk, &mut scratch.m, &mut scratch.y) {
         return None;
     }
     let k = (0..ny)
         .map(|j| {
-            let mut acc = C64::new(bv.d[(0, j)], 0.0);
+            let mut acc = C64::new(bv.sys.d()[(0, j)], 0.0);
             for (i, yi) in scratch.y.iter().enumerate() {
-                acc += yi * bv.b[(i, j)];
+                acc += yi * bv.sys.b()[(i, j)];
             }
             acc
         })
@@ -348,25 +348,27 @@ fn sigma(t: &[C64], nz: usize, nw: usize, vectors: bool) -> (f64, Vec<C64>, Vec<
 /// Closed-loop stability from the poles of the interconnection; returns the spectral abscissa (continuous)
 /// or radius (discrete), infinite when the loop is not well posed.
 fn closed_loop_abscissa(pl: &GenPlant, bv: &BlockValue) -> Result<(f64, Vec<C64>)> {
-    let (n, nk) = (pl.sys.order(), bv.a.nrows());
+    let (n, nk) = (pl.sys.order(), bv.sys.a().nrows());
     let (nw, nz, ny) = (pl.nw, pl.nz, pl.ny);
     let b2 = pl.sys.b().columns(nw, 1);
     let c2 = pl.sys.c().rows(nz, ny);
     let d22 = pl.sys.d().view((nz, nw), (ny, 1));
-    let r = 1.0 - (&bv.d * d22)[(0, 0)];
+    let r = 1.0 - (bv.sys.d() * d22)[(0, 0)];
     if r.abs() < 1e-12 {
         return Ok((f64::INFINITY, Vec::new()));
     }
     // R = (I - D22 Dk)^-1 = I + D22 Dk / r
-    let rr = DMatrix::<f64>::identity(ny, ny) + d22 * &bv.d / r;
+    let rr = DMatrix::<f64>::identity(ny, ny) + d22 * bv.sys.d() / r;
     let mut acl = DMatrix::<f64>::zeros(n + nk, n + nk);
     acl.view_mut((0, 0), (n, n))
-        .copy_from(&(pl.sys.a() + b2 * &bv.d * &rr * c2));
+        .copy_from(&(pl.sys.a() + b2 * bv.sys.d() * &rr * c2));
     if nk > 0 {
-        acl.view_mut((0, n), (n, nk)).copy_from(&(b2 * &bv.c / r));
-        acl.view_mut((n, 0), (nk, n)).copy_from(&(&bv.b * &rr * c2));
+        acl.view_mut((0, n), (n, nk))
+            .copy_from(&(b2 * bv.sys.c() / r));
+        acl.view_mut((n, 0), (nk, n))
+            .copy_from(&(bv.sys.b() * &rr * c2));
         acl.view_mut((n, n), (nk, nk))
-            .copy_from(&(&bv.a + &bv.b * d22 * &bv.c / r));
+            .copy_from(&(bv.sys.a() + bv.sys.b() * d22 * bv.sys.c() / r));
     }
     if acl.iter().any(|v| !v.is_finite()) {
         return Ok((f64::INFINITY, Vec::new()));
@@ -470,17 +472,17 @@ fn loop_gain(p: &[C64], pl: &GenPlant, k: &[C64]) -> C64 {
 
 /// dK/dtheta_q (1 x ny each) at s: dC X + Y dA X + Y dB + dD with X = (sI - A)^-1 B, Y = C (sI - A)^-1.
 fn block_derivatives(bv: &BlockValue, s: C64, bf: &BlockFreq) -> Result<Vec<Vec<C64>>> {
-    let nk = bv.a.nrows();
-    let ny = bv.b.ncols();
+    let nk = bv.sys.a().nrows();
+    let ny = bv.sys.b().ncols();
     let mut x = vec![C64::new(0.0, 0.0); nk * ny];
     for j in 0..ny {
         let mut mm: Vec<C64> = (0..nk * nk)
             .map(|q| {
                 let (r, c) = (q / nk, q % nk);
-                (if r == c { s } else { C64::new(0.0, 0.0) }) - bv.a[(r, c)]
+                (if r == c { s } else { C64::new(0.0, 0.0) }) - bv.sys.a()[(r, c)]
             })
             .collect();
-        let mut col: Vec<C64> = (0..nk).map(|i| C64::new(bv.b[(i, j)], 0.0)).collect();
+        let mut col: Vec<C64> = (0..nk).map(|i| C64::new(bv.sys.b()[(i, j)], 0.0)).collect();
         if nk > 0 && !solve_in_place(nk, &mut mm, &mut col) {
             return Err(QuadError::Numerical(
                 "controller pole at the peak frequency".into(),
@@ -830,7 +832,8 @@ impl Problem {
 
     /// Every plant evaluated at `theta` (in parallel over plants).
     pub fn evaluate(&self, theta: &[f64], grad: bool) -> Result<Vec<PlantEval>> {
-        let bv = self.block.eval(theta)?;
+        // the plants share one time base (checked by `new`), the block runs on it
+        let bv = self.block.eval(theta, self.plants[0].plant.sys.time())?;
         self.plants
             .par_iter()
             .map(|pg| self.eval_plant(pg, &bv, grad))

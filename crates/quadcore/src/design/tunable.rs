@@ -10,6 +10,7 @@
 use nalgebra::DMatrix;
 
 use crate::error::{invalid, Result};
+use crate::lti::{StateSpace, TimeBase};
 
 /// One tape node; operands refer to earlier nodes.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -215,13 +216,11 @@ pub struct TunableSs {
     pub entries: [Vec<Option<usize>>; 4],
 }
 
-/// The block's matrices at one parameter point and their partial derivatives (one matrix per parameter).
+/// The block at one parameter point (the state-space model, on the plants' time base) and the partial
+/// derivatives of its matrices (one matrix per parameter).
 #[derive(Debug, Clone)]
 pub struct BlockValue {
-    pub a: DMatrix<f64>,
-    pub b: DMatrix<f64>,
-    pub c: DMatrix<f64>,
-    pub d: DMatrix<f64>,
+    pub sys: StateSpace,
     pub da: Vec<DMatrix<f64>>,
     pub db: Vec<DMatrix<f64>>,
     pub dc: Vec<DMatrix<f64>>,
@@ -269,8 +268,10 @@ impl TunableSs {
         self.tape.n_params()
     }
 
-    /// Matrices and their parameter derivatives at `theta`.
-    pub fn eval(&self, theta: &[f64]) -> Result<BlockValue> {
+    /// The block on time base `time` and its matrices' parameter derivatives at `theta`. A parameter point
+    /// where an entry is not finite is an `InvalidInput` error (the tape's check; `StateSpace::new` checks
+    /// again), which the structured objective reads as infeasible (+inf).
+    pub fn eval(&self, theta: &[f64], time: TimeBase) -> Result<BlockValue> {
         let np = self.n_params();
         if theta.len() != np {
             return invalid(format!(
@@ -302,11 +303,9 @@ impl TunableSs {
         }
         let mut mi = mats.into_iter();
         let mut di = ders.into_iter();
+        let mut m = || mi.next().unwrap_or_default();
         Ok(BlockValue {
-            a: mi.next().unwrap_or_default(),
-            b: mi.next().unwrap_or_default(),
-            c: mi.next().unwrap_or_default(),
-            d: mi.next().unwrap_or_default(),
+            sys: StateSpace::new(m(), m(), m(), m(), time)?,
             da: di.next().unwrap_or_default(),
             db: di.next().unwrap_or_default(),
             dc: di.next().unwrap_or_default(),
