@@ -8,7 +8,7 @@ use pyo3::types::PyDict;
 use quadcore::sim::{self, Airframe, Axis};
 use quadcore::QuadError;
 
-use crate::conversion::{ModelArg, Wrap};
+use crate::conversion::{array, dict_of, ModelArg, Wrap};
 use crate::errors::to_py;
 
 /// Scalar fields: (name, getter, setter).
@@ -147,41 +147,22 @@ fn simulate_flight<'py>(
     seed: u64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let p = airframe_from_dict(params)?;
-    let f = interruptible(py, |check| {
+    let mut f = interruptible(py, |check| {
         sim::simulate_checked(&p, t_end, &ref_roll, &ref_pitch, seed, check)
     })?;
-    record(
-        py,
-        f.motors,
-        [
-            ("t", f.t),
-            ("ref_roll", f.ref_roll),
-            ("ref_pitch", f.ref_pitch),
-            ("roll", f.roll),
-            ("pitch", f.pitch),
-            ("yaw", f.yaw),
-            ("true_roll", f.true_roll),
-            ("true_pitch", f.true_pitch),
-            ("cmd_roll", f.cmd_roll),
-            ("cmd_pitch", f.cmd_pitch),
-        ],
-    )
+    let motors = motor_rows(py, std::mem::take(&mut f.motors))?;
+    let out = dict_of!(py, f, {
+        t => array, ref_roll => array, ref_pitch => array, roll => array, pitch => array, yaw => array,
+        true_roll => array, true_pitch => array, cmd_roll => array, cmd_pitch => array,
+    });
+    out.set_item("motors", motors)?;
+    Ok(out)
 }
 
-/// A flight record as a dict of numpy arrays: `motors` (n x 4, from its row-major samples) and the columns.
-fn record<'py, const N: usize>(
-    py: Python<'py>,
-    motors: Vec<f64>,
-    columns: [(&str, Vec<f64>); N],
-) -> PyResult<Bound<'py, PyDict>> {
-    let out = PyDict::new(py);
+/// A flight's motor commands (row-major samples of the four motors) as an n x 4 numpy array.
+fn motor_rows(py: Python<'_>, motors: Vec<f64>) -> PyResult<Bound<'_, PyArray2<f64>>> {
     let n = motors.len() / 4;
-    let motors: Bound<'py, PyArray2<f64>> = motors.into_pyarray(py).reshape([n, 4])?;
-    out.set_item("motors", motors)?;
-    for (name, v) in columns {
-        out.set_item(name, v.into_pyarray(py))?;
-    }
-    Ok(out)
+    motors.into_pyarray(py).reshape([n, 4])
 }
 
 /// Runs a core loop with the GIL released, handing it a `check` that re-takes the GIL to look for Ctrl-C (as
@@ -224,21 +205,16 @@ fn fly_rate_controller<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let p = airframe_from_dict(params)?;
     let k = k.model("k", Some(dt))?;
-    let f = interruptible(py, |check| {
+    let mut f = interruptible(py, |check| {
         sim::fly_rate_controller(&p, &k, axis.0, &rate_ref, &disturbance, seed, check)
     })?;
-    record(
-        py,
-        f.motors,
-        [
-            ("t", f.t),
-            ("rate_ref", f.rate_ref),
-            ("rate", f.rate),
-            ("true_rate", f.true_rate),
-            ("true_angle", f.true_angle),
-            ("command", f.command),
-        ],
-    )
+    let motors = motor_rows(py, std::mem::take(&mut f.motors))?;
+    let out = dict_of!(py, f, {
+        t => array, rate_ref => array, rate => array, true_rate => array, true_angle => array,
+        command => array,
+    });
+    out.set_item("motors", motors)?;
+    Ok(out)
 }
 
 /// Small-signal FRF (complex array) of the sampled inner loop, reference -> angle, at `omega` (rad/s).
