@@ -133,10 +133,11 @@ fn fit_options(
     })
 }
 
-/// Runs a batch `job` with the GIL released on a helper thread while this (the main) thread checks for Ctrl-C
-/// between waits, as the Monte-Carlo's batches do between theirs: on an interrupt the batch's cancel flag stops
-/// the fits not yet started and the KeyboardInterrupt is raised.
-fn interruptible<T: Send>(
+/// Runs a parallel batch `job` with the GIL released on a helper thread while this (the main) thread checks for
+/// Ctrl-C every 50 ms, with the same check as the Monte-Carlo's batches and flight.rs's `interruptible` (which
+/// hand it to a sequential loop; a rayon batch's tasks run on worker threads, where Python sees no signals): on
+/// an interrupt the batch's cancel flag stops the fits not yet started and the KeyboardInterrupt is raised.
+fn cancellable_batch<T: Send>(
     py: Python<'_>,
     fit: &mut FitOptions,
     job: impl FnOnce(&FitOptions) -> T + Send,
@@ -322,7 +323,7 @@ fn identify<'py>(
         refine_delay,
     )?;
     let sim = sim_options(hold, estimate_initial);
-    let (frfs, rows) = interruptible(py, &mut fit, |f| {
+    let (frfs, rows) = cancellable_batch(py, &mut fit, |f| {
         ident::identify(&recs, &fopts, &delays, &structs, f, &sim)
     })?
     .map_err(to_py)?;
@@ -380,7 +381,7 @@ fn fit_batch<'py>(
         refine_delay,
     )?;
     let sim = sim_options(hold, estimate_initial);
-    let rows = interruptible(py, &mut fit, |f| ident::fit_batch(&its, &structs, f, &sim))?;
+    let rows = cancellable_batch(py, &mut fit, |f| ident::fit_batch(&its, &structs, f, &sim))?;
     row_list(py, &rows)
 }
 
