@@ -144,6 +144,8 @@ def test_results_follow_the_documented_schemas():
     _check_schema(mc, "McColumns")
     _check_schema(mc["traces"][0], "McTrace")
     _check_schema(_core.simulate_flight(0.01, np.zeros(0), np.zeros(0)), "Flight")
+    rate_k = (np.array([[0.5]]), np.zeros((1, 2)), np.ones((1, 1)), np.array([[0.0, -0.01]]))  # inputs [r, rate]
+    _check_schema(_core.fly_rate_controller(rate_k, dt, "roll", np.zeros(5), np.zeros(5)), "RateFlight")
 
 
 def test_models_cross_one_way_and_errors_name_the_argument():

@@ -133,9 +133,11 @@ class McColumns(TypedDict):
     delta_corner: NDArray[np.float32]
     traces: list[McTrace]
 
-class Flight(TypedDict):
-    motors: NDArray[np.float64]  # (samples, 4)
-    t: NDArray[np.float64]
+class _FlightRecord(TypedDict):
+    motors: NDArray[np.float64]  # (samples, 4) motor commands after the limits
+    t: NDArray[np.float64]  # s
+
+class Flight(_FlightRecord):
     ref_roll: NDArray[np.float64]
     ref_pitch: NDArray[np.float64]
     roll: NDArray[np.float64]
@@ -145,6 +147,14 @@ class Flight(TypedDict):
     true_pitch: NDArray[np.float64]
     cmd_roll: NDArray[np.float64]
     cmd_pitch: NDArray[np.float64]
+
+class RateFlight(_FlightRecord):
+    # the flown axis, one sample per controller period
+    rate_ref: NDArray[np.float64]  # rad/s
+    rate: NDArray[np.float64]  # rad/s, the gyro (the controller's measurement)
+    true_rate: NDArray[np.float64]  # rad/s
+    true_angle: NDArray[np.float64]  # rad
+    command: NDArray[np.float64]  # the controller's output, before the disturbance and the mixer
 
 class BlackboxLog(TypedDict):
     names: list[str]  # "time" (us) first, then the main-frame fields
@@ -347,7 +357,7 @@ def fly_rate_controller(
     disturbance: Array,
     params: Params | None = None,
     seed: int = 0,
-) -> dict[str, NDArray[np.float64]]: ...
+) -> RateFlight: ...
 
 class FlightSim:
     """The nonlinear attitude simulator, stepped from Python."""

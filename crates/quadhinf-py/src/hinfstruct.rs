@@ -13,6 +13,7 @@ use quadcore::design::hinfstruct::{
 use quadcore::design::nonsmooth::{BfgsOptions, Bounds};
 use quadcore::design::tunable::{Tape, TunableSs};
 
+use crate::conversion::dict_of;
 use crate::errors::to_py;
 
 /// A generalized plant as passed from Python: `(A, B, C, D, nw, ny, dt)`.
@@ -232,15 +233,9 @@ impl HinfStructProblem {
             .map_err(to_py)?;
         res.into_iter()
             .map(|r| {
-                let d = PyDict::new(py);
-                d.set_item("index", r.index)?;
-                d.set_item("start", r.start)?;
-                d.set_item("theta", r.theta)?;
-                d.set_item("f", r.f)?;
-                d.set_item("iterations", r.iterations)?;
-                d.set_item("evaluations", r.evaluations)?;
-                d.set_item("reason", r.reason)?;
-                Ok(d)
+                Ok(dict_of!(py, r, {
+                    index, start, theta, f, iterations, evaluations, reason
+                }))
             })
             .collect()
     }
