@@ -14,57 +14,44 @@ use crate::errors::to_py;
 /// Scalar fields: (name, getter, setter).
 type Scalar = (&'static str, fn(&Airframe) -> f64, fn(&mut Airframe, f64));
 
+/// The [`Scalar`] of a field whose dict key is its name, or `key: path` for a nested field, so key and field are
+/// written once.
+macro_rules! scalar {
+    ($key:ident) => {
+        scalar!($key: $key)
+    };
+    ($key:ident: $($path:ident).+) => {
+        (stringify!($key), |p| p.$($path).+, |p, v| p.$($path).+ = v)
+    };
+}
+
 const SCALARS: &[Scalar] = &[
-    ("mass", |p| p.mass, |p, v| p.mass = v),
-    (
-        "max_total_thrust",
-        |p| p.max_total_thrust,
-        |p, v| p.max_total_thrust = v,
-    ),
-    ("arm_length", |p| p.arm_length, |p, v| p.arm_length = v),
-    ("omega_max", |p| p.omega_max, |p, v| p.omega_max = v),
-    ("drag_factor", |p| p.drag_factor, |p, v| p.drag_factor = v),
-    (
-        "rotor_inertia",
-        |p| p.rotor_inertia,
-        |p, v| p.rotor_inertia = v,
-    ),
-    (
-        "thrust_drift",
-        |p| p.thrust_drift,
-        |p, v| p.thrust_drift = v,
-    ),
-    ("u_min", |p| p.u_min, |p, v| p.u_min = v),
-    ("u_max", |p| p.u_max, |p, v| p.u_max = v),
-    ("roll_kp", |p| p.roll.kp, |p, v| p.roll.kp = v),
-    ("roll_kd", |p| p.roll.kd, |p, v| p.roll.kd = v),
-    ("roll_ki", |p| p.roll.ki, |p, v| p.roll.ki = v),
-    ("roll_kr", |p| p.roll.kr, |p, v| p.roll.kr = v),
-    ("pitch_kp", |p| p.pitch.kp, |p, v| p.pitch.kp = v),
-    ("pitch_kd", |p| p.pitch.kd, |p, v| p.pitch.kd = v),
-    ("pitch_ki", |p| p.pitch.ki, |p, v| p.pitch.ki = v),
-    ("pitch_kr", |p| p.pitch.kr, |p, v| p.pitch.kr = v),
-    ("yaw_kp", |p| p.yaw_kp, |p, v| p.yaw_kp = v),
-    ("yaw_kd", |p| p.yaw_kd, |p, v| p.yaw_kd = v),
-    (
-        "integral_limit",
-        |p| p.integral_limit,
-        |p, v| p.integral_limit = v,
-    ),
-    (
-        "control_rate",
-        |p| p.control_rate,
-        |p, v| p.control_rate = v,
-    ),
-    (
-        "internal_rate",
-        |p| p.internal_rate,
-        |p, v| p.internal_rate = v,
-    ),
-    ("angle_noise", |p| p.angle_noise, |p, v| p.angle_noise = v),
-    ("gyro_noise", |p| p.gyro_noise, |p, v| p.gyro_noise = v),
-    ("wind_std", |p| p.wind_std, |p, v| p.wind_std = v),
-    ("wind_tau", |p| p.wind_tau, |p, v| p.wind_tau = v),
+    scalar!(mass),
+    scalar!(max_total_thrust),
+    scalar!(arm_length),
+    scalar!(omega_max),
+    scalar!(drag_factor),
+    scalar!(rotor_inertia),
+    scalar!(thrust_drift),
+    scalar!(u_min),
+    scalar!(u_max),
+    scalar!(roll_kp: roll.kp),
+    scalar!(roll_kd: roll.kd),
+    scalar!(roll_ki: roll.ki),
+    scalar!(roll_kr: roll.kr),
+    scalar!(pitch_kp: pitch.kp),
+    scalar!(pitch_kd: pitch.kd),
+    scalar!(pitch_ki: pitch.ki),
+    scalar!(pitch_kr: pitch.kr),
+    scalar!(yaw_kp),
+    scalar!(yaw_kd),
+    scalar!(integral_limit),
+    scalar!(control_rate),
+    scalar!(internal_rate),
+    scalar!(angle_noise),
+    scalar!(gyro_noise),
+    scalar!(wind_std),
+    scalar!(wind_tau),
 ];
 
 const VECTORS: &[&str] = &["inertia", "rotor_pole", "cog_offset", "wind_mean"];
