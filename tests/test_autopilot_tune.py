@@ -89,3 +89,29 @@ def test_firmware_block_stabilises_at_the_flown_gains():
     assert np.sum(np.isclose(np.linalg.eigvals(K.A), 1.0)) == 1
     d = hinfstruct(_truth(), blk, Ws=tune.performance_weight(10.0, 2.0), Wu=1.0, n_starts=1, max_iter=1)
     assert np.isfinite(d.norm)
+
+
+def test_integral_gain_kept_unless_asked():
+    c = ardupilot.controller(AP, "roll")
+    assert tune.integral_params(c) == ("ATC_RAT_RLL_I",)
+    assert tune.integral_params(betaflight.controller(BF, "roll")) == ("i_roll",)
+    # the block's and the written values' bounds: I may rise, not fall (unless asked), P and D move by x2
+    kept = tune.firmware_block(c, max_change=2.0, floor=tune.integral_params(c))
+    free = tune.firmware_block(c, max_change=2.0)
+    i0 = AP["ATC_RAT_RLL_I"]
+
+    def lower(block, name):
+        return block.lower[block.names.index(name)]
+
+    assert lower(kept, "ATC_RAT_RLL_I") == pytest.approx(i0, rel=1e-6)
+    assert lower(free, "ATC_RAT_RLL_I") == pytest.approx(i0 / 2, rel=1e-6)
+    assert lower(kept, "ATC_RAT_RLL_P") == pytest.approx(AP["ATC_RAT_RLL_P"] / 2, rel=1e-6)
+    low = {"ATC_RAT_RLL_P": 0.01, "ATC_RAT_RLL_I": 0.01, "ATC_RAT_RLL_D": 0.0036}
+    v = tune.firmware_values(c, low, 2.0, floor=("ATC_RAT_RLL_I",))
+    assert v["ATC_RAT_RLL_I"] == i0 and v["ATC_RAT_RLL_P"] == AP["ATC_RAT_RLL_P"] / 2
+    assert tune.firmware_values(c, low, 2.0)["ATC_RAT_RLL_I"] == i0 / 2
+    # end to end on a simulated log: the retune's I is not below the flown one
+    log = synthetic_log(c, _truth(), duration=6.0)
+    res = tune.retune(replay.replay(c, log["actuator"], log["rate"]), [], n_starts=1)
+    assert res.accepted, res.reason
+    assert res.new_params["ATC_RAT_RLL_I"] >= i0

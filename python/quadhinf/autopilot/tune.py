@@ -50,6 +50,11 @@ class Specs:
         Largest factor any gain may move by in one retune (> 1).
     bandwidth : float or None
         Least rate-loop bandwidth (rad/s: |S| <= 1/sqrt 2 below it), a hard constraint of the tuning.
+    keep_integral : bool
+        The integral gains may rise but not fall below the current ones (default): on an integrating airframe
+        the sensitivity weight is met by P alone, so the optimum trades I away for margin and the loop recovers
+        from a torque disturbance more slowly than the tune that flew. False lets I move down by ``max_change``
+        too.
     """
 
     settling_time: float | None = None
@@ -58,6 +63,7 @@ class Specs:
     min_phase_margin_deg: float = 35.0
     max_change: float = DEFAULT_MAX_CHANGE
     bandwidth: float | None = None
+    keep_integral: bool = True
 
     def __post_init__(self):
         if self.settling_time is not None and not (math.isfinite(self.settling_time) and self.settling_time > 0):
@@ -295,16 +301,16 @@ class TuneResult:
     reason: str = ""
 
 
-def firmware_values(ctrl: FirmwareController, values: dict, max_change: float) -> dict:
+def firmware_values(ctrl: FirmwareController, values: dict, max_change: float, floor=()) -> dict:
     """Tuned gains as the firmware's parameter values: within its ranges and a factor ``max_change`` of the
-    current ones, whole numbers for Betaflight, whose boosted D (``d_<axis>``) keeps its ratio to a tuned
-    D-min (``d_min_<axis>``)."""
+    current ones (the parameters named in ``floor`` not below their current values), whole numbers for
+    Betaflight, whose boosted D (``d_<axis>``) keeps its ratio to a tuned D-min (``d_min_<axis>``)."""
     out = {}
     for name, v in values.items():
         lo, hi = ctrl.tunable[name] if name in ctrl.tunable else ctrl.angle_tunable[name]
         old = float(ctrl.params[name])
         if old > 0:
-            lo, hi = max(lo, old / max_change), min(hi, old * max_change)
+            lo, hi = max(lo, old if name in floor else old / max_change), min(hi, old * max_change)
         v = float(min(hi, max(lo, v)))
         if ctrl.firmware == "betaflight":
             v = float(round(v))
@@ -417,7 +423,8 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
     def refuse(reason: str) -> TuneResult:
         return TuneResult(old, old, {}, plants, W, Ws, Wu, "hinfstruct", checks, False, reason)
 
-    block = firmware_block(old, max_change=specs.max_change)
+    floor = integral_params(old) if specs.keep_integral else ()
+    block = firmware_block(old, max_change=specs.max_change, floor=floor)
     # no more resonance than now (or than the overshoot spec's ideal loop has): the step overshoots no more
     t_peak = max(max(_t_peak(old, G) for G in plants), _t_peak_ideal(specs.overshoot))
     try:
@@ -435,7 +442,7 @@ def retune(replay: Replay, rates=(), *, specs: Specs | None = None, log_nyquist_
     for step in BLEND_STEPS:
         gains = {k: float(old.params[k]) ** (1.0 - step) * float(v) ** step if float(old.params[k]) > 0 else v
                  for k, v in design.gains.items()}
-        vals = firmware_values(old, gains, specs.max_change)
+        vals = firmware_values(old, gains, specs.max_change, floor)
         new = old.with_params(vals)
         cand = _verify(old, new, vals, plants, W, Ws, Wu, specs, G0, max_overshoot)
         cand.checks["new"].update({"hinfstruct_norm": float(design.norm), "blend": step,
@@ -686,12 +693,37 @@ def _term_ss(term, dt: float, inputs: tuple) -> ct.StateSpace:
     return ct.series(pre, _factors_ss(common, dt))
 
 
+def gain_terms(ctrl: FirmwareController, loop: str = "rate") -> dict[str, tuple[str, float]]:
+    """Which term (``"P"``, ``"I"``, ``"D"``) each tunable parameter of ``loop`` scales, and the slope of that
+    term's gain in the parameter, probed locally (Betaflight's D-min switches regime at D)."""
+    two_dof = (lambda c: c.rate) if loop == "rate" else (lambda c: c.angle)
+    tunable = ctrl.tunable if loop == "rate" else ctrl.angle_tunable
+    if two_dof(ctrl) is None or not tunable:
+        raise ValueError(f"the {ctrl.firmware} model has no tunable {loop} loop")
+    units: dict[str, tuple[str, float]] = {}
+    for name in tunable:
+        p0 = float(ctrl.params[name])
+        step = 0.01 * p0 if p0 > 0 else 1e-3
+        probe = ctrl.with_params({name: p0 + step})
+        for term, t in two_dof(probe).terms.items():
+            dg = t.gain - two_dof(ctrl).terms[term].gain
+            if term in ("P", "I", "D") and abs(dg) > 0:
+                units[name] = (term, dg / step)
+    return units
+
+
+def integral_params(ctrl: FirmwareController) -> tuple[str, ...]:
+    """The rate loop's integral-gain parameters (``ATC_RAT_RLL_I``, ``MC_ROLLRATE_I``, ``i_roll``)."""
+    return tuple(n for n, (term, _) in gain_terms(ctrl).items() if term == "I")
+
+
 def firmware_block(ctrl: FirmwareController, *, inputs=("e",), max_change: float | None = None,
-                   loop: str = "rate"):
+                   loop: str = "rate", floor=()):
     """The firmware's rate controller as a ``design.hinfstruct`` tunable block (``TunableSS`` at the loop rate),
     its parameters the firmware's own gain parameters (raw values: ``ATC_RAT_RLL_P``, ``MC_ROLLRATE_D``,
     ``p_roll``...) bounded by the firmware's ranges, narrowed to a factor ``max_change`` of the current values
-    when given. The filters and integrators are fixed; each gain scales its term's output, so the block's
+    when given (the parameters named in ``floor`` not below their current values). The filters and integrators
+    are fixed; each gain scales its term's output, so the block's
     C and D entries are affine in the parameters.
 
     ``inputs=("e",)``: the feedback path ``C_y`` as error feedback ``u = C_y e``; its loop has the firmware loop's
@@ -709,24 +741,14 @@ def firmware_block(ctrl: FirmwareController, *, inputs=("e",), max_change: float
         raise ValueError(f"loop must be 'rate' or 'angle', got {loop!r}")
     two_dof = (lambda c: c.rate) if loop == "rate" else (lambda c: c.angle)
     tunable = ctrl.tunable if loop == "rate" else ctrl.angle_tunable
-    if two_dof(ctrl) is None or not tunable:
-        raise ValueError(f"the {ctrl.firmware} model has no tunable {loop} loop")
-    units: dict[str, tuple[str, float]] = {}
-    for name in tunable:
-        # the slope of the term's gain in the parameter, probed locally (Betaflight's D-min switches regime at D)
-        p0 = float(ctrl.params[name])
-        step = 0.01 * p0 if p0 > 0 else 1e-3
-        probe = ctrl.with_params({name: p0 + step})
-        for term, t in two_dof(probe).terms.items():
-            dg = t.gain - two_dof(ctrl).terms[term].gain
-            if term in ("P", "I", "D") and abs(dg) > 0:
-                units[name] = (term, dg / step)
+    units = gain_terms(ctrl, loop)
     names = tuple(units)
     init = np.array([float(ctrl.params[nm]) for nm in names])
     lo = np.array([tunable[nm][0] for nm in names], float)
     hi = np.array([tunable[nm][1] for nm in names], float)
     if max_change is not None:
-        lo = np.where(init > 0, np.maximum(lo, init / max_change), lo)
+        least = np.array([x if nm in floor else x / max_change for nm, x in zip(names, init, strict=True)])
+        lo = np.where(init > 0, np.maximum(lo, least), lo)
         hi = np.where(init > 0, np.minimum(hi, init * max_change), hi)
     span = np.maximum(hi - lo, 1e-12)
     # realp bounds are open; the firmware's closed range (and a current value on its edge) stays inside

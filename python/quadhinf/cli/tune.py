@@ -34,6 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-gain-margin", type=float, default=6.0, help="least disk gain margin (dB, default 6)")
     p.add_argument("--min-phase-margin", type=float, default=35.0, help="least disk phase margin (deg, default 35)")
     p.add_argument("--max-change", type=float, default=2.0, help="largest factor a gain may change by (default 2)")
+    p.add_argument("--lower-integral", action="store_true", help="let the integral gains fall (by up to "
+                   "--max-change); default: they may rise but not fall, keeping the disturbance rejection that flew")
     p.add_argument("--bandwidth", type=float, help="least rate-loop bandwidth (rad/s; default: the current one's "
                    "is the yardstick)")
     p.add_argument("--starts", type=int, default=3, help="hinfstruct starts: the logged gains and seeded "
@@ -53,7 +55,8 @@ def run(args) -> int:
     prog = Progress(args.quiet)
     specs = Specs(settling_time=args.settling_time, overshoot=args.overshoot / 100.0,
                   min_gain_margin_db=args.min_gain_margin, min_phase_margin_deg=args.min_phase_margin,
-                  max_change=args.max_change, bandwidth=args.bandwidth)
+                  max_change=args.max_change, bandwidth=args.bandwidth,
+                  keep_integral=not args.lower_integral)
     out = out_dir(args.out)
     try:
         res = tune_log(args.log, as_axis(args.axis), autopilot=args.autopilot, out=out, specs=specs,
