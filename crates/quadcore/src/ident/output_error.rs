@@ -255,18 +255,21 @@ impl Problem<'_> {
         bv[n - 1] = 1.0;
         let (phi, ga, gb) = discretize_ss(&ac, &bv, dts, self.hold)?;
         let u = self.input(delay);
-        let (ee, mut hth, hte) = crate::linalg::vectorised(|| {
-            by_order!(n, |nc| simulation_pass(
-                nc,
-                &m,
-                &phi,
-                &ga,
-                &gb,
-                &u,
-                self.y,
-                self.initial
-            ))
-        });
+        let (ee, mut hth, hte) = crate::linalg::vectorised(
+            #[inline(always)]
+            || {
+                by_order!(n, |nc| simulation_pass(
+                    nc,
+                    &m,
+                    &phi,
+                    &ga,
+                    &gb,
+                    &u,
+                    self.y,
+                    self.initial
+                ))
+            },
+        );
         if !ee.is_finite() {
             return None;
         }
@@ -348,11 +351,14 @@ impl Problem<'_> {
             gbz,
         };
         // Inside the vectorised frame each arm inlines the kernel with a constant order (unrolled state loops).
-        let (mut gram, grad, cost) = crate::linalg::vectorised(|| {
-            by_order!(n, |nc| sensitivity_pass(
-                nc, &m, &pt.p, ps, &blocks, &u, self.y, nb, nd, nh, dts
-            ))
-        });
+        let (mut gram, grad, cost) = crate::linalg::vectorised(
+            #[inline(always)]
+            || {
+                by_order!(n, |nc| sensitivity_pass(
+                    nc, &m, &pt.p, ps, &blocks, &u, self.y, nb, nd, nh, dts
+                ))
+            },
+        );
         for i in 0..mm {
             for j in 0..i {
                 gram[i * mm + j] = gram[j * mm + i];

@@ -466,7 +466,10 @@ const LANES: usize = 4;
 
 /// The kernel below, compiled for AVX2 where the CPU has it (four lanes fill one vector register).
 fn sse_group(n: usize, ms: &[&Discrete], u: &[f64], y: &[f64], initial: bool) -> Vec<f64> {
-    crate::linalg::vectorised(|| sse_group_kernel(n, ms, u, y, initial))
+    crate::linalg::vectorised(
+        #[inline(always)]
+        || sse_group_kernel(n, ms, u, y, initial),
+    )
 }
 
 #[inline(always)]
