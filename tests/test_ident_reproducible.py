@@ -49,6 +49,8 @@ from quadhinf.datasets import paper_flights
 from quadhinf.ident import fit_tf
 
 flights = paper_flights("pitch") + paper_flights("roll")
+# a shell starts background jobs (CI) with SIGINT ignored, inherited here: install Python's own handler
+signal.signal(signal.SIGINT, signal.default_int_handler)
 threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT)).start()
 try:
     fit_tf(flights)
