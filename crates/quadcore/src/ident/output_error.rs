@@ -931,10 +931,8 @@ pub fn fit_output_error(
 /// Accepted steps the stall criterion of [`OeOptions`] sums over.
 const STALL_STEPS: usize = 3;
 
-/// Iteration cap of the coarse stage (a start for the whole record, not an estimate): as high as the whole
-/// record's, so slow crawls along a valley (a fast pole trading off against the delay) run on the cheaper
-/// block means rather than on every sample.
-const COARSE_MAX_ITER: usize = 100;
+/// Iteration cap of the coarse stage (a start for the whole record, not an estimate).
+const COARSE_MAX_ITER: usize = 40;
 
 /// Fewest samples of a decimated record for the coarse stage of [`fit_output_error`].
 const COARSE_MIN_SAMPLES: usize = 2000;
