@@ -269,19 +269,7 @@ fn sse_fixed<const N: usize>(
         while k < len {
             let e = y[k] - f.output(&z, u[k]);
             ee += e * e;
-            for i in 0..N {
-                atb[i] += o[i] * e;
-                for j in i..N {
-                    ata[i][j] += o[i] * o[j];
-                }
-            }
-            let mut on = [0.0; N];
-            for j in 0..N {
-                for i in 0..N {
-                    on[j] += o[i] * f.phi[i][j];
-                }
-            }
-            o = on;
+            free_row(&mut o, &f.phi, e, &mut ata, &mut atb);
             z = f.step(&z, u[k]);
             k += 1;
             if k % 16 == 0 && o.iter().map(|v| v * v).sum::<f64>() < 1e-20 * o0 {
@@ -629,6 +617,31 @@ impl Discrete {
     }
 }
 
+/// One free-response row into the normal equations of the initial state: O^T O (upper triangle) and O^T e
+/// take o_k and the error e_k, then o_k becomes o_{k+1} = o_k phi.
+#[inline(always)]
+fn free_row<const N: usize>(
+    o: &mut [f64; N],
+    phi: &[[f64; N]; N],
+    e: f64,
+    ata: &mut [[f64; N]; N],
+    atb: &mut [f64; N],
+) {
+    for i in 0..N {
+        atb[i] += o[i] * e;
+        for j in i..N {
+            ata[i][j] += o[i] * o[j];
+        }
+    }
+    let mut on = [0.0; N];
+    for j in 0..N {
+        for i in 0..N {
+            on[j] += o[i] * phi[i][j];
+        }
+    }
+    *o = on;
+}
+
 /// O^T O and O^T e for the free-response rows o_k = C phi^k (until they decay below 1e-10 of o_0).
 fn free_normal<const N: usize>(m: &Discrete, e: &[f64]) -> (Vec<f64>, Vec<f64>) {
     let mut phi = [[0.0; N]; N];
@@ -643,19 +656,7 @@ fn free_normal<const N: usize>(m: &Discrete, e: &[f64]) -> (Vec<f64>, Vec<f64>) 
     let mut ata = [[0.0; N]; N];
     let mut atb = [0.0; N];
     for (k, ek) in e.iter().enumerate() {
-        for i in 0..N {
-            atb[i] += o[i] * ek;
-            for j in i..N {
-                ata[i][j] += o[i] * o[j];
-            }
-        }
-        let mut on = [0.0; N];
-        for j in 0..N {
-            for i in 0..N {
-                on[j] += o[i] * phi[i][j];
-            }
-        }
-        o = on;
+        free_row(&mut o, &phi, *ek, &mut ata, &mut atb);
         if k % 16 == 0 && o.iter().map(|v| v * v).sum::<f64>() < 1e-20 * o0 {
             break;
         }
