@@ -826,23 +826,7 @@ pub fn fit_frequency_response(
     n_zeros: usize,
     opts: &FitOptions,
 ) -> Result<TfFit> {
-    fit_frequency_response_warm(omega, response, weights, n_poles, n_zeros, opts, &[])
-}
-
-/// [`fit_frequency_response`] with extra starting points: fits of neighbouring structures to the same data
-/// (one pole fewer: the new pole starts well above the band; or one zero fewer: the new coefficient starts at
-/// zero). Levenberg-Marquardt starts from whichever start has the lowest cost, so a richer structure does not
-/// end in a worse local minimum than its simpler neighbour.
-pub fn fit_frequency_response_warm(
-    omega: &[f64],
-    response: &[C],
-    weights: &[f64],
-    n_poles: usize,
-    n_zeros: usize,
-    opts: &FitOptions,
-    warm: &[&TfFit],
-) -> Result<TfFit> {
-    FitData::new(omega, response, weights, opts.delay)?.fit(n_poles, n_zeros, opts, warm)
+    FitData::new(omega, response, weights, opts.delay)?.fit(n_poles, n_zeros, opts, &[])
 }
 
 /// (n_poles, constant term, iteration cap) of a cached vector fit.
@@ -949,8 +933,11 @@ impl FitData {
         r
     }
 
-    /// Fits `n_poles` poles and `n_zeros` zeros (see [`fit_frequency_response_warm`]); `opts.delay` is
-    /// ignored, the delay being the one the data were prepared with.
+    /// Fits `n_poles` poles and `n_zeros` zeros (see [`fit_frequency_response`]); `opts.delay` is ignored, the
+    /// delay being the one the data were prepared with. `warm` are fits of neighbouring structures to the same
+    /// data (one pole fewer: the new pole starts well above the band; or one zero fewer: the new coefficient
+    /// starts at zero); Levenberg-Marquardt starts from whichever start has the lowest cost, so a richer
+    /// structure does not end in a worse local minimum than its simpler neighbour.
     pub fn fit(
         &mut self,
         n_poles: usize,

@@ -12,9 +12,7 @@ pub mod simulate;
 
 pub use batch::{fit_batch, identify, structures, FitItem, FitRow, Record};
 pub use delay::{estimate_delay, estimate_delay_frf, DelayEstimate, PhaseDelay, DELAY_STRUCTURES};
-pub use fitting::{
-    fit_frequency_response, fit_frequency_response_warm, FitData, FitOptions, TfFit,
-};
+pub use fitting::{fit_frequency_response, FitData, FitOptions, TfFit};
 pub use frf::{estimate_frf, Averaging, Frf, FrfOptions};
 pub use output_error::{fit_output_error, OeOptions, Uncertainty};
 pub use simulate::{discretize, fit_percent, residual, simulate_tf, Hold, SimOptions};
