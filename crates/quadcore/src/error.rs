@@ -30,6 +30,23 @@ pub fn check_finite(name: &str, values: &[f64]) -> Result<()> {
     }
 }
 
+/// Fails unless the input and output of a record (named `names`) are finite and of one length: the check every
+/// input/output record gets before identification or simulation.
+pub fn check_record(names: (&str, &str), input: &[f64], output: &[f64]) -> Result<()> {
+    check_finite(names.0, input)?;
+    check_finite(names.1, output)?;
+    if input.len() != output.len() {
+        return invalid(format!(
+            "{} and {} lengths differ ({} vs {})",
+            names.0,
+            names.1,
+            input.len(),
+            output.len()
+        ));
+    }
+    Ok(())
+}
+
 /// An empty vector with room for `n` elements, or an `InvalidInput` error naming `what` when that memory cannot
 /// be had (`Vec::with_capacity` would abort the process or panic with "capacity overflow" instead).
 pub fn try_with_capacity<T>(what: &str, n: usize) -> Result<Vec<T>> {

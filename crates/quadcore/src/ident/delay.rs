@@ -14,7 +14,7 @@
 //! rise, so it is not used as the delay.
 
 use super::fitting::{roots_ascending, FitData, FitOptions, TfFit};
-use crate::error::{check_finite, invalid, QuadError, Result};
+use crate::error::{check_record, invalid, QuadError, Result};
 use nalgebra::{Complex, DMatrix, DVector};
 use rayon::prelude::*;
 
@@ -51,15 +51,7 @@ pub fn estimate_delay(
     max_lag: usize,
     ar_order: usize,
 ) -> Result<DelayEstimate> {
-    check_finite("reference", u)?;
-    check_finite("output", y)?;
-    if u.len() != y.len() {
-        return invalid(format!(
-            "reference and output lengths differ ({} vs {})",
-            u.len(),
-            y.len()
-        ));
-    }
+    check_record(("reference", "output"), u, y)?;
     if !(dt.is_finite() && dt > 0.0) {
         return invalid(format!("dt must be positive and finite, got {dt}"));
     }

@@ -2,7 +2,7 @@
 //! reference is periodic) or Welch segments, the coherence, and the band where the excitation has energy.
 
 use super::fft::{Fft, LowBins};
-use crate::error::{check_finite, invalid, Result};
+use crate::error::{check_record, invalid, Result};
 use nalgebra::Complex;
 use std::f64::consts::PI;
 
@@ -345,15 +345,7 @@ fn welch_spectra(u: &[f64], y: &[f64], seg: usize, dt: f64, full: bool) -> Spect
 
 /// Estimates the frequency response from reference `u` to output `y` sampled every `dt` seconds.
 pub fn estimate_frf(u: &[f64], y: &[f64], dt: f64, opts: &FrfOptions) -> Result<Frf> {
-    check_finite("reference", u)?;
-    check_finite("output", y)?;
-    if u.len() != y.len() {
-        return invalid(format!(
-            "reference and output lengths differ ({} vs {})",
-            u.len(),
-            y.len()
-        ));
-    }
+    check_record(("reference", "output"), u, y)?;
     if u.len() < 64 {
         return invalid(format!("need at least 64 samples, got {}", u.len()));
     }

@@ -17,7 +17,7 @@
 
 use super::fitting::{roots_ascending, Params, TfFit};
 use super::simulate::{delayed, discretize_matrices, Hold, SimOptions};
-use crate::error::{check_finite, invalid, QuadError, Result};
+use crate::error::{check_record, invalid, QuadError, Result};
 use nalgebra::{Complex, DMatrix};
 
 type C = Complex<f64>;
@@ -945,15 +945,7 @@ fn lm_fit(
     sim: &SimOptions,
     opts: &OeOptions,
 ) -> Result<TfFit> {
-    check_finite("u", u)?;
-    check_finite("y", y)?;
-    if u.len() != y.len() {
-        return invalid(format!(
-            "u and y lengths differ ({} vs {})",
-            u.len(),
-            y.len()
-        ));
-    }
+    check_record(("u", "y"), u, y)?;
     let Some(first) = starts.first() else {
         return invalid("output-error fit needs a starting fit");
     };

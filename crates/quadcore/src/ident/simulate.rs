@@ -4,7 +4,7 @@
 // Index loops mirror the matrix formulas (and unroll for the fixed sizes).
 #![allow(clippy::needless_range_loop)]
 
-use crate::error::{check_finite, invalid, Result};
+use crate::error::{check_finite, check_record, invalid, Result};
 use nalgebra::{DMatrix, DVector};
 use std::borrow::Cow;
 
@@ -487,18 +487,8 @@ pub fn fit_percents(
     opts: &SimOptions,
 ) -> Vec<Result<f64>> {
     let fail = |e: crate::error::QuadError| vec![Err(e); models.len()];
-    if let Err(e) = check_finite("y", y) {
+    if let Err(e) = check_record(("u", "y"), u, y) {
         return fail(e);
-    }
-    if let Err(e) = check_finite("u", u) {
-        return fail(e);
-    }
-    if u.len() != y.len() {
-        return fail(crate::error::QuadError::InvalidInput(format!(
-            "u and y lengths differ ({} vs {})",
-            u.len(),
-            y.len()
-        )));
     }
     if u.len() < 2 {
         return fail(crate::error::QuadError::InvalidInput(
@@ -821,15 +811,7 @@ pub fn residual(
     dt: f64,
     opts: &SimOptions,
 ) -> Result<Vec<f64>> {
-    check_finite("u", u)?;
-    check_finite("y", y)?;
-    if u.len() != y.len() {
-        return invalid(format!(
-            "u and y lengths differ ({} vs {})",
-            u.len(),
-            y.len()
-        ));
-    }
+    check_record(("u", "y"), u, y)?;
     if !(delay.is_finite() && delay >= 0.0) {
         return invalid(format!(
             "delay must be non-negative and finite, got {delay}"
@@ -866,14 +848,7 @@ pub fn fit_percent(
     dt: f64,
     opts: &SimOptions,
 ) -> Result<f64> {
-    check_finite("y", y)?;
-    if u.len() != y.len() {
-        return invalid(format!(
-            "u and y lengths differ ({} vs {})",
-            u.len(),
-            y.len()
-        ));
-    }
+    check_record(("u", "y"), u, y)?;
     if u.len() < 2 {
         return invalid("need at least 2 samples");
     }
