@@ -47,6 +47,17 @@ pub fn check_record(names: (&str, &str), input: &[f64], output: &[f64]) -> Resul
     Ok(())
 }
 
+/// Fails unless `delay` (s) is finite and non-negative.
+pub fn check_delay(delay: f64) -> Result<()> {
+    if delay.is_finite() && delay >= 0.0 {
+        Ok(())
+    } else {
+        invalid(format!(
+            "delay must be non-negative and finite, got {delay}"
+        ))
+    }
+}
+
 /// An empty vector with room for `n` elements, or an `InvalidInput` error naming `what` when that memory cannot
 /// be had (`Vec::with_capacity` would abort the process or panic with "capacity overflow" instead).
 pub fn try_with_capacity<T>(what: &str, n: usize) -> Result<Vec<T>> {

@@ -13,7 +13,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::output_error::parameter_uncertainty;
-use crate::error::{check_finite, invalid, QuadError, Result};
+use crate::error::{check_delay, check_finite, invalid, QuadError, Result};
 use nalgebra::{Complex, DMatrix, DVector};
 
 type C = Complex<f64>;
@@ -871,11 +871,7 @@ impl FitData {
         if weights.iter().any(|&w| w < 0.0) {
             return invalid("weights must be non-negative");
         }
-        if !(delay.is_finite() && delay >= 0.0) {
-            return invalid(format!(
-                "delay must be non-negative and finite, got {delay}"
-            ));
-        }
+        check_delay(delay)?;
         let used: Vec<usize> = (0..k).filter(|&i| weights[i] > 0.0).collect();
         let (wmin, wmax) = used.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &i| {
             (a.min(omega[i]), b.max(omega[i]))

@@ -4,7 +4,7 @@
 // Index loops mirror the matrix formulas (and unroll for the fixed sizes).
 #![allow(clippy::needless_range_loop)]
 
-use crate::error::{check_finite, check_record, invalid, Result};
+use crate::error::{check_delay, check_finite, check_record, invalid, Result};
 use nalgebra::{DMatrix, DVector};
 use std::borrow::Cow;
 
@@ -505,13 +505,7 @@ pub fn fit_percents(
     let mut out: Vec<Option<Result<f64>>> = vec![None; models.len()];
     let mut discrete: Vec<Option<Discrete>> = Vec::with_capacity(models.len());
     for (k, (num, den, delay)) in models.iter().enumerate() {
-        let m = if !(delay.is_finite() && *delay >= 0.0) {
-            invalid(format!(
-                "delay must be non-negative and finite, got {delay}"
-            ))
-        } else {
-            discretize(num, den, dt, opts.hold)
-        };
+        let m = check_delay(*delay).and_then(|_| discretize(num, den, dt, opts.hold));
         match m {
             Ok(m) if (1..=6).contains(&m.n) => discrete.push(Some(m)),
             Ok(_) => {
@@ -766,11 +760,7 @@ pub fn simulate_tf(
     hold: Hold,
 ) -> Result<Vec<f64>> {
     check_finite("u", u)?;
-    if !(delay.is_finite() && delay >= 0.0) {
-        return invalid(format!(
-            "delay must be non-negative and finite, got {delay}"
-        ));
-    }
+    check_delay(delay)?;
     let m = discretize(num, den, dt, hold)?;
     Ok(m.run(&delayed(u, dt, delay)))
 }
@@ -812,11 +802,7 @@ pub fn residual(
     opts: &SimOptions,
 ) -> Result<Vec<f64>> {
     check_record(("u", "y"), u, y)?;
-    if !(delay.is_finite() && delay >= 0.0) {
-        return invalid(format!(
-            "delay must be non-negative and finite, got {delay}"
-        ));
-    }
+    check_delay(delay)?;
     let m = discretize(num, den, dt, opts.hold)?;
     let yf = m.run(&delayed_cow(u, dt, delay));
     let mut e: Vec<f64> = y.iter().zip(&yf).map(|(a, b)| a - b).collect();
@@ -849,6 +835,7 @@ pub fn fit_percent(
     opts: &SimOptions,
 ) -> Result<f64> {
     check_record(("u", "y"), u, y)?;
+    check_delay(delay)?;
     if u.len() < 2 {
         return invalid("need at least 2 samples");
     }
@@ -965,6 +952,11 @@ mod tests {
         )
         .unwrap();
         assert!(f0 < f);
+        // a delay that is not a finite non-negative number is refused, not shifted by a NaN or overflowing count
+        for bad in [f64::NAN, f64::INFINITY, -0.01] {
+            let e = fit_percent(&num, &den, bad, &u, &y, dt, &opts).unwrap_err();
+            assert!(e.to_string().contains("delay must be"), "{e}");
+        }
     }
 
     #[test]
