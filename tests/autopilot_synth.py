@@ -86,17 +86,22 @@ def sim_flight(ctrl, *, duration: float = 10.0, amplitude: float = 0.8, seed: in
     return {"t": f["t"], "rsp": f["rate_ref"], "rate": f["rate"], "u": f["command"], "airframe": af}
 
 
+def _logged(flight: dict, fs: float) -> tuple:
+    """``flight``'s records ``t``, ``rsp``, ``rate``, ``u`` as a logger writing at ``fs`` Hz keeps them (every k-th
+    controller tick)."""
+    k = max(1, int(round(1.0 / (fs * (flight["t"][1] - flight["t"][0])))))
+    return tuple(flight[n][::k] for n in ("t", "rsp", "rate", "u"))
+
+
 def experiments(flight: dict, axis: str = "roll", *, fs: float = 250.0) -> dict:
     """The ``rate`` and ``actuator`` Experiments a log reader cuts from ``flight``, logged at ``fs`` Hz."""
-    k = max(1, int(round(1.0 / (fs * (flight["t"][1] - flight["t"][0])))))
-    t, r, y, u = (flight[n][::k] for n in ("t", "rsp", "rate", "u"))
+    t, r, y, u = _logged(flight, fs)
     return {"rate": Experiment(t, r, y, axis=axis, input=u), "actuator": Experiment(t, u, y, axis=axis, input=r)}
 
 
 def flight_dataflash(flight: dict, params: dict, *, fs: float = 100.0) -> bytes:
     """An ArduCopter 3.4 DataFlash log of ``flight`` (roll): PARM, MSG, RATE (deg/s, ROut normalised)."""
-    k = max(1, int(round(1.0 / (fs * (flight["t"][1] - flight["t"][0])))))
-    t, r, y, u = (flight[n][::k] for n in ("t", "rsp", "rate", "u"))
+    t, r, y, u = _logged(flight, fs)
     w = DataFlashWriter()
     w.define(129, "PARM", "QNf", "TimeUS,Name,Value")
     w.define(130, "MSG", "QZ", "TimeUS,Message")
@@ -113,8 +118,7 @@ def flight_dataflash(flight: dict, params: dict, *, fs: float = 100.0) -> bytes:
 def blackbox_log(flight: dict, params: dict, *, fs: float = 500.0) -> bytes:
     """A Betaflight 4.2 blackbox log of ``flight`` (roll): setpoint (deg/s), gyroADC (0.1 deg/s: ``gyro_scale``)
     and the PID sum (``axisP``, firmware units: 1000 per full-scale command), the PID header fields."""
-    k = max(1, int(round(1.0 / (fs * (flight["t"][1] - flight["t"][0])))))
-    t, r, y, u = (flight[n][::k] for n in ("t", "rsp", "rate", "u"))
+    t, r, y, u = _logged(flight, fs)
     zero = np.zeros(t.size, dtype=int)
     sp = np.round(np.degrees(r)).astype(int)
     fields = {"axisP[0]": np.round(1000 * u).astype(int), "axisP[1]": zero, "axisI[0]": zero, "axisI[1]": zero,
@@ -128,8 +132,7 @@ def blackbox_log(flight: dict, params: dict, *, fs: float = 500.0) -> bytes:
 def flight_ulog(flight: dict, params: dict, *, fs: float = 250.0) -> bytes:
     """A PX4 ULog of ``flight`` (roll): vehicle_rates_setpoint, vehicle_angular_velocity (rad/s) and
     actuator_controls_0 (normalised), logged at ``fs`` Hz, with ``params`` and the firmware's info keys."""
-    k = max(1, int(round(1.0 / (fs * (flight["t"][1] - flight["t"][0])))))
-    t, r, y, u = (flight[n][::k] for n in ("t", "rsp", "rate", "u"))
+    t, r, y, u = _logged(flight, fs)
     w = ULogWriter()
     w.info("sys_name", "PX4")
     w.info("ver_sw", "0123456789abcdef")
