@@ -4,7 +4,8 @@
 // Index loops mirror the matrix formulas (and unroll for the fixed sizes).
 #![allow(clippy::needless_range_loop)]
 
-use crate::error::{check_delay, check_finite, check_record, invalid, Result};
+use crate::error::{check_delay, check_finite, check_record, invalid, QuadError, Result};
+use crate::lti::{StateSpace, TimeBase};
 use nalgebra::{DMatrix, DVector};
 use std::borrow::Cow;
 
@@ -32,18 +33,6 @@ impl Default for SimOptions {
             estimate_initial: true,
         }
     }
-}
-
-/// A discretised SISO state-space model: x+ = phi x + ga u_k + gb u_{k+1}, y = c x + d u.
-#[derive(Debug, Clone)]
-pub struct Discrete {
-    pub n: usize,
-    /// Row-major n x n.
-    pub phi: Vec<f64>,
-    pub ga: Vec<f64>,
-    pub gb: Vec<f64>,
-    pub c: Vec<f64>,
-    pub d: f64,
 }
 
 /// Exact discretisation (hold `hold`, step `dt`) of x' = A x + B u (A m x m row-major, B m):
@@ -92,13 +81,39 @@ pub(crate) fn discretize_matrices(
     })
 }
 
+/// A continuous SISO model sampled with a hold, as the one discrete state space of the core.
+///
+/// The exact discretisation is x+ = phi x + ga u_k + gb u_{k+1} (gb = 0 for the zero-order hold),
+/// y = c x + d u_k. In the shifted state x~ = x - gb u_k it is the standard form (MATLAB's `c2d(.., 'foh')`):
+/// x~+ = phi x~ + (ga + phi gb) u_k, y = c x~ + (d + c gb) u_k, so `ss` holds A = phi, B = ga + phi gb,
+/// C = c, D = d + c gb with `TimeBase::Discrete(dt)`, one input term per step. Only the initial state remembers
+/// the shift: the physical state x_0 before input u_0 is x~_0 = x_0 - gb u_0 (rest, x_0 = 0, is -gb u_0), and
+/// the free response C A^k x~ is the same in both coordinates, so an initial state estimated from the free
+/// response is the physical x_0 whichever coordinates the simulation ran in.
+#[derive(Debug, Clone)]
+pub struct Sampled {
+    pub ss: StateSpace,
+    /// The hold's state offset gb (zeros for the zero-order hold): x~ = x - gb u_k.
+    pub gb: Vec<f64>,
+}
+
+impl Sampled {
+    /// Number of states.
+    pub fn order(&self) -> usize {
+        self.ss.order()
+    }
+
+    /// The state x~_0 = x_0 - gb u_0 of [`Sampled::ss`] for the physical state `x0` before input `u0`.
+    pub fn state(&self, x0: &[f64], u0: f64) -> Vec<f64> {
+        x0.iter().zip(&self.gb).map(|(x, g)| x - g * u0).collect()
+    }
+}
+
 /// Discretises num/den (descending powers of s, proper) with sample time `dt` (s).
-pub fn discretize(num: &[f64], den: &[f64], dt: f64, hold: Hold) -> Result<Discrete> {
+pub fn discretize(num: &[f64], den: &[f64], dt: f64, hold: Hold) -> Result<Sampled> {
     check_finite("num", num)?;
     check_finite("den", den)?;
-    if !(dt.is_finite() && dt > 0.0) {
-        return invalid(format!("dt must be positive and finite, got {dt}"));
-    }
+    let time = TimeBase::new(Some(dt))?;
     let first = den.iter().position(|v| *v != 0.0);
     let den = match first {
         Some(i) => &den[i..],
@@ -129,13 +144,9 @@ pub fn discretize(num: &[f64], den: &[f64], dt: f64, hold: Hold) -> Result<Discr
     }
     let d = b[n];
     if n == 0 {
-        return Ok(Discrete {
-            n: 0,
-            phi: vec![],
-            ga: vec![],
+        return Ok(Sampled {
+            ss: StateSpace::gain(d, time)?,
             gb: vec![],
-            c: vec![],
-            d,
         });
     }
     // Time scaling by the largest root bound keeps the companion matrix balanced.
@@ -158,18 +169,30 @@ pub fn discretize(num: &[f64], den: &[f64], dt: f64, hold: Hold) -> Result<Discr
     let mut bv = vec![0.0; n];
     bv[n - 1] = omega;
     let (phi, ga, gb) = discretize_matrices(&ac, &bv, dt, hold)?;
-    Ok(Discrete {
-        n,
-        phi,
-        ga,
-        gb,
-        c,
-        d,
-    })
+    // B = ga + phi gb and D = d + c gb, each summed in index order
+    let b_std: Vec<f64> = (0..n)
+        .map(|i| {
+            let mut bi = ga[i];
+            for j in 0..n {
+                bi += phi[i * n + j] * gb[j];
+            }
+            bi
+        })
+        .collect();
+    let mut d_std = d;
+    for i in 0..n {
+        d_std += c[i] * gb[i];
+    }
+    let ss = StateSpace::siso("model", &phi, &b_std, &c, d_std, time).map_err(|e| {
+        QuadError::Numerical(format!(
+            "discretisation is not finite (model too fast for dt?): {e}"
+        ))
+    })?;
+    Ok(Sampled { ss, gb })
 }
 
-/// A model of order N in the single-input form z = x - gb u (exact for both holds): z+ = phi z + g u,
-/// y = c z + dz u. One input term instead of two, on stack arrays.
+/// The state space of a [`Sampled`] model of order N on stack arrays: z+ = phi z + g u, y = c z + dz u, in
+/// the shifted state z = x - gb u.
 struct Fixed<const N: usize> {
     phi: [[f64; N]; N],
     g: [f64; N],
@@ -179,21 +202,19 @@ struct Fixed<const N: usize> {
 }
 
 impl<const N: usize> Fixed<N> {
-    fn new(m: &Discrete) -> Self {
+    fn new(m: &Sampled) -> Self {
+        let (a, b, cm) = (m.ss.a(), m.ss.b(), m.ss.c());
         let mut phi = [[0.0; N]; N];
         let (mut g, mut gb, mut c) = ([0.0; N], [0.0; N], [0.0; N]);
-        let mut dz = m.d;
         for i in 0..N {
-            gb[i] = m.gb[i];
-            let mut gi = m.ga[i];
             for j in 0..N {
-                phi[i][j] = m.phi[i * N + j];
-                gi += phi[i][j] * m.gb[j];
+                phi[i][j] = a[(i, j)];
             }
-            g[i] = gi;
-            c[i] = m.c[i];
-            dz += c[i] * m.gb[i];
+            g[i] = b[(i, 0)];
+            gb[i] = m.gb[i];
+            c[i] = cm[(0, i)];
         }
+        let dz = m.ss.feedthrough();
         Fixed { phi, g, gb, c, dz }
     }
 
@@ -238,7 +259,7 @@ impl<const N: usize> Fixed<N> {
     }
 }
 
-fn run_fixed<const N: usize>(m: &Discrete, u: &[f64], out: &mut [f64]) {
+fn run_fixed<const N: usize>(m: &Sampled, u: &[f64], out: &mut [f64]) {
     let f = Fixed::<N>::new(m);
     let mut z = f.rest(u.first().copied().unwrap_or(0.0));
     for (o, &uk) in out.iter_mut().zip(u) {
@@ -251,7 +272,7 @@ fn run_fixed<const N: usize>(m: &Discrete, u: &[f64], out: &mut [f64]) {
 /// (rows o_k = c phi^k of the free response, accumulated until they decay below 1e-10 of o_0) in the same
 /// pass: (sum e^2, O^T O row-major, O^T e).
 fn sse_fixed<const N: usize>(
-    m: &Discrete,
+    m: &Sampled,
     u: &[f64],
     y: &[f64],
     initial: bool,
@@ -305,7 +326,7 @@ struct Lanes<const N: usize, const L: usize> {
 
 impl<const N: usize, const L: usize> Lanes<N, L> {
     /// The models (at most L; missing lanes are zero models) at rest before input `u0`.
-    fn new(ms: &[&Discrete], u0: f64) -> Self {
+    fn new(ms: &[&Sampled], u0: f64) -> Self {
         let mut l = Lanes {
             phi: [[[0.0; L]; N]; N],
             g: [[0.0; L]; N],
@@ -363,7 +384,7 @@ impl<const N: usize, const L: usize> Lanes<N, L> {
 /// [`sse_fixed`] for up to L models of order N at once: per model (sum e^2, O^T O, O^T e).
 #[inline(always)]
 fn sse_lanes<const N: usize, const L: usize>(
-    ms: &[&Discrete],
+    ms: &[&Sampled],
     u: &[f64],
     y: &[f64],
     initial: bool,
@@ -453,7 +474,7 @@ fn sse_lanes<const N: usize, const L: usize>(
 const LANES: usize = 4;
 
 /// The kernel below, compiled for AVX2 where the CPU has it (four lanes fill one vector register).
-fn sse_group(n: usize, ms: &[&Discrete], u: &[f64], y: &[f64], initial: bool) -> Vec<f64> {
+fn sse_group(n: usize, ms: &[&Sampled], u: &[f64], y: &[f64], initial: bool) -> Vec<f64> {
     crate::linalg::vectorised(
         #[inline(always)]
         || sse_group_kernel(n, ms, u, y, initial),
@@ -461,7 +482,7 @@ fn sse_group(n: usize, ms: &[&Discrete], u: &[f64], y: &[f64], initial: bool) ->
 }
 
 #[inline(always)]
-fn sse_group_kernel(n: usize, ms: &[&Discrete], u: &[f64], y: &[f64], initial: bool) -> Vec<f64> {
+fn sse_group_kernel(n: usize, ms: &[&Sampled], u: &[f64], y: &[f64], initial: bool) -> Vec<f64> {
     let raw = match n {
         1 => sse_lanes::<1, LANES>(ms, u, y, initial),
         2 => sse_lanes::<2, LANES>(ms, u, y, initial),
@@ -503,11 +524,11 @@ pub fn fit_percents(
         ));
     }
     let mut out: Vec<Option<Result<f64>>> = vec![None; models.len()];
-    let mut discrete: Vec<Option<Discrete>> = Vec::with_capacity(models.len());
+    let mut discrete: Vec<Option<Sampled>> = Vec::with_capacity(models.len());
     for (k, (num, den, delay)) in models.iter().enumerate() {
         let m = check_delay(*delay).and_then(|_| discretize(num, den, dt, opts.hold));
         match m {
-            Ok(m) if (1..=6).contains(&m.n) => discrete.push(Some(m)),
+            Ok(m) if (1..=6).contains(&m.order()) => discrete.push(Some(m)),
             Ok(_) => {
                 // Orders outside the lane kernels take the one-model path.
                 out[k] = Some(fit_percent(num, den, *delay, u, y, dt, opts));
@@ -531,7 +552,12 @@ pub fn fit_percents(
         .filter(|&k| discrete[k].is_some())
         .collect();
     while let Some(&first) = todo.first() {
-        let key = |k: usize| (discrete[k].as_ref().map(|m| m.n), models[k].2.to_bits());
+        let key = |k: usize| {
+            (
+                discrete[k].as_ref().map(|m| m.order()),
+                models[k].2.to_bits(),
+            )
+        };
         let group: Vec<usize> = todo
             .iter()
             .copied()
@@ -539,8 +565,8 @@ pub fn fit_percents(
             .take(LANES)
             .collect();
         todo.retain(|k| !group.contains(k));
-        let ms: Vec<&Discrete> = group.iter().filter_map(|&k| discrete[k].as_ref()).collect();
-        let n = ms[0].n;
+        let ms: Vec<&Sampled> = group.iter().filter_map(|&k| discrete[k].as_ref()).collect();
+        let n = ms[0].order();
         let ud = delayed_cow(u, dt, models[first].2);
         let initial = opts.estimate_initial;
         for (&k, e2) in group.iter().zip(sse_group(n, &ms, &ud, y, initial)) {
@@ -566,29 +592,36 @@ fn solve_initial(n: usize, ata: &[f64], atb: &[f64]) -> Option<Vec<f64>> {
         .then(|| x.iter().cloned().collect())
 }
 
-fn run_dyn(m: &Discrete, u: &[f64], out: &mut [f64]) {
-    let n = m.n;
-    let mut x = vec![0.0; n];
+/// Any order from rest, on the heap (the orders past the fixed-size kernels).
+fn run_dyn(m: &Sampled, u: &[f64], out: &mut [f64]) {
+    let n = m.order();
+    let (a, b, c, d) = (
+        m.ss.a_row_major(),
+        m.ss.b_column(),
+        m.ss.c_row(),
+        m.ss.feedthrough(),
+    );
+    let mut x = m.state(&vec![0.0; n], u.first().copied().unwrap_or(0.0));
     let mut xn = vec![0.0; n];
-    let len = u.len();
-    for k in 0..len {
-        out[k] = m.d * u[k] + m.c.iter().zip(&x).map(|(a, b)| a * b).sum::<f64>();
-        let un = if k + 1 < len { u[k + 1] } else { u[k] };
+    for (o, &uk) in out.iter_mut().zip(u) {
+        *o = d * uk + c.iter().zip(&x).map(|(p, q)| p * q).sum::<f64>();
         for i in 0..n {
-            let row = &m.phi[i * n..(i + 1) * n];
-            xn[i] =
-                m.ga[i] * u[k] + m.gb[i] * un + row.iter().zip(&x).map(|(a, b)| a * b).sum::<f64>();
+            let row = &a[i * n..(i + 1) * n];
+            xn[i] = b[i] * uk + row.iter().zip(&x).map(|(p, q)| p * q).sum::<f64>();
         }
         std::mem::swap(&mut x, &mut xn);
     }
 }
 
-impl Discrete {
-    /// Response to `u` from rest.
+impl Sampled {
+    /// Response to `u` from rest (physical state x_0 = 0).
     pub fn run(&self, u: &[f64]) -> Vec<f64> {
         let mut out = vec![0.0; u.len()];
-        match self.n {
-            0 => out.iter_mut().zip(u).for_each(|(o, v)| *o = self.d * v),
+        match self.order() {
+            0 => {
+                let d = self.ss.feedthrough();
+                out.iter_mut().zip(u).for_each(|(o, v)| *o = d * v)
+            }
             1 => run_fixed::<1>(self, u, &mut out),
             2 => run_fixed::<2>(self, u, &mut out),
             3 => run_fixed::<3>(self, u, &mut out),
@@ -627,15 +660,9 @@ fn free_row<const N: usize>(
 }
 
 /// O^T O and O^T e for the free-response rows o_k = C phi^k (until they decay below 1e-10 of o_0).
-fn free_normal<const N: usize>(m: &Discrete, e: &[f64]) -> (Vec<f64>, Vec<f64>) {
-    let mut phi = [[0.0; N]; N];
-    let mut o = [0.0; N];
-    for i in 0..N {
-        for j in 0..N {
-            phi[i][j] = m.phi[i * N + j];
-        }
-        o[i] = m.c[i];
-    }
+fn free_normal<const N: usize>(m: &Sampled, e: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let f = Fixed::<N>::new(m);
+    let (phi, mut o) = (f.phi, f.c);
     let o0: f64 = o.iter().map(|v| v * v).sum::<f64>().max(1e-300);
     let mut ata = [[0.0; N]; N];
     let mut atb = [0.0; N];
@@ -655,11 +682,12 @@ fn free_normal<const N: usize>(m: &Discrete, e: &[f64]) -> (Vec<f64>, Vec<f64>) 
     (full, atb.to_vec())
 }
 
-fn free_normal_dyn(m: &Discrete, e: &[f64]) -> (Vec<f64>, Vec<f64>) {
-    let n = m.n;
+fn free_normal_dyn(m: &Sampled, e: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let n = m.order();
+    let a = m.ss.a_row_major();
     let mut ata = vec![0.0; n * n];
     let mut atb = vec![0.0; n];
-    let mut o = m.c.clone();
+    let mut o = m.ss.c_row();
     let o0: f64 = o.iter().map(|v| v * v).sum::<f64>().max(1e-300);
     let mut on = vec![0.0; n];
     for ek in e {
@@ -670,7 +698,7 @@ fn free_normal_dyn(m: &Discrete, e: &[f64]) -> (Vec<f64>, Vec<f64>) {
             }
         }
         for j in 0..n {
-            on[j] = (0..n).map(|i| o[i] * m.phi[i * n + j]).sum();
+            on[j] = (0..n).map(|i| o[i] * a[i * n + j]).sum();
         }
         std::mem::swap(&mut o, &mut on);
         if o.iter().map(|v| v * v).sum::<f64>() < 1e-20 * o0 {
@@ -681,8 +709,8 @@ fn free_normal_dyn(m: &Discrete, e: &[f64]) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// Least-squares initial state explaining the error `e` by the free response (None when it breaks down).
-pub(crate) fn initial_state(m: &Discrete, e: &[f64]) -> Option<Vec<f64>> {
-    let n = m.n;
+pub(crate) fn initial_state(m: &Sampled, e: &[f64]) -> Option<Vec<f64>> {
+    let n = m.order();
     let (ata_v, atb_v) = match n {
         1 => free_normal::<1>(m, e),
         2 => free_normal::<2>(m, e),
@@ -695,21 +723,23 @@ pub(crate) fn initial_state(m: &Discrete, e: &[f64]) -> Option<Vec<f64>> {
     solve_initial(n, &ata_v, &atb_v)
 }
 
-impl Discrete {
-    /// Free response from state `x0` over `len` samples (zero once it has decayed below 1e-12 of its start).
+impl Sampled {
+    /// Free response C A^k x0 from state `x0` over `len` samples (zero once it has decayed below 1e-12 of its
+    /// start); the same for a physical and a shifted state (see [`Sampled`]).
     pub fn free(&self, x0: &[f64], len: usize) -> Vec<f64> {
-        let n = self.n;
+        let n = self.order();
+        let (a, c) = (self.ss.a_row_major(), self.ss.c_row());
         let mut out = vec![0.0; len];
         let mut x = x0.to_vec();
         let mut xn = vec![0.0; n];
         let x00: f64 = x.iter().map(|v| v * v).sum::<f64>().max(1e-300);
         for (k, o) in out.iter_mut().enumerate() {
-            *o = self.c.iter().zip(&x).map(|(a, b)| a * b).sum();
+            *o = c.iter().zip(&x).map(|(p, q)| p * q).sum();
             for i in 0..n {
-                xn[i] = self.phi[i * n..(i + 1) * n]
+                xn[i] = a[i * n..(i + 1) * n]
                     .iter()
                     .zip(&x)
-                    .map(|(a, b)| a * b)
+                    .map(|(p, q)| p * q)
                     .sum();
             }
             std::mem::swap(&mut x, &mut xn);
@@ -806,7 +836,7 @@ pub fn residual(
     let m = discretize(num, den, dt, opts.hold)?;
     let yf = m.run(&delayed_cow(u, dt, delay));
     let mut e: Vec<f64> = y.iter().zip(&yf).map(|(a, b)| a - b).collect();
-    if opts.estimate_initial && m.n > 0 {
+    if opts.estimate_initial && m.order() > 0 {
         if let Some(x0) = initial_state(&m, &e) {
             let free = m.free(&x0, e.len());
             let e2: Vec<f64> = e.iter().zip(&free).map(|(a, b)| a - b).collect();
@@ -846,19 +876,20 @@ pub fn fit_percent(
     if den_norm <= 0.0 {
         return invalid("y is constant: the fit percent is undefined");
     }
-    let initial = opts.estimate_initial && m.n > 0;
-    let mut err2 = match m.n {
+    let n = m.order();
+    let initial = opts.estimate_initial && n > 0;
+    let mut err2 = match n {
         0 => y
             .iter()
             .zip(ud.iter())
-            .map(|(a, b)| (a - m.d * b).powi(2))
+            .map(|(a, b)| (a - m.ss.feedthrough() * b).powi(2))
             .sum(),
-        1 => sse_with_initial(m.n, sse_fixed::<1>(&m, &ud, y, initial), initial),
-        2 => sse_with_initial(m.n, sse_fixed::<2>(&m, &ud, y, initial), initial),
-        3 => sse_with_initial(m.n, sse_fixed::<3>(&m, &ud, y, initial), initial),
-        4 => sse_with_initial(m.n, sse_fixed::<4>(&m, &ud, y, initial), initial),
-        5 => sse_with_initial(m.n, sse_fixed::<5>(&m, &ud, y, initial), initial),
-        6 => sse_with_initial(m.n, sse_fixed::<6>(&m, &ud, y, initial), initial),
+        1 => sse_with_initial(n, sse_fixed::<1>(&m, &ud, y, initial), initial),
+        2 => sse_with_initial(n, sse_fixed::<2>(&m, &ud, y, initial), initial),
+        3 => sse_with_initial(n, sse_fixed::<3>(&m, &ud, y, initial), initial),
+        4 => sse_with_initial(n, sse_fixed::<4>(&m, &ud, y, initial), initial),
+        5 => sse_with_initial(n, sse_fixed::<5>(&m, &ud, y, initial), initial),
+        6 => sse_with_initial(n, sse_fixed::<6>(&m, &ud, y, initial), initial),
         _ => {
             let yf = m.run(&ud);
             let e: Vec<f64> = y.iter().zip(&yf).map(|(a, b)| a - b).collect();
@@ -919,6 +950,59 @@ mod tests {
     }
 
     #[test]
+    fn shifted_foh_state_starts_at_rest_and_estimates_the_physical_initial_state() {
+        // a / (s + a) on the ramp u = u0 + r t (exact under FOH) from y(0) = x0 (the companion state is y
+        // here): y = u0 - r / a + r t + (x0 - u0 + r / a) e^{-a t}. With u0 != 0 the shifted state at rest is
+        // -gb u0, not zero, and the least-squares initial state is the physical x0.
+        let (a, u0, r, x0, dt) = (5.0, 0.7, 2.0, 0.4, 0.01);
+        let t: Vec<f64> = (0..300).map(|k| k as f64 * dt).collect();
+        let u: Vec<f64> = t.iter().map(|t| u0 + r * t).collect();
+        let exact = |x0: f64| -> Vec<f64> {
+            let base = u0 - r / a;
+            t.iter()
+                .map(|t| base + r * t + (x0 - base) * (-a * t).exp())
+                .collect()
+        };
+        let m = discretize(&[a], &[1.0, a], dt, Hold::Foh).unwrap();
+        assert_eq!(m.ss.dt(), Some(dt));
+        assert!(
+            m.gb[0].abs() > 1e-3,
+            "the FOH offset must matter in this test"
+        );
+        let rest = m.run(&u);
+        for (k, (got, want)) in rest.iter().zip(exact(0.0)).enumerate() {
+            assert!((got - want).abs() < 1e-12, "k={k}: {got} vs {want}");
+        }
+        let y = exact(x0);
+        let e: Vec<f64> = y.iter().zip(&rest).map(|(a, b)| a - b).collect();
+        let est = initial_state(&m, &e).unwrap();
+        assert!((est[0] - x0).abs() < 1e-10, "{est:?}");
+        assert!((m.state(&est, u0)[0] - (x0 - m.gb[0] * u0)).abs() < 1e-10);
+        let f = fit_percent(&[a], &[1.0, a], 0.0, &u, &y, dt, &SimOptions::default()).unwrap();
+        assert!(f > 100.0 - 1e-8, "{f}");
+        // The double integrator on the same ramp from rest: y = u0 t^2 / 2 + r t^3 / 6.
+        let y2 = simulate_tf(&[1.0], &[1.0, 0.0, 0.0], 0.0, &u, dt, Hold::Foh).unwrap();
+        for (k, (v, t)) in y2.iter().zip(&t).enumerate() {
+            let want = u0 * t * t / 2.0 + r * t.powi(3) / 6.0;
+            assert!((v - want).abs() < 1e-11, "k={k}: {v} vs {want}");
+        }
+    }
+
+    #[test]
+    fn standard_form_is_the_zoh_model_for_the_zero_order_hold() {
+        // ZOH has no offset: B is lti's zoh Gamma of the same realisation, D the continuous feed-through.
+        let m = discretize(&[2.0, 3.0, 4.0], &[1.0, 5.0, 6.0], 0.01, Hold::Zoh).unwrap();
+        assert!(m.gb.iter().all(|g| *g == 0.0));
+        assert_eq!(m.ss.feedthrough(), 2.0);
+        let mf = discretize(&[2.0, 3.0, 4.0], &[1.0, 5.0, 6.0], 0.01, Hold::Foh).unwrap();
+        assert_eq!(mf.ss.a(), m.ss.a());
+        assert!(discretize(&[1.0], &[1.0, 1.0], 0.0, Hold::Foh).is_err());
+        let g = discretize(&[3.0], &[2.0], 0.1, Hold::Foh).unwrap();
+        assert_eq!((g.order(), g.ss.feedthrough()), (0, 1.5));
+        assert_eq!(g.run(&[1.0, 2.0]), vec![1.5, 3.0]);
+    }
+
+    #[test]
     fn fit_percent_is_100_for_the_true_model_even_from_a_nonzero_initial_state() {
         let dt = 0.002;
         let num = [1547.4];
@@ -927,14 +1011,8 @@ mod tests {
         let m = discretize(&num, &den, dt, Hold::Foh).unwrap();
         let y0 = m.run(&u);
         // Add a free response from an arbitrary initial state.
-        let mut x = vec![0.3, -0.2, 0.1];
-        let mut y = y0.clone();
-        for yk in y.iter_mut() {
-            *yk += m.c.iter().zip(&x).map(|(a, b)| a * b).sum::<f64>();
-            x = (0..3)
-                .map(|i| (0..3).map(|j| m.phi[i * 3 + j] * x[j]).sum())
-                .collect();
-        }
+        let free = m.free(&[0.3, -0.2, 0.1], y0.len());
+        let y: Vec<f64> = y0.iter().zip(&free).map(|(a, b)| a + b).collect();
         let opts = SimOptions::default();
         let f = fit_percent(&num, &den, 0.0, &u, &y, dt, &opts).unwrap();
         assert!(f > 99.999, "{f}");
