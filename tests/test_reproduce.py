@@ -7,6 +7,7 @@ not read back from the pipeline's own helpers.
 import base64
 import io
 import json
+import os
 import re
 
 import control as ct
@@ -204,3 +205,39 @@ def test_structured_pid_beats_the_papers_and_the_campaign_pid_the_nominal(run):
     _needs(results, "campaign_pid", "identified")
     n = results.axes[AXIS].identified.numbers
     assert n["pid_campaign_worst"] <= n["pid_nominal_worst"] * (1 + 1e-9)
+
+
+def _numbers(results) -> dict:
+    """results.to_dict() without what a second run changes anyway: timings, the output paths."""
+    timing = ("seconds", "runs_per_s", "runtime_step_s")
+    d = results.to_dict()
+
+    def strip(x):
+        if isinstance(x, dict):
+            return {k: strip(v) for k, v in x.items() if not any(t in k for t in timing) and k != "artifacts"}
+        return [strip(v) for v in x] if isinstance(x, list) else x
+
+    rows = [r for r in d["table"] if not r["section"].startswith("Speed in this run")]
+    return strip({"axes": d["axes"], "table": rows})
+
+
+def test_one_process_gives_the_same_numbers(run, tmp_path):
+    results, _, _ = run
+    pids = {r.pid for r in results.stages}
+    if len(pids) < 2:
+        pytest.skip("the run above had no worker process (one CPU)")
+    serial = reproduce(AXIS, seed=0, out=tmp_path, mc_runs=100, nl_flights=2, musyn=False, verbose=False, jobs=1)
+    assert {r.pid for r in serial.stages} == {os.getpid()}
+    assert _numbers(serial) == _numbers(results)
+
+
+def test_a_figure_drawn_by_a_worker_is_the_same_png(run):
+    from quadhinf.report import figures, parallel
+
+    results, _, _ = run
+    worker = parallel.workers(1)[0]
+    worker.call("quadhinf.report.figures:_keep", results)
+    there, _ = worker.call("quadhinf.report.figures:_render_kept", "step")
+    worker.call("quadhinf.report.figures:_release")
+    here, _ = figures._render("step", results)
+    assert isinstance(here, bytes) and there == here

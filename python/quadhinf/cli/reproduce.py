@@ -29,6 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--nl-flights", type=int, default=20, help="nonlinear Monte-Carlo flights (default 20)")
     p.add_argument("--no-fmu", action="store_true", help="skip the FMU export")
     p.add_argument("--no-musyn", action="store_true", help="skip the mu-synthesis comparator")
+    p.add_argument("-j", "--jobs", type=int, default=None,
+                   help="processes sharing the work (default 2 when the machine has two or more CPUs; 1 runs "
+                        "everything in this process; the results are the same)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -36,23 +39,30 @@ def run(args) -> int:
     # validate before the heavy imports, so a typo fails at once
     if args.axis.strip().lower() not in ("roll", "pitch", "both"):
         raise ValueError(f"axis must be 'roll', 'pitch' or 'both', got {args.axis!r}")
+    t_imports = time.perf_counter()
+    from quadhinf.report import parallel
+
+    parallel.prestart(args.jobs)  # the worker's start-up overlaps the imports below
     from quadhinf.report import reproduce, write_report
     from quadhinf.report.pipeline import make_config
 
     make_config(args.axis, seed=args.seed, out=args.out, mc_runs=args.mc_runs, nl_flights=args.nl_flights)
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0, c0, w0 = time.perf_counter(), time.process_time(), parallel.cpu_seconds()
+    imports = t0 - t_imports
     results = reproduce(args.axis, seed=args.seed, out=args.out, mc_runs=args.mc_runs, nl_flights=args.nl_flights,
-                        fmu=not args.no_fmu, musyn=not args.no_musyn, verbose=not args.quiet)
+                        fmu=not args.no_fmu, musyn=not args.no_musyn, verbose=not args.quiet, jobs=args.jobs)
 
     def log(message: str) -> None:
         print(f"[{time.perf_counter() - t0:6.1f} s] {message}", file=sys.stderr, flush=True)
 
-    files = write_report(results, args.out, progress=None if args.quiet else log)
-    total, cpu = time.perf_counter() - t0, time.process_time() - c0
+    files = write_report(results, args.out, progress=None if args.quiet else log, jobs=args.jobs)
+    total = time.perf_counter() - t_imports
+    cpu = time.process_time() - c0 + parallel.cpu_seconds() - w0
     statuses = [r.status for r in results.stages]
     print(f"report: {files['html']}  ({statuses.count('ok')}/{len(statuses)} stages ok, "
-          f"pipeline {results.seconds:.1f} s + report {results.seconds_report:.1f} s = {total:.1f} s wall, "
-          f"{cpu:.1f} s cpu)")
+          f"imports {imports:.1f} s + pipeline {results.seconds:.1f} s + report {results.seconds_report:.1f} s = "
+          f"{total:.1f} s wall, "
+          f"{cpu:.1f} s cpu in all processes)")
     failed = results.failed()
     if failed:
         names = ", ".join(f"{r.axis + ' ' if r.axis else ''}{r.key}" for r in failed)

@@ -9,27 +9,45 @@ Typical use::
 
 from __future__ import annotations
 
+import importlib
 import pathlib
 import time
+from typing import TYPE_CHECKING
 
-from quadhinf.report.pipeline import Config, Results, reproduce
-from quadhinf.report.table import Row, build_table
+if TYPE_CHECKING:
+    from quadhinf.report.pipeline import Config, Results, reproduce
+    from quadhinf.report.table import Row, build_table
+
+# The pipeline (python-control, scipy, matplotlib: about 2 s) loads on first use, so that light modules of this
+# package (``quadhinf.report.parallel``, which starts worker processes) can be imported before it.
+_LAZY = {"Config": "pipeline", "Results": "pipeline", "reproduce": "pipeline", "Row": "table",
+         "build_table": "table"}
 
 
-def write_report(results: Results, out, *, progress=None) -> dict[str, pathlib.Path]:
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f"quadhinf.report.{_LAZY[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'quadhinf.report' has no attribute {name!r}")
+
+
+def write_report(results: Results, out, *, progress=None, jobs: int | None = None) -> dict[str, pathlib.Path]:
     """Draw every figure and write ``index.html``, ``results.json``, ``table.csv`` and ``figures/*.png`` to ``out``.
 
     Returns the paths written, by name. ``progress`` (a callable taking one line) gets a line per figure.
+    ``jobs`` processes draw the figures (default 2 on a machine with two or more CPUs; the PNGs are the same).
     """
     import csv
 
     from quadhinf.report import html
     from quadhinf.report.figures import draw_all
+    from quadhinf.report.table import build_table
 
     out = pathlib.Path(out)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    figs = draw_all(results, progress=progress)
+    figs = draw_all(results, progress=progress, jobs=jobs, seconds=results.figure_seconds)
     files: dict[str, pathlib.Path] = {}
     for key, png in figs.items():
         if isinstance(png, bytes):

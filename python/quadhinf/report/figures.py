@@ -515,22 +515,77 @@ def render_png(fig: Figure, dpi: int = 100) -> bytes:
     return buf.getvalue()
 
 
-def draw_all(results, *, progress: Callable[[str], None] | None = None) -> dict[str, bytes | Exception]:
-    """PNG bytes of every figure in :data:`FIGURES`, or the exception that stopped one (reported, not hidden)."""
+def _render(key: str, results) -> tuple[bytes | Exception, float]:
+    """PNG bytes of figure ``key`` (or the exception that stopped it) and the seconds it took."""
     import time
 
-    out: dict[str, bytes | Exception] = {}
-    for spec in FIGURES:
-        t0 = time.perf_counter()
-        try:
-            out[spec.key] = render_png(spec.draw(results))
-        except Exception as exc:  # one broken figure must not lose the report; the page shows the error
-            plt.close("all")
-            out[spec.key] = exc
+    t0 = time.perf_counter()
+    spec = next(s for s in FIGURES if s.key == key)
+    try:
+        png: bytes | Exception = render_png(spec.draw(results))
+    except Exception as exc:  # one broken figure must not lose the report; the page shows the error
+        plt.close("all")
+        png = exc
+    return png, time.perf_counter() - t0
+
+
+#: The Results a worker process draws from (sent once per report by :func:`draw_all`).
+_KEPT: dict = {}
+
+
+def _keep(results) -> None:
+    _KEPT["results"] = results
+
+
+def _render_kept(key: str) -> tuple[bytes | Exception, float]:
+    return _render(key, _KEPT["results"])
+
+
+def _release() -> None:
+    _KEPT.clear()
+
+
+def draw_all(results, *, progress: Callable[[str], None] | None = None, jobs: int | None = None,
+             seconds: dict | None = None) -> dict[str, bytes | Exception]:
+    """PNG bytes of every figure in :data:`FIGURES`, or the exception that stopped one (reported, not hidden).
+
+    ``jobs`` processes draw them (default 2 on a machine with two or more CPUs,
+    :mod:`quadhinf.report.parallel`): the PNGs are the same bytes either way. ``seconds``, when given, receives
+    each figure's drawing time (s) by key."""
+    from quadhinf.report import parallel
+
+    pool = parallel.workers(min(parallel.check_jobs(jobs), len(FIGURES)) - 1)
+    sent: list = []
+    took_by_key: dict = {}  # not ``seconds`` itself: that may be inside ``results``, which a thread is pickling
+
+    def report(key: str, png, took: float) -> None:
+        took_by_key[key] = took
         if progress:
-            status = "ok" if isinstance(out[spec.key], bytes) else f"FAILED: {out[spec.key]}"
-            progress(f"figure {spec.key:<32} {status} ({time.perf_counter() - t0:.2f} s)")
-    return out
+            status = "ok" if isinstance(png, bytes) else f"FAILED: {png}"
+            progress(f"figure {key:<32} {status} ({took:.2f} s)")
+
+    def here(key: str):
+        png, took = _render(key, results)
+        report(key, png, took)
+        return png
+
+    def there(worker, key: str):
+        if worker not in sent:
+            worker.call("quadhinf.report.figures:_keep", results)
+            sent.append(worker)
+        png, took = worker.call("quadhinf.report.figures:_render_kept", key)
+        report(key, png, took)
+        return png
+
+    done = parallel.run_queue([s.key for s in FIGURES], here, there, pool)
+    for worker in sent:
+        try:
+            worker.call("quadhinf.report.figures:_release")
+        except (parallel.WorkerError, parallel.TaskError):
+            pass
+    if seconds is not None:
+        seconds.update({s.key: took_by_key[s.key] for s in FIGURES if s.key in took_by_key})
+    return {s.key: done[s.key] for s in FIGURES}
 
 
 def fig_identification(experiments: list, models: list, frfs: list | None = None, *, nominal=None) -> Figure:

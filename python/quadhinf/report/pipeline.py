@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import pathlib
 import platform
+import sys
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -157,6 +158,8 @@ class Results:
     seconds: float = 0.0
     files: dict = field(default_factory=dict)
     seconds_report: float = 0.0
+    #: Drawing time (s) of each figure, by key (write_report fills it).
+    figure_seconds: dict = field(default_factory=dict)
     cpu_seconds: float = 0.0
 
     def stage(self, key: str, axis: str | None = None, track: str | None = None) -> StageRecord | None:
@@ -182,6 +185,7 @@ class Results:
             "config": self.config.as_dict(),
             "seconds": round(self.seconds, 3),
             "seconds_report": round(self.seconds_report, 3),
+            "figure_seconds": {k: round(v, 4) for k, v in self.figure_seconds.items()},
             "cpu_seconds": round(self.cpu_seconds, 3),
             "environment": _environment(),
             "stages": [r.as_dict() for r in self.stages],
@@ -737,6 +741,70 @@ def _run_track(run: StageRunner, ar: AxisResult, tr: Track, cfg: Config) -> None
                 requires={"1 kHz controller": tr.Kd}, **kw)
 
 
+def _identified_part(run: StageRunner, cfg: Config, ax: str) -> AxisResult:
+    """Identification of axis ``ax`` and the design track on the identified model."""
+    ar = AxisResult(axis=ax, omega=cfg.omega)
+    kw = {"axis": ax, "track": "identified"}
+    ar.flights = run.run("flights", lambda: _flights(ax, cfg.seed), axis=ax)
+    ar.frfs = run.run("frf", lambda: _frfs(ar.flights), axis=ax, requires={"flights": ar.flights})
+    ar.checks = run.run("checks", lambda: _checks(ar.flights, ar.frfs), axis=ax, requires={"flights": ar.flights})
+    fit = run.run("fits", lambda: _fits(ar), axis=ax, requires={"flights": ar.flights})
+    if fit is not None:
+        ar.fits, ar.best, ar.best_rows, ar.nominal_index, ar.nominal = fit
+    unc = run.run("uncertainty", lambda: _uncertainty(ar, cfg.omega), axis=ax, requires={"nominal model": ar.nominal})
+    ar.identified = Track("identified", ax, G=ar.nominal)
+    if unc is not None:
+        ar.profiles, ar.identified.W, w_numbers = unc
+        ar.numbers.update(w_numbers)
+    ar.numbers.update(_identification_numbers(ar))
+    _run_track(run, ar, ar.identified, cfg)
+    tr = ar.identified
+    if cfg.nl_flights > 0:
+        ar.nonlinear = run.run("nonlinear", lambda: _nonlinear(tr, cfg.nl_flights, cfg.seed),
+                               requires={"1 kHz controller": tr.Kd}, **kw)
+    return ar
+
+
+def _printed_part(run: StageRunner, cfg: Config, ax: str) -> Track:
+    """The design track on the paper's printed model and weight of axis ``ax`` (needs no identification)."""
+    tr = Track("printed", ax, G=paper.nominal_model(ax), W=paper.uncertainty_weight(ax))
+    tr.numbers.update(describe_third_order(tr.G, prefix="nominal_"))
+    tr.numbers.update(weight_numbers(tr.W, cfg.omega))
+    _run_track(run, AxisResult(axis=ax, omega=cfg.omega), tr, cfg)
+    return tr
+
+
+#: The independent parts of one axis, in the order they are started (the longest first).
+PARTS = {"identified": _identified_part, "printed": _printed_part}
+
+
+def run_part(cfg: Config, axis: str, part: str, *, verbose: bool = True, stream=None, elapsed: float = 0.0):
+    """One independent part of the pipeline (``part`` "identified" or "printed" of ``axis``), in this process or
+    a worker's: ``(AxisResult or Track, stage records)``. Progress lines are timed from ``elapsed`` seconds before
+    now (the caller's start)."""
+    if part not in PARTS:
+        raise ValueError(f"part must be one of {sorted(PARTS)}, got {part!r}")
+    run = StageRunner(verbose=verbose, stream=stream, t_start=time.perf_counter() - elapsed)
+    return PARTS[part](run, cfg, axis), run.records
+
+
+def _exports(run: StageRunner, cfg: Config, ar: AxisResult) -> None:
+    ax = ar.axis
+    for t in (ar.identified, ar.printed):
+        if t is None:
+            continue
+        files = run.run("export_json", lambda t=t: _export_controllers(ar, t, cfg.out), axis=ax, track=t.name,
+                        requires={"H-inf controller": t.K})
+        ar.artifacts.update(files or {})
+    files = run.run("export_c", lambda: _export_c(ar, ar.identified, cfg.out), axis=ax, track="identified",
+                    requires={"1 kHz controller": ar.identified.Kd})
+    ar.artifacts.update(files or {})
+    if cfg.fmu:
+        files = run.run("export_fmu", lambda: _export_fmus(ar, ar.identified, cfg.out), axis=ax, track="identified",
+                        requires={"1 kHz controller": ar.identified.Kd})
+        ar.artifacts.update(files or {})
+
+
 def reproduce(
     axis: str = "both",
     *,
@@ -749,61 +817,54 @@ def reproduce(
     musyn: bool = True,
     verbose: bool = True,
     stream=None,
+    jobs: int | None = None,
 ) -> Results:
     """Run the paper's pipeline on the embedded flights of ``axis`` ("roll", "pitch" or "both").
 
     ``out`` (a directory) receives the controllers (JSON, C) and FMUs; without it nothing is written.
     ``mc_runs`` uncertain plants per controller in the linear Monte-Carlo, ``nl_flights`` nonlinear flights.
-    Progress lines with timings go to ``stream`` (stderr) when ``verbose``.
+    Progress lines with timings go to ``stream`` (stderr) when ``verbose``. ``jobs`` processes share the
+    independent parts (each axis' identified and printed tracks; default 2 on a machine with two or more CPUs,
+    :mod:`quadhinf.report.parallel`); the results are the same for any ``jobs``.
     """
+    from quadhinf.report import parallel
+
     cfg = make_config(axis, seed=seed, out=out, mc_runs=mc_runs, nl_flights=nl_flights, fmu=fmu,
                       printed_track=printed_track, musyn=musyn)
+    n_jobs = parallel.check_jobs(jobs)
     run = StageRunner(verbose=verbose, stream=stream)
     results = Results(config=cfg, axes={}, stages=run.records)
+    parts = [(ax, "identified") for ax in cfg.axes] + [(ax, "printed") for ax in cfg.axes if cfg.printed_track]
+    pool = parallel.workers(min(n_jobs, len(parts)) - 1)
+    cpu_before = [w.cpu_seconds if w.ready else 0.0 for w in pool]  # a fresh worker's start-up counts too
+
+    def forward(line: str) -> None:
+        print(line, file=run.stream or sys.stderr, flush=True)
+
+    def here(item):
+        return run_part(cfg, *item, verbose=verbose, stream=stream, elapsed=run.total_seconds())
+
+    def there(worker, item):
+        return worker.call("quadhinf.report.pipeline:run_part", cfg, *item, verbose=verbose,
+                           elapsed=run.total_seconds(), on_log=forward if verbose else None)
+
+    def worker_failed(item, exc) -> None:
+        run.log(f"{' '.join(item)}: the worker process could not run it ({str(exc).splitlines()[0]}); "
+                "running it here")
+
+    done = parallel.run_queue(parts, here, there, pool, on_worker_error=worker_failed)
     for ax in cfg.axes:
-        ar = AxisResult(axis=ax, omega=cfg.omega)
-        results.axes[ax] = ar
-        kw = {"axis": ax, "track": "identified"}
-        ar.flights = run.run("flights", lambda ax=ax: _flights(ax, cfg.seed), axis=ax)
-        ar.frfs = run.run("frf", lambda ar=ar: _frfs(ar.flights), axis=ax, requires={"flights": ar.flights})
-        ar.checks = run.run("checks", lambda ar=ar: _checks(ar.flights, ar.frfs), axis=ax,
-                            requires={"flights": ar.flights})
-        fit = run.run("fits", lambda ar=ar: _fits(ar), axis=ax, requires={"flights": ar.flights})
-        if fit is not None:
-            ar.fits, ar.best, ar.best_rows, ar.nominal_index, ar.nominal = fit
-        unc = run.run("uncertainty", lambda ar=ar: _uncertainty(ar, cfg.omega), axis=ax,
-                      requires={"nominal model": ar.nominal})
-        ar.identified = Track("identified", ax, G=ar.nominal)
-        if unc is not None:
-            ar.profiles, ar.identified.W, w_numbers = unc
-            ar.numbers.update(w_numbers)
-        ar.numbers.update(_identification_numbers(ar))
-        _run_track(run, ar, ar.identified, cfg)
-        tr = ar.identified
-        if cfg.nl_flights > 0:
-            ar.nonlinear = run.run("nonlinear", lambda tr=tr: _nonlinear(tr, cfg.nl_flights, cfg.seed),
-                                   requires={"1 kHz controller": tr.Kd}, **kw)
+        ar, records = done[(ax, "identified")]
+        run.records.extend(records)
         if cfg.printed_track:
-            ar.printed = Track("printed", ax, G=paper.nominal_model(ax), W=paper.uncertainty_weight(ax))
-            ar.printed.numbers.update(describe_third_order(ar.printed.G, prefix="nominal_"))
-            ar.printed.numbers.update(weight_numbers(ar.printed.W, cfg.omega))
-            _run_track(run, ar, ar.printed, cfg)
+            ar.printed, records = done[(ax, "printed")]
+            run.records.extend(records)
+        results.axes[ax] = ar
         if cfg.out is not None:
-            for t in (ar.identified, ar.printed):
-                if t is None:
-                    continue
-                files = run.run("export_json", lambda t=t, ar=ar: _export_controllers(ar, t, cfg.out), axis=ax,
-                                track=t.name, requires={"H-inf controller": t.K})
-                ar.artifacts.update(files or {})
-            files = run.run("export_c", lambda ar=ar: _export_c(ar, ar.identified, cfg.out), axis=ax,
-                            track="identified", requires={"1 kHz controller": ar.identified.Kd})
-            ar.artifacts.update(files or {})
-            if cfg.fmu:
-                files = run.run("export_fmu", lambda ar=ar: _export_fmus(ar, ar.identified, cfg.out), axis=ax,
-                                track="identified", requires={"1 kHz controller": ar.identified.Kd})
-                ar.artifacts.update(files or {})
+            _exports(run, cfg, ar)
     results.seconds = run.total_seconds()
-    results.cpu_seconds = run.total_cpu_seconds()
+    workers_cpu = sum(w.cpu_seconds - c for w, c in zip(pool, cpu_before, strict=True))
+    results.cpu_seconds = run.total_cpu_seconds() + workers_cpu
     return results
 
 

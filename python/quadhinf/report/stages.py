@@ -7,6 +7,7 @@ computed.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 import traceback
@@ -27,6 +28,8 @@ class StageRecord:
     note: str = ""
     detail: str = ""
     cpu_seconds: float = 0.0
+    #: Id of the process that ran the stage (the parts of the pipeline may run in worker processes).
+    pid: int = field(default_factory=os.getpid)
 
     def as_dict(self) -> dict:
         return {
