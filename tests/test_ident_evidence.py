@@ -5,8 +5,9 @@ import control as ct
 import numpy as np
 import pytest
 from ident_synth import TRUTHS, chirp_flight
-from quadhinf import Experiment
-from quadhinf.ident import effective_samples, estimate_frf, fit_tf, select_nominal
+from quadhinf import Experiment, _core
+from quadhinf.ident import effective_samples, estimate_frf, fit_tf, noise_model, select_nominal
+from quadhinf.ident.fitting import centred
 
 s = ct.tf("s")
 
@@ -55,8 +56,20 @@ def test_criteria_follow_matlab_definitions_and_repr_shows_them():
         assert r["aic"] == pytest.approx(n * np.log(v) + 2 * d + n * (np.log(2 * np.pi) + 1), rel=1e-9)
         assert r["bic"] == pytest.approx(n * np.log(v) + n * (np.log(2 * np.pi) + 1) + d * np.log(n), rel=1e-9)
         assert r["fpe"] == pytest.approx(v * (1 + d / n) / (1 - d / n), rel=1e-9)
-        ne = r["n_eff"]
-        assert r["bic_eff"] == pytest.approx(ne * np.log(v) + ne * (np.log(2 * np.pi) + 1) + d * np.log(ne), rel=1e-9)
+    # bic_eff: the bic of each residual whitened by the noise model of the best-fitting eligible row's residual.
+    u, yc = centred(e)
+    ref = min((r for r in table.rows if table._eligible(r)), key=lambda r: r["sse"])
+
+    def residual(r):
+        return _core.ident_residual(r["model"].num[0][0], r["model"].den[0][0], u, yc, e.dt, delay=r["delay"])
+
+    filt = noise_model(residual(ref))
+    for r in table.rows:
+        d = r["n_poles"] + r["n_zeros"] + 2
+        w = np.convolve(residual(r), filt, mode="valid")
+        m = w.size
+        assert r["bic_eff"] == pytest.approx(m * np.log(w @ w / m) + m * (np.log(2 * np.pi) + 1) + d * np.log(m),
+                                             rel=1e-9)
     for criterion in ("evidence", "bic"):
         best = table.best_rows(criterion=criterion)[0]
         assert (best["n_poles"], best["n_zeros"]) == (2, 0)
@@ -77,6 +90,22 @@ def test_cross_validation_matrix_and_nominal_choice():
     assert cv[0, 1] > 97 and cv[1, 0] > 97 and cv[0, 3] < cv[0, 1] and cv[3, 0] < cv[1, 0]
     i, _ = select_nominal(table.best(), cross_validation=cv)
     assert i in (0, 1, 2)
+
+
+def test_noise_model_whitens_an_autoregression_and_leaves_white_noise_alone():
+    rng = np.random.default_rng(4)
+    white = rng.standard_normal(20000)
+    assert np.array_equal(noise_model(white), [1.0])
+    ar = np.zeros(white.size)
+    for k in range(2, ar.size):
+        ar[k] = 1.5 * ar[k - 1] - 0.7 * ar[k - 2] + white[k]
+    filt = noise_model(ar)
+    assert filt.size == 3 and np.allclose(filt, [1.0, -1.5, 0.7], atol=0.02)
+    w = np.convolve(ar, filt, mode="valid")
+    assert abs(np.corrcoef(w[1:], w[:-1])[0, 1]) < 0.03
+    assert noise_model(ar, max_order=1).size == 2
+    with pytest.raises(ValueError, match="residual"):
+        noise_model(np.array([1.0, np.nan]))
 
 
 def test_effective_samples_of_white_and_coloured_residuals():

@@ -16,6 +16,7 @@ from quadhinf.ident.fitting import (
     effective_samples,
     fit_frequency_response,
     fit_tf,
+    noise_model,
 )
 from quadhinf.ident.frf import FRF, estimate_frf
 from quadhinf.ident.selection import (
@@ -30,5 +31,5 @@ __all__ = [
     "EVIDENCE_MARGIN", "FIT_TIE_POINTS", "FRF", "Comparison", "Coupling", "DelayEstimate", "FitRow", "FitTable",
     "cancellation_report", "compare", "coupling_ratio", "effective_samples",
     "estimate_delay", "estimate_frf", "fit_frequency_response", "fit_tf", "median_response",
-    "near_cancellations", "pole_distribution", "select_nominal",
+    "near_cancellations", "noise_model", "pole_distribution", "select_nominal",
 ]

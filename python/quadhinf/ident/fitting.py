@@ -191,10 +191,12 @@ def _n_params(row: dict, delay_estimated: bool) -> int:
     return row["n_poles"] + row["n_zeros"] + 1 + int(delay_estimated)
 
 
-def _set_criteria(row: dict, sse: float, n: int, n_eff: float, delay_estimated: bool) -> None:
+def _set_criteria(row: dict, sse: float, n: int, n_eff: float, delay_estimated: bool,
+                  white: tuple[float, int] | None = None) -> None:
     """MATLAB's criteria from the loss V = sse / N of N residuals and d free parameters:
     aic = N ln V + 2 d + N (ln 2 pi + 1), bic = N ln V + N (ln 2 pi + 1) + d ln N, fpe = V (1 + d/N) / (1 - d/N);
-    and bic_eff, the bic with the effective sample count N_eff in place of N."""
+    and bic_eff, the same bic on ``white`` = (sum of squares, count) of the residual whitened by the item's
+    noise model (:func:`noise_model`), or without one on the N residuals."""
     d = _n_params(row, delay_estimated)
     nan = float("nan")
     row.update(n_params=d, n_residuals=n, n_eff=float(n_eff))
@@ -202,11 +204,15 @@ def _set_criteria(row: dict, sse: float, n: int, n_eff: float, delay_estimated: 
         row.update(loss=nan, aic=nan, bic=nan, fpe=nan, bic_eff=nan)
         return
     v = sse / n
-    const = n * (np.log(2 * np.pi) + 1.0)
-    ne = float(n_eff) if np.isfinite(n_eff) else float(n)
-    row.update(loss=float(v), aic=float(n * np.log(v) + 2 * d + const),
-               bic=float(n * np.log(v) + const + d * np.log(n)), fpe=float(v * (1 + d / n) / (1 - d / n)),
-               bic_eff=float(ne * np.log(v) + ne * (np.log(2 * np.pi) + 1.0) + d * np.log(ne)))
+    row.update(loss=float(v), aic=float(n * np.log(v) + 2 * d + n * (np.log(2 * np.pi) + 1.0)),
+               bic=_bic(sse, n, d), fpe=float(v * (1 + d / n) / (1 - d / n)), bic_eff=_bic(*(white or (sse, n)), d))
+
+
+def _bic(sse: float, n: int, d: int) -> float:
+    if not (np.isfinite(sse) and sse > 0 and n > d):
+        return float("nan")
+    v = sse / n
+    return float(n * np.log(v) + n * (np.log(2 * np.pi) + 1.0) + d * np.log(n))
 
 
 def effective_samples(residual: np.ndarray) -> float:
@@ -214,7 +220,8 @@ def effective_samples(residual: np.ndarray) -> float:
     rho_k its autocorrelation at lag k = 1..M and w_k = 1 - k / (M + 1) the Bartlett window, M = floor(sqrt(N))
     (the variance of a mean of correlated samples, as for the effective sample size of a time series). White
     residuals give N_eff close to N; residuals coloured by unmodelled dynamics give far fewer. Clipped to
-    [1, N]."""
+    [1, N]. Reported in the rows' ``n_eff`` (how coloured the best model's residual is); the selection uses
+    the whitened residuals of :func:`noise_model` instead (see :meth:`FitTable.best_rows`)."""
     e = np.asarray(residual, float)
     n = e.size
     if n < 4:
@@ -230,30 +237,67 @@ def effective_samples(residual: np.ndarray) -> float:
     return float(min(n, max(1.0, n / max(tau, 1e-12))))
 
 
+#: Highest order of the autoregressive noise model of :func:`noise_model` (also at most sqrt(N)).
+NOISE_MODEL_MAX_ORDER = 20
+
+
+def noise_model(residual: np.ndarray, max_order: int = NOISE_MODEL_MAX_ORDER) -> np.ndarray:
+    """The whitening filter of a residual sequence: the autoregressive model e_k = sum_i c_i e_{k-i} + w_k
+    (Yule-Walker, by the Levinson-Durbin recursion: always a stable model), of the order
+    0..min(``max_order``, sqrt(N)) with the lowest BIC N ln var(w) + p ln N; returned as the FIR coefficients
+    [1, -c_1, .., -c_p] that turn e into w ([1.0] for white residuals)."""
+    e = as_1d_finite("residual", residual)
+    n = e.size
+    top = min(int(max_order), int(np.sqrt(n)))
+    e = e - e.mean()
+    r = np.fft.irfft(np.abs(np.fft.rfft(e, 2 * n)) ** 2, 2 * n)[: top + 1] / max(n, 1)
+    if top < 1 or not r[0] > 0:
+        return np.array([1.0])
+    a, var = np.array([1.0]), float(r[0])
+    best, best_a = n * np.log(var), a
+    for p in range(1, top + 1):
+        k = -float(a @ r[p:0:-1]) / var  # reflection coefficient
+        a = np.concatenate([a, [0.0]]) + k * np.concatenate([[0.0], a[::-1]])
+        var *= 1.0 - k * k
+        if not var > 0:
+            break
+        score = n * np.log(var) + p * np.log(n)
+        if score < best:
+            best, best_a = score, a
+    return best_a
+
+
+def _whiten(residual: np.ndarray, filt: np.ndarray) -> tuple[float, int]:
+    """(sum of squares, count) of ``residual`` through the FIR ``filt`` (the samples with a full history)."""
+    p = filt.size - 1
+    w = np.convolve(residual, filt, mode="valid") if p else residual
+    return float(w @ w), int(w.size)
+
+
 def _eligible(r: dict) -> bool:
     return _has_model(r) and r["stable"] and r["rhp_zeros"] == 0 and r["status"] == "converged"
 
 
-def _item_n_eff(rows: list[dict], experiment, hold: str) -> float:
-    """N_eff of an item: from the simulation error of its best-fitting (lowest loss) eligible model, the one
-    whose residual is closest to the noise; common to all its structures so their criteria compare."""
+def _residual(r: dict, experiment, hold: str) -> np.ndarray | None:
+    num, den = r["_coefficients"]
+    try:
+        return _core.ident_residual(num, den, *centred(experiment), experiment.dt, delay=r["delay"], hold=hold)
+    except ValueError:
+        return None
+
+
+def _reference(rows: list[dict]) -> dict | None:
+    """The item's best-fitting (lowest loss) eligible row: the one whose residual is closest to the noise."""
     cand = [r for r in rows if _eligible(r) and np.isfinite(r["_sse"])] or \
         [r for r in rows if _has_model(r) and np.isfinite(r["_sse"])]
-    if not cand:
-        return float("nan")
-    ref = min(cand, key=lambda r: (r["_sse"], r["n_poles"] + r["n_zeros"]))
-    num, den = ref["_coefficients"]
-    try:
-        e = _core.ident_residual(num, den, *centred(experiment), experiment.dt, delay=ref["delay"], hold=hold)
-    except ValueError:
-        return float("nan")
-    return effective_samples(e)
+    return min(cand, key=lambda r: (r["_sse"], r["n_poles"] + r["n_zeros"])) if cand else None
 
 
 def _add_criteria(rows: list[dict], frfs: Sequence[FRF], delay_estimated: bool, hold: str) -> None:
     """Each row's criteria on its item's time-domain residual (the simulation error of the fit percent, N
     samples), or without an experiment on the weighted complex FRF residual (N = 2 x used frequencies, taken
-    as independent: N_eff = N)."""
+    as independent: N_eff = N). On an experiment ``bic_eff`` is the bic of the row's residual whitened by the
+    item's noise model (:func:`noise_model` of its reference row's residual, :func:`_reference`)."""
     stats = []
     for f in frfs:
         if f.experiment is not None:
@@ -275,9 +319,18 @@ def _add_criteria(rows: list[dict], frfs: Sequence[FRF], delay_estimated: bool, 
         by_item.setdefault(r["index"], []).append(r)
     for i, item_rows in by_item.items():
         kind, _, n = stats[i]
-        n_eff = _item_n_eff(item_rows, frfs[i].experiment, hold) if kind == "time" else float(n)
+        n_eff, filt, white = float(n), None, {}
+        ref = _reference(item_rows) if kind == "time" else None
+        e_ref = None if ref is None else _residual(ref, frfs[i].experiment, hold)
+        if e_ref is not None:
+            n_eff, filt = effective_samples(e_ref), noise_model(e_ref)
+            for r in item_rows:
+                e = e_ref if r is ref else (_residual(r, frfs[i].experiment, hold) if _has_model(r) else None)
+                white[id(r)] = _whiten(e, filt) if e is not None else (float("nan"), n)
+        elif kind == "time":
+            n_eff = float("nan")
         for r in item_rows:
-            _set_criteria(r, r.pop("_sse"), n, n_eff, delay_estimated)
+            _set_criteria(r, r.pop("_sse"), n, n_eff, delay_estimated, white.get(id(r)))
 
 
 def _has_model(r) -> bool:
@@ -305,10 +358,11 @@ class FitTable:
     Evidence per row (MATLAB's definitions, from the loss V = sse / N of the N residuals - the simulation error
     of the fit percent, or without an experiment the weighted complex FRF residual - and d = ``n_params`` =
     n_poles + n_zeros + 1 (+1 for an estimated delay)): ``loss`` V, ``aic`` = N ln V + 2 d + N (ln 2 pi + 1),
-    ``bic`` = N ln V + N (ln 2 pi + 1) + d ln N and ``fpe`` = V (1 + d/N) / (1 - d/N); ``n_eff``, the item's
-    effective sample count (:func:`effective_samples` of the simulation error of its best-fitting eligible
-    model; N for FRF-only items), and ``bic_eff``, the bic with ``n_eff`` in place of N (the default selection
-    criterion, see :meth:`best_rows`).
+    ``bic`` = N ln V + N (ln 2 pi + 1) + d ln N and ``fpe`` = V (1 + d/N) / (1 - d/N); ``bic_eff``, the default
+    selection criterion (see :meth:`best_rows`): the same bic of the row's residual whitened by the item's
+    noise model (:func:`noise_model` of the residual of its best-fitting eligible model), N then the number of
+    whitened samples; and ``n_eff``, how coloured that reference residual is (:func:`effective_samples`; N for
+    FRF-only items, whose ``bic_eff`` is their bic).
 
     Uncertainty per row (``method`` says which residual it comes from): ``dc_gain`` and ``dc_gain_std``,
     ``pole_std`` and ``zero_std`` aligned with ``poles``/``zeros`` (complex: std of the real part + 1j std of
@@ -348,17 +402,32 @@ class FitTable:
         equally well by the data; of those the one with the fewest parameters wins (then fewer poles, then the
         better criterion).
 
-        ``criterion="evidence"`` (the default) ranks by ``bic_eff``: the BIC with the effective sample count
-        N_eff of the item's residuals (see :class:`FitTable`), margin :data:`EVIDENCE_MARGIN`. With white
-        residuals (the model class holds the truth) N_eff = N and this is the BIC; when the best model still
-        leaves coloured residuals (unmodelled dynamics, e.g. a closed loop of higher order than every candidate)
-        its N samples carry only about N_eff independent pieces of evidence, and the plain BIC, counting all N,
-        would reward every extra parameter that follows the unmodelled part. The rule is then "the smallest
-        structure whose evidence is within the noise of the best". "bic", "aic" and "fpe" use MATLAB's
-        criteria with all N residuals (for "fpe", whose scale is the loss, read on N ln(fpe)); "fit" is the
-        paper's rule, the best fit percent, with margin :data:`FIT_TIE_POINTS` points (by ``frf_error``
-        relative margin of that many percent for items without an experiment). Raises ValueError naming the
-        item when no stable minimum-phase model exists.
+        ``criterion="evidence"`` (the default) ranks by ``bic_eff``, margin :data:`EVIDENCE_MARGIN`: the BIC of
+        each structure's simulation error after the item's noise model has whitened it. The noise model is an
+        autoregression fitted to the residual of the best-fitting eligible structure (the estimate of the noise
+        closest to it; order by BIC, :func:`noise_model`), the same filter for every structure of the item, so
+        their criteria are Gaussian log-likelihoods under one noise spectrum (the Whittle / feasible-GLS form
+        of the likelihood of a coloured residual, as a Box-Jenkins model with its noise part fixed) and the
+        penalty counts the whitened samples, which are independent. With white residuals (the model class
+        holds the truth) the filter is 1 and this is the BIC. The rule is then "the smallest structure whose
+        evidence is within the noise of the best".
+
+        Why not the BIC with an effective sample count N_eff = N / (1 + 2 sum rho_k) (the rule before, kept as the
+        rows' ``n_eff``): N_eff is the long-run (zero-frequency) variance ratio, so it scales the evidence of every
+        parameter by the residual's colour at the lowest frequencies. On a short, slowly logged flight that is far
+        more than the colour where the structures differ: on the ArduPilot log's roll window at 109.8-122.5 s (299
+        samples at 23.6 Hz, N_eff = 46) it judged the (2,2) + delay fit (94.13 %) no better than the (2,1) + delay
+        (93.79 %, bic_eff 1.6 apart), and the chosen model simulated worse than a plain ARX(2,2) (93.83 %); the
+        whitened BIC prefers the (2,2) (an AR(2) noise model). On the synthetic truths it picks the truth's
+        structure (white residuals, tests/test_ident_fit.py); on the simulated campaign (a closed loop of higher
+        order than every candidate, AR(20) noise models at 500 Hz) it picks 3 poles and no zero on 6 of 8 pitch and
+        6 of 9 roll flights (the N_eff rule: 5/8 and 6/9; tests/test_ident_campaign.py), where the plain BIC on all
+        N samples picks 4-5 poles (4/8 and 1/9).
+
+        "bic", "aic" and "fpe" use MATLAB's criteria with all N residuals (for "fpe", whose scale is the loss, read
+        on N ln(fpe)); "fit" is the paper's rule, the best fit percent, with margin :data:`FIT_TIE_POINTS` points
+        (by ``frf_error`` relative margin of that many percent for items without an experiment). Raises ValueError
+        naming the item when no stable minimum-phase model exists.
         """
         if criterion not in ("evidence", "fit", "bic", "aic", "fpe"):
             raise ValueError(f"criterion must be 'evidence', 'fit', 'bic', 'aic' or 'fpe', got {criterion!r}")
