@@ -8,6 +8,8 @@ an overflowing coefficient can make ``control.ss()`` loop for minutes.
 from __future__ import annotations
 
 import numbers
+import threading
+from collections import OrderedDict
 from typing import NamedTuple
 
 import control as ct
@@ -124,9 +126,35 @@ def as_ss(name: str, sys, *, siso: bool = True, time: str | None = None, balance
                 f"{name} must be proper: it is improper (numerator degree {len(num) - 1} > denominator degree "
                 f"{len(den) - 1}); add fast poles to make it proper"
             )
-        realised = ct.ss(ct.tf(num, den, dt=sys.dt))
-        return balanced_realization(realised) if balance else realised
+        return _realise(num, den, sys.dt, balance)
     return sys
+
+
+#: Realisations of transfer functions already converted (the designs convert the same weights and plants many
+#: times; python-control's conversion is ~2 ms each), by (num, den, dt, balance). Bounded, least recently used
+#: first out; each caller gets its own StateSpace with copies of the matrices.
+_REALISATIONS: OrderedDict = OrderedDict()
+_REALISATIONS_MAX = 512
+_REALISATIONS_LOCK = threading.Lock()
+
+
+def _realise(num: np.ndarray, den: np.ndarray, dt, balance: bool) -> ct.StateSpace:
+    key = (num.astype(float).tobytes(), den.astype(float).tobytes(), dt, bool(balance))
+    with _REALISATIONS_LOCK:
+        hit = _REALISATIONS.get(key)
+        if hit is not None:
+            _REALISATIONS.move_to_end(key)
+    if hit is None:
+        realised = ct.ss(ct.tf(num, den, dt=dt))
+        if balance:
+            realised = balanced_realization(realised)
+        hit = tuple(np.array(m, dtype=float, copy=True) for m in matrices(realised)) + (realised.dt,)
+        with _REALISATIONS_LOCK:
+            _REALISATIONS[key] = hit
+            while len(_REALISATIONS) > _REALISATIONS_MAX:
+                _REALISATIONS.popitem(last=False)
+    A, B, C, D, sys_dt = hit
+    return ct.ss(A.copy(), B.copy(), C.copy(), D.copy(), dt=sys_dt)
 
 
 def balanced_realization(sys: ct.StateSpace) -> ct.StateSpace:

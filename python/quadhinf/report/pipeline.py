@@ -124,6 +124,18 @@ class Track:
     mc: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
     numbers: Numbers = field(default_factory=Numbers)
+    #: Nominal step responses already simulated, by controller (see :func:`_loop_step`).
+    step_cache: dict = field(default_factory=dict, repr=False)
+
+
+def _loop_step(tr: Track, K, horizon: float = 2.0, dt: float = 1e-3) -> dict:
+    """``loops.step(tr.G, K)``, simulated once per controller of the track (the reduction's choice and the step
+    stage both need the full and reduced controllers' responses); a new dict each call, sharing the arrays."""
+    key = (id(K), horizon, dt)
+    hit = tr.step_cache.get(key)
+    if hit is None or hit[0] is not K:  # the controller is kept in the entry, so its id cannot be reused
+        hit = tr.step_cache[key] = (K, loops.step(tr.G, K, horizon=horizon, dt=dt))
+    return dict(hit[1])
 
 
 @dataclass
@@ -485,10 +497,10 @@ def _reduce(tr: Track) -> None:
     else:
         # Plain truncation can lose the slow end of the loop (it doubled the settling on our roll model); keep
         # whichever of plain and DC-matched truncation holds the nominal settling time nearest the full order.
-        full = loops.metrics(loops.step(tr.G, tr.K))["settling_time"]
+        full = loops.metrics(_loop_step(tr, tr.K))["settling_time"]
         cands = {m: ct.ss(design.reduce(tr.K, REDUCED_ORDER, match_dc=m == "DC-matched balanced truncation"))
                  for m in ("balanced truncation", "DC-matched balanced truncation")}
-        gap = {m: abs(loops.metrics(loops.step(tr.G, k))["settling_time"] - full) for m, k in cands.items()}
+        gap = {m: abs(loops.metrics(_loop_step(tr, k))["settling_time"] - full) for m, k in cands.items()}
         tr.numbers["K6_method"] = min(gap, key=gap.get)
         tr.K6 = cands[tr.numbers["K6_method"]]
     tr.Kd = design.discretize(tr.K6, dt=DT)
@@ -565,7 +577,7 @@ def _step_responses(tr: Track, horizon: float, omega: np.ndarray) -> None:
     for name, K in candidates.items():
         if K is None:
             continue
-        resp = loops.step(tr.G, K, horizon=horizon)
+        resp = _loop_step(tr, K, horizon=horizon)
         resp["metrics"] = loops.metrics(resp)
         tr.loops[name] = resp
         for mk, mv in resp["metrics"].items():
@@ -774,7 +786,7 @@ def _printed_part(run: StageRunner, cfg: Config, ax: str) -> Track:
     return tr
 
 
-#: The independent parts of one axis, in the order they are started (the longest first).
+#: The independent parts of one axis.
 PARTS = {"identified": _identified_part, "printed": _printed_part}
 
 
@@ -834,7 +846,9 @@ def reproduce(
     n_jobs = parallel.check_jobs(jobs)
     run = StageRunner(verbose=verbose, stream=stream)
     results = Results(config=cfg, axes={}, stages=run.records)
-    parts = [(ax, "identified") for ax in cfg.axes] + [(ax, "printed") for ax in cfg.axes if cfg.printed_track]
+    # one axis' parts before the next axis': its two tracks then run side by side, and the identification fits
+    # (which already use every core) of the two axes do not meet
+    parts = [(ax, p) for ax in cfg.axes for p in ("identified", "printed") if p == "identified" or cfg.printed_track]
     pool = parallel.workers(min(n_jobs, len(parts)) - 1)
     cpu_before = [w.cpu_seconds if w.ready else 0.0 for w in pool]  # a fresh worker's start-up counts too
 
