@@ -522,6 +522,8 @@ def musyn(
             best = (K, res, gamma, gamma_opt, d_tf)
         if not improved:
             break  # this D-step did not lower the peak: keep the previous controller and stop
+        if it == max_iter - 1:
+            break  # no K-step follows: a D-fit now would go unused
         # D-step and D-fit from this controller's optimal scalings.
         weight = (res["robust_performance"] / res["rp_peak"]) ** fit_power
         d_tf, d_source, d_used_order, gamma_hi = _d_fit(om, res, weight, d_order if not auto else None,
