@@ -1,12 +1,16 @@
 //! The one state-space model of the core: `x' = A x + B u` (continuous) or `x[k+1] = A x[k] + B u[k]` (discrete,
 //! sample time `dt`), `y = C x + D u`, built by one validated constructor that checks shapes, finiteness and the
 //! time base. Every module takes this type; specialised kernels (Monte-Carlo lanes, fixed-size simulation, the
-//! SOS realisation) are built from it.
+//! SOS realisation) are built from it, and [`FrequencyEvaluator`] evaluates its frequency response at many
+//! points.
 
 use nalgebra::DMatrix;
 
 use crate::error::{invalid, QuadError, Result};
 use crate::linalg::{self, C64};
+
+mod frequency;
+pub use frequency::FrequencyEvaluator;
 
 /// Continuous time (`s = j w`) or discrete time with sample time `dt` in s (`z = exp(j w dt)`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -220,6 +224,20 @@ impl StateSpace {
     /// The first row of C (the C of a SISO model).
     pub fn c_row(&self) -> Vec<f64> {
         self.c.row(0).iter().copied().collect()
+    }
+
+    /// The same transfer function in the state `x = D x'` that balances A (`linalg::balance`, powers of two, so
+    /// exact): `(D^-1 A D, D^-1 B, C D, D)`.
+    pub fn balanced(&self) -> Result<StateSpace> {
+        let mut a = self.a.clone();
+        let scale = linalg::balance(&mut a);
+        let mut b = self.b.clone();
+        let mut c = self.c.clone();
+        for (i, f) in scale.iter().enumerate() {
+            b.row_mut(i).unscale_mut(*f);
+            c.column_mut(i).scale_mut(*f);
+        }
+        StateSpace::new(a, b, c, self.d.clone(), self.time)
     }
 
     /// Eigenvalues of A.

@@ -10,7 +10,7 @@ use nalgebra::DMatrix;
 
 use crate::error::{invalid, QuadError, Result};
 use crate::linalg::{self, eigenvalues, C64};
-use crate::lti::{StateSpace, TimeBase};
+use crate::lti::{FrequencyEvaluator, StateSpace, TimeBase};
 
 /// The result of [`hinfnorm`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,102 +67,21 @@ fn hamiltonian(sys: &StateSpace, gamma: f64) -> Result<DMatrix<f64>> {
     Ok(h)
 }
 
-/// Frequency response in Hessenberg coordinates: G(s) = C Q (s I - H)^-1 Q' B + D, O(n^2) per point.
-struct FreqEval {
-    h: DMatrix<f64>,
-    b: DMatrix<f64>,
-    c: DMatrix<f64>,
-    d: DMatrix<f64>,
-}
-
-impl FreqEval {
-    fn new(sys: &StateSpace) -> Self {
-        let n = sys.order();
-        if n == 0 {
-            return Self {
-                h: sys.a().clone(),
-                b: sys.b().clone(),
-                c: sys.c().clone(),
-                d: sys.d().clone(),
-            };
-        }
-        let hess = sys.a().clone().hessenberg();
-        let (q, mut h) = hess.unpack();
-        for j in 0..n {
-            for i in (j + 2)..n {
-                h[(i, j)] = 0.0;
-            }
-        }
-        Self {
-            b: q.transpose() * sys.b(),
-            c: sys.c() * &q,
-            h,
-            d: sys.d().clone(),
-        }
-    }
-
-    fn eval(&self, s: C64) -> Result<DMatrix<C64>> {
-        let n = self.h.nrows();
-        let mut g = linalg::complex(&self.d);
-        if n == 0 {
-            return Ok(g);
-        }
-        let mut m = linalg::shifted(s, &self.h);
-        let mut x = linalg::complex(&self.b);
-        let nrhs = x.ncols();
-        // Gaussian elimination with partial pivoting: only one subdiagonal entry per column
-        for k in 0..n.saturating_sub(1) {
-            if m[(k + 1, k)].norm() > m[(k, k)].norm() {
-                m.swap_rows(k, k + 1);
-                x.swap_rows(k, k + 1);
-            }
-            let piv = m[(k, k)];
-            if piv.norm() == 0.0 {
-                continue;
-            }
-            let f = m[(k + 1, k)] / piv;
-            if f.norm() != 0.0 {
-                for j in k..n {
-                    let v = m[(k, j)];
-                    m[(k + 1, j)] -= f * v;
-                }
-                for j in 0..nrhs {
-                    let v = x[(k, j)];
-                    x[(k + 1, j)] -= f * v;
-                }
-            }
-        }
-        for j in 0..nrhs {
-            for i in (0..n).rev() {
-                let mut acc = x[(i, j)];
-                for k in (i + 1)..n {
-                    acc -= m[(i, k)] * x[(k, j)];
-                }
-                let piv = m[(i, i)];
-                if piv.norm() == 0.0 {
-                    return Err(QuadError::Numerical(format!(
-                        "s I - A is singular at s = {s}"
-                    )));
-                }
-                x[(i, j)] = acc / piv;
-            }
-        }
-        g += linalg::complex(&self.c) * x;
-        Ok(g)
-    }
-
-    fn sigma_max(&self, omega: f64) -> Result<f64> {
-        largest_singular_value(&self.eval(C64::new(0.0, omega))?)
-    }
+/// sigma_max of G(j omega) (rad/s).
+fn sigma_max(fe: &FrequencyEvaluator, omega: f64) -> Result<f64> {
+    let g = fe
+        .eval(C64::new(0.0, omega))
+        .ok_or_else(|| QuadError::Numerical(format!("s I - A is singular at s = j {omega}")))?;
+    largest_singular_value(&g)
 }
 
 /// Golden-section search for the largest singular value on [lo, hi] (rad/s); returns (value, frequency).
-fn golden_max(fe: &FreqEval, lo: f64, hi: f64) -> Result<(f64, f64)> {
+fn golden_max(fe: &FrequencyEvaluator, lo: f64, hi: f64) -> Result<(f64, f64)> {
     let r = 0.5 * (5f64.sqrt() - 1.0);
     let (mut a, mut b) = (lo, hi);
     let mut c = b - r * (b - a);
     let mut d = a + r * (b - a);
-    let (mut fc, mut fd) = (fe.sigma_max(c)?, fe.sigma_max(d)?);
+    let (mut fc, mut fd) = (sigma_max(fe, c)?, sigma_max(fe, d)?);
     for _ in 0..60 {
         if (b - a) <= 1e-10 * b.abs().max(1e-300) {
             break;
@@ -172,13 +91,13 @@ fn golden_max(fe: &FreqEval, lo: f64, hi: f64) -> Result<(f64, f64)> {
             d = c;
             fd = fc;
             c = b - r * (b - a);
-            fc = fe.sigma_max(c)?;
+            fc = sigma_max(fe, c)?;
         } else {
             a = c;
             c = d;
             fc = fd;
             d = a + r * (b - a);
-            fd = fe.sigma_max(d)?;
+            fd = sigma_max(fe, d)?;
         }
     }
     Ok(if fc > fd { (fc, c) } else { (fd, d) })
@@ -187,7 +106,7 @@ fn golden_max(fe: &FreqEval, lo: f64, hi: f64) -> Result<(f64, f64)> {
 /// Continuous-time L-inf norm: returns (norm, peak frequency) for a system without imaginary-axis poles.
 fn linf_continuous(sys: &StateSpace, poles: &[C64], tol: f64) -> Result<(f64, f64)> {
     // Initial lower bound: infinite frequency, DC, the pole frequencies and a coarse log sweep between them.
-    let fe = FreqEval::new(sys);
+    let fe = FrequencyEvaluator::new(sys);
     let mut lb = real_largest_singular_value(sys.d())?;
     let mut w_peak = f64::INFINITY;
     let zero = |m: &DMatrix<f64>| m.iter().all(|v| *v == 0.0);
@@ -216,7 +135,7 @@ fn linf_continuous(sys: &StateSpace, poles: &[C64], tol: f64) -> Result<(f64, f6
     candidates.dedup();
     let mut values = Vec::with_capacity(candidates.len());
     for &w in &candidates {
-        values.push(fe.sigma_max(w)?);
+        values.push(sigma_max(&fe, w)?);
     }
     if let Some((i, &v)) = values.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) {
         if v > lb {
@@ -257,7 +176,7 @@ fn linf_continuous(sys: &StateSpace, poles: &[C64], tol: f64) -> Result<(f64, f6
         let mut best_pair = None;
         for pair in ws.windows(2) {
             let m = 0.5 * (pair[0] + pair[1]);
-            let v = fe.sigma_max(m)?;
+            let v = sigma_max(&fe, m)?;
             if v > lb * (1.0 + tol) {
                 improved = true;
             }
@@ -369,15 +288,13 @@ fn linf_rescaled(sys: &StateSpace, poles: Vec<C64>, tol: f64) -> Result<(f64, f6
             .filter(|x| *x > 0.0 && x.is_finite())
             .map(f64::log2)
     };
-    let mut a = sys.a().clone();
-    let dscale = linalg::balance(&mut a);
-    let mut b = sys.b().clone();
-    let mut c = sys.c().clone();
-    let mut d = sys.d().clone();
-    for (i, f) in dscale.iter().enumerate() {
-        b.row_mut(i).unscale_mut(*f);
-        c.column_mut(i).scale_mut(*f);
-    }
+    let bal = sys.balanced()?;
+    let (mut a, mut b, mut c, mut d) = (
+        bal.a().clone(),
+        bal.b().clone(),
+        bal.c().clone(),
+        bal.d().clone(),
+    );
     let k = log2(&a).map_or(1.0, |e| 2f64.powi(e.round() as i32));
     a.unscale_mut(k);
     b.unscale_mut(k);

@@ -18,9 +18,9 @@
 
 use crate::error::{check_finite, invalid, QuadError, Result};
 use crate::linalg::{self, ratio_or_zero, C64};
-use crate::lti::StateSpace;
 pub use crate::lti::TimeBase;
-use nalgebra::{DMatrix, DVector};
+use crate::lti::{FrequencyEvaluator, StateSpace};
+use nalgebra::DMatrix;
 use rayon::prelude::*;
 
 /// Whether pole `p` is stable on time base `tb`, with a margin beyond the eigenvalue error of about eps ||A||.
@@ -38,107 +38,6 @@ fn eigenvalues(name: &str, a: &DMatrix<f64>) -> Result<Vec<C64>> {
         QuadError::Numerical(m) => QuadError::Numerical(format!("eigenvalues of {name}: {m}")),
         other => other,
     })
-}
-
-/// `(D^-1 A D, D^-1 b, D c)` of a SISO model balanced by `linalg::balance`: the same transfer function.
-fn balanced(sys: &StateSpace) -> (DMatrix<f64>, DVector<f64>, DVector<f64>) {
-    let mut a = sys.a().clone();
-    let d = linalg::balance(&mut a);
-    let b = DVector::from_iterator(
-        d.len(),
-        sys.b().column(0).iter().zip(d.iter()).map(|(v, f)| v / f),
-    );
-    let c = DVector::from_iterator(
-        d.len(),
-        sys.c().row(0).iter().zip(d.iter()).map(|(v, f)| v * f),
-    );
-    (a, b, c)
-}
-
-/// A model reduced once to upper-Hessenberg form, so that each frequency costs O(n^2).
-struct FreqEval {
-    h: DMatrix<f64>,
-    b: DVector<f64>,
-    c: DVector<f64>,
-    d: f64,
-}
-
-impl FreqEval {
-    fn new(sys: &StateSpace) -> Self {
-        let n = sys.order();
-        if n == 0 {
-            return FreqEval {
-                h: DMatrix::zeros(0, 0),
-                b: DVector::zeros(0),
-                c: DVector::zeros(0),
-                d: sys.feedthrough(),
-            };
-        }
-        // Balance first (controllers from H-inf synthesis mix entries of 1e-3 and 1e7: without it the
-        // low-frequency response loses about 6 digits), then A = Q H Q^T, so
-        // c^T (sI - A)^-1 b = (Q^T c)^T (sI - H)^-1 (Q^T b).
-        let (a, b, c) = balanced(sys);
-        let (q, h) = a.hessenberg().unpack();
-        FreqEval {
-            b: q.transpose() * &b,
-            c: q.transpose() * &c,
-            h,
-            d: sys.feedthrough(),
-        }
-    }
-
-    /// `c^T (sI - H)^-1 b + d`, or `None` when `s` is (numerically) a pole.
-    fn eval(&self, s: C64) -> Option<C64> {
-        let n = self.b.len();
-        if n == 0 {
-            return Some(C64::new(self.d, 0.0));
-        }
-        // Dense copy of sI - H (upper Hessenberg) and Gaussian elimination with partial pivoting: only row k+1
-        // has an entry below the diagonal in column k.
-        let mut m: Vec<C64> = vec![C64::new(0.0, 0.0); n * n];
-        let mut scale = 0.0f64;
-        for i in 0..n {
-            for j in i.saturating_sub(1)..n {
-                let v =
-                    C64::new(-self.h[(i, j)], 0.0) + if i == j { s } else { C64::new(0.0, 0.0) };
-                scale = scale.max(v.norm());
-                m[i * n + j] = v;
-            }
-        }
-        let mut x: Vec<C64> = self.b.iter().map(|&v| C64::new(v, 0.0)).collect();
-        for k in 0..n {
-            if k + 1 < n && m[(k + 1) * n + k].norm() > m[k * n + k].norm() {
-                for j in k..n {
-                    m.swap(k * n + j, (k + 1) * n + j);
-                }
-                x.swap(k, k + 1);
-            }
-            let piv = m[k * n + k];
-            if piv.norm() <= 1e-14 * scale.max(f64::MIN_POSITIVE) {
-                return None;
-            }
-            if k + 1 < n {
-                let f = m[(k + 1) * n + k] / piv;
-                if f != C64::new(0.0, 0.0) {
-                    for j in k..n {
-                        let mkj = m[k * n + j];
-                        m[(k + 1) * n + j] -= f * mkj;
-                    }
-                    let xk = x[k];
-                    x[k + 1] -= f * xk;
-                }
-            }
-        }
-        for k in (0..n).rev() {
-            let mut acc = x[k];
-            for j in k + 1..n {
-                acc -= m[k * n + j] * x[j];
-            }
-            x[k] = acc / m[k * n + k];
-        }
-        let y: C64 = self.c.iter().zip(&x).map(|(&ci, &xi)| xi * ci).sum();
-        Some(y + self.d)
-    }
 }
 
 fn check_omega(omega: &[f64], tb: TimeBase) -> Result<()> {
@@ -167,11 +66,13 @@ fn check_omega(omega: &[f64], tb: TimeBase) -> Result<()> {
 /// Frequency response of `sys` on the grid `omega` (rad/s).
 pub fn freqresp(name: &str, sys: &StateSpace, omega: &[f64], tb: TimeBase) -> Result<Vec<C64>> {
     check_omega(omega, tb)?;
-    let ev = FreqEval::new(sys);
+    // balanced: controllers from H-inf synthesis mix entries of 1e-3 and 1e7, and without it the low-frequency
+    // response loses about 6 digits
+    let ev = FrequencyEvaluator::new(&sys.balanced()?);
     omega
         .par_iter()
         .map(|&w| {
-            ev.eval(tb.point(w)).ok_or_else(|| {
+            ev.eval_siso(tb.point(w)).ok_or_else(|| {
                 QuadError::InvalidInput(format!(
                     "{name} has a pole on the grid at omega = {w} rad/s"
                 ))
