@@ -583,13 +583,20 @@ fn solve_initial(n: usize, ata: &[f64], atb: &[f64]) -> Option<Vec<f64>> {
     if !(ata.iter().all(|v| v.is_finite()) && atb.iter().all(|v| v.is_finite())) {
         return None;
     }
-    let a = DMatrix::from_row_slice(n, n, ata);
-    let b = DVector::from_column_slice(atb);
+    // Jacobi scaling first: with widely spread poles the state coordinates differ in scale by many orders and
+    // the truncation below would drop the slow modes' directions instead of the unobservable ones.
+    let sc: Vec<f64> = (0..n)
+        .map(|i| match ata[i * n + i] {
+            d if d > 0.0 => 1.0 / d.sqrt(),
+            _ => 1.0,
+        })
+        .collect();
+    let a = DMatrix::from_fn(n, n, |i, j| ata[i * n + j] * sc[i] * sc[j]);
+    let b = DVector::from_fn(n, |i, _| atb[i] * sc[i]);
     let tol = 1e-12 * a.amax().max(1e-300);
     let x = a.svd(true, true).solve(&b, tol).ok()?;
-    x.iter()
-        .all(|v| v.is_finite())
-        .then(|| x.iter().cloned().collect())
+    let x: Vec<f64> = (0..n).map(|i| x[i] * sc[i]).collect();
+    x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
 /// Any order from rest, on the heap (the orders past the fixed-size kernels).
@@ -1035,6 +1042,33 @@ mod tests {
             let e = fit_percent(&num, &den, bad, &u, &y, dt, &opts).unwrap_err();
             assert!(e.to_string().contains("delay must be"), "{e}");
         }
+    }
+
+    #[test]
+    fn a_pole_far_above_the_band_leaves_the_fit_percent_with_initial_state_unchanged() {
+        // The initial state of a model with poles spread over five decades: its slow modes' directions must
+        // survive the least-squares solve (they did not without the Jacobi scaling: 0.0015 points lost).
+        let dt = 0.002;
+        let (num, den) = ([30.0, 60.0], [1.0, 8.0, 20.0, 12.0]);
+        let u: Vec<f64> = (0..20000).map(|k| (k as f64 * dt * 1.3).sin()).collect();
+        let y: Vec<f64> = simulate_tf(&num, &den, 0.0, &u, dt, Hold::Foh)
+            .unwrap()
+            .iter()
+            .enumerate()
+            .map(|(k, v)| {
+                v + 0.5 * (-(k as f64) * dt * 0.6).exp() + 0.01 * ((k * 7919) % 13) as f64
+            })
+            .collect();
+        let opts = SimOptions::default();
+        let f0 = fit_percent(&num, &den, 0.0, &u, &y, dt, &opts).unwrap();
+        let r = 1.5e5;
+        let numr: Vec<f64> = num.iter().map(|v| v * r).collect();
+        let denr: Vec<f64> = (0..=den.len())
+            .map(|i| den.get(i).copied().unwrap_or(0.0) + if i > 0 { r * den[i - 1] } else { 0.0 })
+            .collect();
+        let f1 = fit_percent(&numr, &denr, 0.0, &u, &y, dt, &opts).unwrap();
+        // one more free initial state can only lower the residual; the fast mode changes nothing else
+        assert!(f1 >= f0 - 1e-9 && f1 - f0 < 1e-3, "{f0} vs {f1}");
     }
 
     #[test]
