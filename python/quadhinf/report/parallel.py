@@ -19,6 +19,7 @@ import os
 import pathlib
 import pickle
 import select
+import signal
 import struct
 import subprocess
 import sys
@@ -159,6 +160,7 @@ class _LineSender:
 
 def _serve() -> None:
     """Worker main loop: answer ``("call", name, args, kwargs)`` messages until stdin closes or idles out."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group: the caller handles it
     out = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)  # anything printed to stdout (Python or native code) goes to stderr, never into the protocol
     sys.stdout = sys.stderr
@@ -167,9 +169,10 @@ def _serve() -> None:
     importlib.import_module("quadhinf.report.pipeline")
     _send(out, ("ready", time.process_time()))
     while True:
-        ready, _, _ = select.select([inp], [], [], IDLE_SECONDS)
-        if not ready:
-            return
+        if os.name == "posix":  # select() takes pipes only there; elsewhere the worker waits without a limit
+            ready, _, _ = select.select([inp], [], [], IDLE_SECONDS)
+            if not ready:
+                return
         try:
             _, name, args, kwargs = _recv(inp)
         except EOFError:
@@ -241,6 +244,12 @@ class Worker:
         return value
 
     def close(self) -> None:
+        """Stop the worker: at once when it is busy with a task (the caller gave up on it), else when it has read
+        the end of its input."""
+        if self.lock.acquire(blocking=False):
+            self.lock.release()
+        elif self.proc.poll() is None:
+            self.proc.kill()
         if self.proc.poll() is None:
             try:
                 self.proc.stdin.close()
