@@ -1,6 +1,6 @@
 """Benchmark: ``quadhinf reproduce`` end to end (the README quick start), against its 20 s target.
 
-Runs the command's own code (``quadhinf.cli.main(["reproduce", ...])``) in this process, from before its imports
+Runs the command's own code (``quadhinf.cli.main()`` on ``reproduce ...``) in this process, from before its imports
 to the last file written, then prints the wall time, the CPU time of this process and its workers, the load, the
 time of every stage (summed over the axes and tracks) and every figure, and the ratio against the target.
 Run: ``python bench/bench_reproduce.py [--jobs N] [--axis both]``; ``--jobs 1`` runs everything in one process.
@@ -40,7 +40,8 @@ def main() -> int:
         from quadhinf.cli import main as cli_main
         from quadhinf.report import parallel
 
-        status = cli_main(argv)
+        sys.argv = ["quadhinf", *argv]  # main() without arguments: the command as the program, as users run it
+        status = cli_main()
         wall = time.perf_counter() - t0
         parallel.shutdown()  # the workers' CPU time is counted once they have exited
         cpu = _cpu() - c0

@@ -75,3 +75,28 @@ def test_importing_it_loads_no_pipeline():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     for heavy in ("'quadhinf.report.pipeline'", "'control'", "'matplotlib'"):
         assert heavy not in out, out
+
+
+FORKED = """
+import os, sys
+from quadhinf.report import parallel, pipeline
+w = parallel.workers(1, start="fork")[0]
+assert isinstance(w.proc, parallel._Forked), type(w.proc)
+assert w.call("os:getpid") == w.proc.pid != os.getpid()
+cfg = pipeline.make_config("pitch", mc_runs=20, nl_flights=0, musyn=False)
+there, rec_there = w.call("quadhinf.report.pipeline:run_part", cfg, "pitch", "printed", verbose=False)
+here, rec_here = pipeline.run_part(cfg, "pitch", "printed", verbose=False)
+timing = ("seconds", "runs_per_s")
+strip = lambda n: {k: v for k, v in n.items() if not any(t in k for t in timing)}
+assert strip(there.numbers) == strip(here.numbers) and len(there.numbers) > 50
+assert [r.key for r in rec_there] == [r.key for r in rec_here] and {r.pid for r in rec_there} == {w.proc.pid}
+parallel.shutdown()
+assert w.proc.poll() == 0, w.proc.poll()
+print("ok")
+"""
+
+
+def test_a_forked_worker_computes_what_this_process_does():
+    # in a fresh interpreter: forking is only for a process whose Rust thread pool has not started
+    out = subprocess.run([sys.executable, "-c", FORKED], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-3000:]

@@ -36,6 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    # the program itself (console script, python -m): a fresh process, which a subcommand may fork
+    args.entry_point = argv is None
     if args.command is None:
         parser.print_help()
         return 2

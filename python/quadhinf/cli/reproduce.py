@@ -40,13 +40,24 @@ def run(args) -> int:
     if args.axis.strip().lower() not in ("roll", "pitch", "both"):
         raise ValueError(f"axis must be 'roll', 'pitch' or 'both', got {args.axis!r}")
     t_imports = time.perf_counter()
-    from quadhinf.report import parallel
-
-    parallel.prestart(args.jobs)  # the worker's start-up overlaps the imports below
-    from quadhinf.report import reproduce, write_report
+    from quadhinf.report import figures, parallel  # noqa: F401 (figures: loaded before a fork, for the worker too)
     from quadhinf.report.pipeline import make_config
 
     make_config(args.axis, seed=args.seed, out=args.out, mc_runs=args.mc_runs, nl_flights=args.nl_flights)
+    # As the program, imports done and nothing computed yet, the worker can be forked (no start-up of its own);
+    # called from Python (main(argv)), the process may already run the Rust core's threads: a fresh interpreter.
+    forked = getattr(args, "entry_point", False)
+    parallel.prestart(args.jobs, start="fork" if forked else "spawn")
+    try:
+        return _report(args, t_imports)
+    finally:
+        if forked:
+            parallel.shutdown()  # a forked worker never outlives the command
+
+
+def _report(args, t_imports: float) -> int:
+    from quadhinf.report import parallel, reproduce, write_report
+
     t0, c0, w0 = time.perf_counter(), time.process_time(), parallel.cpu_seconds()
     imports = t0 - t_imports
     results = reproduce(args.axis, seed=args.seed, out=args.out, mc_runs=args.mc_runs, nl_flights=args.nl_flights,
@@ -61,8 +72,7 @@ def run(args) -> int:
     statuses = [r.status for r in results.stages]
     print(f"report: {files['html']}  ({statuses.count('ok')}/{len(statuses)} stages ok, "
           f"imports {imports:.1f} s + pipeline {results.seconds:.1f} s + report {results.seconds_report:.1f} s = "
-          f"{total:.1f} s wall, "
-          f"{cpu:.1f} s cpu in all processes)")
+          f"{total:.1f} s wall, {cpu:.1f} s cpu in all processes)")
     failed = results.failed()
     if failed:
         names = ", ".join(f"{r.axis + ' ' if r.axis else ''}{r.key}" for r in failed)

@@ -158,14 +158,18 @@ class _LineSender:
         pass
 
 
-def _serve() -> None:
-    """Worker main loop: answer ``("call", name, args, kwargs)`` messages until stdin closes or idles out."""
+def _serve(inp=None, out=None) -> None:
+    """Worker main loop: answer ``("call", name, args, kwargs)`` messages until the input closes or idles out.
+
+    A spawned worker talks over its stdin and stdout, a forked one over the pipes it is given."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group: the caller handles it
-    out = os.fdopen(os.dup(1), "wb")
+    if out is None:
+        out = os.fdopen(os.dup(1), "wb")
+    if inp is None:
+        inp = sys.stdin.buffer
     os.dup2(2, 1)  # anything printed to stdout (Python or native code) goes to stderr, never into the protocol
     sys.stdout = sys.stderr
-    inp = sys.stdin.buffer
-    # the modules every task needs, loaded while the caller is busy with its own imports
+    # the modules every task needs, loaded while the caller is busy with its own imports (a forked worker has them)
     importlib.import_module("quadhinf.report.pipeline")
     _send(out, ("ready", time.process_time()))
     while True:
@@ -188,6 +192,67 @@ def _serve() -> None:
         out.flush()
 
 
+class _Forked:
+    """A worker forked from the caller (``os.fork``), with the part of ``subprocess.Popen``'s interface
+    :class:`Worker` uses. Forking skips the worker's own imports (about 2 s of CPU), but it is safe only before
+    the Rust core's thread pool has started in the caller (its threads do not survive a fork): the command line
+    forks right after its imports."""
+
+    def __init__(self):
+        to_r, to_w = os.pipe()
+        from_r, from_w = os.pipe()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:  # the worker: never returns into the caller's code
+            code = 1
+            try:
+                os.close(to_w)
+                os.close(from_r)
+                for w in _POOL:  # the other workers' pipes: holding them would hide those workers' end of input
+                    for fh in (w.proc.stdin, w.proc.stdout):
+                        os.close(fh.fileno())
+                _POOL.clear()
+                _serve(os.fdopen(to_r, "rb"), os.fdopen(from_w, "wb"))
+                code = 0
+            except BaseException:
+                traceback.print_exc()
+            finally:
+                os._exit(code)
+        os.close(to_r)
+        os.close(from_w)
+        self.pid = pid
+        self.stdin = os.fdopen(to_w, "wb")
+        self.stdout = os.fdopen(from_r, "rb")
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:
+                self.returncode = -1
+            else:
+                if pid:
+                    self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        end = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if end is not None and time.monotonic() > end:
+                raise subprocess.TimeoutExpired(f"worker {self.pid}", timeout)
+            time.sleep(0.01)
+        return self.returncode
+
+    def kill(self) -> None:
+        if self.poll() is None:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
 # ----------------------------------------------------------------------------------------------------------
 # the caller side
 
@@ -195,13 +260,17 @@ def _serve() -> None:
 class Worker:
     """One worker process. :meth:`call` runs ``module:function`` there and returns its result."""
 
-    def __init__(self):
+    def __init__(self, start: str = "spawn"):
+        """``start`` "spawn" (a fresh interpreter: always safe) or "fork" (see :class:`_Forked`)."""
         import quadhinf
 
         root = str(pathlib.Path(quadhinf.__file__).resolve().parents[1])  # this very quadhinf, whatever sys.path
         try:
-            self.proc = subprocess.Popen([sys.executable, "-c", _BOOT, root], stdin=subprocess.PIPE,
-                                         stdout=subprocess.PIPE, close_fds=True)
+            if start == "fork" and hasattr(os, "fork"):
+                self.proc = _Forked()
+            else:
+                self.proc = subprocess.Popen([sys.executable, "-c", _BOOT, root], stdin=subprocess.PIPE,
+                                             stdout=subprocess.PIPE, close_fds=True)
         except OSError as exc:
             raise WorkerError(f"could not start a worker process: {exc}") from exc
         self.ready = False
@@ -268,21 +337,25 @@ _POOL: list[Worker] = []
 _POOL_LOCK = threading.Lock()
 
 
-def prestart(jobs: int | None = None) -> None:
-    """Start the workers ``jobs`` processes need (``jobs - 1``) now, so their start-up overlaps the caller's."""
-    workers(check_jobs(jobs) - 1)
+def prestart(jobs: int | None = None, *, start: str = "spawn") -> None:
+    """Start the workers ``jobs`` processes need (``jobs - 1``) now: spawned ones start up while the caller does
+    its own imports; ``start="fork"`` copies the caller, imports and all, and is only for a caller that has not
+    run the Rust core's parallel code yet (:class:`_Forked`)."""
+    if start not in ("spawn", "fork"):
+        raise ValueError(f"start must be 'spawn' or 'fork', got {start!r}")
+    workers(check_jobs(jobs) - 1, start=start)
 
 
-def workers(n: int) -> list[Worker]:
-    """Up to ``n`` live workers (started as needed; an idle-exited one is replaced). Fewer when they cannot be
-    started: the caller then does the work itself."""
+def workers(n: int, *, start: str = "spawn") -> list[Worker]:
+    """Up to ``n`` live workers (started as needed, by ``start``; an idle-exited one is replaced). Fewer when they
+    cannot be started: the caller then does the work itself."""
     with _POOL_LOCK:
         for w in [w for w in _POOL if not w.alive()]:
             w.close()
             _POOL.remove(w)
         while len(_POOL) < n:
             try:
-                _POOL.append(Worker())
+                _POOL.append(Worker(start))
             except WorkerError:
                 break
         return list(_POOL[:n])
