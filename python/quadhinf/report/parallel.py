@@ -284,9 +284,14 @@ class Worker:
     def _answer(self, on_log: Callable[[str], None] | None):
         while True:
             try:
-                msg = _recv(self.proc.stdout)
-            except (EOFError, OSError, pickle.UnpicklingError) as exc:
+                (n,) = struct.unpack("<Q", _read_exact(self.proc.stdout, 8))
+                data = _read_exact(self.proc.stdout, n)
+            except (EOFError, OSError, struct.error) as exc:
                 raise WorkerError(f"worker process exited (status {self.proc.poll()}): {exc}") from None
+            try:
+                msg = pickle.loads(data)
+            except Exception as exc:  # the message was read whole: the worker can go on
+                raise TaskError(f"the worker's answer could not be loaded here: {exc!r}") from exc
             if msg[0] == "log":
                 if on_log is not None:
                     on_log(msg[1])
@@ -295,8 +300,8 @@ class Worker:
 
     def call(self, name: str, *args, on_log: Callable[[str], None] | None = None, **kwargs) -> Any:
         """Run ``name`` ("module:function") in the worker with ``args``/``kwargs``. With ``on_log`` the function
-        gets a ``stream`` keyword whose lines arrive at ``on_log``. A function that raised raises
-        ``RuntimeError`` with its traceback; a dead worker raises :class:`WorkerError`."""
+        gets a ``stream`` keyword whose lines arrive at ``on_log``. A function that raised (or whose result cannot
+        be loaded here) raises :class:`TaskError`, with its traceback; a dead worker :class:`WorkerError`."""
         with self.lock:
             if not self.ready:
                 kind, self.cpu_seconds = self._answer(None)
@@ -392,7 +397,7 @@ def run_queue(items: Iterable, local: Callable[[Any], Any], remote: Callable[[Wo
         while (item := take(False)) is not None:
             try:
                 results[item] = remote(w, item)
-            except (WorkerError, TaskError) as exc:
+            except Exception as exc:  # WorkerError, TaskError, or anything else on the way: done here instead
                 with lock:
                     here_only.append(item)
                 if on_worker_error is not None:
