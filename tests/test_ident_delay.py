@@ -42,7 +42,9 @@ def test_frf_input_auto_delay_and_bad_input():
     table = fit_tf(e, poles=3, zeros=0, delay="auto")
     row = table.rows[0]
     assert abs(row["delay"] - 0.020) <= 0.004
-    assert row["fit_percent"] > fit_tf(e, poles=3, zeros=0).rows[0]["fit_percent"]
+    # Started from the estimate or from 0, the output-error fit reaches the same optimum (the delay's exact
+    # sensitivity: it used to stop short from 0).
+    assert row["fit_percent"] == pytest.approx(fit_tf(e, poles=3, zeros=0).rows[0]["fit_percent"], abs=1e-6)
     with pytest.raises(TypeError, match="experiment"):
         estimate_delay(np.zeros(100))
     with pytest.raises(ValueError, match="max_delay"):
@@ -62,3 +64,45 @@ def test_time_domain_refinement_converges_with_the_delay_held_at_its_bound():
     assert row["delay"] == 0.0
     assert row["converged"], row["status"]
     assert row["fit_percent"] > 90.0
+
+
+def _slow_flight(seed: int, fs: float = 23.6, n: int = 300, delay: float = 0.03) -> Experiment:
+    """A short log at a slow logging rate (like the ArduPilot log's 23.6 Hz): a (2,1) truth driven through a
+    fractional-sample delay by a broadband input, simulated 20x finer and sampled, 2 % output noise."""
+    import control as ct
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / fs
+    u = np.convolve(rng.standard_normal(n), np.ones(4) / 4, mode="same")
+    fine = np.arange(20 * n) / (20 * fs)
+    yf = ct.forced_response(ct.tf([40.0, 200.0], [1.0, 27.0, 230.0]), fine,
+                            np.interp(fine - delay, t, u, left=u[0])).outputs
+    y = yf[::20] + 0.02 * np.std(yf) * rng.standard_normal(n)
+    return Experiment(t, u, y, axis="roll")
+
+
+def test_output_error_fit_with_the_delay_ends_at_a_stationary_point_at_a_slow_rate():
+    # At a few samples per excited period the delay's sensitivity must be that of the interpolated input the
+    # fit simulates: the derivative of a continuous delay stopped this fit 18 residual variances short of the
+    # optimum in the delay alone ("converged (gradient criterion)" at 93.0 % instead of 95.3 %).
+    from quadhinf import _core
+    from quadhinf.ident.fitting import centred
+
+    e = _slow_flight(0)
+    row = fit_tf(e, poles=2, zeros=1).rows[0]
+    u, y = centred(e)
+    num, den = row["model"].num[0][0], row["model"].den[0][0]
+
+    def cost(d):
+        r = _core.ident_residual(num, den, u, y, e.dt, delay=d)
+        return float(r @ r)
+
+    d0, h = row["delay"], 1e-3 * e.dt
+    assert 0.5 * e.dt < d0 < 2 * e.dt and row["status"] == "converged"
+    c0, cp, cm = cost(d0), cost(d0 + h), cost(d0 - h)
+    grad, curv = (cp - cm) / (2 * h), (cp - 2 * c0 + cm) / h ** 2
+    decrement = 0.25 * grad ** 2 / curv  # the cost the delay alone could still gain (Gauss-Newton)
+    assert curv > 0 and decrement < 0.01 * c0 / y.size
+    # ... and the free delay does better than the true delay held fixed (which the interpolation distorts).
+    fixed = fit_tf(e, poles=2, zeros=1, delay=0.03, refine="time").rows[0]
+    assert row["fit_percent"] > fixed["fit_percent"]

@@ -28,12 +28,6 @@ def arx_simulated_fit(u: np.ndarray, y: np.ndarray, na: int = 2, nb: int = 2, nk
     return float(100 * (1 - np.linalg.norm(y - ys) / np.linalg.norm(y - y.mean())))
 
 
-#: Windows where the default model only draws level with ARX(2,2) (a fit-percent difference below 0.1 point):
-#: on the 23.6 Hz ArduPilot log an ARX(2,2) with its one-sample delay is a discrete (2,2) model with a delay,
-#: the same class as the continuous (2,2) + delay, and the evidence picks the (2,1) + delay on 300 samples.
-PARITY = {("ardupilot_erle_brain3.BIN", "roll", 109)}
-
-
 def _cases():
     """(file, log index, axis, signal, window) of every excitation window of every log in the shared folder
     (each log of a multi-log blackbox file), both axes; a log and axis without excitation give one case
@@ -57,9 +51,7 @@ def _cases():
                 tag = f"{path.name}-{index or 1}-{axis}"
                 windows = find_excitation(log, axis, signal=signal) or [None]
                 for w in windows:
-                    marks = ([pytest.mark.xfail(strict=False, reason="level with ARX(2,2), see PARITY")]
-                             if w and (path.name, axis, int(w[0])) in PARITY else [])
-                    out.append(pytest.param(path, index, axis, signal, w, marks=marks,
+                    out.append(pytest.param(path, index, axis, signal, w,
                                             id=tag + (f"-{w[0]:.0f}s" if w else "-none")))
     return out
 

@@ -418,11 +418,14 @@ class FitTable:
         more than the colour where the structures differ: on the ArduPilot log's roll window at 109.8-122.5 s (299
         samples at 23.6 Hz, N_eff = 46) it judged the (2,2) + delay fit (94.13 %) no better than the (2,1) + delay
         (93.79 %, bic_eff 1.6 apart), and the chosen model simulated worse than a plain ARX(2,2) (93.83 %); the
-        whitened BIC prefers the (2,2) (an AR(2) noise model). On the synthetic truths it picks the truth's
-        structure (white residuals, tests/test_ident_fit.py); on the simulated campaign (a closed loop of higher
-        order than every candidate, AR(20) noise models at 500 Hz) it picks 3 poles and no zero on 6 of 8 pitch and
-        6 of 9 roll flights (the N_eff rule: 5/8 and 6/9; tests/test_ident_campaign.py), where the plain BIC on all
-        N samples picks 4-5 poles (4/8 and 1/9).
+        whitened BIC prefers the (2,2) (an AR(2) noise model). On every excitation window of the shared real logs
+        the whitened rule's choice simulates at least as well as ARX(2,2) (tests/test_ident_logs.py; ArduPilot roll
+        94.13/92.29/94.53 % against 93.83/91.92/94.33 %, pitch 94.91/90.66 % against 94.55/90.21 %, PX4 roll/pitch
+        88.27/89.92 % against 88.16/87.57 %, Betaflight roll/pitch 78.27/70.16 % against 71.20/63.82 %). On the
+        synthetic truths it picks the truth's structure (white residuals, tests/test_ident_fit.py); on the simulated
+        campaign (a closed loop of higher order than every candidate, AR(20) noise models at 500 Hz) it picks 3
+        poles and no zero on 6 of 8 pitch and 6 of 9 roll flights (the N_eff rule: 5/8 and 6/9;
+        tests/test_ident_campaign.py), where the plain BIC on all N samples picks 4-5 poles (4/8 and 1/9).
 
         "bic", "aic" and "fpe" use MATLAB's criteria with all N residuals (for "fpe", whose scale is the loss, read
         on N ln(fpe)); "fit" is the paper's rule, the best fit percent, with margin :data:`FIT_TIE_POINTS` points

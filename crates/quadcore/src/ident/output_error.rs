@@ -16,7 +16,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::fitting::{roots_ascending, Params, TfFit};
-use super::simulate::{delayed, discretize_matrices, Hold, SimOptions};
+use super::simulate::{delayed, delayed_derivative, discretize_matrices, Hold, SimOptions};
 use crate::error::{check_record, invalid, QuadError, Result};
 use nalgebra::{Complex, DMatrix};
 
@@ -133,7 +133,6 @@ pub struct Uncertainty {
 struct Companion {
     n: usize,
     a: Vec<f64>,
-    b: Vec<f64>,
     c: Vec<f64>,
     d: f64,
 }
@@ -143,16 +142,16 @@ impl Companion {
         let dp = p.den_poly();
         let n = dp.len() - 1;
         let a = dp[..n].to_vec();
-        let b = p.b.clone();
+        let b = &p.b;
         let (c, d) = if b.len() == n + 1 {
             let bn = b[n];
             ((0..n).map(|j| b[j] - bn * a[j]).collect(), bn)
         } else {
             let mut c = vec![0.0; n];
-            c[..b.len()].copy_from_slice(&b);
+            c[..b.len()].copy_from_slice(b);
             (c, 0.0)
         };
-        Companion { n, a, b, c, d }
+        Companion { n, a, c, d }
     }
 }
 
@@ -340,6 +339,11 @@ impl Problem<'_> {
         let (gax, gbx) = (&ga[..n], &gb[..n]);
         let (gaz, gbz) = (&ga[2 * n..], &gb[2 * n..]);
         let u = self.input(pt.delay);
+        let du = if self.fit_delay {
+            delayed_derivative(self.u, self.dt, pt.delay)
+        } else {
+            Vec::new()
+        };
         let blocks = SensBlocks {
             pxx: &pxx,
             pzx: &pzx,
@@ -355,7 +359,7 @@ impl Problem<'_> {
             #[inline(always)]
             || {
                 by_order!(n, |nc| sensitivity_pass(
-                    nc, &m, &pt.p, ps, &blocks, &u, self.y, nb, nd, nh, dts
+                    nc, &m, &pt.p, ps, &blocks, &u, &du, self.y, nb, nd, nh
                 ))
             },
         );
@@ -561,7 +565,9 @@ fn flush_block(
 
 /// One pass over the record with the sensitivity equations: (upper-triangular Gram matrix J'J of the model
 /// and nuisance columns, J'r, cost), columns [-z (n), x_j for the nb numerator coefficients, the delay (nd),
-/// the free responses (nh)]. `n` is the model order; the caller passes it as a constant.
+/// the free responses (nh)]. `n` is the model order; the caller passes it as a constant. The delay column is
+/// B/A [du], `du` the derivative of the delayed input with respect to the delay in samples
+/// ([`delayed_derivative`]), simulated by its own copy `w` of the model states.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn sensitivity_pass(
@@ -571,11 +577,11 @@ fn sensitivity_pass(
     ps: f64,
     bl: &SensBlocks,
     u: &[f64],
+    du: &[f64],
     y: &[f64],
     nb: usize,
     nd: usize,
     nh: usize,
-    dts: f64,
 ) -> (Vec<f64>, Vec<f64>, f64) {
     let mt = n + nb + nd;
     let mm = mt + nh;
@@ -585,6 +591,7 @@ fn sensitivity_pass(
     let mut h = vec![0.0; n];
     h[n - 1] = ps;
     let mut z = vec![0.0; n];
+    let mut w = vec![0.0; n];
     let (mut t1, mut t2, mut t3) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let mut gram = vec![0.0; mm * mm];
     let mut grad = vec![0.0; mm];
@@ -609,30 +616,7 @@ fn sensitivity_pass(
             cols[(n + j) * GRAM_BLOCK + kb] = if j < n { x[j] } else { xn_top };
         }
         if nd == 1 {
-            // d y_hat / d(delay in samples) = -dt' s'B/A [u]; s'^(j+1)/A [u] is x_{j+1}, the top one
-            // s'^n/A [u]; for a proper B the s'^(n+1)/A [u] term needs u' (the hold's slope).
-            let mut sd = 0.0;
-            for j in 0..nb {
-                sd += m.b[j]
-                    * if j + 1 < n {
-                        x[j + 1]
-                    } else if j + 1 == n {
-                        xn_top
-                    } else {
-                        let du = if k + 1 < nn {
-                            (u[k + 1] - uk) / dts
-                        } else {
-                            0.0
-                        };
-                        let mut v = du;
-                        for i in 0..n {
-                            let xi1 = if i + 1 < n { x[i + 1] } else { xn_top };
-                            v -= m.a[i] * xi1;
-                        }
-                        v
-                    };
-            }
-            cols[(mt - 1) * GRAM_BLOCK + kb] = -dts * sd;
+            cols[(mt - 1) * GRAM_BLOCK + kb] = dot_n(&m.c, &w, n) + m.d * du[k];
         }
         for i in 0..nh {
             cols[(mt + i) * GRAM_BLOCK + kb] = if h_live { h[i] } else { 0.0 };
@@ -664,6 +648,13 @@ fn sensitivity_pass(
                 t3[i] += bl.gax[i] * uk + bl.gbx[i] * u1;
             }
             std::mem::swap(&mut x, &mut t3);
+            if nd == 1 {
+                matvec_n(bl.pxx, &w, &mut t3, n);
+                for i in 0..n {
+                    t3[i] += bl.gax[i] * du[k] + bl.gbx[i] * du[k + 1];
+                }
+                std::mem::swap(&mut w, &mut t3);
+            }
             if h_live {
                 matvec_n(bl.pxx, &h, &mut t2, n);
                 std::mem::swap(&mut h, &mut t2);
@@ -1059,6 +1050,27 @@ fn lm_fit(
                 }
                 continue;
             };
+            let mut step = step;
+            if prob.fit_delay {
+                // The delayed input interpolates linearly between samples, so the cost is smooth in the delay
+                // only within one sample; the Jacobian is that sample's. A step that would cross a whole-sample
+                // boundary stops at it (going up: at it, where the next Jacobian is the next sample's; going
+                // down: just past it), so the Gauss-Newton model holds for every step taken.
+                let (s0, ds) = (theta0[mt - 1], step[mt - 1]);
+                let s1 = s0 + ds;
+                let target = if ds > 0.0 && s1 > s0.floor() + 1.0 {
+                    Some(s0.floor() + 1.0)
+                } else if ds < 0.0 && s0.fract() > 0.0 && s1 < s0.floor() {
+                    Some(s0.floor() - 1e-6)
+                } else {
+                    None
+                };
+                if let Some(t) = target {
+                    let scale = (t - s0) / ds;
+                    step.iter_mut().for_each(|v| *v *= scale);
+                    step[mt - 1] = t - s0;
+                }
+            }
             let cand: Vec<f64> = theta0.iter().zip(&step).map(|(t, d)| t + d).collect();
             let mut q = pt.params.clone();
             q.set_from(&cand[..np + nz + 1]);

@@ -763,6 +763,24 @@ pub fn delayed(u: &[f64], dt: f64, delay: f64) -> Vec<f64> {
     delayed_cow(u, dt, delay).into_owned()
 }
 
+/// d [`delayed`]`(u, dt, delay)[k]` / d(delay in samples): the interpolation is linear in the fractional
+/// part, so the derivative is the difference of the two samples it blends (the right derivative at a whole
+/// number of samples). The exact sensitivity of what the fits simulate; the derivative of a continuous delay,
+/// -dt du/dt, is half a sample off from it, which at a few samples per excited period is enough to stop a
+/// fit short of its optimum.
+pub fn delayed_derivative(u: &[f64], dt: f64, delay: f64) -> Vec<f64> {
+    let whole = (delay.max(0.0) / dt).floor() as usize;
+    (0..u.len())
+        .map(|k| {
+            if k > whole {
+                u[k - whole - 1] - u[k - whole]
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
 /// [`delayed`], borrowing `u` when there is no delay.
 fn delayed_cow(u: &[f64], dt: f64, delay: f64) -> Cow<'_, [f64]> {
     if delay <= 0.0 {
@@ -938,6 +956,27 @@ mod tests {
             for (k, v) in y.iter().enumerate() {
                 let want = 2.0 * (1.0 - (-(k as f64) * dt / 0.5).exp());
                 assert!((v - want).abs() < 1e-12, "{hold:?} k={k}");
+            }
+        }
+    }
+
+    #[test]
+    fn delayed_derivative_is_the_one_sided_difference_of_delayed() {
+        let dt = 0.04;
+        let u: Vec<f64> = (0..60)
+            .map(|k| (0.37 * k as f64).sin() + 0.01 * k as f64)
+            .collect();
+        for delay in [0.0, 0.3 * dt, 0.9 * dt, 2.0 * dt, 2.5 * dt] {
+            let h = 1e-7;
+            let (lo, hi) = (delayed(&u, dt, delay), delayed(&u, dt, delay + h * dt));
+            let d = delayed_derivative(&u, dt, delay);
+            for k in 0..u.len() {
+                let fd = (hi[k] - lo[k]) / h;
+                assert!(
+                    (d[k] - fd).abs() < 1e-6,
+                    "delay {delay} k {k}: {} vs {fd}",
+                    d[k]
+                );
             }
         }
     }
