@@ -279,10 +279,12 @@ def _eligible(r: dict) -> bool:
 
 
 def _residual(r: dict, experiment, hold: str) -> np.ndarray | None:
+    """The row's simulation error on the experiment, None for a model the record's sample time cannot
+    simulate (a frequency-domain fit may put a pole far beyond the Nyquist frequency)."""
     num, den = r["_coefficients"]
     try:
         return _core.ident_residual(num, den, *centred(experiment), experiment.dt, delay=r["delay"], hold=hold)
-    except ValueError:
+    except (ValueError, RuntimeError):
         return None
 
 
