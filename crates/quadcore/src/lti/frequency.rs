@@ -24,95 +24,119 @@ pub struct FrequencyEvaluator {
     p: usize,
     /// H row-major n x n (upper Hessenberg: entries below the subdiagonal are never read).
     h: Vec<f64>,
-    /// Q' T^-1 B row-major n x m.
+    /// The largest |H_ij| off the diagonal (the off-diagonal part of the scale of `x I - H`).
+    h_offdiag: f64,
+    /// Q' B column-major n x m (column j is input j).
     b: Vec<f64>,
-    /// C T Q row-major p x n.
+    /// C Q row-major p x n.
     c: Vec<f64>,
     /// D row-major p x m.
     d: Vec<f64>,
-}
-
-fn row_major(m: &DMatrix<f64>) -> Vec<f64> {
-    m.transpose().as_slice().to_vec()
 }
 
 impl FrequencyEvaluator {
     /// Reduces the A of `sys` to Hessenberg form.
     pub fn new(sys: &StateSpace) -> Self {
         let (n, m, p) = (sys.order(), sys.inputs(), sys.outputs());
-        let d = row_major(sys.d());
+        let d = sys.d().transpose().as_slice().to_vec();
         if n == 0 {
             return Self {
                 n,
                 m,
                 p,
                 h: Vec::new(),
+                h_offdiag: 0.0,
                 b: Vec::new(),
                 c: Vec::new(),
                 d,
             };
         }
         let (q, h) = sys.a().clone().hessenberg().unpack();
+        let h = h.transpose().as_slice().to_vec();
+        let mut h_offdiag = 0.0f64;
+        for i in 0..n {
+            for j in i.saturating_sub(1)..n {
+                if j != i {
+                    h_offdiag = h_offdiag.max(h[i * n + j].abs());
+                }
+            }
+        }
         Self {
             n,
             m,
             p,
-            h: row_major(&h),
-            b: row_major(&(q.transpose() * sys.b())),
-            c: row_major(&(sys.c() * &q)),
+            h,
+            h_offdiag,
+            b: (q.transpose() * sys.b()).as_slice().to_vec(),
+            c: (sys.c() * &q).transpose().as_slice().to_vec(),
             d,
         }
     }
 
-    /// X = (x I - H)^-1 (Q' T^-1 B), row-major n x m; `None` when `x` is a pole to working precision.
+    /// X = (x I - H)^-1 (Q' B), column-major n x m; `None` when `x` is a pole to working precision.
     fn solve(&self, x: C64) -> Option<Vec<C64>> {
-        let (n, m) = (self.n, self.m);
+        let n = self.n;
+        if n == 0 {
+            return Some(Vec::new());
+        }
         let zero = C64::new(0.0, 0.0);
-        let mut a = vec![zero; n * n];
-        let mut scale = 0.0f64;
+        // x I - H row-major, from the subdiagonal on (the entries left of it stay zero and are never read)
+        let mut a: Vec<C64> = Vec::with_capacity(n * n);
+        let mut scale = self.h_offdiag;
         for i in 0..n {
-            for j in i.saturating_sub(1)..n {
-                let v = C64::new(-self.h[i * n + j], 0.0) + if i == j { x } else { zero };
-                scale = scale.max(v.norm());
-                a[i * n + j] = v;
-            }
+            let lo = i.saturating_sub(1);
+            a.extend(std::iter::repeat_n(zero, lo));
+            a.extend(
+                self.h[i * n + lo..(i + 1) * n]
+                    .iter()
+                    .map(|&v| C64::new(-v, 0.0)),
+            );
+            let diag = &mut a[i * n + i];
+            *diag += x;
+            scale = scale.max(diag.norm());
         }
         let mut r: Vec<C64> = self.b.iter().map(|&v| C64::new(v, 0.0)).collect();
+        let tiny = POLE_TOLERANCE * scale.max(f64::MIN_POSITIVE);
         // Gaussian elimination with partial pivoting: only row k+1 has an entry below the diagonal in column k
         for k in 0..n {
-            if k + 1 < n && a[(k + 1) * n + k].norm() > a[k * n + k].norm() {
-                for j in k..n {
-                    a.swap(k * n + j, (k + 1) * n + j);
+            let (top, bottom) = a.split_at_mut((k + 1) * n);
+            let row = &mut top[k * n + k..];
+            let mut piv = row[0].norm();
+            if k + 1 < n {
+                let next = &mut bottom[k..n];
+                let below = next[0].norm();
+                if below > piv {
+                    row.swap_with_slice(next);
+                    for col in r.chunks_exact_mut(n) {
+                        col.swap(k, k + 1);
+                    }
+                    piv = below;
                 }
-                for j in 0..m {
-                    r.swap(k * m + j, (k + 1) * m + j);
+                if piv <= tiny {
+                    return None;
                 }
-            }
-            let piv = a[k * n + k];
-            if piv.norm() <= POLE_TOLERANCE * scale.max(f64::MIN_POSITIVE) {
+                let f = next[0] / row[0];
+                if f != zero {
+                    for (t, v) in next.iter_mut().zip(row.iter()) {
+                        *t -= f * v;
+                    }
+                    for col in r.chunks_exact_mut(n) {
+                        let rk = col[k];
+                        col[k + 1] -= f * rk;
+                    }
+                }
+            } else if piv <= tiny {
                 return None;
             }
-            if k + 1 < n {
-                let f = a[(k + 1) * n + k] / piv;
-                if f != zero {
-                    for j in k..n {
-                        let akj = a[k * n + j];
-                        a[(k + 1) * n + j] -= f * akj;
-                    }
-                    for j in 0..m {
-                        let rkj = r[k * m + j];
-                        r[(k + 1) * m + j] -= f * rkj;
-                    }
-                }
-            }
         }
-        for j in 0..m {
+        for col in r.chunks_exact_mut(n) {
             for k in (0..n).rev() {
-                let mut acc = r[k * m + j];
-                for l in k + 1..n {
-                    acc -= a[k * n + l] * r[l * m + j];
+                let row = &a[k * n + k + 1..(k + 1) * n];
+                let mut acc = col[k];
+                for (v, xv) in row.iter().zip(&col[k + 1..]) {
+                    acc -= v * xv;
                 }
-                r[k * m + j] = acc / a[k * n + k];
+                col[k] = acc / a[k * n + k];
             }
         }
         Some(r)
@@ -120,9 +144,13 @@ impl FrequencyEvaluator {
 
     /// Output `i`, input `j` of G from the solution X of [`FrequencyEvaluator::solve`].
     fn entry(&self, xs: &[C64], i: usize, j: usize) -> C64 {
-        let (n, m) = (self.n, self.m);
-        let y: C64 = (0..n).map(|k| xs[k * m + j] * self.c[i * n + k]).sum();
-        y + self.d[i * m + j]
+        let n = self.n;
+        let y: C64 = xs[j * n..(j + 1) * n]
+            .iter()
+            .zip(&self.c[i * n..(i + 1) * n])
+            .map(|(&xk, &ck)| xk * ck)
+            .sum();
+        y + self.d[i * self.m + j]
     }
 
     /// G at the complex point `x` (s or z), p x m; `None` when `x` is a pole to working precision.
