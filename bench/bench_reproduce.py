@@ -20,10 +20,10 @@ from collections import defaultdict
 TARGET_S = 20.0
 
 
-def _cpu() -> float:
-    """User + system CPU time (s) of this process and of its finished children (the workers)."""
+def _cpu() -> tuple[float, float]:
+    """User + system CPU time (s) of this process, and of its finished children (the workers)."""
     own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+    return own.ru_utime + own.ru_stime, kids.ru_utime + kids.ru_stime
 
 
 def main() -> int:
@@ -44,7 +44,8 @@ def main() -> int:
         status = cli_main()
         wall = time.perf_counter() - t0
         parallel.shutdown()  # the workers' CPU time is counted once they have exited
-        cpu = _cpu() - c0
+        c1 = _cpu()
+        cpu_self, cpu_workers = c1[0] - c0[0], c1[1] - c0[1]
         res = json.loads(open(os.path.join(out, "results.json")).read())
     load1 = os.getloadavg()[0]
     stages: dict[str, list[float]] = defaultdict(lambda: [0.0, 0.0])
@@ -62,7 +63,8 @@ def main() -> int:
           + ", ".join(f"{k} {v:.2f}" for k, v in sorted(figs.items(), key=lambda kv: -kv[1])[:4]))
     print(f"pipeline {res['seconds']:.2f} s wall ({res['cpu_seconds']:.2f} s cpu), "
           f"report {res['seconds_report']:.2f} s")
-    print(f"end to end: {wall:.2f} s wall, {cpu:.2f} s cpu (this process and its workers)")
+    print(f"end to end: {wall:.2f} s wall, {cpu_self + cpu_workers:.2f} s cpu ({cpu_self:.2f} s this process, "
+          f"{cpu_workers:.2f} s its workers)")
     verdict = "met" if wall <= TARGET_S else "missed"
     print(f"ratio against the {TARGET_S:.0f} s target: {wall / TARGET_S:.2f} ({verdict})")
     return int(status)

@@ -22,7 +22,8 @@ AXIS = "pitch"
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
     # mu-synthesis off: the slowest stage, and no test here reads its rows (the CLI run covers it)
-    results = reproduce(AXIS, seed=0, out=out, mc_runs=100, nl_flights=2, musyn=False, verbose=False)
+    # two processes whatever the load (the default picks one on a busy machine): the worker's results are tested
+    results = reproduce(AXIS, seed=0, out=out, mc_runs=100, nl_flights=2, musyn=False, verbose=False, jobs=2)
     files = write_report(results, out)
     return results, files, out
 
@@ -223,9 +224,7 @@ def _numbers(results) -> dict:
 
 def test_one_process_gives_the_same_numbers(run, tmp_path):
     results, _, _ = run
-    pids = {r.pid for r in results.stages}
-    if len(pids) < 2:
-        pytest.skip("the run above had no worker process (one CPU)")
+    assert len({r.pid for r in results.stages}) == 2 and results.jobs == 2  # the run above used a worker
     serial = reproduce(AXIS, seed=0, out=tmp_path, mc_runs=100, nl_flights=2, musyn=False, verbose=False, jobs=1)
     assert {r.pid for r in serial.stages} == {os.getpid()}
     assert _numbers(serial) == _numbers(results)

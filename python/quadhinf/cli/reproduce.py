@@ -30,8 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-fmu", action="store_true", help="skip the FMU export")
     p.add_argument("--no-musyn", action="store_true", help="skip the mu-synthesis comparator")
     p.add_argument("-j", "--jobs", type=int, default=None,
-                   help="processes sharing the work (default 2 when the machine has two or more CPUs; 1 runs "
-                        "everything in this process; the results are the same)")
+                   help="processes sharing the work (default 2 when the machine has a CPU to spare: two or more "
+                        "CPUs and a load average below CPUs - 0.5; 1 runs everything in this process; the results "
+                        "are the same)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -47,6 +48,7 @@ def run(args) -> int:
     # As the program, imports done and nothing computed yet, the worker can be forked (no start-up of its own);
     # called from Python (main(argv)), the process may already run the Rust core's threads: a fresh interpreter.
     forked = getattr(args, "entry_point", False)
+    args.jobs = parallel.check_jobs(args.jobs)  # decided once (the default looks at the load)
     parallel.prestart(args.jobs, start="fork" if forked else "spawn")
     try:
         return _report(args, t_imports)
@@ -72,7 +74,7 @@ def _report(args, t_imports: float) -> int:
     statuses = [r.status for r in results.stages]
     print(f"report: {files['html']}  ({statuses.count('ok')}/{len(statuses)} stages ok, "
           f"imports {imports:.1f} s + pipeline {results.seconds:.1f} s + report {results.seconds_report:.1f} s = "
-          f"{total:.1f} s wall, {cpu:.1f} s cpu in all processes)")
+          f"{total:.1f} s wall, {cpu:.1f} s cpu in {results.jobs} process{'es' if results.jobs > 1 else ''})")
     failed = results.failed()
     if failed:
         names = ", ".join(f"{r.axis + ' ' if r.axis else ''}{r.key}" for r in failed)

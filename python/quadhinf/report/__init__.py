@@ -36,7 +36,8 @@ def write_report(results: Results, out, *, progress=None, jobs: int | None = Non
     """Draw every figure and write ``index.html``, ``results.json``, ``table.csv`` and ``figures/*.png`` to ``out``.
 
     Returns the paths written, by name. ``progress`` (a callable taking one line) gets a line per figure.
-    ``jobs`` processes draw the figures (default 2 on a machine with two or more CPUs; the PNGs are the same).
+    ``jobs`` processes draw the figures (default: :func:`quadhinf.report.parallel.default_jobs`; the PNGs are the
+    same either way).
     """
     import csv
 

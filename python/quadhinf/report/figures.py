@@ -549,8 +549,8 @@ def draw_all(results, *, progress: Callable[[str], None] | None = None, jobs: in
              seconds: dict | None = None) -> dict[str, bytes | Exception]:
     """PNG bytes of every figure in :data:`FIGURES`, or the exception that stopped one (reported, not hidden).
 
-    ``jobs`` processes draw them (default 2 on a machine with two or more CPUs,
-    :mod:`quadhinf.report.parallel`): the PNGs are the same bytes either way. ``seconds``, when given, receives
+    ``jobs`` processes draw them (default :func:`quadhinf.report.parallel.default_jobs`): the PNGs are the same
+    bytes either way. ``seconds``, when given, receives
     each figure's drawing time (s) by key."""
     from quadhinf.report import parallel
 

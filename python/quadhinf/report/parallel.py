@@ -45,12 +45,21 @@ class TaskError(RuntimeError):
 
 
 def default_jobs() -> int:
-    """Processes to use by default: two when the machine has at least two CPUs (the report has two axes)."""
+    """Processes to use by default: two when the machine has a CPU to spare for the second one (two or more CPUs,
+    and a 1-minute load average below ``CPUs - 0.5``), else one. On a saturated machine a second process gets no
+    CPU of its own and only adds its overhead (measured: 20 % longer at load 7 on 2 CPUs); the results are the same
+    either way."""
     try:
         n = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         n = os.cpu_count() or 1
-    return 2 if n >= 2 else 1
+    if n < 2:
+        return 1
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return 2
+    return 2 if load < n - 0.5 else 1
 
 
 def check_jobs(jobs) -> int:

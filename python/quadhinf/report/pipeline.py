@@ -172,6 +172,8 @@ class Results:
     seconds_report: float = 0.0
     #: Drawing time (s) of each figure, by key (write_report fills it).
     figure_seconds: dict = field(default_factory=dict)
+    #: Processes the pipeline ran in (``jobs``).
+    jobs: int = 1
     cpu_seconds: float = 0.0
 
     def stage(self, key: str, axis: str | None = None, track: str | None = None) -> StageRecord | None:
@@ -198,6 +200,7 @@ class Results:
             "seconds": round(self.seconds, 3),
             "seconds_report": round(self.seconds_report, 3),
             "figure_seconds": {k: round(v, 4) for k, v in self.figure_seconds.items()},
+            "jobs": self.jobs,
             "cpu_seconds": round(self.cpu_seconds, 3),
             "environment": _environment(),
             "stages": [r.as_dict() for r in self.stages],
@@ -836,8 +839,8 @@ def reproduce(
     ``out`` (a directory) receives the controllers (JSON, C) and FMUs; without it nothing is written.
     ``mc_runs`` uncertain plants per controller in the linear Monte-Carlo, ``nl_flights`` nonlinear flights.
     Progress lines with timings go to ``stream`` (stderr) when ``verbose``. ``jobs`` processes share the
-    independent parts (each axis' identified and printed tracks; default 2 on a machine with two or more CPUs,
-    :mod:`quadhinf.report.parallel`); the results are the same for any ``jobs``.
+    independent parts (each axis' identified and printed tracks; default 2 when the machine has a CPU to spare,
+    :func:`quadhinf.report.parallel.default_jobs`); the results are the same for any ``jobs``.
     """
     from quadhinf.report import parallel
 
@@ -850,6 +853,7 @@ def reproduce(
     # (which already use every core) of the two axes do not meet
     parts = [(ax, p) for ax in cfg.axes for p in ("identified", "printed") if p == "identified" or cfg.printed_track]
     pool = parallel.workers(min(n_jobs, len(parts)) - 1)
+    results.jobs = 1 + len(pool)
     cpu_before = [w.cpu_seconds if w.ready else 0.0 for w in pool]  # a fresh worker's start-up counts too
 
     def forward(line: str) -> None:
