@@ -106,3 +106,20 @@ def test_output_error_fit_with_the_delay_ends_at_a_stationary_point_at_a_slow_ra
     # ... and the free delay does better than the true delay held fixed (which the interpolation distorts).
     fixed = fit_tf(e, poles=2, zeros=1, delay=0.03, refine="time").rows[0]
     assert row["fit_percent"] > fixed["fit_percent"]
+
+
+def test_best_models_carry_the_estimated_delay():
+    e = chirp_flight(TRUTHS["3p"], seed=6, delay=0.020)
+    table = fit_tf(e, poles=3, zeros=[0, 1])
+    row = table.best_rows()[0]
+    g = table.best()[0]
+    assert g.io_delay == row["delay"] and abs(g.io_delay - 0.020) <= 0.004
+    assert all(r["model"].io_delay == r["delay"] for r in table.rows)
+    # Folded in as a Pade approximation: the response with the delay, a model with two more poles.
+    gp = table.best(pade=2)[0]
+    assert gp.io_delay == 0.0 and len(gp.poles()) == len(g.poles()) + 2
+    w = 2 * np.pi * np.logspace(-1, 0.7, 30)
+    want = np.asarray(g(1j * w)).ravel() * np.exp(-1j * w * g.io_delay)
+    assert np.max(np.abs(np.asarray(gp(1j * w)).ravel() / want - 1)) < 1e-3
+    with pytest.raises(ValueError, match="pade"):
+        table.best(pade=0)

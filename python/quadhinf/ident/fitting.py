@@ -105,10 +105,15 @@ class FitRow(Record):
 
     @property
     def model(self) -> ct.TransferFunction | None:
-        """The fitted rational transfer function (None when the fit failed)."""
+        """The fitted rational transfer function (None when the fit failed), with the estimated input delay
+        (s) as its ``io_delay`` attribute (MATLAB's ``IODelay``: python-control's TransferFunction has no
+        delay, and arithmetic on the model drops the attribute; :meth:`FitTable.best` with ``pade`` gives the
+        delay as a rational approximation instead)."""
         cached = self.__dict__.get("_model", _UNSET)
         if cached is _UNSET:
             cached = None if self._coefficients is None else ct.tf(*self._coefficients)
+            if cached is not None:
+                cached.io_delay = float(self.delay)
             object.__setattr__(self, "_model", cached)
         return cached
 
@@ -471,9 +476,28 @@ class FitTable:
             out.append(min(close, key=lambda r: (r.get("n_params", 0), r["n_poles"], score(r))))
         return out
 
-    def best(self, *, criterion: str = "evidence", margin: float | None = None) -> list[ct.TransferFunction]:
-        """One model per data item, chosen by :meth:`best_rows`'s rule."""
-        return [r["model"] for r in self.best_rows(criterion=criterion, margin=margin)]
+    def best(self, *, criterion: str = "evidence", margin: float | None = None,
+             pade: int | None = None) -> list[ct.TransferFunction]:
+        """One model per data item, chosen by :meth:`best_rows`'s rule.
+
+        Each is the row's ``model``: the rational part, with the estimated input delay (s) in its ``io_delay``
+        attribute (the response of the fit is ``model(s) exp(-s io_delay)``; a python-control TransferFunction
+        cannot hold a delay, and the rational part is what the uncertainty and design steps take, with the
+        delay accounted for separately). With ``pade`` (an order >= 1) the delay is folded in instead as
+        ``control.pade(io_delay, pade)``: a model with ``pade`` more poles and right-half-plane zeros, and
+        ``io_delay`` 0."""
+        if pade is not None and (isinstance(pade, bool) or not isinstance(pade, numbers.Integral) or pade < 1):
+            raise ValueError(f"pade must be None or an order >= 1, got {pade!r}")
+        models = [r["model"] for r in self.best_rows(criterion=criterion, margin=margin)]
+        if pade is None:
+            return models
+        out = []
+        for m in models:
+            delay = getattr(m, "io_delay", 0.0)
+            g = m * ct.tf(*ct.pade(delay, int(pade))) if delay > 0 else ct.tf(m.num, m.den)
+            g.io_delay = 0.0
+            out.append(g)
+        return out
 
     def cross_validation(self) -> np.ndarray:
         """Fit percents (n_items, n_items): entry (i, j) is item i's best model (:meth:`best_rows`, with its
