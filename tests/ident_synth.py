@@ -8,11 +8,12 @@ from quadhinf import Experiment
 
 s = ct.tf("s")
 
-#: The truths of the tests: the paper's pitch structure, one with a zero, and a second-order one.
+#: The truths of the tests: the paper's pitch structure, one with a zero, a second-order one with and without a zero.
 TRUTHS = {
     "3p": 1547.4 / ((s + 5.373) * (s**2 + 10.12 * s + 390.4)),
     "4p1z": 2400.0 * (s + 3.0) / ((s + 4.0) * (s + 12.0) * (s**2 + 14.0 * s + 625.0)),
     "2p": 380.0 / (s**2 + 18.0 * s + 400.0),
+    "2p1z": 60.0 * (s + 5.0) / (s**2 + 9.0 * s + 150.0),
 }
 
 

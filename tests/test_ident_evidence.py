@@ -148,3 +148,20 @@ def test_reported_std_matches_the_spread_over_noise_realisations():
                              (np.std(pre.real, ddof=1), np.mean(pre_std.real)),
                              (np.std(pre.imag, ddof=1), np.mean(pre_std.imag))):
         assert 0.5 < spread / reported < 2.0, (spread, reported)
+
+
+def test_zero_and_delay_std_match_the_spread_over_noise_realisations():
+    # The zero's and the delay's standard deviations, from the same covariance (the delay's column being the
+    # sensitivity of the interpolated delayed input), calibrated as the poles' are.
+    z, z_std, d, d_std = [], [], [], []
+    for seed in range(16):
+        e = chirp_flight(TRUTHS["2p1z"], seed=seed, noise=0.05, periods=1, period_s=20.0, fs=100.0, delay=0.03)
+        r = fit_tf(e, poles=2, zeros=1).rows[0]
+        assert r["method"] == "output error" and r["converged"]
+        z.append(r["zeros"][0].real)
+        z_std.append(r["zero_std"][0].real)
+        d.append(r["delay"])
+        d_std.append(r["delay_std"])
+    assert abs(np.mean(z) + 5.0) < 3 * np.std(z) and abs(np.mean(d) - 0.03) < 3 * np.std(d)
+    for spread, reported in ((np.std(z, ddof=1), np.mean(z_std)), (np.std(d, ddof=1), np.mean(d_std))):
+        assert 0.5 < spread / reported < 2.0, (spread, reported)

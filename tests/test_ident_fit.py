@@ -20,7 +20,7 @@ from quadhinf.ident import (
 @pytest.fixture(scope="module")
 def table():
     flights = [chirp_flight(TRUTHS[k], seed=i, noise=noise, periods=1, period_s=60.0)
-               for i, (k, noise) in enumerate((("3p", 0.02), ("4p1z", 0.05), ("2p", 0.03)))]
+               for i, (k, noise) in enumerate((("3p", 0.02), ("4p1z", 0.05), ("2p", 0.03), ("2p1z", 0.04)))]
     return fit_tf(flights)
 
 
@@ -28,7 +28,7 @@ def _band(frf):
     return frf.omega[(frf.omega >= 2 * np.pi * 0.05) & (frf.omega <= 2 * np.pi * 5.0)]
 
 
-@pytest.mark.parametrize("i,key", [(0, "3p"), (1, "4p1z"), (2, "2p")])
+@pytest.mark.parametrize("i,key", [(0, "3p"), (1, "4p1z"), (2, "2p"), (3, "2p1z")])
 def test_selected_model_matches_the_truth(table, i, key):
     best = table.best_rows()[i]
     truth = TRUTHS[key]
@@ -51,7 +51,7 @@ def test_three_pole_truth_poles_within_3_percent(table):
 
 
 def test_table_shape_rows_and_repr(table):
-    assert len(table.rows) == 3 * 15
+    assert len(table.rows) == 4 * 15
     structs = {(r["n_poles"], r["n_zeros"]) for r in table.rows}
     assert structs == {(p, z) for p in range(2, 6) for z in range(4) if z <= p}
     for r in table.rows:
@@ -61,7 +61,7 @@ def test_table_shape_rows_and_repr(table):
             assert np.all(r["poles"].real < 0)
     text = repr(table)
     assert "*" in text and "fit %" in text
-    assert len(table.best()) == 3
+    assert len(table.best()) == 4
 
 
 def test_best_is_the_smallest_structure_within_the_evidence_margin(table):
@@ -80,9 +80,9 @@ def test_best_is_the_smallest_structure_within_the_evidence_margin(table):
 def test_nominal_and_pole_distribution(table):
     models = table.best()
     i, m = select_nominal(models + [models[0]])
-    assert 0 <= i <= 3
+    assert 0 <= i <= 4
     d = pole_distribution(table)
-    assert d["real_parts"].size == 3 * 3 and d["counts"].sum() == 9
+    assert d["real_parts"].size == 4 * 3 and d["counts"].sum() == 12
     assert isinstance(cancellation_report(table), list)
 
 
