@@ -220,6 +220,15 @@ def _bic(sse: float, n: int, d: int) -> float:
     return float(n * np.log(v) + n * (np.log(2 * np.pi) + 1.0) + d * np.log(n))
 
 
+def _autocovariance(e: np.ndarray, lags: int) -> np.ndarray:
+    """sum_k (e_k - mean)(e_{k+l} - mean) for l = 0..``lags`` (one FFT of a fast length holding 2N)."""
+    from scipy.fft import irfft, next_fast_len, rfft
+
+    e = e - e.mean()
+    size = next_fast_len(2 * e.size, real=True)
+    return irfft(np.abs(rfft(e, size)) ** 2, size)[: lags + 1]
+
+
 def effective_samples(residual: np.ndarray) -> float:
     """Effective number of independent samples of a residual sequence: N_eff = N / (1 + 2 sum_k w_k rho_k),
     rho_k its autocorrelation at lag k = 1..M and w_k = 1 - k / (M + 1) the Bartlett window, M = floor(sqrt(N))
@@ -231,10 +240,8 @@ def effective_samples(residual: np.ndarray) -> float:
     n = e.size
     if n < 4:
         return float(n)
-    e = e - e.mean()
     m = int(np.sqrt(n))
-    spec = np.fft.rfft(e, 2 * n)
-    ac = np.fft.irfft(np.abs(spec) ** 2, 2 * n)[: m + 1]
+    ac = _autocovariance(e, m)
     if not ac[0] > 0:
         return float(n)
     k = np.arange(1, m + 1)
@@ -254,8 +261,7 @@ def noise_model(residual: np.ndarray, max_order: int = NOISE_MODEL_MAX_ORDER) ->
     e = as_1d_finite("residual", residual)
     n = e.size
     top = min(int(max_order), int(np.sqrt(n)))
-    e = e - e.mean()
-    r = np.fft.irfft(np.abs(np.fft.rfft(e, 2 * n)) ** 2, 2 * n)[: top + 1] / max(n, 1)
+    r = _autocovariance(e, max(top, 0)) / max(n, 1)
     if top < 1 or not r[0] > 0:
         return np.array([1.0])
     a, var = np.array([1.0]), float(r[0])
@@ -274,9 +280,8 @@ def noise_model(residual: np.ndarray, max_order: int = NOISE_MODEL_MAX_ORDER) ->
 
 def _whiten(residual: np.ndarray, filt: np.ndarray) -> tuple[float, int]:
     """(sum of squares, count) of ``residual`` through the FIR ``filt`` (the samples with a full history)."""
-    p = filt.size - 1
-    w = np.convolve(residual, filt, mode="valid") if p else residual
-    return float(w @ w), int(w.size)
+    w = np.convolve(residual, filt, mode="valid") if filt.size > 1 else residual
+    return float(np.einsum("i,i", w, w)), int(w.size)
 
 
 def _eligible(r: dict) -> bool:
