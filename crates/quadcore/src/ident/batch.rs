@@ -129,17 +129,22 @@ fn output_error_fits(
                     return Err(QuadError::Interrupted);
                 }
                 let (np, nz) = structs[i];
+                let nyquist = std::f64::consts::PI / record.dt;
+                let neighbours: Vec<&TfFit> = structs
+                    .iter()
+                    .zip(&out)
+                    .filter(|((p, z), _)| (*p + 1 == np && *z == nz) || (*p == np && *z + 1 == nz))
+                    .filter_map(|(_, r)| r.as_ref().and_then(|r| r.as_ref().ok()))
+                    .collect();
                 let mut starts: Vec<TfFit> = fd[i].as_ref().ok().cloned().into_iter().collect();
-                for (k, s) in structs.iter().enumerate() {
-                    let neighbour = (s.0 + 1 == np && s.1 == nz) || (s.0 == np && s.1 + 1 == nz);
-                    if let (true, Some(Ok(f))) = (neighbour, &out[k]) {
-                        starts.extend(extend(f, np, nz, std::f64::consts::PI / record.dt));
-                    }
+                for f in &neighbours {
+                    starts.extend(extend(f, np, nz, nyquist, false));
                 }
                 if starts.is_empty() {
                     return fd[i].clone();
                 }
-                fit_output_error(&starts, &record.u, &record.y, record.dt, sim, &opts)
+                let fit = fit_output_error(&starts, &record.u, &record.y, record.dt, sim, &opts);
+                nested_at_least(fit, &neighbours, np, nz, record, sim, &opts)
             })
             .collect();
         for (i, r) in idx.into_iter().zip(done) {
@@ -149,6 +154,54 @@ fn output_error_fits(
     out.into_iter()
         .map(|r| r.unwrap_or_else(|| invalid("structure was not fitted")))
         .collect()
+}
+
+/// `fit` of structure (np, nz), or, when it ended worse than one of the smaller structures it contains (the
+/// neighbours' optima: a local optimum of another basin, e.g. reached from the coarse stage), the fit on the
+/// whole record from those optima extended to (np, nz) as nearly exactly as the model admits, whichever is
+/// better: a row's cost never exceeds a nested smaller structure's by more than that extension's sub-sample
+/// delay.
+fn nested_at_least(
+    fit: Result<TfFit>,
+    neighbours: &[&TfFit],
+    np: usize,
+    nz: usize,
+    record: &Record,
+    sim: &SimOptions,
+    opts: &OeOptions,
+) -> Result<TfFit> {
+    let floor = neighbours
+        .iter()
+        .map(|f| f.cost)
+        .fold(f64::INFINITY, f64::min);
+    let worse = match &fit {
+        Ok(f) => f.cost > floor || f.cost.is_nan(),
+        Err(_) => floor.is_finite(),
+    };
+    if !worse {
+        return fit;
+    }
+    let nyquist = std::f64::consts::PI / record.dt;
+    let starts: Vec<TfFit> = neighbours
+        .iter()
+        .filter_map(|f| extend(f, np, nz, nyquist, true))
+        .collect();
+    let whole = OeOptions {
+        decimate: 1,
+        ..*opts
+    };
+    match (
+        fit,
+        fit_output_error(&starts, &record.u, &record.y, record.dt, sim, &whole),
+    ) {
+        (Ok(f), Ok(mut g)) if g.cost < f.cost => {
+            g.lm_iterations += f.lm_iterations;
+            Ok(g)
+        }
+        (Ok(f), _) => Ok(f),
+        (Err(_), Ok(g)) => Ok(g),
+        (Err(e), Err(_)) => Err(e),
+    }
 }
 
 /// Levenberg-Marquardt cap and tolerance of the frequency-domain fits when they start output-error fits.

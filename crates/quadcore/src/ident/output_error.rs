@@ -1165,16 +1165,27 @@ fn lm_fit(
 /// The fit of one structure more (one zero or one pole) that reproduces `fit` exactly (a zero at infinity:
 /// numerator coefficient 0) or nearly (a real pole far above the others, gain kept): a start for the larger
 /// structure that is as good as the smaller one's optimum.
-/// `nyquist` is pi / dt of the record (rad/s).
-pub fn extend(fit: &TfFit, n_poles: usize, n_zeros: usize, nyquist: f64) -> Option<TfFit> {
+/// `nyquist` is pi / dt of the record (rad/s). The new pole sits a decade above the others (below the Nyquist
+/// frequency), or with `nested` at the fastest real pole the output-error fit admits (see `feasible`), where
+/// the extended model reproduces the smaller one to within a sub-sample delay.
+pub fn extend(
+    fit: &TfFit,
+    n_poles: usize,
+    n_zeros: usize,
+    nyquist: f64,
+    nested: bool,
+) -> Option<TfFit> {
     let mut f = fit.clone();
     if n_poles == fit.n_poles && n_zeros == fit.n_zeros + 1 {
         f.num.insert(0, 0.0);
         f.n_zeros = n_zeros;
     } else if n_poles == fit.n_poles + 1 && n_zeros == fit.n_zeros {
-        // Above the other poles but below the Nyquist frequency the output-error fit keeps poles under.
         let top = fit.poles.iter().map(|p| p.norm()).fold(1e-3, f64::max);
-        let r = (10.0 * top).min(50.0 * nyquist).max(top * 1.01);
+        let r = if nested {
+            0.99 * 100.0 * nyquist
+        } else {
+            (10.0 * top).min(50.0 * nyquist).max(top * 1.01)
+        };
         f.poles.push(C::new(-r, 0.0));
         f.num = f.num.iter().map(|v| v * r).collect();
         f.n_poles = n_poles;
