@@ -7,6 +7,7 @@
 //! - `design`: fixed-structure H-inf tuning of tunable controller blocks
 //! - `lti`: the one state-space model type every module takes
 //! - `linalg`: eigenvalues, balancing, the matrix exponential, the complex alias and the SIMD dispatch
+//! - `golden`: the golden-section search
 //! - `blackbox`: the Betaflight / INAV / Cleanflight blackbox log decoder
 //! - `logscan`: the message walks of DataFlash and ULog logs
 
@@ -14,6 +15,7 @@ pub mod analysis;
 pub mod blackbox;
 pub mod design;
 pub mod error;
+pub mod golden;
 pub mod ident;
 pub mod linalg;
 pub mod logscan;

@@ -9,6 +9,7 @@
 use nalgebra::DMatrix;
 
 use crate::error::{invalid, QuadError, Result};
+use crate::golden::golden_section;
 use crate::linalg::{self, eigenvalues, C64};
 use crate::lti::{FrequencyEvaluator, StateSpace, TimeBase};
 
@@ -77,30 +78,9 @@ fn sigma_max(fe: &FrequencyEvaluator, omega: f64) -> Result<f64> {
 
 /// Golden-section search for the largest singular value on [lo, hi] (rad/s); returns (value, frequency).
 fn golden_max(fe: &FrequencyEvaluator, lo: f64, hi: f64) -> Result<(f64, f64)> {
-    let r = 0.5 * (5f64.sqrt() - 1.0);
-    let (mut a, mut b) = (lo, hi);
-    let mut c = b - r * (b - a);
-    let mut d = a + r * (b - a);
-    let (mut fc, mut fd) = (sigma_max(fe, c)?, sigma_max(fe, d)?);
-    for _ in 0..60 {
-        if (b - a) <= 1e-10 * b.abs().max(1e-300) {
-            break;
-        }
-        if fc > fd {
-            b = d;
-            d = c;
-            fd = fc;
-            c = b - r * (b - a);
-            fc = sigma_max(fe, c)?;
-        } else {
-            a = c;
-            c = d;
-            fc = fd;
-            d = a + r * (b - a);
-            fd = sigma_max(fe, d)?;
-        }
-    }
-    Ok(if fc > fd { (fc, c) } else { (fd, d) })
+    let done = |a: f64, b: f64| (b - a) <= 1e-10 * b.abs().max(1e-300);
+    let (w, v) = golden_section(|w| sigma_max(fe, w), lo, hi, 60, done, |f1, f2| f1 > f2)?;
+    Ok((v, w))
 }
 
 /// Continuous-time L-inf norm: returns (norm, peak frequency) for a system without imaginary-axis poles.

@@ -17,11 +17,13 @@
 //! With two full complex blocks the D-scaled upper bound equals mu, so the two bounds meet.
 
 use crate::error::{check_finite, invalid, QuadError, Result};
+use crate::golden::golden_section;
 use crate::linalg::{self, ratio_or_zero, C64};
 pub use crate::lti::TimeBase;
 use crate::lti::{FrequencyEvaluator, StateSpace};
 use nalgebra::DMatrix;
 use rayon::prelude::*;
+use std::convert::Infallible;
 
 /// Whether pole `p` is stable on time base `tb`, with a margin beyond the eigenvalue error of about eps ||A||.
 fn is_stable_pole(tb: TimeBase, p: C64, scale: f64) -> bool {
@@ -164,7 +166,6 @@ fn scaled_sigma_max(m: &LoopMatrix, d: f64) -> f64 {
 /// D-scaled upper bound of RP mu and the optimal scaling `d` (golden section on `ln d`, where `log sigma_max`
 /// is convex).
 pub fn rp_upper_bound(m: &LoopMatrix) -> (f64, f64) {
-    const INV_PHI: f64 = 0.618_033_988_749_894_9;
     // Centre the search at the ratio of the block gains: the optimum lies within a few decades of it, but a
     // +-35 (natural-log) bracket makes the search global for any data in f64 range.
     let g1: f64 = m.0[0].iter().map(|v| v.norm_sqr()).sum::<f64>().sqrt();
@@ -179,29 +180,13 @@ pub fn rp_upper_bound(m: &LoopMatrix) -> (f64, f64) {
     } else {
         0.0
     };
-    let (mut lo, mut hi) = (centre - 35.0, centre + 35.0);
-    let f = |x: f64| scaled_sigma_max(m, x.exp());
-    let mut x1 = hi - INV_PHI * (hi - lo);
-    let mut x2 = lo + INV_PHI * (hi - lo);
-    let (mut f1, mut f2) = (f(x1), f(x2));
-    while hi - lo > 1e-7 {
-        if f1 <= f2 {
-            hi = x2;
-            x2 = x1;
-            f2 = f1;
-            x1 = hi - INV_PHI * (hi - lo);
-            f1 = f(x1);
-        } else {
-            lo = x1;
-            x1 = x2;
-            f1 = f2;
-            x2 = lo + INV_PHI * (hi - lo);
-            f2 = f(x2);
-        }
-    }
-    let (x, v) = if f1 <= f2 { (x1, f1) } else { (x2, f2) };
+    let f = |x: f64| Ok::<f64, Infallible>(scaled_sigma_max(m, x.exp()));
+    let narrow = |lo: f64, hi: f64| (hi - lo).is_nan() || hi - lo <= 1e-7;
+    let Ok((x, v)) = golden_section(f, centre - 35.0, centre + 35.0, 200, narrow, |f1, f2| {
+        f1 <= f2
+    });
     // The unscaled value is also a valid bound; keep the smaller (guards flat ends of the bracket).
-    let v0 = f(0.0);
+    let v0 = scaled_sigma_max(m, 1.0);
     if v0 < v {
         (v0, 1.0)
     } else {

@@ -16,6 +16,7 @@ use rayon::prelude::*;
 use crate::design::nonsmooth::{bfgs, BfgsOptions, Bounds};
 use crate::design::tunable::{BlockValue, TunableSs};
 use crate::error::{invalid, QuadError, Result};
+use crate::golden::golden_section;
 use crate::linalg::{eigenvalues, C64};
 use crate::lti::{StateSpace, TimeBase};
 use crate::sim::rng::Rng;
@@ -572,32 +573,12 @@ where
         let p = pl.response(w)?;
         f(&p, w, scratch)
     };
-    let g = 0.5 * (5f64.sqrt() - 1.0);
     for (a0, b0) in brackets {
         if b0 <= a0 {
             continue;
         }
-        let (mut a, mut b) = (a0, b0);
-        let mut x1 = b - g * (b - a);
-        let mut x2 = a + g * (b - a);
-        let mut f1 = eval(x1, scratch)?;
-        let mut f2 = eval(x2, scratch)?;
-        for _ in 0..24 {
-            if f1 > f2 {
-                b = x2;
-                x2 = x1;
-                f2 = f1;
-                x1 = b - g * (b - a);
-                f1 = eval(x1, scratch)?;
-            } else {
-                a = x1;
-                x1 = x2;
-                f1 = f2;
-                x2 = a + g * (b - a);
-                f2 = eval(x2, scratch)?;
-            }
-        }
-        let (fx, tx) = if f1 > f2 { (f1, x1) } else { (f2, x2) };
+        let never = |_: f64, _: f64| false;
+        let (tx, fx) = golden_section(|t| eval(t, scratch), a0, b0, 24, never, |f1, f2| f1 > f2)?;
         if fx > best.0 {
             best = (fx, tx.exp());
         }
