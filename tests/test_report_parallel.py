@@ -69,6 +69,20 @@ def test_jobs_is_checked():
     assert parallel.check_jobs(None) in (1, 2)
 
 
+def test_the_default_follows_the_idle_cpu():
+    snap = parallel.cpu_snapshot()
+    if snap is None:
+        pytest.skip("no /proc/stat on this system")
+    idle, total = snap
+    assert 0 <= idle <= total
+    if parallel._cpus() < 2:
+        assert parallel.default_jobs(snap) == 1
+        return
+    # as if the machine had been idle, or fully busy, for a long time since the snapshot
+    assert parallel.default_jobs((idle - 10**9, total - 10**9)) == 2
+    assert parallel.default_jobs((idle, total - 10**9)) == 1
+
+
 def test_importing_it_loads_no_pipeline():
     code = ("import sys, quadhinf.report.parallel; "
             "print(sorted(m for m in sys.modules if m.startswith(('quadhinf.', 'control', 'matplotlib'))))")

@@ -31,8 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-musyn", action="store_true", help="skip the mu-synthesis comparator")
     p.add_argument("-j", "--jobs", type=int, default=None,
                    help="processes sharing the work (default 2 when the machine has a CPU to spare: two or more "
-                        "CPUs and a load average below CPUs - 0.5; 1 runs everything in this process; the results "
-                        "are the same)")
+                        "CPUs, half of one idle while the command loads; 1 runs everything in this process; the "
+                        "results are the same)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -41,14 +41,17 @@ def run(args) -> int:
     if args.axis.strip().lower() not in ("roll", "pitch", "both"):
         raise ValueError(f"axis must be 'roll', 'pitch' or 'both', got {args.axis!r}")
     t_imports = time.perf_counter()
-    from quadhinf.report import figures, parallel  # noqa: F401 (figures: loaded before a fork, for the worker too)
+    from quadhinf.report import parallel
+
+    machine = parallel.cpu_snapshot()  # how busy the machine is during the imports decides the default --jobs
+    from quadhinf.report import figures  # noqa: F401 (loaded before a fork, for the worker too)
     from quadhinf.report.pipeline import make_config
 
     make_config(args.axis, seed=args.seed, out=args.out, mc_runs=args.mc_runs, nl_flights=args.nl_flights)
     # As the program, imports done and nothing computed yet, the worker can be forked (no start-up of its own);
     # called from Python (main(argv)), the process may already run the Rust core's threads: a fresh interpreter.
     forked = getattr(args, "entry_point", False)
-    args.jobs = parallel.check_jobs(args.jobs)  # decided once (the default looks at the load)
+    args.jobs = parallel.check_jobs(args.jobs, since=machine)  # decided once, from the idle CPU during the imports
     parallel.prestart(args.jobs, start="fork" if forked else "spawn")
     try:
         return _report(args, t_imports)

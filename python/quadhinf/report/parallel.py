@@ -44,17 +44,37 @@ class TaskError(RuntimeError):
     """The task raised in the worker process (the message holds its traceback)."""
 
 
-def default_jobs() -> int:
-    """Processes to use by default: two when the machine has a CPU to spare for the second one (two or more CPUs,
-    and a 1-minute load average below ``CPUs - 0.5``), else one. On a saturated machine a second process gets no
-    CPU of its own and only adds its overhead (measured: 20 % longer at load 7 on 2 CPUs); the results are the same
-    either way."""
+def cpu_snapshot() -> tuple[int, int] | None:
+    """(idle, total) CPU time of the whole machine so far, in clock ticks (Linux ``/proc/stat``), or None."""
     try:
-        n = len(os.sched_getaffinity(0))
+        with open("/proc/stat") as fh:
+            fields = [int(x) for x in fh.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return (fields[3] + fields[4], sum(fields[:8])) if len(fields) >= 8 else None
+
+
+def _cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
-        n = os.cpu_count() or 1
+        return os.cpu_count() or 1
+
+
+def default_jobs(since: tuple[int, int] | None = None) -> int:
+    """Processes to use by default: two when the machine has a CPU to spare for the second one, else one.
+
+    With ``since`` (a :func:`cpu_snapshot` taken a moment ago, e.g. before the caller's imports) "to spare" means
+    at least half a CPU was idle in between; else the 1-minute load average is below ``CPUs - 0.5``. On a
+    saturated machine a second process gets no CPU of its own and only adds its overhead (measured: 20 % longer
+    at load 7 on 2 CPUs); the results are the same either way."""
+    n = _cpus()
     if n < 2:
         return 1
+    now = cpu_snapshot() if since is not None else None
+    if now is not None and now[1] > since[1]:
+        idle_cpus = (os.cpu_count() or n) * (now[0] - since[0]) / (now[1] - since[1])
+        return 2 if idle_cpus >= 0.5 else 1
     try:
         load = os.getloadavg()[0]
     except (AttributeError, OSError):
@@ -62,10 +82,10 @@ def default_jobs() -> int:
     return 2 if load < n - 0.5 else 1
 
 
-def check_jobs(jobs) -> int:
-    """``jobs`` (None: :func:`default_jobs`) as a positive int; ``ValueError`` naming it otherwise."""
+def check_jobs(jobs, since: tuple[int, int] | None = None) -> int:
+    """``jobs`` (None: :func:`default_jobs` ``(since)``) as a positive int; ``ValueError`` naming it otherwise."""
     if jobs is None:
-        return default_jobs()
+        return default_jobs(since)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"jobs must be a positive integer (processes), got {jobs!r}")
     return jobs
