@@ -240,3 +240,30 @@ def test_a_figure_drawn_by_a_worker_is_the_same_png(run):
     worker.call("quadhinf.report.figures:_release")
     here, _ = figures._render("step", results)
     assert isinstance(here, bytes) and there == here
+
+
+def test_bode_figure_shows_the_frf_bands_the_coherence_and_each_fit_with_its_delay(run):
+    from matplotlib.collections import PolyCollection
+    from quadhinf.report.figures import fig_bode_fits
+
+    results, _, _ = run
+    ar = results.axes[AXIS]
+    fig = fig_bode_fits(results)
+    col = list(results.axes).index(AXIS)
+    grid = np.array([a for a in fig.axes if a.get_subplotspec() is not None]).reshape(3, -1)
+    mag, ph, coh = grid[:, col]
+    assert coh.get_ylabel() == "coherence"
+    c = coh.lines[0].get_ydata()
+    assert c.size > 10 and np.all((c >= 0) & (c <= 1 + 1e-12))
+    # the 95 % random-error band, where its magnitude is read: lower <= FRF <= upper on the plotted points
+    bands = [p for p in mag.collections if isinstance(p, PolyCollection)]
+    assert bands and any("95 %" in str(p.get_label()) for p in bands)
+    assert [p for p in ph.collections if isinstance(p, PolyCollection)]
+    # each best fit's phase is the rational part's with the estimated delay: -w io_delay more
+    G = ar.best[0]
+    assert getattr(G, "io_delay", 0.0) > 0.0
+    fit_line = next(ln for ln in ph.lines if ln.get_xdata().size == 300)
+    w = np.asarray(fit_line.get_xdata())
+    rational = np.unwrap(np.angle(np.asarray(ct.frequency_response(G, w).complex).ravel()))
+    np.testing.assert_allclose(np.unwrap(np.deg2rad(fit_line.get_ydata())) - rational, -w * G.io_delay,
+                               atol=1e-6)
