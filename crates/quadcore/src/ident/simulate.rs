@@ -845,6 +845,28 @@ fn sse_with_initial(n: usize, (ee, ata, atb): (f64, Vec<f64>, Vec<f64>), initial
     }
 }
 
+/// y - y_hat of `m` simulated on `u` (the heap path, any order), minus the free response of the least-squares
+/// initial state when `initial` and that lowers the sum of squares (an error whose sum of squares is not
+/// finite is returned as simulated: the callers report it as a diverged simulation).
+fn simulation_error(m: &Sampled, u: &[f64], y: &[f64], initial: bool) -> Vec<f64> {
+    let yf = m.run(u);
+    let e: Vec<f64> = y.iter().zip(&yf).map(|(a, b)| a - b).collect();
+    let sse: f64 = e.iter().map(|v| v * v).sum();
+    if initial && sse.is_finite() {
+        if let Some(x0) = initial_state(m, &e) {
+            let e2: Vec<f64> = e
+                .iter()
+                .zip(m.free(&x0, e.len()))
+                .map(|(a, b)| a - b)
+                .collect();
+            if e2.iter().map(|v| v * v).sum::<f64>() < sse {
+                return e2;
+            }
+        }
+    }
+    e
+}
+
 /// The simulation error y - y_hat of the model on `u` against `y`, with the initial state estimated by least
 /// squares when `opts.estimate_initial` (the residual whose norm the fit percent scores).
 pub fn residual(
@@ -859,17 +881,12 @@ pub fn residual(
     check_record(("u", "y"), u, y)?;
     check_delay(delay)?;
     let m = discretize(num, den, dt, opts.hold)?;
-    let yf = m.run(&delayed_cow(u, dt, delay));
-    let mut e: Vec<f64> = y.iter().zip(&yf).map(|(a, b)| a - b).collect();
-    if opts.estimate_initial && m.order() > 0 {
-        if let Some(x0) = initial_state(&m, &e) {
-            let free = m.free(&x0, e.len());
-            let e2: Vec<f64> = e.iter().zip(&free).map(|(a, b)| a - b).collect();
-            if e2.iter().map(|v| v * v).sum::<f64>() < e.iter().map(|v| v * v).sum::<f64>() {
-                e = e2;
-            }
-        }
-    }
+    let e = simulation_error(
+        &m,
+        &delayed_cow(u, dt, delay),
+        y,
+        opts.estimate_initial && m.order() > 0,
+    );
     if e.iter().any(|v| !v.is_finite()) {
         return Err(crate::error::QuadError::Numerical(
             "simulation diverged (non-finite output)".into(),
@@ -915,24 +932,10 @@ pub fn fit_percent(
         4 => sse_with_initial(n, sse_fixed::<4>(&m, &ud, y, initial), initial),
         5 => sse_with_initial(n, sse_fixed::<5>(&m, &ud, y, initial), initial),
         6 => sse_with_initial(n, sse_fixed::<6>(&m, &ud, y, initial), initial),
-        _ => {
-            let yf = m.run(&ud);
-            let e: Vec<f64> = y.iter().zip(&yf).map(|(a, b)| a - b).collect();
-            let mut err2: f64 = e.iter().map(|v| v * v).sum();
-            if initial && err2.is_finite() {
-                if let Some(x0) = initial_state(&m, &e) {
-                    let e2: f64 = e
-                        .iter()
-                        .zip(m.free(&x0, e.len()))
-                        .map(|(a, b)| (a - b).powi(2))
-                        .sum();
-                    if e2.is_finite() && e2 < err2 {
-                        err2 = e2;
-                    }
-                }
-            }
-            err2
-        }
+        _ => simulation_error(&m, &ud, y, initial)
+            .iter()
+            .map(|v| v * v)
+            .sum(),
     };
     if !err2.is_finite() {
         return Err(crate::error::QuadError::Numerical(
