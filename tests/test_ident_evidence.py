@@ -78,6 +78,24 @@ def test_criteria_follow_matlab_definitions_and_repr_shows_them():
         table.best_rows(criterion="r2")
 
 
+def test_whitened_sse_batch_matches_numpy_and_names_bad_input():
+    e = chirp_flight(TRUTHS["2p"], seed=2, periods=1, period_s=10.0, fs=100.0)
+    u, y = centred(e)
+    models = [([40.0], [1.0, 8.0, 40.0], 0.01), ([5.0], [1.0, 5.0], 0.0), ([1.0], [1.0, 2.0], float("nan"))]
+    filt = np.array([1.0, -0.6, 0.1])
+    out = _core.ident_whitened_sse(models, u, y, e.dt, filt)
+    for (num, den, delay), got in zip(models[:2], out[:2], strict=True):
+        w = np.convolve(_core.ident_residual(num, den, u, y, e.dt, delay=delay), filt, mode="valid")
+        assert got[1] == w.size and got[0] == pytest.approx(w @ w, rel=1e-12)
+    assert out[2] is None  # a model that cannot be simulated (NaN delay) fails alone
+    with pytest.raises(ValueError, match="filt"):
+        _core.ident_whitened_sse(models, u, y, e.dt, [1.0, np.nan])
+    with pytest.raises(ValueError, match="filt"):
+        _core.ident_whitened_sse(models, u, y, e.dt, [])
+    with pytest.raises(ValueError, match="lengths differ"):
+        _core.ident_whitened_sse(models, u[:-1], y, e.dt, filt)
+
+
 def test_cross_validation_matrix_and_nominal_choice():
     flights = [chirp_flight(TRUTHS["2p"], seed=i, periods=1, period_s=20.0, fs=100.0) for i in range(3)]
     flights.append(chirp_flight(TRUTHS["3p"], seed=5, periods=1, period_s=20.0, fs=100.0))

@@ -324,6 +324,16 @@ def ident_residual(
     hold: Hold = "foh",
     estimate_initial: bool = True,
 ) -> Array: ...
+def ident_whitened_sse(
+    models: Sequence[tuple[Array, Array, float]],
+    u: Array,
+    y: Array,
+    dt: float,
+    filt: Array,
+    *,
+    hold: Hold = "foh",
+    estimate_initial: bool = True,
+) -> list[tuple[float, int] | None]: ...
 def ident_estimate_delay(
     u: Array, y: Array, dt: float, *, decimate: int = 1, max_lag: int = 50, ar_order: int = 10
 ) -> DelayEstimate: ...

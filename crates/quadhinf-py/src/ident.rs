@@ -448,6 +448,35 @@ fn residual<'py>(
     Ok(PyArray1::from_vec(py, e))
 }
 
+/// Whitened residual sums of squares of many models (num, den, delay) on one record, in parallel: for each,
+/// (sum of squares, count) of its simulation error through the FIR `filt` ("valid" samples), or None where
+/// the model cannot be simulated (as `ident_residual` raising).
+#[pyfunction]
+#[pyo3(name = "ident_whitened_sse")]
+#[pyo3(signature = (models, u, y, dt, filt, *, hold=Wrap(Hold::Foh), estimate_initial=true))]
+#[allow(clippy::too_many_arguments)]
+#[allow(clippy::type_complexity)]
+fn whitened_sse<'py>(
+    py: Python<'py>,
+    models: Vec<(Wrap<Vec<f64>>, Wrap<Vec<f64>>, f64)>,
+    u: Wrap<Vec<f64>>,
+    y: Wrap<Vec<f64>>,
+    dt: f64,
+    filt: Wrap<Vec<f64>>,
+    hold: Wrap<Hold>,
+    estimate_initial: bool,
+) -> PyResult<Vec<Option<(f64, usize)>>> {
+    let sim = sim_options(hold, estimate_initial);
+    let ms: Vec<(&[f64], &[f64], f64)> = models
+        .iter()
+        .map(|(n, d, t)| (n.0.as_slice(), d.0.as_slice(), *t))
+        .collect();
+    let out = py
+        .allow_threads(|| ident::whitened_sse(&ms, &u, &y, dt, &sim, &filt))
+        .map_err(to_py)?;
+    Ok(out.into_iter().map(|r| r.ok()).collect())
+}
+
 /// Correlation-analysis delay estimate.
 #[pyfunction]
 #[pyo3(name = "ident_estimate_delay")]
@@ -519,6 +548,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate_tf, m)?)?;
     m.add_function(wrap_pyfunction!(fit_percent, m)?)?;
     m.add_function(wrap_pyfunction!(residual, m)?)?;
+    m.add_function(wrap_pyfunction!(whitened_sse, m)?)?;
     m.add_function(wrap_pyfunction!(estimate_delay, m)?)?;
     Ok(())
 }

@@ -278,12 +278,6 @@ def noise_model(residual: np.ndarray, max_order: int = NOISE_MODEL_MAX_ORDER) ->
     return best_a
 
 
-def _whiten(residual: np.ndarray, filt: np.ndarray) -> tuple[float, int]:
-    """(sum of squares, count) of ``residual`` through the FIR ``filt`` (the samples with a full history)."""
-    w = np.convolve(residual, filt, mode="valid") if filt.size > 1 else residual
-    return float(np.einsum("i,i", w, w)), int(w.size)
-
-
 def _eligible(r: dict) -> bool:
     return _has_model(r) and r["stable"] and r["rhp_zeros"] == 0 and r["status"] == "converged"
 
@@ -336,9 +330,14 @@ def _add_criteria(rows: list[dict], frfs: Sequence[FRF], delay_estimated: bool, 
         e_ref = None if ref is None else _residual(ref, frfs[i].experiment, hold)
         if e_ref is not None:
             n_eff, filt = effective_samples(e_ref), noise_model(e_ref)
+            with_model = [r for r in item_rows if _has_model(r)]
+            # every row's residual through the filter in one parallel core call (None: not simulable)
+            ws = _core.ident_whitened_sse([(*r["_coefficients"], r["delay"]) for r in with_model],
+                                          *centred(frfs[i].experiment), frfs[i].experiment.dt, filt, hold=hold)
+            for r, w in zip(with_model, ws, strict=True):
+                white[id(r)] = w if w is not None else (float("nan"), n)
             for r in item_rows:
-                e = e_ref if r is ref else (_residual(r, frfs[i].experiment, hold) if _has_model(r) else None)
-                white[id(r)] = _whiten(e, filt) if e is not None else (float("nan"), n)
+                white.setdefault(id(r), (float("nan"), n))
         elif kind == "time":
             n_eff = float("nan")
         for r in item_rows:

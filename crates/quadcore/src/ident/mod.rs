@@ -15,4 +15,6 @@ pub use delay::{estimate_delay, estimate_delay_frf, DelayEstimate, PhaseDelay, D
 pub use fitting::{fit_frequency_response, FitData, FitOptions, TfFit};
 pub use frf::{estimate_frf, Averaging, Frf, FrfOptions};
 pub use output_error::{fit_output_error, OeOptions, Uncertainty};
-pub use simulate::{discretize, fit_percent, residual, simulate_tf, Hold, SimOptions};
+pub use simulate::{
+    discretize, fit_percent, residual, simulate_tf, whitened_sse, Hold, SimOptions,
+};

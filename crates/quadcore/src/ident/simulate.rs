@@ -895,6 +895,56 @@ pub fn residual(
     Ok(e)
 }
 
+/// The whitened residual sum of squares of every model (num, den, delay) on the record: its simulation error
+/// ([`residual`]) filtered by the FIR `filt` over the samples with a full filter history (numpy's
+/// `convolve(e, filt, "valid")`; a one-tap `filt` leaves the error as it is), and that sample count. Models in
+/// parallel, each on its own, so the result does not depend on the thread count.
+pub fn whitened_sse(
+    models: &[(&[f64], &[f64], f64)],
+    u: &[f64],
+    y: &[f64],
+    dt: f64,
+    opts: &SimOptions,
+    filt: &[f64],
+) -> Result<Vec<Result<(f64, usize)>>> {
+    use rayon::prelude::*;
+    check_record(("u", "y"), u, y)?;
+    check_finite("filt", filt)?;
+    if filt.is_empty() {
+        return invalid("filt must hold at least one coefficient");
+    }
+    if filt.len() > y.len() {
+        return invalid(format!(
+            "filt has {} coefficients, more than the record's {} samples",
+            filt.len(),
+            y.len()
+        ));
+    }
+    Ok(models
+        .par_iter()
+        .with_max_len(1)
+        .map(|(num, den, delay)| {
+            let e = residual(num, den, *delay, u, y, dt, opts)?;
+            Ok(fir_sse(&e, filt))
+        })
+        .collect())
+}
+
+/// (sum of squares, count) of `e` through the FIR `filt` (the samples with a full history).
+fn fir_sse(e: &[f64], filt: &[f64]) -> (f64, usize) {
+    if filt.len() <= 1 {
+        return (e.iter().map(|v| v * v).sum(), e.len());
+    }
+    let p = filt.len() - 1;
+    let ss = (p..e.len())
+        .map(|k| {
+            let w: f64 = filt.iter().enumerate().map(|(i, c)| c * e[k - i]).sum();
+            w * w
+        })
+        .sum();
+    (ss, e.len() - p)
+}
+
 /// The fit percent 100 (1 - |y - y_hat| / |y - mean(y)|) of the model simulated on `u` against `y`, with the
 /// initial state estimated by least squares when `opts.estimate_initial` (MATLAB `compare`'s default).
 pub fn fit_percent(
@@ -949,6 +999,45 @@ pub fn fit_percent(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn whitened_sse_filters_each_models_residual_and_rejects_bad_filters() {
+        let dt = 0.01;
+        let u: Vec<f64> = (0..400).map(|k| (0.05 * k as f64).sin()).collect();
+        let y0 = simulate_tf(&[3.0], &[1.0, 3.0], 0.02, &u, dt, Hold::Foh).unwrap();
+        let y: Vec<f64> = y0
+            .iter()
+            .enumerate()
+            .map(|(k, v)| v + 0.01 * (1.7 * k as f64).cos())
+            .collect();
+        let opts = SimOptions::default();
+        let filt = [1.0, -0.5, 0.2];
+        let models: Vec<(&[f64], &[f64], f64)> = vec![
+            (&[3.0], &[1.0, 3.0], 0.02),
+            (&[2.5], &[1.0, 2.0], 0.0),
+            (&[1.0], &[1.0, 0.0, -4.0], f64::NAN), // a NaN delay fails alone
+        ];
+        let out = whitened_sse(&models, &u, &y, dt, &opts, &filt).unwrap();
+        for (k, (num, den, delay)) in models.iter().take(2).enumerate() {
+            let e = residual(num, den, *delay, &u, &y, dt, &opts).unwrap();
+            let want: f64 = (2..e.len())
+                .map(|j| (e[j] - 0.5 * e[j - 1] + 0.2 * e[j - 2]).powi(2))
+                .sum();
+            let (ss, count) = *out[k].as_ref().unwrap();
+            assert_eq!(count, e.len() - 2);
+            assert!((ss / want - 1.0).abs() < 1e-12, "{ss} vs {want}");
+        }
+        assert!(out[2].is_err());
+        // a one-tap filter is the plain sum of squares
+        let plain = whitened_sse(&models[..1], &u, &y, dt, &opts, &[1.0]).unwrap();
+        let e = residual(&[3.0], &[1.0, 3.0], 0.02, &u, &y, dt, &opts).unwrap();
+        let (ss, count) = *plain[0].as_ref().unwrap();
+        assert_eq!(count, e.len());
+        assert!((ss - e.iter().map(|v| v * v).sum::<f64>()).abs() < 1e-15);
+        assert!(whitened_sse(&models, &u, &y, dt, &opts, &[]).is_err());
+        assert!(whitened_sse(&models, &u, &y, dt, &opts, &[1.0, f64::NAN]).is_err());
+        assert!(whitened_sse(&models, &u, &y, dt, &opts, &vec![1.0; 401]).is_err());
+    }
 
     #[test]
     fn first_order_step_is_exact_with_both_holds() {
