@@ -19,6 +19,9 @@ use super::fitting::{roots_ascending, Params, TfFit};
 use super::simulate::{delayed, delayed_derivative, discretize_matrices, Hold, SimOptions};
 use crate::error::{check_record, invalid, QuadError, Result};
 use nalgebra::{Complex, DMatrix};
+use std::borrow::Cow;
+use std::cell::RefCell;
+use std::rc::Rc;
 
 type C = Complex<f64>;
 
@@ -218,6 +221,8 @@ struct Problem<'a> {
     initial: bool,
     fit_delay: bool,
     nz: usize,
+    /// The last delay derivative of the input, by whole samples of delay ([`Problem::delay_derivative`]).
+    du_memo: RefCell<Option<(f64, Rc<[f64]>)>>,
 }
 
 /// One evaluation point: parameters, delay, and the cost with the initial condition `p` that minimises it.
@@ -227,15 +232,33 @@ struct Point {
     delay: f64,
     cost: f64,
     p: Vec<f64>,
+    /// The delayed input the cost was simulated with (None: the record's own, undelayed), kept for the
+    /// sensitivity pass at the same point.
+    input: Option<Rc<[f64]>>,
 }
 
 impl Problem<'_> {
-    fn input(&self, delay: f64) -> std::borrow::Cow<'_, [f64]> {
+    fn input(&self, delay: f64) -> Cow<'_, [f64]> {
         if delay > 0.0 {
-            std::borrow::Cow::Owned(delayed(self.u, self.dt, delay))
+            Cow::Owned(delayed(self.u, self.dt, delay))
         } else {
-            std::borrow::Cow::Borrowed(self.u)
+            Cow::Borrowed(self.u)
         }
+    }
+
+    /// [`delayed_derivative`] of the input at `delay`: the same for every delay within one sample, so the
+    /// last one is kept for the next Jacobian.
+    fn delay_derivative(&self, delay: f64) -> Rc<[f64]> {
+        let whole = (delay.max(0.0) / self.dt).floor();
+        let mut memo = self.du_memo.borrow_mut();
+        if let Some((w, du)) = memo.as_ref() {
+            if *w == whole {
+                return du.clone();
+            }
+        }
+        let du: Rc<[f64]> = Rc::from(delayed_derivative(self.u, self.dt, delay));
+        *memo = Some((whole, du.clone()));
+        du
     }
 
     /// The cost at (params, delay): simulate B/A and the free responses, project the error on the latter.
@@ -284,11 +307,16 @@ impl Problem<'_> {
         } else {
             (ee, vec![0.0; n])
         };
+        let input = match u {
+            Cow::Owned(v) => Some(Rc::from(v)),
+            Cow::Borrowed(_) => None,
+        };
         cost.is_finite().then_some(Point {
             params,
             delay,
             cost,
             p,
+            input,
         })
     }
 
@@ -338,11 +366,11 @@ impl Problem<'_> {
         let (pxx, pzx, pzh, pzz) = (blk(0, 0), blk(2 * n, 0), blk(2 * n, n), blk(2 * n, 2 * n));
         let (gax, gbx) = (&ga[..n], &gb[..n]);
         let (gaz, gbz) = (&ga[2 * n..], &gb[2 * n..]);
-        let u = self.input(pt.delay);
+        let u: &[f64] = pt.input.as_deref().unwrap_or(self.u);
         let du = if self.fit_delay {
-            delayed_derivative(self.u, self.dt, pt.delay)
+            self.delay_derivative(pt.delay)
         } else {
-            Vec::new()
+            Rc::from(Vec::new())
         };
         let blocks = SensBlocks {
             pxx: &pxx,
@@ -970,6 +998,7 @@ fn lm_fit(
             initial: sim.estimate_initial,
             fit_delay: opts.fit_delay,
             nz,
+            du_memo: RefCell::new(None),
         };
         let Some(params) = Params::from_fit(&st, prob.omega0) else {
             continue;
@@ -1284,6 +1313,7 @@ mod tests {
             initial: true,
             fit_delay: false,
             nz: 0,
+            du_memo: RefCell::new(None),
         };
         let p0 = Params::from_fit(&st, prob.omega0).unwrap();
         let pt = prob.evaluate(p0.clone(), 0.0).unwrap();
