@@ -387,7 +387,7 @@ impl Problem<'_> {
             #[inline(always)]
             || {
                 by_order!(n, |nc| sensitivity_pass(
-                    nc, &m, &pt.p, ps, &blocks, &u, &du, self.y, nb, nd, nh
+                    nc, &m, &pt.p, ps, &blocks, u, &du, self.y, nb, nd, nh
                 ))
             },
         );
