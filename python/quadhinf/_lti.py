@@ -201,9 +201,14 @@ def is_stable(sys, *, margin: float = 0.0) -> bool:
 
 
 def freqresp(sys, omega: np.ndarray) -> np.ndarray:
-    """Complex frequency response of a SISO model at ``omega`` (rad/s), as a 1-D array."""
+    """Complex frequency response of a SISO model at ``omega`` (rad/s), as a 1-D array, with the model's input
+    delay ``io_delay`` (s) if it has one (as MATLAB's ``freqresp`` honours ``IODelay``; identified models carry
+    it, python-control's own drop it), so an identified model's phase is the one compared with data."""
     omega = np.asarray(omega, dtype=float)
-    return np.asarray(sys(1j * omega if not is_discrete(sys) else np.exp(1j * omega * sys.dt))).reshape(-1)
+    resp = np.asarray(sys(1j * omega if not is_discrete(sys) else np.exp(1j * omega * sys.dt)),
+                      dtype=complex).reshape(-1)
+    delay = float(getattr(sys, "io_delay", 0.0) or 0.0)
+    return resp * np.exp(-1j * omega * delay) if delay else resp
 
 
 def siso_arrays(name: str, sys, *, time: str | None = None, balance: bool = False) -> SisoArrays:

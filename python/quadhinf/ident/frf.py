@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from quadhinf import _core
+from quadhinf._lti import freqresp
 from quadhinf._validate import as_positive
 from quadhinf.experiment import Experiment
 
@@ -134,7 +135,7 @@ class FRF:
         ax[0].semilogx(f, 20 * np.log10(np.abs(self.response)), ".", ms=3, label=label)
         ax[1].semilogx(f, np.degrees(np.unwrap(np.angle(self.response))), ".", ms=3)
         for i, m in enumerate(models):
-            g = np.asarray(m(1j * self.omega), dtype=complex).ravel()
+            g = freqresp(m, self.omega)  # with the fit's estimated delay: its phase is the data's
             ax[0].semilogx(f, 20 * np.log10(np.abs(g)), "-", label=f"model {i}")
             ax[1].semilogx(f, np.degrees(np.unwrap(np.angle(g))), "-")
         ax[2].semilogx(f, self.coherence, "k-")

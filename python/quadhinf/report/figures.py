@@ -21,6 +21,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from quadhinf import ident, paper  # noqa: E402
+from quadhinf._lti import freqresp  # noqa: E402
 from quadhinf.report import loops  # noqa: E402
 
 RAD2DEG = 180.0 / np.pi
@@ -249,13 +250,6 @@ def _frf_bands(ax_mag, ax_ph, frf, sel) -> None:
     ax_ph.fill_between(w, plo[sel] * RAD2DEG, phi[sel] * RAD2DEG, color="0.6", alpha=0.25, lw=0)
 
 
-def _delayed_response(G, omega: np.ndarray) -> np.ndarray:
-    """Frequency response of a SISO model at ``omega`` (rad/s) with its estimated input delay ``io_delay`` (s,
-    set by identification; python-control models drop it), so a fit's phase is the one compared with the FRF."""
-    resp = np.asarray(ct.frequency_response(G, omega).complex).ravel()
-    return resp * np.exp(-1j * omega * float(getattr(G, "io_delay", 0.0) or 0.0))
-
-
 @_figure("bode", "Bode diagrams of the fits", "Fig. 2.7",
          "Best model of each flight, our nominal, the FRF estimate and the paper's printed nominal model.")
 def fig_bode_fits(results) -> Figure:
@@ -275,14 +269,14 @@ def fig_bode_fits(results) -> Figure:
             ax[1, j].semilogx(w[sel], np.unwrap(np.angle(h)) * RAD2DEG, ".", ms=2.5, color="0.6")
             ax[2, j].semilogx(w[sel], np.asarray(f.coherence)[sel], "-", color="0.3", lw=1.0)
         for k, G in enumerate(ar.best):
-            resp = _delayed_response(G, omega)
+            resp = freqresp(G, omega)
             kw = dict(color="tab:blue", lw=0.8, alpha=0.6,
                       label="best fit per flight (with its delay)" if k == 0 else None)
             ax[0, j].semilogx(omega, 20 * np.log10(np.abs(resp)), **kw)
             ax[1, j].semilogx(omega, np.unwrap(np.angle(resp)) * RAD2DEG, **kw)
         for G, kw in ((ar.nominal, dict(color="tab:red", lw=2.0, label="our nominal")),
                       (paper.nominal_model(a), dict(color="k", lw=1.5, ls="--", label="paper's nominal"))):
-            resp = _delayed_response(G, omega)
+            resp = freqresp(G, omega)
             ax[0, j].semilogx(omega, 20 * np.log10(np.abs(resp)), **kw)
             ax[1, j].semilogx(omega, np.unwrap(np.angle(resp)) * RAD2DEG, **kw)
         ax[0, j].set_ylabel("magnitude (dB)")
