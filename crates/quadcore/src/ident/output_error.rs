@@ -478,17 +478,28 @@ fn simulation_pass(
     initial: bool,
 ) -> (f64, Vec<f64>, Vec<f64>) {
     let nn = y.len().min(u.len());
-    let mut x = vec![0.0; n];
-    let mut xn = vec![0.0; n];
-    let mut h = vec![0.0; n];
+    if n > MAX_STATES {
+        return (f64::NAN, vec![0.0; n * n], vec![0.0; n]);
+    }
+    // States on the stack (with a constant order: in registers), not on the heap.
+    let mut x = [0.0; MAX_STATES];
+    let mut xn = [0.0; MAX_STATES];
+    let mut h = [0.0; MAX_STATES];
     h[n - 1] = 1.0;
-    let mut hn = vec![0.0; n];
-    let mut hth = vec![0.0; n * n];
-    let mut hte = vec![0.0; n];
+    let mut hn = [0.0; MAX_STATES];
+    let mut hth = [0.0; MAX_STATES * MAX_STATES];
+    let mut hte = [0.0; MAX_STATES];
+    // The model on the stack too: nothing the loop stores can alias it, so it stays in registers.
+    let (phi, ga, gb, c) = (
+        on_stack::<{ MAX_STATES * MAX_STATES }>(phi),
+        on_stack::<MAX_STATES>(ga),
+        on_stack::<MAX_STATES>(gb),
+        on_stack::<MAX_STATES>(&m.c),
+    );
     let mut ee = 0.0;
     let mut h_live = initial;
     for k in 0..nn {
-        let e = y[k] - dot_n(&m.c, &x, n) - m.d * u[k];
+        let e = y[k] - dot_n(&c, &x, n) - m.d * u[k];
         ee += e * e;
         if h_live {
             for i in 0..n {
@@ -497,7 +508,7 @@ fn simulation_pass(
                     hth[i * n + j] += h[i] * h[j];
                 }
             }
-            matvec_n(phi, &h, &mut hn, n);
+            matvec_n(&phi, &h, &mut hn, n);
             std::mem::swap(&mut h, &mut hn);
             // A free response that has decayed to rounding level contributes nothing more.
             if k % 32 == 0 && h.iter().map(|v| v.abs()).sum::<f64>() < 1e-17 {
@@ -505,7 +516,7 @@ fn simulation_pass(
             }
         }
         if k + 1 < nn {
-            matvec_n(phi, &x, &mut xn, n);
+            matvec_n(&phi, &x, &mut xn, n);
             let (u0, u1) = (u[k], u[k + 1]);
             for i in 0..n {
                 xn[i] += ga[i] * u0 + gb[i] * u1;
@@ -513,7 +524,15 @@ fn simulation_pass(
             std::mem::swap(&mut x, &mut xn);
         }
     }
-    (ee, hth, hte)
+    (ee, hth[..n * n].to_vec(), hte[..n].to_vec())
+}
+
+/// `v` copied into a zero-padded stack array of `M` entries (`v` holds at most `M`).
+#[inline(always)]
+fn on_stack<const M: usize>(v: &[f64]) -> [f64; M] {
+    let mut a = [0.0; M];
+    a[..v.len()].copy_from_slice(v);
+    a
 }
 
 /// The blocks of the augmented discretisation the sensitivity pass needs (n x n row-major): x and h evolve
@@ -532,6 +551,9 @@ struct SensBlocks<'a> {
 /// Samples per block of the Gram accumulation: the Jacobian columns of a block are stored and their dot
 /// products formed over contiguous samples (vectorised), instead of a rank-one update per sample.
 const GRAM_BLOCK: usize = 64;
+
+/// Most model states the passes hold (the frequency-domain fits admit up to 12 poles).
+const MAX_STATES: usize = 12;
 
 #[inline(always)]
 fn dot_n(a: &[f64], b: &[f64], n: usize) -> f64 {
@@ -614,13 +636,35 @@ fn sensitivity_pass(
     let mt = n + nb + nd;
     let mm = mt + nh;
     let nn = y.len().min(u.len());
-    let pc: Vec<f64> = p.iter().map(|v| v / ps).collect();
-    let mut x = vec![0.0; n];
-    let mut h = vec![0.0; n];
+    if n > MAX_STATES {
+        return (vec![f64::NAN; mm * mm], vec![f64::NAN; mm], f64::NAN);
+    }
+    let mut pc = [0.0; MAX_STATES];
+    for (q, v) in pc.iter_mut().zip(p) {
+        *q = v / ps;
+    }
+    // States on the stack (with a constant order: in registers), not on the heap.
+    let mut x = [0.0; MAX_STATES];
+    let mut h = [0.0; MAX_STATES];
     h[n - 1] = ps;
-    let mut z = vec![0.0; n];
-    let mut w = vec![0.0; n];
-    let (mut t1, mut t2, mut t3) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut z = [0.0; MAX_STATES];
+    let mut w = [0.0; MAX_STATES];
+    let (mut t1, mut t2, mut t3) = ([0.0; MAX_STATES], [0.0; MAX_STATES], [0.0; MAX_STATES]);
+    // The model on the stack too: nothing the loop stores can alias it.
+    const MM: usize = MAX_STATES * MAX_STATES;
+    let (pxx, pzx, pzh, pzz) = (
+        on_stack::<MM>(bl.pxx),
+        on_stack::<MM>(bl.pzx),
+        on_stack::<MM>(bl.pzh),
+        on_stack::<MM>(bl.pzz),
+    );
+    let (gax, gbx, gaz, gbz) = (
+        on_stack::<MAX_STATES>(bl.gax),
+        on_stack::<MAX_STATES>(bl.gbx),
+        on_stack::<MAX_STATES>(bl.gaz),
+        on_stack::<MAX_STATES>(bl.gbz),
+    );
+    let (ma, mc) = (on_stack::<MAX_STATES>(&m.a), on_stack::<MAX_STATES>(&m.c));
     let mut gram = vec![0.0; mm * mm];
     let mut grad = vec![0.0; mm];
     let mut cols = vec![0.0; mm * GRAM_BLOCK];
@@ -631,12 +675,12 @@ fn sensitivity_pass(
     let mut kb = 0;
     for k in 0..nn {
         let uk = u[k];
-        let yf = dot_n(&m.c, &x, n) + m.d * uk;
+        let yf = dot_n(&mc, &x, n) + m.d * uk;
         let yh = if h_live { dot_n(&pc, &h, n) } else { 0.0 };
         let r = y[k] - yf - yh;
         cost += r * r;
         // s^n/A [u] = u - a.x (the last companion derivative).
-        let xn_top = uk - dot_n(&m.a, &x, n);
+        let xn_top = uk - dot_n(&ma, &x, n);
         for i in 0..n {
             cols[i * GRAM_BLOCK + kb] = -z[i];
         }
@@ -644,7 +688,7 @@ fn sensitivity_pass(
             cols[(n + j) * GRAM_BLOCK + kb] = if j < n { x[j] } else { xn_top };
         }
         if nd == 1 {
-            cols[(mt - 1) * GRAM_BLOCK + kb] = dot_n(&m.c, &w, n) + m.d * du[k];
+            cols[(mt - 1) * GRAM_BLOCK + kb] = dot_n(&mc, &w, n) + m.d * du[k];
         }
         for i in 0..nh {
             cols[(mt + i) * GRAM_BLOCK + kb] = if h_live { h[i] } else { 0.0 };
@@ -659,32 +703,32 @@ fn sensitivity_pass(
         if k + 1 < nn {
             let u1 = u[k + 1];
             // z first: it reads the old x and h.
-            matvec_n(bl.pzz, &z, &mut t1, n);
-            matvec_n(bl.pzx, &x, &mut t2, n);
+            matvec_n(&pzz, &z, &mut t1, n);
+            matvec_n(&pzx, &x, &mut t2, n);
             for i in 0..n {
-                t1[i] += t2[i] + bl.gaz[i] * uk + bl.gbz[i] * u1;
+                t1[i] += t2[i] + gaz[i] * uk + gbz[i] * u1;
             }
             if h_live {
-                matvec_n(bl.pzh, &h, &mut t2, n);
+                matvec_n(&pzh, &h, &mut t2, n);
                 for i in 0..n {
                     t1[i] += t2[i];
                 }
             }
             std::mem::swap(&mut z, &mut t1);
-            matvec_n(bl.pxx, &x, &mut t3, n);
+            matvec_n(&pxx, &x, &mut t3, n);
             for i in 0..n {
-                t3[i] += bl.gax[i] * uk + bl.gbx[i] * u1;
+                t3[i] += gax[i] * uk + gbx[i] * u1;
             }
             std::mem::swap(&mut x, &mut t3);
             if nd == 1 {
-                matvec_n(bl.pxx, &w, &mut t3, n);
+                matvec_n(&pxx, &w, &mut t3, n);
                 for i in 0..n {
-                    t3[i] += bl.gax[i] * du[k] + bl.gbx[i] * du[k + 1];
+                    t3[i] += gax[i] * du[k] + gbx[i] * du[k + 1];
                 }
                 std::mem::swap(&mut w, &mut t3);
             }
             if h_live {
-                matvec_n(bl.pxx, &h, &mut t2, n);
+                matvec_n(&pxx, &h, &mut t2, n);
                 std::mem::swap(&mut h, &mut t2);
                 // A free response that has decayed to rounding level contributes nothing more.
                 if k % 32 == 0 && h.iter().map(|v| v.abs()).sum::<f64>() < 1e-17 * ps {
