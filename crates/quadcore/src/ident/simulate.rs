@@ -936,12 +936,30 @@ fn fir_sse(e: &[f64], filt: &[f64]) -> (f64, usize) {
         return (e.iter().map(|v| v * v).sum(), e.len());
     }
     let p = filt.len() - 1;
-    let ss = (p..e.len())
-        .map(|k| {
-            let w: f64 = filt.iter().enumerate().map(|(i, c)| c * e[k - i]).sum();
-            w * w
-        })
-        .sum();
+    // Four outputs at a time (each summed over the taps in the same order): the taps' sum is a chain of
+    // dependent additions, four independent chains fill the vector unit.
+    let mut ss = 0.0;
+    let mut k = p;
+    while k + 4 <= e.len() {
+        let mut w = [0.0f64; 4];
+        for (i, c) in filt.iter().enumerate() {
+            let src = &e[k - i..k - i + 4];
+            for l in 0..4 {
+                w[l] += c * src[l];
+            }
+        }
+        for v in w {
+            ss += v * v;
+        }
+        k += 4;
+    }
+    for k in k..e.len() {
+        let mut w = 0.0;
+        for (i, c) in filt.iter().enumerate() {
+            w += c * e[k - i];
+        }
+        ss += w * w;
+    }
     (ss, e.len() - p)
 }
 
