@@ -1019,6 +1019,11 @@ fn lm_fit(
     if np == 0 {
         return invalid("output-error fit needs at least one pole");
     }
+    if np > MAX_STATES {
+        return invalid(format!(
+            "output-error fit supports at most {MAX_STATES} poles, got {np}"
+        ));
+    }
     let need =
         np + nz + 1 + usize::from(opts.fit_delay) + if sim.estimate_initial { np } else { 0 };
     if y.len() <= need {
@@ -1318,6 +1323,26 @@ mod tests {
             .collect();
         let wt: Vec<f64> = h.iter().map(|v| 1.0 / v.norm()).collect();
         fit_frequency_response(&w, &h, &wt, np, nz, &Default::default()).unwrap()
+    }
+
+    #[test]
+    fn rejects_more_poles_than_the_passes_hold() {
+        let dt = 0.01;
+        let u = chirp(3000, dt);
+        let y = u.clone();
+        let mut st = start(&[1.0], &[1.0, 1.0], 1, 0);
+        st.n_poles = MAX_STATES + 1;
+        st.poles = vec![C::new(-1.0, 0.0); MAX_STATES + 1];
+        let e = fit_output_error(
+            std::slice::from_ref(&st),
+            &u,
+            &y,
+            dt,
+            &SimOptions::default(),
+            &OeOptions::default(),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("at most 12 poles"), "{e}");
     }
 
     #[test]
