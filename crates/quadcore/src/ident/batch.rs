@@ -70,6 +70,22 @@ pub fn structures(poles: &[usize], zeros: &[usize]) -> Vec<(usize, usize)> {
     v
 }
 
+/// The successful fits so far (`out`, aligned with `structs`) of the structures (np, nz) contains with one pole
+/// fewer or one zero fewer: the warm starts of (np, nz).
+fn fitted_neighbours<'a>(
+    structs: &[(usize, usize)],
+    out: &'a [Option<Result<TfFit>>],
+    np: usize,
+    nz: usize,
+) -> Vec<&'a TfFit> {
+    structs
+        .iter()
+        .zip(out)
+        .filter(|((p, z), _)| (*p + 1 == np && *z == nz) || (*p == np && *z + 1 == nz))
+        .filter_map(|(_, r)| r.as_ref().and_then(|r| r.as_ref().ok()))
+        .collect()
+}
+
 /// Fits the structures of one item in order of increasing size, each warm-started from its neighbours with
 /// one pole fewer and one zero fewer.
 fn fit_item(item: &FitItem, structs: &[(usize, usize)], fit: &FitOptions) -> Vec<Result<TfFit>> {
@@ -82,12 +98,7 @@ fn fit_item(item: &FitItem, structs: &[(usize, usize)], fit: &FitOptions) -> Vec
     let mut out: Vec<Option<Result<TfFit>>> = vec![None; structs.len()];
     for &i in &order {
         let (np, nz) = structs[i];
-        let warm: Vec<&TfFit> = structs
-            .iter()
-            .zip(&out)
-            .filter(|((p, z), _)| (*p + 1 == np && *z == nz) || (*p == np && *z + 1 == nz))
-            .filter_map(|(_, r)| r.as_ref().and_then(|r| r.as_ref().ok()))
-            .collect();
+        let warm = fitted_neighbours(structs, &out, np, nz);
         out[i] = Some(data.fit(np, nz, fit, &warm));
     }
     out.into_iter()
@@ -130,12 +141,7 @@ fn output_error_fits(
                 }
                 let (np, nz) = structs[i];
                 let nyquist = std::f64::consts::PI / record.dt;
-                let neighbours: Vec<&TfFit> = structs
-                    .iter()
-                    .zip(&out)
-                    .filter(|((p, z), _)| (*p + 1 == np && *z == nz) || (*p == np && *z + 1 == nz))
-                    .filter_map(|(_, r)| r.as_ref().and_then(|r| r.as_ref().ok()))
-                    .collect();
+                let neighbours = fitted_neighbours(structs, &out, np, nz);
                 let mut starts: Vec<TfFit> = fd[i].as_ref().ok().cloned().into_iter().collect();
                 for f in &neighbours {
                     starts.extend(extend(f, np, nz, nyquist, false));
