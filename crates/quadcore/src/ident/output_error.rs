@@ -211,6 +211,37 @@ pub(crate) fn solve_spd(g: &[f64], r: &[f64], m: usize) -> Option<Vec<f64>> {
     out.iter().all(|v| v.is_finite()).then_some(out)
 }
 
+/// The normal equations (g x = r, m x m row-major) reduced to the unknowns `keep` by eliminating the others
+/// (Schur complement: G_kk - G_ke G_ee^-1 G_ek, r_k - G_ke G_ee^-1 r_e): the system of the kept parameters
+/// with the eliminated ones at their least-squares values.
+fn eliminate(g: &[f64], r: &[f64], m: usize, keep: &[usize]) -> Option<(Vec<f64>, Vec<f64>)> {
+    let drop: Vec<usize> = (0..m).filter(|i| !keep.contains(i)).collect();
+    let (mk, me) = (keep.len(), drop.len());
+    let mut gk: Vec<f64> = (0..mk * mk).map(|q| g[keep[q / mk] * m + keep[q % mk]]).collect();
+    let mut rk: Vec<f64> = keep.iter().map(|&i| r[i]).collect();
+    if me == 0 {
+        return Some((gk, rk));
+    }
+    let gee: Vec<f64> = (0..me * me).map(|q| g[drop[q / me] * m + drop[q % me]]).collect();
+    for j in 0..=mk {
+        // column j of G_ek (j == mk: r_e)
+        let rhs: Vec<f64> = drop
+            .iter()
+            .map(|&q| if j < mk { g[q * m + keep[j]] } else { r[q] })
+            .collect();
+        let sol = solve_spd(&gee, &rhs, me)?;
+        for i in 0..mk {
+            let v: f64 = (0..me).map(|q| g[keep[i] * m + drop[q]] * sol[q]).sum();
+            if j < mk {
+                gk[i * mk + j] -= v;
+            } else {
+                rk[i] -= v;
+            }
+        }
+    }
+    Some((gk, rk))
+}
+
 /// The record and what stays fixed during one fit.
 struct Problem<'a> {
     u: &'a [f64],
@@ -277,7 +308,8 @@ impl Problem<'_> {
         bv[n - 1] = 1.0;
         let (phi, ga, gb) = discretize_ss(&ac, &bv, dts, self.hold)?;
         let u = self.input(delay);
-        let (ee, mut hth, hte) = crate::linalg::vectorised(
+        let nb = self.nz + 1;
+        let (ee, mut gll, gle) = crate::linalg::vectorised(
             #[inline(always)]
             || {
                 by_order!(n, |nc| simulation_pass(
@@ -288,6 +320,7 @@ impl Problem<'_> {
                     &gb,
                     &u,
                     self.y,
+                    nb,
                     self.initial
                 ))
             },
@@ -295,17 +328,24 @@ impl Problem<'_> {
         if !ee.is_finite() {
             return None;
         }
-        let (cost, p) = if self.initial {
-            for i in 0..n {
-                for j in 0..i {
-                    hth[i * n + j] = hth[j * n + i];
-                }
+        // Variable projection: the numerator and the initial condition enter y_hat linearly, so each point
+        // takes their least-squares values (a correction of the numerator it was given).
+        let nl = nb + if self.initial { n } else { 0 };
+        for i in 0..nl {
+            for j in 0..i {
+                gll[i * nl + j] = gll[j * nl + i];
             }
-            let p = solve_spd(&hth, &hte, n)?;
-            let c = (ee - dot(&p, &hte)).max(0.0);
-            (c, p)
+        }
+        let sol = solve_spd(&gll, &gle, nl)?;
+        let cost = (ee - dot(&sol, &gle)).max(0.0);
+        let mut params = params;
+        for (b, d) in params.b.iter_mut().zip(&sol[..nb]) {
+            *b += d;
+        }
+        let p = if self.initial {
+            sol[nb..].to_vec()
         } else {
-            (ee, vec![0.0; n])
+            vec![0.0; n]
         };
         let input = match u {
             Cow::Owned(v) => Some(Rc::from(v)),
@@ -400,38 +440,8 @@ impl Problem<'_> {
             return None;
         }
         // Project the initial condition out: G_TT - G_TH G_HH^-1 G_HT, g_T - G_TH G_HH^-1 g_H.
-        let (mut gr, mut gg) = (vec![0.0; mt * mt], grad[..mt].to_vec());
-        for i in 0..mt {
-            for j in 0..mt {
-                gr[i * mt + j] = gram[i * mm + j];
-            }
-        }
-        if nh > 0 {
-            let ghh: Vec<f64> = (0..nh * nh)
-                .map(|q| gram[(mt + q / nh) * mm + mt + q % nh])
-                .collect();
-            for j in 0..=mt {
-                // column j of G_HT (j == mt: g_H)
-                let rhs: Vec<f64> = (0..nh)
-                    .map(|q| {
-                        if j < mt {
-                            gram[(mt + q) * mm + j]
-                        } else {
-                            grad[mt + q]
-                        }
-                    })
-                    .collect();
-                let sol = solve_spd(&ghh, &rhs, nh)?;
-                for i in 0..mt {
-                    let v: f64 = (0..nh).map(|q| gram[i * mm + mt + q] * sol[q]).sum();
-                    if j < mt {
-                        gr[i * mt + j] -= v;
-                    } else {
-                        gg[i] -= v;
-                    }
-                }
-            }
-        }
+        let keep: Vec<usize> = (0..mt).collect();
+        let (gr, gg) = eliminate(&gram, &grad, mm, &keep)?;
         // Chain rule from the polynomial coefficients a to the stable parameters.
         let ta = den_jacobian(&pt.params);
         let mut tfull = vec![0.0; mt * mt];
@@ -463,8 +473,10 @@ impl Problem<'_> {
 }
 
 /// One simulation of the model (x+ = phi x + ga u_k + gb u_{k+1}, y_hat = c x + d u) on the record:
-/// (|y - y_hat|^2, upper triangle of H'H, H'e) with H the free responses of the companion form from the unit
-/// initial states (while `initial` and until they decay to rounding level). `n` is a constant after inlining.
+/// (|e|^2, upper triangle of L'L, L'e) with e = y - y_hat and L the columns of the linear parameters: the
+/// numerator's regressors s^j/A [u] (`nb` of them: the companion states, and u - a.x for a proper model),
+/// then, while `initial` and until they decay to rounding level, the free responses H of the companion form
+/// from the unit initial states. `n` is a constant after inlining.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn simulation_pass(
@@ -475,11 +487,14 @@ fn simulation_pass(
     gb: &[f64],
     u: &[f64],
     y: &[f64],
+    nb: usize,
     initial: bool,
 ) -> (f64, Vec<f64>, Vec<f64>) {
     let nn = y.len().min(u.len());
-    if n > MAX_STATES {
-        return (f64::NAN, vec![0.0; n * n], vec![0.0; n]);
+    let nh = if initial { n } else { 0 };
+    let nl = nb + nh;
+    if n > MAX_STATES || nb > n + 1 {
+        return (f64::NAN, vec![0.0; nl * nl], vec![0.0; nl]);
     }
     // States on the stack (with a constant order: in registers), not on the heap.
     let mut x = [0.0; MAX_STATES];
@@ -487,27 +502,43 @@ fn simulation_pass(
     let mut h = [0.0; MAX_STATES];
     h[n - 1] = 1.0;
     let mut hn = [0.0; MAX_STATES];
-    let mut hth = [0.0; MAX_STATES * MAX_STATES];
-    let mut hte = [0.0; MAX_STATES];
     // The model on the stack too: nothing the loop stores can alias it, so it stays in registers.
-    let (phi, ga, gb, c) = (
+    let (phi, ga, gb, c, ma) = (
         on_stack::<{ MAX_STATES * MAX_STATES }>(phi),
         on_stack::<MAX_STATES>(ga),
         on_stack::<MAX_STATES>(gb),
         on_stack::<MAX_STATES>(&m.c),
+        on_stack::<MAX_STATES>(&m.a),
     );
+    let mut gll = vec![0.0; nl * nl];
+    let mut gle = vec![0.0; nl];
+    let mut cols = vec![0.0; nl * GRAM_BLOCK];
+    let mut ebuf = vec![0.0; GRAM_BLOCK];
     let mut ee = 0.0;
     let mut h_live = initial;
+    let mut block_live = nl;
+    let mut kb = 0;
     for k in 0..nn {
         let e = y[k] - dot_n(&c, &x, n) - m.d * u[k];
         ee += e * e;
+        for j in 0..nb {
+            cols[j * GRAM_BLOCK + kb] = if j < n {
+                x[j]
+            } else {
+                u[k] - dot_n(&ma, &x, n)
+            };
+        }
+        for i in 0..nh {
+            cols[(nb + i) * GRAM_BLOCK + kb] = if h_live { h[i] } else { 0.0 };
+        }
+        ebuf[kb] = e;
+        kb += 1;
+        if kb == GRAM_BLOCK || k + 1 == nn {
+            flush_block(&cols, &ebuf, kb, block_live, nl, &mut gll, &mut gle);
+            kb = 0;
+            block_live = if h_live { nl } else { nb };
+        }
         if h_live {
-            for i in 0..n {
-                hte[i] += h[i] * e;
-                for j in i..n {
-                    hth[i * n + j] += h[i] * h[j];
-                }
-            }
             matvec_n(&phi, &h, &mut hn, n);
             std::mem::swap(&mut h, &mut hn);
             // A free response that has decayed to rounding level contributes nothing more.
@@ -524,7 +555,7 @@ fn simulation_pass(
             std::mem::swap(&mut x, &mut xn);
         }
     }
-    (ee, hth[..n * n].to_vec(), hte[..n].to_vec())
+    (ee, gll, gle)
 }
 
 /// `v` copied into a zero-padded stack array of `M` entries (`v` holds at most `M`).
@@ -1065,6 +1096,12 @@ fn lm_fit(
         ));
     };
     let mt = prob.n_theta(np);
+    // The steps move the poles and the delay only (variable projection: every point carries its numerator's
+    // least-squares value); the full system serves the covariance.
+    let keep: Vec<usize> = (0..np)
+        .chain(prob.fit_delay.then_some(mt - 1))
+        .collect();
+    let mr = keep.len();
     let mut mu = 1e-4;
     // Nielsen's damping update: mu follows the gain ratio of each accepted step, grows by nu (doubling) on
     // each rejection.
@@ -1072,17 +1109,21 @@ fn lm_fit(
     let mut iterations = 0;
     let mut converged = false;
     let mut reason = format!("not converged: {} iterations reached", opts.max_iter);
-    let mut last: Option<(Vec<f64>, Vec<f64>)> = None;
+    let mut last: Option<Vec<f64>> = None;
     let mut gains: Vec<f64> = Vec::new();
     'outer: for it in 0..=opts.max_iter {
-        let Some((g, grad, _)) = prob.normal(&pt) else {
+        let Some((g_full, grad_full, _)) = prob.normal(&pt) else {
             reason = "output-error fit: the sensitivity simulation failed".into();
             break;
         };
-        let mut grad = grad;
-        let mut g = g;
+        let Some((mut g, mut grad)) = eliminate(&g_full, &grad_full, mt, &keep) else {
+            reason = "output-error fit: the numerator is not determined by the record".into();
+            break;
+        };
+        last = Some(g_full);
         let theta0 = {
             let mut v = pt.params.to_vec();
+            v.truncate(np);
             if prob.fit_delay {
                 v.push(pt.delay / dt);
             }
@@ -1090,22 +1131,21 @@ fn lm_fit(
         };
         if prob.fit_delay {
             // Projected step: a delay at a bound whose descent direction points outward is held there.
-            let k = mt - 1;
+            let k = mr - 1;
             let d = pt.delay;
             if (d <= 0.0 && grad[k] < 0.0) || (d >= MAX_DELAY && grad[k] > 0.0) {
-                for j in 0..mt {
-                    g[k * mt + j] = 0.0;
-                    g[j * mt + k] = 0.0;
+                for j in 0..mr {
+                    g[k * mr + j] = 0.0;
+                    g[j * mr + k] = 0.0;
                 }
-                g[k * mt + k] = 1.0;
+                g[k * mr + k] = 1.0;
                 grad[k] = 0.0;
             }
         }
         // Gradient criterion: the Gauss-Newton decrease still available, relative to the cost.
-        let decrement = solve_spd(&g, &grad, mt)
+        let decrement = solve_spd(&g, &grad, mr)
             .map(|d| dot(&d, &grad))
             .unwrap_or(f64::INFINITY);
-        last = Some((g.clone(), grad.clone()));
         let variance = pt.cost.max(1e-300) / y.len() as f64;
         if decrement <= opts.grad_tol * variance {
             converged = true;
@@ -1118,10 +1158,10 @@ fn lm_fit(
         iterations = it + 1;
         loop {
             let mut lhs = g.clone();
-            for i in 0..mt {
-                lhs[i * mt + i] += mu * g[i * mt + i].max(1e-12);
+            for i in 0..mr {
+                lhs[i * mr + i] += mu * g[i * mr + i].max(1e-12);
             }
-            let Some(step) = solve_spd(&lhs, &grad, mt) else {
+            let Some(step) = solve_spd(&lhs, &grad, mr) else {
                 mu *= 10.0;
                 if mu > 1e10 {
                     break 'outer;
@@ -1134,7 +1174,7 @@ fn lm_fit(
                 // only within one sample; the Jacobian is that sample's. A step that would cross a whole-sample
                 // boundary stops at it (going up: at it, where the next Jacobian is the next sample's; going
                 // down: just past it), so the Gauss-Newton model holds for every step taken.
-                let (s0, ds) = (theta0[mt - 1], step[mt - 1]);
+                let (s0, ds) = (theta0[mr - 1], step[mr - 1]);
                 let s1 = s0 + ds;
                 let target = if ds > 0.0 && s1 > s0.floor() + 1.0 {
                     Some(s0.floor() + 1.0)
@@ -1146,22 +1186,23 @@ fn lm_fit(
                 if let Some(t) = target {
                     let scale = (t - s0) / ds;
                     step.iter_mut().for_each(|v| *v *= scale);
-                    step[mt - 1] = t - s0;
+                    step[mr - 1] = t - s0;
                 }
             }
             let cand: Vec<f64> = theta0.iter().zip(&step).map(|(t, d)| t + d).collect();
             let mut q = pt.params.clone();
-            q.set_from(&cand[..np + nz + 1]);
+            let full: Vec<f64> = cand[..np].iter().chain(&pt.params.b).copied().collect();
+            q.set_from(&full);
             let delay = if prob.fit_delay {
-                (cand[mt - 1] * dt).clamp(0.0, MAX_DELAY)
+                (cand[mr - 1] * dt).clamp(0.0, MAX_DELAY)
             } else {
                 pt.delay
             };
             if let Some(c) = prob.evaluate(q, delay) {
                 if c.cost < pt.cost {
                     // Decrease the Gauss-Newton model predicts for this damped step: h'g + mu h'Dh.
-                    let pred: f64 = (0..mt)
-                        .map(|i| step[i] * (grad[i] + mu * g[i * mt + i].max(1e-12) * step[i]))
+                    let pred: f64 = (0..mr)
+                        .map(|i| step[i] * (grad[i] + mu * g[i * mr + i].max(1e-12) * step[i]))
                         .sum();
                     let rho = if pred > 0.0 {
                         (pt.cost - c.cost) / pred
@@ -1203,7 +1244,7 @@ fn lm_fit(
         }
     }
     let g_final = match last {
-        Some((g, _)) => g,
+        Some(g) => g,
         None => match prob.normal(&pt) {
             Some((g, _, _)) => g,
             None => vec![f64::NAN; mt * mt],
@@ -1384,12 +1425,18 @@ mod tests {
             nz: 0,
             du_memo: RefCell::new(None),
         };
+        // The point carries its numerator's least-squares value: along the numerator the gradient vanishes,
+        // along the poles it is that of the projected cost (each evaluation re-solving the numerator).
         let p0 = Params::from_fit(&st, prob.omega0).unwrap();
-        let pt = prob.evaluate(p0.clone(), 0.0).unwrap();
+        let pt = prob.evaluate(p0, 0.0).unwrap();
+        let p0 = pt.params.clone();
         let (_, grad, cost) = prob.normal(&pt).unwrap();
         assert!((cost / pt.cost - 1.0).abs() < 1e-9);
         let th = p0.to_vec();
-        for i in 0..th.len() {
+        for i in 2..th.len() {
+            assert!(grad[i].abs() < 1e-9 * cost, "{i}: {}", grad[i]);
+        }
+        for i in 0..2 {
             let h = 1e-6;
             let c = |d: f64| {
                 let mut v = th.clone();
