@@ -242,6 +242,9 @@ fn eliminate(g: &[f64], r: &[f64], m: usize, keep: &[usize]) -> Option<(Vec<f64>
     Some((gk, rk))
 }
 
+/// Most simulations one cost evaluation repeats to settle its numerator ([`Problem::evaluate`]).
+const REFINE_PASSES: usize = 4;
+
 /// The record and what stays fixed during one fit.
 struct Problem<'a> {
     u: &'a [f64],
@@ -299,54 +302,65 @@ impl Problem<'_> {
         if !params.poles().iter().all(|p| feasible(*p, nyquist)) {
             return None;
         }
-        let m = Companion::new(&params);
-        let n = m.n;
+        let n = params.n_den();
         let dts = self.dt * self.omega0;
         let mut ac = vec![0.0; n * n];
-        put_companion(&mut ac, n, 0, 0, &m.a);
+        put_companion(&mut ac, n, 0, 0, &params.den_poly()[..n]);
         let mut bv = vec![0.0; n];
         bv[n - 1] = 1.0;
         let (phi, ga, gb) = discretize_ss(&ac, &bv, dts, self.hold)?;
         let u = self.input(delay);
         let nb = self.nz + 1;
-        let (ee, mut gll, gle) = crate::linalg::vectorised(
-            #[inline(always)]
-            || {
-                by_order!(n, |nc| simulation_pass(
-                    nc,
-                    &m,
-                    &phi,
-                    &ga,
-                    &gb,
-                    &u,
-                    self.y,
-                    nb,
-                    self.initial
-                ))
-            },
-        );
-        if !ee.is_finite() {
-            return None;
-        }
-        // Variable projection: the numerator and the initial condition enter y_hat linearly, so each point
-        // takes their least-squares values (a correction of the numerator it was given).
         let nl = nb + if self.initial { n } else { 0 };
-        for i in 0..nl {
-            for j in 0..i {
-                gll[i * nl + j] = gll[j * nl + i];
+        // Variable projection: the numerator and the initial condition enter y_hat linearly, so each point
+        // takes their least-squares values, as a correction of the numerator it was given. The cost comes by
+        // subtraction (|e|^2 - correction), which loses precision when the correction is not small against
+        // it: then the pass repeats from the corrected numerator (iterative refinement), and a point whose
+        // correction does not settle is rejected.
+        let mut params = params;
+        let mut solved = None;
+        for _ in 0..REFINE_PASSES {
+            let m = Companion::new(&params);
+            let (ee, mut gll, gle) = crate::linalg::vectorised(
+                #[inline(always)]
+                || {
+                    by_order!(n, |nc| simulation_pass(
+                        nc,
+                        &m,
+                        &phi,
+                        &ga,
+                        &gb,
+                        &u,
+                        self.y,
+                        nb,
+                        self.initial
+                    ))
+                },
+            );
+            if !ee.is_finite() {
+                return None;
+            }
+            for i in 0..nl {
+                for j in 0..i {
+                    gll[i * nl + j] = gll[j * nl + i];
+                }
+            }
+            let sol = solve_spd(&gll, &gle, nl)?;
+            let cost = (ee - dot(&sol, &gle)).max(0.0);
+            for (b, d) in params.b.iter_mut().zip(&sol[..nb]) {
+                *b += d;
+            }
+            if ee <= 2.0 * cost {
+                let p = if self.initial {
+                    sol[nb..].to_vec()
+                } else {
+                    vec![0.0; n]
+                };
+                solved = Some((cost, p));
+                break;
             }
         }
-        let sol = solve_spd(&gll, &gle, nl)?;
-        let cost = (ee - dot(&sol, &gle)).max(0.0);
-        let mut params = params;
-        for (b, d) in params.b.iter_mut().zip(&sol[..nb]) {
-            *b += d;
-        }
-        let p = if self.initial {
-            sol[nb..].to_vec()
-        } else {
-            vec![0.0; n]
-        };
+        let (cost, p) = solved?;
         let input = match u {
             Cow::Owned(v) => Some(Rc::from(v)),
             Cow::Borrowed(_) => None,
