@@ -1017,6 +1017,7 @@ pub fn fit_output_error(
             .collect()
     };
     let (ud, yd) = (means(u), means(y));
+    let ud = hold_corrected(&ud, d).unwrap_or(ud);
     let coarse = OeOptions {
         decimate: 1,
         max_iter: opts.max_iter.min(COARSE_MAX_ITER),
@@ -1034,6 +1035,28 @@ pub fn fit_output_error(
     };
     f.lm_iterations += coarse_it;
     Ok(f)
+}
+
+/// The block means `v` (blocks of `d` samples) corrected for the coarser hold: the first-order hold of the
+/// block means passes sinc^2(f T) of the band (T = d dt) where the whole record's hold passes sinc^2(f dt), so
+/// the symmetric five-tap filter matching sinc^2(f dt) / sinc^2(f T) to O(f^6) makes the decimated problem's
+/// optimum the whole record's to that order. None when `v` is too short to filter.
+fn hold_corrected(v: &[f64], d: usize) -> Option<Vec<f64>> {
+    if v.len() < 5 {
+        return None;
+    }
+    let q = 1.0 / (d * d) as f64;
+    // ln of the ratio's Taylor terms in (pi f T)^2: r2 and r4.
+    let r2 = (1.0 - q) / 3.0;
+    let r4 = 1.0 / 15.0 - q / 9.0 + 2.0 * q * q / 45.0;
+    let c2 = (3.0 * r4 + r2) / 48.0;
+    let c1 = -(r2 + 16.0 * c2) / 4.0;
+    let c0 = 1.0 - 2.0 * c1 - 2.0 * c2;
+    let mut out = v.to_vec();
+    for k in 2..v.len() - 2 {
+        out[k] = c0 * v[k] + c1 * (v[k - 1] + v[k + 1]) + c2 * (v[k - 2] + v[k + 2]);
+    }
+    Some(out)
 }
 
 /// Accepted steps the stall criterion of [`OeOptions`] sums over.
