@@ -593,12 +593,13 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
     construction parametrisation: vector fitting, then Levenberg-Marquardt). On an Experiment every fit then
     ends at the output-error optimum, the maximum-likelihood estimate under white output noise and what
     MATLAB's ``tfest`` computes from time-domain data (with ``IODelay`` free): Levenberg-Marquardt on
-    y - y_hat (exact discretisation with ``hold`` "foh" or "zoh", initial condition estimated, exact Jacobian
-    from the sensitivity equations), started from the best of the frequency-domain fit and the smaller neighbouring
-    structures' optima (on a long, fast-sampled record first on its means over blocks that still resolve the
-    band, then on every sample), stopped by a gradient criterion (the Gauss-Newton decrease left is below
-    1e-2 of the residual variance cost / N: the parameters are within 10 % of a standard deviation of the
-    optimum) or a relative-cost one (the last two accepted steps together gain less than 0.1 of it: far below
+    y - y_hat (exact discretisation with ``hold`` "foh" or "zoh", exact Jacobian from the sensitivity
+    equations; the numerator and the initial condition, which enter linearly, take their least-squares values
+    at every step: variable projection), started from the best of the frequency-domain fit and the smaller
+    neighbouring structures' optima (on a long, fast-sampled record first on its means over blocks that still
+    resolve the band, the input corrected for the coarser hold, then on every sample), stopped by a gradient
+    criterion (the Gauss-Newton decrease left is below 0.1 of the residual variance cost / N: the parameters
+    are within a third of a standard deviation of the optimum) or a relative-cost one (the last two accepted steps together gain less than 0.1 of it: far below
     the criteria's resolution), not an iteration cap (100 is a safety limit reported as non-convergence).
     ``refine="time+delay"`` (the default) estimates the input delay with the rational part (0..0.5 s; in the
     rows' ``delay`` and ``delay_std``, the ``model`` being the rational part: logged setpoints reach the

@@ -4,8 +4,11 @@
 //!
 //! The model G = B(s)/A(s) lives in the scaled variable s' = s / omega0 and the fitter's stable parametrisation
 //! (A a product of s^2 + e^a s + e^b and s + e^c). Its response to the record is
-//! y_hat = B/A [u] + P/A [delta]: the initial condition is the polynomial P (degree < n), linear in y_hat and
-//! eliminated by least squares at every step. The Jacobian comes from the sensitivity equations, simulated
+//! y_hat = B/A [u] + P/A [delta]: the numerator B and the initial condition (the polynomial P, degree < n) enter
+//! y_hat linearly, so every evaluation takes their least-squares values and the steps move only the poles and
+//! the delay (variable projection, Golub and Pereyra, with Kaufman's reduced Jacobian). A superfluous fast pole
+//! then no longer drags the numerator along a curved valley: the fits converge in about half the iterations
+//! of the joint parametrisation. The Jacobian comes from the sensitivity equations, simulated
 //! together with the model by one exact (zero/first-order-hold) discretisation of the augmented system:
 //! d y_hat / d b_j = s^j/A [u], d y_hat / d a_i = -s^i/A [y_hat], d y_hat / d p_k = s^k/A [delta], so the
 //! augmented state is [x (B/A's controllable form), h (free responses), z (1/A driven by y_hat)]. No finite
@@ -73,7 +76,7 @@ pub struct OeOptions {
     /// Gradient criterion: converged when the Gauss-Newton predicted decrease g' (J'J)^-1 g is below this
     /// fraction of the residual variance cost / N (a decrease of one residual variance is what a one-standard-
     /// deviation parameter change costs, so the parameters are then within sqrt(grad_tol) standard deviations
-    /// of the optimum).
+    /// of the optimum: 0.32 with the default 0.1, the decrease the relative-cost criterion also neglects).
     pub grad_tol: f64,
     /// Relative-cost criterion: converged when the last two accepted steps together lowered the cost by less
     /// than this fraction of the residual variance (progress far below what the data can resolve: a parameter
@@ -98,7 +101,7 @@ impl Default for OeOptions {
     fn default() -> Self {
         OeOptions {
             max_iter: 100,
-            grad_tol: 1e-2,
+            grad_tol: 0.1,
             cost_tol: 0.1,
             stall_tol: 1.0,
             fit_delay: false,
@@ -217,12 +220,16 @@ pub(crate) fn solve_spd(g: &[f64], r: &[f64], m: usize) -> Option<Vec<f64>> {
 fn eliminate(g: &[f64], r: &[f64], m: usize, keep: &[usize]) -> Option<(Vec<f64>, Vec<f64>)> {
     let drop: Vec<usize> = (0..m).filter(|i| !keep.contains(i)).collect();
     let (mk, me) = (keep.len(), drop.len());
-    let mut gk: Vec<f64> = (0..mk * mk).map(|q| g[keep[q / mk] * m + keep[q % mk]]).collect();
+    let mut gk: Vec<f64> = (0..mk * mk)
+        .map(|q| g[keep[q / mk] * m + keep[q % mk]])
+        .collect();
     let mut rk: Vec<f64> = keep.iter().map(|&i| r[i]).collect();
     if me == 0 {
         return Some((gk, rk));
     }
-    let gee: Vec<f64> = (0..me * me).map(|q| g[drop[q / me] * m + drop[q % me]]).collect();
+    let gee: Vec<f64> = (0..me * me)
+        .map(|q| g[drop[q / me] * m + drop[q % me]])
+        .collect();
     for j in 0..=mk {
         // column j of G_ek (j == mk: r_e)
         let rhs: Vec<f64> = drop
@@ -1135,9 +1142,7 @@ fn lm_fit(
     let mt = prob.n_theta(np);
     // The steps move the poles and the delay only (variable projection: every point carries its numerator's
     // least-squares value); the full system serves the covariance.
-    let keep: Vec<usize> = (0..np)
-        .chain(prob.fit_delay.then_some(mt - 1))
-        .collect();
+    let keep: Vec<usize> = (0..np).chain(prob.fit_delay.then_some(mt - 1)).collect();
     let mr = keep.len();
     let mut mu = 1e-4;
     // Nielsen's damping update: mu follows the gain ratio of each accepted step, grows by nu (doubling) on
@@ -1487,6 +1492,63 @@ mod tests {
                 (fd - grad[i]).abs() < 1e-4 * grad[i].abs().max(1e-6 * cost),
                 "{i}: {fd} vs {}",
                 grad[i]
+            );
+        }
+    }
+    #[test]
+    fn projected_gradient_with_a_zero_and_the_delay_matches_central_differences() {
+        // 3 poles, 1 zero, 13.4 ms delay; the point is off the optimum in poles and delay, and the numerator
+        // and initial condition are re-solved at every evaluation (variable projection).
+        let dt = 0.002;
+        let u = chirp(20000, dt);
+        let (num, den) = ([40.0, 380.0], [1.0, 28.0, 580.0, 4000.0]);
+        let ud = delayed(&u, dt, 0.0134);
+        let y0 = simulate_tf(&num, &den, 0.0, &ud, dt, Hold::Foh).unwrap();
+        let y: Vec<f64> = y0
+            .iter()
+            .zip(noise(y0.len(), 3))
+            .map(|(a, e)| a + 0.01 * e)
+            .collect();
+        let mut st = start(&num, &den, 3, 1);
+        st.delay = 0.0117;
+        let prob = Problem {
+            u: &u,
+            y: &y,
+            dt,
+            omega0: geometric_mean_magnitude(&st.poles),
+            hold: Hold::Foh,
+            initial: true,
+            fit_delay: true,
+            nz: 1,
+            du_memo: RefCell::new(None),
+        };
+        let pt = prob
+            .evaluate(Params::from_fit(&st, prob.omega0).unwrap(), st.delay)
+            .unwrap();
+        let (g, grad, _) = prob.normal(&pt).unwrap();
+        let mt = prob.n_theta(3);
+        let keep = [0, 1, 2, mt - 1];
+        let (_, gr) = eliminate(&g, &grad, mt, &keep).unwrap();
+        let th = pt.params.to_vec();
+        let c = |i: usize, d: f64| {
+            let mut q = pt.params.clone();
+            let mut v = th.clone();
+            let mut delay = pt.delay;
+            if i < 3 {
+                v[i] += d;
+            } else {
+                delay += d * dt;
+            }
+            q.set_from(&v);
+            prob.evaluate(q, delay).unwrap().cost
+        };
+        for (k, &i) in keep.iter().enumerate() {
+            let h = 1e-5;
+            let fd = -(c(k.min(3), h) - c(k.min(3), -h)) / (2.0 * h) / 2.0;
+            assert!(
+                (fd - gr[k]).abs() < 1e-3 * gr[k].abs().max(1e-9),
+                "{i}: {fd} vs {}",
+                gr[k]
             );
         }
     }
