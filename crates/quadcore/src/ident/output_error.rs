@@ -325,6 +325,7 @@ impl Problem<'_> {
         // it: then the pass repeats from the corrected numerator (iterative refinement), and a point whose
         // correction does not settle is rejected.
         let mut params = params;
+        let mut p = vec![0.0; n];
         let mut solved = None;
         for _ in 0..REFINE_PASSES {
             let m = Companion::new(&params);
@@ -340,7 +341,8 @@ impl Problem<'_> {
                         &u,
                         self.y,
                         nb,
-                        self.initial
+                        self.initial,
+                        &p
                     ))
                 },
             );
@@ -357,17 +359,15 @@ impl Problem<'_> {
             for (b, d) in params.b.iter_mut().zip(&sol[..nb]) {
                 *b += d;
             }
+            for (q, d) in p.iter_mut().zip(&sol[nb..]) {
+                *q += d;
+            }
             if ee <= 2.0 * cost {
-                let p = if self.initial {
-                    sol[nb..].to_vec()
-                } else {
-                    vec![0.0; n]
-                };
-                solved = Some((cost, p));
+                solved = Some(cost);
                 break;
             }
         }
-        let (cost, p) = solved?;
+        let cost = solved?;
         let input = match u {
             Cow::Owned(v) => Some(Rc::from(v)),
             Cow::Borrowed(_) => None,
@@ -494,10 +494,11 @@ impl Problem<'_> {
 }
 
 /// One simulation of the model (x+ = phi x + ga u_k + gb u_{k+1}, y_hat = c x + d u) on the record:
-/// (|e|^2, upper triangle of L'L, L'e) with e = y - y_hat and L the columns of the linear parameters: the
-/// numerator's regressors s^j/A [u] (`nb` of them: the companion states, and u - a.x for a proper model),
+/// (|e|^2, upper triangle of L'L, L'e) with e = y - y_hat - H p0 and L the columns of the linear parameters:
+/// the numerator's regressors s^j/A [u] (`nb` of them: the companion states, and u - a.x for a proper model),
 /// then, while `initial` and until they decay to rounding level, the free responses H of the companion form
-/// from the unit initial states. `n` is a constant after inlining.
+/// from the unit initial states (`p0` the initial condition the error is taken with). `n` is a constant after
+/// inlining.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn simulation_pass(
@@ -510,6 +511,7 @@ fn simulation_pass(
     y: &[f64],
     nb: usize,
     initial: bool,
+    p0: &[f64],
 ) -> (f64, Vec<f64>, Vec<f64>) {
     let nn = y.len().min(u.len());
     let nh = if initial { n } else { 0 };
@@ -524,12 +526,13 @@ fn simulation_pass(
     h[n - 1] = 1.0;
     let mut hn = [0.0; MAX_STATES];
     // The model on the stack too: nothing the loop stores can alias it, so it stays in registers.
-    let (phi, ga, gb, c, ma) = (
+    let (phi, ga, gb, c, ma, p0) = (
         on_stack::<{ MAX_STATES * MAX_STATES }>(phi),
         on_stack::<MAX_STATES>(ga),
         on_stack::<MAX_STATES>(gb),
         on_stack::<MAX_STATES>(&m.c),
         on_stack::<MAX_STATES>(&m.a),
+        on_stack::<MAX_STATES>(&p0[..p0.len().min(n)]),
     );
     let mut gll = vec![0.0; nl * nl];
     let mut gle = vec![0.0; nl];
@@ -540,7 +543,8 @@ fn simulation_pass(
     let mut block_live = nl;
     let mut kb = 0;
     for k in 0..nn {
-        let e = y[k] - dot_n(&c, &x, n) - m.d * u[k];
+        let free = if h_live { dot_n(&p0, &h, n) } else { 0.0 };
+        let e = y[k] - dot_n(&c, &x, n) - m.d * u[k] - free;
         ee += e * e;
         for j in 0..nb {
             cols[j * GRAM_BLOCK + kb] = if j < n {
