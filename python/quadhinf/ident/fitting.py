@@ -597,7 +597,9 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
     equations; the numerator and the initial condition, which enter linearly, take their least-squares values
     at every step: variable projection), started from the best of the frequency-domain fit and the smaller
     neighbouring structures' optima (on a long, fast-sampled record first on its means over blocks that still
-    resolve the band, the input corrected for the coarser hold, then on every sample), stopped by a gradient
+    resolve the band, the input corrected for the coarser hold, then on every sample) and, with the delay
+    estimated, refitted from the optimum one real pole larger with that pole turned into delay where that start
+    is already better (the delay has several basins: a slow pole and the delay trade lag), stopped by a gradient
     criterion (the Gauss-Newton decrease left is below 0.1 of the residual variance cost / N: the parameters
     are within a third of a standard deviation of the optimum) or a relative-cost one (the last two accepted steps together gain less than 0.1 of it: far below
     the criteria's resolution), not an iteration cap (100 is a safety limit reported as non-convergence).

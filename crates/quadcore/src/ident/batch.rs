@@ -3,7 +3,7 @@
 
 use super::fitting::{FitData, FitOptions, TfFit};
 use super::frf::{estimate_frf, Frf, FrfOptions};
-use super::output_error::{extend, fit_output_error, OeOptions};
+use super::output_error::{extend, fit_output_error, reduce, start_cost, OeOptions};
 use super::simulate::{fit_percents, SimOptions};
 use crate::error::{invalid, QuadError, Result};
 use nalgebra::Complex;
@@ -128,7 +128,7 @@ fn output_error_fits(
     levels.sort_unstable();
     levels.dedup();
     let mut out: Vec<Option<Result<TfFit>>> = vec![None; structs.len()];
-    for lv in levels {
+    for &lv in &levels {
         let idx: Vec<usize> = (0..structs.len())
             .filter(|&i| structs[i].0 + structs[i].1 == lv)
             .collect();
@@ -157,9 +157,88 @@ fn output_error_fits(
             out[i] = Some(r);
         }
     }
+    if opts.fit_delay {
+        downward(&mut out, structs, &levels, record, fit, sim, &opts);
+    }
     out.into_iter()
         .map(|r| r.unwrap_or_else(|| invalid("structure was not fitted")))
         .collect()
+}
+
+/// The second sweep of [`output_error_fits`] with the delay estimated: each structure also starts from the
+/// optimum of the one real pole larger, that pole turned into delay ([`reduce`]), and is refitted on the
+/// whole record when such a start is already better than its fit (the delay's basins: a slow pole and the
+/// delay trade lag, and the coarse stage can rank the basins wrongly). Largest structures first, so an
+/// improvement passes down; then the nesting rule again, upward, for the rows above an improved one.
+fn downward(
+    out: &mut [Option<Result<TfFit>>],
+    structs: &[(usize, usize)],
+    levels: &[usize],
+    record: &Record,
+    fit: &FitOptions,
+    sim: &SimOptions,
+    opts: &OeOptions,
+) {
+    let whole = OeOptions {
+        decimate: 1,
+        ..*opts
+    };
+    let at_level = |lv: usize| -> Vec<usize> {
+        (0..structs.len())
+            .filter(|&i| structs[i].0 + structs[i].1 == lv)
+            .collect()
+    };
+    for &lv in levels.iter().rev() {
+        let idx = at_level(lv);
+        let shared: &[Option<Result<TfFit>>] = out;
+        let done: Vec<Option<TfFit>> = idx
+            .par_iter()
+            .with_max_len(1)
+            .map(|&i| {
+                if fit.cancelled() {
+                    return None;
+                }
+                let (np, nz) = structs[i];
+                let cur = shared[i].as_ref()?.as_ref().ok()?;
+                let j = structs.iter().position(|&s| s == (np + 1, nz))?;
+                let big = shared[j].as_ref()?.as_ref().ok()?;
+                let starts = reduce(big, np, nz);
+                let (u, y) = (&record.u, &record.y);
+                let c = start_cost(&starts, u, y, record.dt, sim, &whole)?;
+                // Worth a refit from one residual variance better.
+                if !(c < cur.cost * (1.0 - 1.0 / y.len() as f64)) {
+                    return None;
+                }
+                let mut g = fit_output_error(&starts, u, y, record.dt, sim, opts).ok()?;
+                g.lm_iterations += cur.lm_iterations;
+                (g.cost < cur.cost).then_some(g)
+            })
+            .collect();
+        for (i, g) in idx.into_iter().zip(done) {
+            if let Some(g) = g {
+                out[i] = Some(Ok(g));
+            }
+        }
+    }
+    for &lv in levels {
+        let idx = at_level(lv);
+        let shared: &[Option<Result<TfFit>>] = out;
+        let done: Vec<Option<Result<TfFit>>> = idx
+            .par_iter()
+            .with_max_len(1)
+            .map(|&i| {
+                let (np, nz) = structs[i];
+                let cur = shared[i].clone()?;
+                let neighbours = fitted_neighbours(structs, shared, np, nz);
+                Some(nested_at_least(cur, &neighbours, np, nz, record, sim, opts))
+            })
+            .collect();
+        for (i, r) in idx.into_iter().zip(done) {
+            if r.is_some() {
+                out[i] = r;
+            }
+        }
+    }
 }
 
 /// `fit` of structure (np, nz), or, when it ended worse than one of the smaller structures it contains (the

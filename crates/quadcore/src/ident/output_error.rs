@@ -83,6 +83,9 @@ pub struct OeOptions {
     /// drifting along a direction the data do not determine, such as a superfluous pole moving off to
     /// infinity).
     pub cost_tol: f64,
+    /// Accepted steps the relative-cost criterion sums over (2; 1 for the whole record after the coarse stage,
+    /// which has walked the path to the optimum already: there the whole record only refines it).
+    pub cost_steps: usize,
     /// Stall criterion: converged when the last `STALL_STEPS` (3) accepted steps together lowered the cost by less
     /// than this fraction of the residual variance (a slow crawl along a valley the data hardly determine, e.g.
     /// a superfluous fast pole trading places with the delay: a change of the log-likelihood below one half).
@@ -103,6 +106,7 @@ impl Default for OeOptions {
             max_iter: 100,
             grad_tol: 0.1,
             cost_tol: 0.1,
+            cost_steps: 2,
             stall_tol: 1.0,
             fit_delay: false,
             decimate: 1,
@@ -1040,7 +1044,14 @@ pub fn fit_output_error(
         // Converged or not, the coarse optimum is the start (the whole record's criteria decide).
         Ok(c) => {
             let it = c.lm_iterations;
-            (lm_fit(std::slice::from_ref(&c), u, y, dt, sim, opts)?, it)
+            let refine = OeOptions {
+                cost_steps: 1,
+                ..*opts
+            };
+            (
+                lm_fit(std::slice::from_ref(&c), u, y, dt, sim, &refine)?,
+                it,
+            )
         }
         Err(_) => (lm_fit(starts, u, y, dt, sim, opts)?, 0),
     };
@@ -1079,6 +1090,45 @@ const COARSE_MAX_ITER: usize = 40;
 /// Fewest samples of a decimated record for the coarse stage of [`fit_output_error`].
 const COARSE_MIN_SAMPLES: usize = 2000;
 
+/// The best of `starts` (those of the first one's structure) on the record, with its problem: each start in
+/// its own scaled variable (the geometric mean of its pole magnitudes keeps its coefficients of order one).
+fn best_start<'a>(
+    starts: &[TfFit],
+    u: &'a [f64],
+    y: &'a [f64],
+    dt: f64,
+    sim: &SimOptions,
+    opts: &OeOptions,
+) -> Option<(Problem<'a>, Point)> {
+    let (np, nz) = (starts.first()?.n_poles, starts.first()?.n_zeros);
+    let nyquist = std::f64::consts::PI / dt;
+    let mut best: Option<(Problem, Point)> = None;
+    for st in starts.iter().filter(|s| s.n_poles == np && s.n_zeros == nz) {
+        let st = pulled_inside(st, nyquist);
+        let prob = Problem {
+            u,
+            y,
+            dt,
+            omega0: geometric_mean_magnitude(&st.poles),
+            hold: sim.hold,
+            initial: sim.estimate_initial,
+            fit_delay: opts.fit_delay,
+            nz,
+            du_memo: RefCell::new(None),
+        };
+        let Some(params) = Params::from_fit(&st, prob.omega0) else {
+            continue;
+        };
+        let delay = st.delay.clamp(0.0, MAX_DELAY);
+        if let Some(pt) = prob.evaluate(params, delay) {
+            if best.as_ref().map(|(_, b)| pt.cost < b.cost).unwrap_or(true) {
+                best = Some((prob, pt));
+            }
+        }
+    }
+    best
+}
+
 fn lm_fit(
     starts: &[TfFit],
     u: &[f64],
@@ -1111,33 +1161,7 @@ fn lm_fit(
             y.len()
         ));
     }
-    // Each start in its own scaled variable (the geometric mean of its pole magnitudes keeps its
-    // coefficients of order one); the fit continues from the best.
-    let nyquist = std::f64::consts::PI / dt;
-    let mut best: Option<(Problem, Point)> = None;
-    for st in starts.iter().filter(|s| s.n_poles == np && s.n_zeros == nz) {
-        let st = pulled_inside(st, nyquist);
-        let prob = Problem {
-            u,
-            y,
-            dt,
-            omega0: geometric_mean_magnitude(&st.poles),
-            hold: sim.hold,
-            initial: sim.estimate_initial,
-            fit_delay: opts.fit_delay,
-            nz,
-            du_memo: RefCell::new(None),
-        };
-        let Some(params) = Params::from_fit(&st, prob.omega0) else {
-            continue;
-        };
-        let delay = st.delay.clamp(0.0, MAX_DELAY);
-        if let Some(pt) = prob.evaluate(params, delay) {
-            if best.as_ref().map(|(_, b)| pt.cost < b.cost).unwrap_or(true) {
-                best = Some((prob, pt));
-            }
-        }
-    }
+    let best = best_start(starts, u, y, dt, sim, opts);
     let Some((prob, mut pt)) = best else {
         return Err(QuadError::Numerical(
             "output-error fit: no start could be simulated".into(),
@@ -1260,8 +1284,9 @@ fn lm_fit(
                     mu = (mu * (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3))).max(1e-9);
                     nu = 2.0;
                     gains.push(gain);
-                    if gains.len() >= 2
-                        && gains[gains.len() - 2..].iter().sum::<f64>() < opts.cost_tol
+                    let span = opts.cost_steps.max(1);
+                    if gains.len() >= span
+                        && gains[gains.len() - span..].iter().sum::<f64>() < opts.cost_tol
                     {
                         // The covariance keeps the Gauss-Newton matrix of the previous iterate: the last
                         // step moved the cost by a small fraction of one residual variance.
@@ -1325,6 +1350,47 @@ fn lm_fit(
         },
         uncertainty: Some(unc),
     })
+}
+
+/// Starts for the structure one real pole smaller than `fit` (n_poles = fit's - 1, same zeros): each real pole
+/// r of `fit` in turn replaced by the lag it adds at low frequency, 1/|r| more delay (DC gain kept). A smaller
+/// structure's delay has several basins (a slow pole and the delay trade lag), and the larger structure's optimum
+/// points to the one its extra pole stands for.
+pub fn reduce(fit: &TfFit, n_poles: usize, n_zeros: usize) -> Vec<TfFit> {
+    if n_poles + 1 != fit.n_poles || n_zeros != fit.n_zeros || n_poles == 0 {
+        return Vec::new();
+    }
+    let mut out = Vec::new();
+    for (i, r) in fit.poles.iter().enumerate() {
+        if r.im != 0.0 || r.re >= 0.0 {
+            continue;
+        }
+        let delay = fit.delay + 1.0 / -r.re;
+        if delay > MAX_DELAY {
+            continue;
+        }
+        let mut f = fit.clone();
+        f.poles.remove(i);
+        f.num = fit.num.iter().map(|v| v / -r.re).collect();
+        f.n_poles = n_poles;
+        f.delay = delay;
+        f.uncertainty = None;
+        out.push(f);
+    }
+    out
+}
+
+/// The cost (residual sum of squares, numerator and initial condition at their least-squares values) of the
+/// best of `starts` on the record, without a step: what a refit from them starts at.
+pub fn start_cost(
+    starts: &[TfFit],
+    u: &[f64],
+    y: &[f64],
+    dt: f64,
+    sim: &SimOptions,
+    opts: &OeOptions,
+) -> Option<f64> {
+    best_start(starts, u, y, dt, sim, opts).map(|(_, pt)| pt.cost)
 }
 
 /// The fit of one structure more (one zero or one pole) that reproduces `fit` exactly (a zero at infinity:
@@ -1555,5 +1621,41 @@ mod tests {
                 gr[k]
             );
         }
+    }
+    #[test]
+    fn reduce_turns_each_real_pole_into_delay_with_the_dc_gain_kept() {
+        // 2.5 / ((s + 2.5)(s + 50)) with 10 ms of delay.
+        let fit = TfFit {
+            num: vec![2.5],
+            den: vec![1.0, 52.5, 125.0],
+            poles: vec![C::new(-2.5, 0.0), C::new(-50.0, 0.0)],
+            zeros: vec![],
+            n_poles: 2,
+            n_zeros: 0,
+            delay: 0.01,
+            cost: 1.0,
+            vf_iterations: 0,
+            lm_iterations: 0,
+            converged: true,
+            reason: String::new(),
+            uncertainty: None,
+        };
+        let r = reduce(&fit, 1, 0);
+        assert_eq!(r.len(), 2);
+        // The fast pole dropped: 2.5 / (50 (s + 2.5)) and 10 + 20 ms; the slow one: 2.5 / (2.5 (s + 50)), 410 ms.
+        for (f, pole, delay) in [(&r[0], -50.0, 0.41), (&r[1], -2.5, 0.03)] {
+            assert_eq!((f.n_poles, f.poles.len()), (1, 1));
+            assert_eq!(f.poles[0], C::new(pole, 0.0));
+            assert!((f.delay - delay).abs() < 1e-12, "{}", f.delay);
+            // The DC gain num / (-pole) stays the full model's 2.5 / 125.
+            assert!((f.num[0] / -pole - 0.02).abs() < 1e-12);
+        }
+        // Neither another structure nor a delay beyond the bound.
+        assert!(reduce(&fit, 1, 1).is_empty() && reduce(&fit, 0, 0).is_empty());
+        let slow = TfFit {
+            poles: vec![C::new(-1.0, 0.0), C::new(-50.0, 0.0)],
+            ..fit.clone()
+        };
+        assert_eq!(reduce(&slow, 1, 0).len(), 1);
     }
 }
