@@ -601,8 +601,9 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
     estimated, refitted from the optimum one real pole larger with that pole turned into delay where that start
     is already better (the delay has several basins: a slow pole and the delay trade lag), stopped by a gradient
     criterion (the Gauss-Newton decrease left is below 0.1 of the residual variance cost / N: the parameters
-    are within a third of a standard deviation of the optimum) or a relative-cost one (the last two accepted steps together gain less than 0.1 of it: far below
-    the criteria's resolution), not an iteration cap (100 is a safety limit reported as non-convergence).
+    are within a third of a standard deviation of the optimum) or a relative-cost one (the last two accepted
+    steps together, or on the whole record after the block means the last one, gain less than 0.1 of it: far
+    below the criteria's resolution), not an iteration cap (100 is a safety limit reported as non-convergence).
     ``refine="time+delay"`` (the default) estimates the input delay with the rational part (0..0.5 s; in the
     rows' ``delay`` and ``delay_std``, the ``model`` being the rational part: logged setpoints reach the
     output through logging, scheduling and filter delays that a minimum-phase rational model cannot carry);

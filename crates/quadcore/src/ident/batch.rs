@@ -205,8 +205,9 @@ fn downward(
                 let starts = reduce(big, np, nz);
                 let (u, y) = (&record.u, &record.y);
                 let c = start_cost(&starts, u, y, record.dt, sim, &whole)?;
-                // Worth a refit from one residual variance better.
-                if !(c < cur.cost * (1.0 - 1.0 / y.len() as f64)) {
+                // Worth a refit from one residual variance better (a NaN cost never is).
+                let better = c < cur.cost * (1.0 - 1.0 / y.len() as f64);
+                if !better {
                     return None;
                 }
                 let mut g = fit_output_error(&starts, u, y, record.dt, sim, opts).ok()?;
