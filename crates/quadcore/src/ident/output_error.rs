@@ -1021,7 +1021,25 @@ pub fn fit_output_error(
     let d = opts.decimate.max(1);
     // The coarse stage only pays when the decimated record still holds many samples per parameter.
     if d == 1 || y.len() / d < COARSE_MIN_SAMPLES || u.len() != y.len() {
-        return lm_fit(starts, u, y, dt, sim, opts);
+        if y.len() > SHORT_RECORD || starts.len() < 2 {
+            return lm_fit(starts, u, y, dt, sim, opts);
+        }
+        // A short record costs little per start, and its starts' basins are ranked by their optima, not by
+        // where they begin: every start converges and the best optimum wins.
+        let mut best: Option<TfFit> = None;
+        let mut last_err = None;
+        for st in starts {
+            match lm_fit(std::slice::from_ref(st), u, y, dt, sim, opts) {
+                Ok(f) if best.as_ref().map(|b| f.cost < b.cost).unwrap_or(true) => best = Some(f),
+                Ok(_) => {}
+                Err(e) => last_err = Some(e),
+            }
+        }
+        return match (best, last_err) {
+            (Some(f), _) => Ok(f),
+            (None, Some(e)) => Err(e),
+            (None, None) => lm_fit(starts, u, y, dt, sim, opts),
+        };
     }
     // Block means of `d` samples: the same averaging of input and output commutes with the model, keeps the
     // band's information (the mean of white noise over a block is white, with 1/d of the variance) and
@@ -1086,6 +1104,9 @@ const STALL_STEPS: usize = 3;
 
 /// Iteration cap of the coarse stage (a start for the whole record, not an estimate).
 const COARSE_MAX_ITER: usize = 40;
+
+/// Longest record on which [`fit_output_error`] converges every start (samples).
+const SHORT_RECORD: usize = 8000;
 
 /// Fewest samples of a decimated record for the coarse stage of [`fit_output_error`].
 const COARSE_MIN_SAMPLES: usize = 2000;
