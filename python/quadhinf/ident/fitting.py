@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import itertools
 import numbers
+import os
 import warnings
 from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, fields
 
 import control as ct
@@ -323,7 +325,8 @@ def _add_criteria(rows: list[dict], frfs: Sequence[FRF], delay_estimated: bool, 
     by_item: dict[int, list[dict]] = {}
     for r in rows:
         by_item.setdefault(r["index"], []).append(r)
-    for i, item_rows in by_item.items():
+
+    def item_criteria(i: int, item_rows: list[dict]) -> None:
         kind, _, n = stats[i]
         n_eff, filt, white = float(n), None, {}
         ref = _reference(item_rows) if kind == "time" else None
@@ -342,6 +345,11 @@ def _add_criteria(rows: list[dict], frfs: Sequence[FRF], delay_estimated: bool, 
             n_eff = float("nan")
         for r in item_rows:
             _set_criteria(r, r.pop("_sse"), n, n_eff, delay_estimated, white.get(id(r)))
+
+    # Items are independent, and their heavy parts (the core's filtered residuals, numpy's FFTs) release the
+    # GIL: one thread per CPU overlaps them.
+    with ThreadPoolExecutor(max_workers=max(1, min(len(by_item), os.cpu_count() or 1))) as pool:
+        list(pool.map(lambda kv: item_criteria(*kv), by_item.items()))
 
 
 def _has_model(r) -> bool:
