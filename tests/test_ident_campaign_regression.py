@@ -1,8 +1,9 @@
 """The default campaign's rows against a stored baseline (tests/data/ident_campaign_baseline.json, written by
 tests/ident_campaign_baseline.py from a trusted commit): a faster output-error fit must reach the same optima,
 and every row must fit at least as well as the smaller structures nested in it. Four of the 17 flights (every
-flight's rows depend only on that flight): the three that cost the most Levenberg-Marquardt iterations and a
-short pitch flight, 60 rows."""
+flight's rows depend only on that flight), 60 rows: three that cost the most Levenberg-Marquardt iterations when
+they were chosen and a short pitch flight; roll-8's (2,1) and (2,2) rows are the downward sweep's (the optimum
+one real pole larger, that pole turned into delay), 3.4 fit points above the upward sweep's alone."""
 
 import json
 
