@@ -129,9 +129,7 @@ fn output_error_fits(
     levels.dedup();
     let mut out: Vec<Option<Result<TfFit>>> = vec![None; structs.len()];
     for &lv in &levels {
-        let idx: Vec<usize> = (0..structs.len())
-            .filter(|&i| structs[i].0 + structs[i].1 == lv)
-            .collect();
+        let idx = at_level(structs, lv);
         let done: Vec<Result<TfFit>> = idx
             .par_iter()
             .with_max_len(1)
@@ -165,11 +163,19 @@ fn output_error_fits(
         .collect()
 }
 
+/// Indices of the structures with `lv` poles and zeros in all (one level of the sweeps).
+fn at_level(structs: &[(usize, usize)], lv: usize) -> Vec<usize> {
+    (0..structs.len())
+        .filter(|&i| structs[i].0 + structs[i].1 == lv)
+        .collect()
+}
+
 /// The second sweep of [`output_error_fits`] with the delay estimated: each structure also starts from the
-/// optimum of the one real pole larger, that pole turned into delay ([`reduce`]), and is refitted on the
-/// whole record when such a start is already better than its fit (the delay's basins: a slow pole and the
-/// delay trade lag, and the coarse stage can rank the basins wrongly). Largest structures first, so an
-/// improvement passes down; then the nesting rule again, upward, for the rows above an improved one.
+/// optimum of the one real pole larger, that pole turned into delay ([`reduce`]), and is refitted from it (as
+/// the first sweep fits, block means first) when that start is already better on the whole record than its
+/// fit (the delay's basins: a slow pole and the delay trade lag, and the coarse stage can rank the basins
+/// wrongly). Largest structures first, so an improvement passes down; then the nesting rule again, upward,
+/// for the rows above an improved one.
 fn downward(
     out: &mut [Option<Result<TfFit>>],
     structs: &[(usize, usize)],
@@ -183,13 +189,8 @@ fn downward(
         decimate: 1,
         ..*opts
     };
-    let at_level = |lv: usize| -> Vec<usize> {
-        (0..structs.len())
-            .filter(|&i| structs[i].0 + structs[i].1 == lv)
-            .collect()
-    };
     for &lv in levels.iter().rev() {
-        let idx = at_level(lv);
+        let idx = at_level(structs, lv);
         let shared: &[Option<Result<TfFit>>] = out;
         let done: Vec<Option<TfFit>> = idx
             .par_iter()
@@ -222,7 +223,7 @@ fn downward(
         }
     }
     for &lv in levels {
-        let idx = at_level(lv);
+        let idx = at_level(structs, lv);
         let shared: &[Option<Result<TfFit>>] = out;
         let done: Vec<Option<Result<TfFit>>> = idx
             .par_iter()

@@ -306,8 +306,9 @@ impl Problem<'_> {
         du
     }
 
-    /// The cost at (params, delay): simulate B/A and the free responses, project the error on the latter.
-    /// None outside the feasible set (see [`feasible`]).
+    /// The cost at (params, delay) with the numerator and the initial condition at their least-squares values
+    /// (the point's `params` carry that numerator): simulate B/A and the free responses, project the error on
+    /// the numerator's regressors and the free responses. None outside the feasible set (see [`feasible`]).
     fn evaluate(&self, params: Params, delay: f64) -> Option<Point> {
         let nyquist = std::f64::consts::PI / (self.dt * self.omega0);
         if !params.poles().iter().all(|p| feasible(*p, nyquist)) {
@@ -1025,21 +1026,23 @@ pub fn fit_output_error(
             return lm_fit(starts, u, y, dt, sim, opts);
         }
         // A short record costs little per start, and its starts' basins are ranked by their optima, not by
-        // where they begin: every start converges and the best optimum wins.
-        let mut best: Option<TfFit> = None;
-        let mut last_err = None;
-        for st in starts {
-            match lm_fit(std::slice::from_ref(st), u, y, dt, sim, opts) {
-                Ok(f) if best.as_ref().map(|b| f.cost < b.cost).unwrap_or(true) => best = Some(f),
-                Ok(_) => {}
-                Err(e) => last_err = Some(e),
+        // where they begin: every start (of the first one's structure, as `lm_fit` takes them) converges and
+        // the best optimum wins.
+        let (np, nz) = (starts[0].n_poles, starts[0].n_zeros);
+        let mut best: Option<Result<TfFit>> = None;
+        for st in starts.iter().filter(|s| s.n_poles == np && s.n_zeros == nz) {
+            let f = lm_fit(std::slice::from_ref(st), u, y, dt, sim, opts);
+            let better = match (&f, &best) {
+                // Any success over a failure; among failures the last one reports.
+                (_, None) | (_, Some(Err(_))) => true,
+                (Ok(f), Some(Ok(b))) => f.cost < b.cost,
+                (Err(_), Some(Ok(_))) => false,
+            };
+            if better {
+                best = Some(f);
             }
         }
-        return match (best, last_err) {
-            (Some(f), _) => Ok(f),
-            (None, Some(e)) => Err(e),
-            (None, None) => lm_fit(starts, u, y, dt, sim, opts),
-        };
+        return best.unwrap_or_else(|| lm_fit(starts, u, y, dt, sim, opts));
     }
     // Block means of `d` samples: the same averaging of input and output commutes with the model, keeps the
     // band's information (the mean of white noise over a block is white, with 1/d of the variance) and
@@ -1086,7 +1089,7 @@ fn hold_corrected(v: &[f64], d: usize) -> Option<Vec<f64>> {
         return None;
     }
     let q = 1.0 / (d * d) as f64;
-    // ln of the ratio's Taylor terms in (pi f T)^2: r2 and r4.
+    // The ratio's Taylor coefficients in (pi f T)^2 (r2, r4), then the taps whose response matches them.
     let r2 = (1.0 - q) / 3.0;
     let r4 = 1.0 / 15.0 - q / 9.0 + 2.0 * q * q / 45.0;
     let c2 = (3.0 * r4 + r2) / 48.0;
