@@ -539,35 +539,27 @@ fn simulation_pass(
         on_stack::<MAX_STATES>(&m.a),
         on_stack::<MAX_STATES>(&p0[..p0.len().min(n)]),
     );
-    let mut gll = vec![0.0; nl * nl];
-    let mut gle = vec![0.0; nl];
-    let mut cols = vec![0.0; nl * GRAM_BLOCK];
-    let mut ebuf = vec![0.0; GRAM_BLOCK];
+    let mut acc = GramBlocks::new(nl, nl);
     let mut ee = 0.0;
     let mut h_live = initial;
-    let mut block_live = nl;
-    let mut kb = 0;
     for k in 0..nn {
         let free = if h_live { dot_n(&p0, &h, n) } else { 0.0 };
         let e = y[k] - dot_n(&c, &x, n) - m.d * u[k] - free;
         ee += e * e;
         for j in 0..nb {
-            cols[j * GRAM_BLOCK + kb] = if j < n {
-                x[j]
-            } else {
-                u[k] - dot_n(&ma, &x, n)
-            };
+            acc.set(
+                j,
+                if j < n {
+                    x[j]
+                } else {
+                    u[k] - dot_n(&ma, &x, n)
+                },
+            );
         }
         for i in 0..nh {
-            cols[(nb + i) * GRAM_BLOCK + kb] = if h_live { h[i] } else { 0.0 };
+            acc.set(nb + i, if h_live { h[i] } else { 0.0 });
         }
-        ebuf[kb] = e;
-        kb += 1;
-        if kb == GRAM_BLOCK || k + 1 == nn {
-            flush_block(&cols, &ebuf, kb, block_live, nl, &mut gll, &mut gle);
-            kb = 0;
-            block_live = if h_live { nl } else { nb };
-        }
+        acc.end_sample(e, k + 1 == nn, if h_live { nl } else { nb });
         if h_live {
             matvec_n(&phi, &h, &mut hn, n);
             std::mem::swap(&mut h, &mut hn);
@@ -585,6 +577,7 @@ fn simulation_pass(
             std::mem::swap(&mut x, &mut xn);
         }
     }
+    let (gll, gle) = acc.finish();
     (ee, gll, gle)
 }
 
@@ -609,7 +602,7 @@ struct SensBlocks<'a> {
     gbz: &'a [f64],
 }
 
-/// Samples per block of the Gram accumulation: the Jacobian columns of a block are stored and their dot
+/// Samples per block of the Gram accumulation ([`GramBlocks`]): the columns of a block are stored and their dot
 /// products formed over contiguous samples (vectorised), instead of a rank-one update per sample.
 const GRAM_BLOCK: usize = 64;
 
@@ -674,6 +667,64 @@ fn flush_block(
     }
 }
 
+/// The Gram matrix (upper triangle) and gradient of a pass's `width` columns against its residual, accumulated
+/// by blocks ([`flush_block`]): the pass sets each column's value and ends each sample with its residual. The
+/// first `live` columns of a block count (the free responses' columns stop once they have decayed).
+struct GramBlocks {
+    width: usize,
+    cols: Vec<f64>,
+    r: Vec<f64>,
+    kb: usize,
+    live: usize,
+    gram: Vec<f64>,
+    grad: Vec<f64>,
+}
+
+impl GramBlocks {
+    fn new(width: usize, live: usize) -> Self {
+        GramBlocks {
+            width,
+            cols: vec![0.0; width * GRAM_BLOCK],
+            r: vec![0.0; GRAM_BLOCK],
+            kb: 0,
+            live,
+            gram: vec![0.0; width * width],
+            grad: vec![0.0; width],
+        }
+    }
+
+    #[inline(always)]
+    fn set(&mut self, col: usize, v: f64) {
+        self.cols[col * GRAM_BLOCK + self.kb] = v;
+    }
+
+    /// Ends a sample with residual `r`: a full block (or the `last` sample) is flushed, and the next block
+    /// counts `live_next` columns.
+    #[inline(always)]
+    fn end_sample(&mut self, r: f64, last: bool, live_next: usize) {
+        self.r[self.kb] = r;
+        self.kb += 1;
+        if self.kb == GRAM_BLOCK || last {
+            let (len, live, w) = (self.kb, self.live, self.width);
+            flush_block(
+                &self.cols,
+                &self.r,
+                len,
+                live,
+                w,
+                &mut self.gram,
+                &mut self.grad,
+            );
+            self.kb = 0;
+            self.live = live_next;
+        }
+    }
+
+    fn finish(self) -> (Vec<f64>, Vec<f64>) {
+        (self.gram, self.grad)
+    }
+}
+
 /// One pass over the record with the sensitivity equations: (upper-triangular Gram matrix J'J of the model
 /// and nuisance columns, J'r, cost), columns [-z (n), x_j for the nb numerator coefficients, the delay (nd),
 /// the free responses (nh)]. `n` is the model order; the caller passes it as a constant. The delay column is
@@ -726,14 +777,9 @@ fn sensitivity_pass(
         on_stack::<MAX_STATES>(bl.gbz),
     );
     let (ma, mc) = (on_stack::<MAX_STATES>(&m.a), on_stack::<MAX_STATES>(&m.c));
-    let mut gram = vec![0.0; mm * mm];
-    let mut grad = vec![0.0; mm];
-    let mut cols = vec![0.0; mm * GRAM_BLOCK];
-    let mut rbuf = vec![0.0; GRAM_BLOCK];
     let mut cost = 0.0;
     let mut h_live = nh > 0;
-    let mut block_live = if h_live { mm } else { mt };
-    let mut kb = 0;
+    let mut acc = GramBlocks::new(mm, if h_live { mm } else { mt });
     for k in 0..nn {
         let uk = u[k];
         let yf = dot_n(&mc, &x, n) + m.d * uk;
@@ -743,24 +789,18 @@ fn sensitivity_pass(
         // s^n/A [u] = u - a.x (the last companion derivative).
         let xn_top = uk - dot_n(&ma, &x, n);
         for i in 0..n {
-            cols[i * GRAM_BLOCK + kb] = -z[i];
+            acc.set(i, -z[i]);
         }
         for j in 0..nb {
-            cols[(n + j) * GRAM_BLOCK + kb] = if j < n { x[j] } else { xn_top };
+            acc.set(n + j, if j < n { x[j] } else { xn_top });
         }
         if nd == 1 {
-            cols[(mt - 1) * GRAM_BLOCK + kb] = dot_n(&mc, &w, n) + m.d * du[k];
+            acc.set(mt - 1, dot_n(&mc, &w, n) + m.d * du[k]);
         }
         for i in 0..nh {
-            cols[(mt + i) * GRAM_BLOCK + kb] = if h_live { h[i] } else { 0.0 };
+            acc.set(mt + i, if h_live { h[i] } else { 0.0 });
         }
-        rbuf[kb] = r;
-        kb += 1;
-        if kb == GRAM_BLOCK || k + 1 == nn {
-            flush_block(&cols, &rbuf, kb, block_live, mm, &mut gram, &mut grad);
-            kb = 0;
-            block_live = if h_live { mm } else { mt };
-        }
+        acc.end_sample(r, k + 1 == nn, if h_live { mm } else { mt });
         if k + 1 < nn {
             let u1 = u[k + 1];
             // z first: it reads the old x and h.
@@ -798,6 +838,7 @@ fn sensitivity_pass(
             }
         }
     }
+    let (gram, grad) = acc.finish();
     (gram, grad, cost)
 }
 
