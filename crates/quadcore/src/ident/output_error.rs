@@ -19,12 +19,9 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::fitting::{roots_ascending, Params, TfFit};
-use super::simulate::{delayed, delayed_derivative, discretize_matrices, Hold, SimOptions};
+use super::simulate::{discretize_matrices, DelayedView, Hold, SimOptions};
 use crate::error::{check_record, invalid, QuadError, Result};
 use nalgebra::{Complex, DMatrix};
-use std::borrow::Cow;
-use std::cell::RefCell;
-use std::rc::Rc;
 
 type C = Complex<f64>;
 
@@ -266,8 +263,6 @@ struct Problem<'a> {
     initial: bool,
     fit_delay: bool,
     nz: usize,
-    /// The last delay derivative of the input, by whole samples of delay ([`Problem::delay_derivative`]).
-    du_memo: RefCell<Option<(f64, Rc<[f64]>)>>,
 }
 
 /// One evaluation point: parameters, delay, and the cost with the initial condition `p` that minimises it.
@@ -277,33 +272,12 @@ struct Point {
     delay: f64,
     cost: f64,
     p: Vec<f64>,
-    /// The delayed input the cost was simulated with (None: the record's own, undelayed), kept for the
-    /// sensitivity pass at the same point.
-    input: Option<Rc<[f64]>>,
 }
 
 impl Problem<'_> {
-    fn input(&self, delay: f64) -> Cow<'_, [f64]> {
-        if delay > 0.0 {
-            Cow::Owned(delayed(self.u, self.dt, delay))
-        } else {
-            Cow::Borrowed(self.u)
-        }
-    }
-
-    /// [`delayed_derivative`] of the input at `delay`: the same for every delay within one sample, so the
-    /// last one is kept for the next Jacobian.
-    fn delay_derivative(&self, delay: f64) -> Rc<[f64]> {
-        let whole = (delay.max(0.0) / self.dt).floor();
-        let mut memo = self.du_memo.borrow_mut();
-        if let Some((w, du)) = memo.as_ref() {
-            if *w == whole {
-                return du.clone();
-            }
-        }
-        let du: Rc<[f64]> = Rc::from(delayed_derivative(self.u, self.dt, delay));
-        *memo = Some((whole, du.clone()));
-        du
+    /// The input delayed by `delay` (s), read a sample at a time by the passes.
+    fn input(&self, delay: f64) -> DelayedView<'_> {
+        DelayedView::new(self.u, self.dt, delay)
     }
 
     /// The cost at (params, delay) with the numerator and the initial condition at their least-squares values
@@ -373,16 +347,11 @@ impl Problem<'_> {
             }
         }
         let cost = solved?;
-        let input = match u {
-            Cow::Owned(v) => Some(Rc::from(v)),
-            Cow::Borrowed(_) => None,
-        };
         cost.is_finite().then_some(Point {
             params,
             delay,
             cost,
             p,
-            input,
         })
     }
 
@@ -432,12 +401,7 @@ impl Problem<'_> {
         let (pxx, pzx, pzh, pzz) = (blk(0, 0), blk(2 * n, 0), blk(2 * n, n), blk(2 * n, 2 * n));
         let (gax, gbx) = (&ga[..n], &gb[..n]);
         let (gaz, gbz) = (&ga[2 * n..], &gb[2 * n..]);
-        let u: &[f64] = pt.input.as_deref().unwrap_or(self.u);
-        let du = if self.fit_delay {
-            self.delay_derivative(pt.delay)
-        } else {
-            Rc::from(Vec::new())
-        };
+        let u = self.input(pt.delay);
         let blocks = SensBlocks {
             pxx: &pxx,
             pzx: &pzx,
@@ -453,7 +417,7 @@ impl Problem<'_> {
             #[inline(always)]
             || {
                 by_order!(n, |nc| sensitivity_pass(
-                    nc, &m, &pt.p, ps, &blocks, u, &du, self.y, nb, nd, nh
+                    nc, &m, &pt.p, ps, &blocks, &u, self.y, nb, nd, nh
                 ))
             },
         );
@@ -512,13 +476,13 @@ fn simulation_pass(
     phi: &[f64],
     ga: &[f64],
     gb: &[f64],
-    u: &[f64],
+    u: &DelayedView,
     y: &[f64],
     nb: usize,
     initial: bool,
     p0: &[f64],
 ) -> (f64, Vec<f64>, Vec<f64>) {
-    let nn = y.len().min(u.len());
+    let nn = y.len().min(u.n_samples());
     let nh = if initial { n } else { 0 };
     let nl = nb + nh;
     if n > MAX_STATES || nb > n + 1 {
@@ -542,19 +506,13 @@ fn simulation_pass(
     let mut acc = GramBlocks::new(nl, nl);
     let mut ee = 0.0;
     let mut h_live = initial;
+    let mut uk = if nn > 0 { u.at(0) } else { 0.0 };
     for k in 0..nn {
         let free = if h_live { dot_n(&p0, &h, n) } else { 0.0 };
-        let e = y[k] - dot_n(&c, &x, n) - m.d * u[k] - free;
+        let e = y[k] - dot_n(&c, &x, n) - m.d * uk - free;
         ee += e * e;
         for j in 0..nb {
-            acc.set(
-                j,
-                if j < n {
-                    x[j]
-                } else {
-                    u[k] - dot_n(&ma, &x, n)
-                },
-            );
+            acc.set(j, if j < n { x[j] } else { uk - dot_n(&ma, &x, n) });
         }
         for i in 0..nh {
             acc.set(nb + i, if h_live { h[i] } else { 0.0 });
@@ -570,11 +528,12 @@ fn simulation_pass(
         }
         if k + 1 < nn {
             matvec_n(&phi, &x, &mut xn, n);
-            let (u0, u1) = (u[k], u[k + 1]);
+            let u1 = u.at(k + 1);
             for i in 0..n {
-                xn[i] += ga[i] * u0 + gb[i] * u1;
+                xn[i] += ga[i] * uk + gb[i] * u1;
             }
             std::mem::swap(&mut x, &mut xn);
+            uk = u1;
         }
     }
     let (gll, gle) = acc.finish();
@@ -728,8 +687,8 @@ impl GramBlocks {
 /// One pass over the record with the sensitivity equations: (upper-triangular Gram matrix J'J of the model
 /// and nuisance columns, J'r, cost), columns [-z (n), x_j for the nb numerator coefficients, the delay (nd),
 /// the free responses (nh)]. `n` is the model order; the caller passes it as a constant. The delay column is
-/// B/A [du], `du` the derivative of the delayed input with respect to the delay in samples
-/// ([`delayed_derivative`]), simulated by its own copy `w` of the model states.
+/// B/A [du], du the derivative of the delayed input `u` with respect to the delay in samples
+/// ([`DelayedView::derivative_at`]), simulated by its own copy `w` of the model states.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn sensitivity_pass(
@@ -738,8 +697,7 @@ fn sensitivity_pass(
     p: &[f64],
     ps: f64,
     bl: &SensBlocks,
-    u: &[f64],
-    du: &[f64],
+    u: &DelayedView,
     y: &[f64],
     nb: usize,
     nd: usize,
@@ -747,7 +705,7 @@ fn sensitivity_pass(
 ) -> (Vec<f64>, Vec<f64>, f64) {
     let mt = n + nb + nd;
     let mm = mt + nh;
-    let nn = y.len().min(u.len());
+    let nn = y.len().min(u.n_samples());
     if n > MAX_STATES {
         return (vec![f64::NAN; mm * mm], vec![f64::NAN; mm], f64::NAN);
     }
@@ -780,8 +738,13 @@ fn sensitivity_pass(
     let mut cost = 0.0;
     let mut h_live = nh > 0;
     let mut acc = GramBlocks::new(mm, if h_live { mm } else { mt });
+    // The input and, with the delay estimated, its delay derivative, each read once per sample.
+    let (mut uk, mut duk) = if nn > 0 {
+        (u.at(0), u.derivative_at(0))
+    } else {
+        (0.0, 0.0)
+    };
     for k in 0..nn {
-        let uk = u[k];
         let yf = dot_n(&mc, &x, n) + m.d * uk;
         let yh = if h_live { dot_n(&pc, &h, n) } else { 0.0 };
         let r = y[k] - yf - yh;
@@ -795,14 +758,14 @@ fn sensitivity_pass(
             acc.set(n + j, if j < n { x[j] } else { xn_top });
         }
         if nd == 1 {
-            acc.set(mt - 1, dot_n(&mc, &w, n) + m.d * du[k]);
+            acc.set(mt - 1, dot_n(&mc, &w, n) + m.d * duk);
         }
         for i in 0..nh {
             acc.set(mt + i, if h_live { h[i] } else { 0.0 });
         }
         acc.end_sample(r, k + 1 == nn, if h_live { mm } else { mt });
         if k + 1 < nn {
-            let u1 = u[k + 1];
+            let u1 = u.at(k + 1);
             // z first: it reads the old x and h.
             matvec_n(&pzz, &z, &mut t1, n);
             matvec_n(&pzx, &x, &mut t2, n);
@@ -823,10 +786,12 @@ fn sensitivity_pass(
             std::mem::swap(&mut x, &mut t3);
             if nd == 1 {
                 matvec_n(&pxx, &w, &mut t3, n);
+                let du1 = u.derivative_at(k + 1);
                 for i in 0..n {
-                    t3[i] += gax[i] * du[k] + gbx[i] * du[k + 1];
+                    t3[i] += gax[i] * duk + gbx[i] * du1;
                 }
                 std::mem::swap(&mut w, &mut t3);
+                duk = du1;
             }
             if h_live {
                 matvec_n(&pxx, &h, &mut t2, n);
@@ -836,6 +801,7 @@ fn sensitivity_pass(
                     h_live = false;
                 }
             }
+            uk = u1;
         }
     }
     let (gram, grad) = acc.finish();
@@ -1179,7 +1145,6 @@ fn best_start<'a>(
             initial: sim.estimate_initial,
             fit_delay: opts.fit_delay,
             nz,
-            du_memo: RefCell::new(None),
         };
         let Some(params) = Params::from_fit(&st, prob.omega0) else {
             continue;
@@ -1255,7 +1220,7 @@ fn lm_fit(
             reason = "output-error fit: the numerator is not determined by the record".into();
             break;
         };
-        last = Some(g_full);
+        last = Some(g_full.clone());
         let theta0 = {
             let mut v = pt.params.to_vec();
             v.truncate(np);
@@ -1326,7 +1291,10 @@ fn lm_fit(
             }
             let cand: Vec<f64> = theta0.iter().zip(&step).map(|(t, d)| t + d).collect();
             let mut q = pt.params.clone();
-            let full: Vec<f64> = cand[..np].iter().chain(&pt.params.b).copied().collect();
+            // The numerator the step implies, the candidate's least-squares one to first order: its
+            // evaluation then settles in one simulation.
+            let b = implied_numerator(&g_full, &grad_full, mt, &keep, &step, np, &pt.params.b);
+            let full: Vec<f64> = cand[..np].iter().chain(&b).copied().collect();
             q.set_from(&full);
             let delay = if prob.fit_delay {
                 (cand[mr - 1] * dt).clamp(0.0, MAX_DELAY)
@@ -1415,6 +1383,39 @@ fn lm_fit(
         },
         uncertainty: Some(unc),
     })
+}
+
+/// `b` (the numerator, unknowns np..np + b.len() of the m x m Gauss-Newton system g x = grad) plus the
+/// change the system gives it when the unknowns `keep` move by `step`: G_bb^-1 (grad_b - G_bk step). What
+/// the least-squares numerator becomes at the step, to first order (`b` unchanged where G_bb is singular).
+fn implied_numerator(
+    g: &[f64],
+    grad: &[f64],
+    m: usize,
+    keep: &[usize],
+    step: &[f64],
+    np: usize,
+    b: &[f64],
+) -> Vec<f64> {
+    let nb = b.len();
+    let gbb: Vec<f64> = (0..nb * nb)
+        .map(|q| g[(np + q / nb) * m + np + q % nb])
+        .collect();
+    let rhs: Vec<f64> = (0..nb)
+        .map(|j| {
+            let row = (np + j) * m;
+            grad[np + j]
+                - keep
+                    .iter()
+                    .zip(step)
+                    .map(|(&k, s)| g[row + k] * s)
+                    .sum::<f64>()
+        })
+        .collect();
+    match solve_spd(&gbb, &rhs, nb) {
+        Some(db) => b.iter().zip(&db).map(|(v, d)| v + d).collect(),
+        None => b.to_vec(),
+    }
 }
 
 /// Starts for the structure one real pole smaller than `fit` (n_poles = fit's - 1, same zeros): each real pole
@@ -1600,7 +1601,6 @@ mod tests {
             initial: true,
             fit_delay: false,
             nz: 0,
-            du_memo: RefCell::new(None),
         };
         // The point carries its numerator's least-squares value: along the numerator the gradient vanishes,
         // along the poles it is that of the projected cost (each evaluation re-solving the numerator).
@@ -1637,7 +1637,7 @@ mod tests {
         let dt = 0.002;
         let u = chirp(20000, dt);
         let (num, den) = ([40.0, 380.0], [1.0, 28.0, 580.0, 4000.0]);
-        let ud = delayed(&u, dt, 0.0134);
+        let ud = crate::ident::simulate::delayed(&u, dt, 0.0134);
         let y0 = simulate_tf(&num, &den, 0.0, &ud, dt, Hold::Foh).unwrap();
         let y: Vec<f64> = y0
             .iter()
@@ -1655,7 +1655,6 @@ mod tests {
             initial: true,
             fit_delay: true,
             nz: 1,
-            du_memo: RefCell::new(None),
         };
         let pt = prob
             .evaluate(Params::from_fit(&st, prob.omega0).unwrap(), st.delay)

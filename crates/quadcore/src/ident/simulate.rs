@@ -769,16 +769,8 @@ pub fn delayed(u: &[f64], dt: f64, delay: f64) -> Vec<f64> {
 /// -dt du/dt, is half a sample off from it, which at a few samples per excited period is enough to stop a
 /// fit short of its optimum.
 pub fn delayed_derivative(u: &[f64], dt: f64, delay: f64) -> Vec<f64> {
-    let whole = (delay.max(0.0) / dt).floor() as usize;
-    (0..u.len())
-        .map(|k| {
-            if k > whole {
-                u[k - whole - 1] - u[k - whole]
-            } else {
-                0.0
-            }
-        })
-        .collect()
+    let v = DelayedView::new(u, dt, delay);
+    (0..u.len()).map(|k| v.derivative_at(k)).collect()
 }
 
 /// [`delayed`], borrowing `u` when there is no delay.
@@ -786,23 +778,61 @@ fn delayed_cow(u: &[f64], dt: f64, delay: f64) -> Cow<'_, [f64]> {
     if delay <= 0.0 {
         return Cow::Borrowed(u);
     }
-    let shift = delay / dt;
-    let whole = shift.floor() as usize;
-    let frac = shift - whole as f64;
-    (0..u.len())
-        .map(|k| {
-            if k < whole + 1 {
-                if k < whole {
-                    u[0]
-                } else {
-                    u[0] * frac + u[k - whole] * (1.0 - frac)
-                }
-            } else {
-                u[k - whole] * (1.0 - frac) + u[k - whole - 1] * frac
-            }
-        })
-        .collect::<Vec<f64>>()
-        .into()
+    let v = DelayedView::new(u, dt, delay);
+    (0..u.len()).map(|k| v.at(k)).collect::<Vec<f64>>().into()
+}
+
+/// [`delayed`] and [`delayed_derivative`] one sample at a time, for the passes that read the delayed input
+/// once per sample (no copy of the record per delay).
+#[derive(Debug, Clone, Copy)]
+pub struct DelayedView<'a> {
+    u: &'a [f64],
+    whole: usize,
+    frac: f64,
+    shifted: bool,
+}
+
+impl<'a> DelayedView<'a> {
+    pub fn new(u: &'a [f64], dt: f64, delay: f64) -> Self {
+        let shift = delay.max(0.0) / dt;
+        let whole = shift.floor() as usize;
+        DelayedView {
+            u,
+            whole,
+            frac: shift - whole as f64,
+            shifted: delay > 0.0,
+        }
+    }
+
+    pub fn n_samples(&self) -> usize {
+        self.u.len()
+    }
+
+    /// Sample k of the delayed input (held at u[0] before the record starts).
+    #[inline(always)]
+    pub fn at(&self, k: usize) -> f64 {
+        let (u, w, f) = (self.u, self.whole, self.frac);
+        if !self.shifted {
+            u[k]
+        } else if k > w {
+            u[k - w] * (1.0 - f) + u[k - w - 1] * f
+        } else if k < w {
+            u[0]
+        } else {
+            u[0] * f + u[k - w] * (1.0 - f)
+        }
+    }
+
+    /// Sample k of its derivative with respect to the delay in samples.
+    #[inline(always)]
+    pub fn derivative_at(&self, k: usize) -> f64 {
+        let w = self.whole;
+        if k > w {
+            self.u[k - w - 1] - self.u[k - w]
+        } else {
+            0.0
+        }
+    }
 }
 
 /// Simulates num/den (descending powers of s) with an input delay (s) on `u` sampled every `dt` s, from rest.
