@@ -514,8 +514,11 @@ fn simulation_pass(
         for j in 0..nb {
             acc.set(j, if j < n { x[j] } else { uk - dot_n(&ma, &x, n) });
         }
-        for i in 0..nh {
-            acc.set(nb + i, if h_live { h[i] } else { 0.0 });
+        // The free responses' columns, while this block counts them.
+        if acc.counts(nb) {
+            for i in 0..nh {
+                acc.set(nb + i, if h_live { h[i] } else { 0.0 });
+            }
         }
         acc.end_sample(e, k + 1 == nn, if h_live { nl } else { nb });
         if h_live {
@@ -652,6 +655,12 @@ impl GramBlocks {
         }
     }
 
+    /// Whether the current block counts column `col` (a column it does not count need not be set).
+    #[inline(always)]
+    fn counts(&self, col: usize) -> bool {
+        col < self.live
+    }
+
     #[inline(always)]
     fn set(&mut self, col: usize, v: f64) {
         self.cols[col * GRAM_BLOCK + self.kb] = v;
@@ -760,8 +769,10 @@ fn sensitivity_pass(
         if nd == 1 {
             acc.set(mt - 1, dot_n(&mc, &w, n) + m.d * duk);
         }
-        for i in 0..nh {
-            acc.set(mt + i, if h_live { h[i] } else { 0.0 });
+        if acc.counts(mt) {
+            for i in 0..nh {
+                acc.set(mt + i, if h_live { h[i] } else { 0.0 });
+            }
         }
         acc.end_sample(r, k + 1 == nn, if h_live { mm } else { mt });
         if k + 1 < nn {
