@@ -244,10 +244,10 @@ fn downward(
 }
 
 /// `fit` of structure (np, nz), or, when it ended worse than one of the smaller structures it contains (the
-/// neighbours' optima: a local optimum of another basin, e.g. reached from the coarse stage), the fit on the
-/// whole record from those optima extended to (np, nz) as nearly exactly as the model admits, whichever is
-/// better: a row's cost never exceeds a nested smaller structure's by more than that extension's sub-sample
-/// delay.
+/// neighbours' optima: a local optimum of another basin, e.g. reached from the coarse stage) by more than
+/// [`NEST_SLACK`] residual variances, the fit on the whole record from those optima extended to (np, nz) as
+/// nearly exactly as the model admits, whichever is better: a row's cost never exceeds a nested smaller
+/// structure's by more than that slack or that extension's sub-sample delay.
 fn nested_at_least(
     fit: Result<TfFit>,
     neighbours: &[&TfFit],
@@ -261,8 +261,11 @@ fn nested_at_least(
         .iter()
         .map(|f| f.cost)
         .fold(f64::INFINITY, f64::min);
+    // Worse by more than NEST_SLACK residual variances: a refit from the nested optimum gains about what the
+    // row is above it, so a smaller excess is not worth a whole-record fit.
+    let slack = 1.0 + NEST_SLACK / record.y.len().max(1) as f64;
     let worse = match &fit {
-        Ok(f) => f.cost > floor || f.cost.is_nan(),
+        Ok(f) => f.cost > floor * slack || f.cost.is_nan(),
         Err(_) => floor.is_finite(),
     };
     if !worse {
@@ -290,6 +293,11 @@ fn nested_at_least(
         (Err(e), Err(_)) => Err(e),
     }
 }
+
+/// Residual variances (sse / N) by which a row may end above a smaller structure nested in it before
+/// [`nested_at_least`] refits it: below the resolution of the fits' own stopping rules (a variance is what a
+/// one-standard-deviation parameter change costs).
+const NEST_SLACK: f64 = 0.5;
 
 /// Levenberg-Marquardt cap and tolerance of the frequency-domain fits when they start output-error fits.
 const START_LM_ITERATIONS: usize = 30;
