@@ -1698,6 +1698,82 @@ mod tests {
         }
     }
     #[test]
+    fn the_numerator_a_step_implies_is_the_least_squares_one_to_first_order() {
+        // 3 poles, 1 zero, 13.4 ms delay, noisy: the Gauss-Newton system at a point whose numerator is off its
+        // least-squares value gives that value exactly when nothing else moves (the model is linear in the
+        // numerator), and after a step of the poles and the delay it lands much nearer the candidate's
+        // least-squares numerator than the unchanged one.
+        let dt = 0.002;
+        let u = chirp(20000, dt);
+        let (num, den) = ([40.0, 380.0], [1.0, 28.0, 580.0, 4000.0]);
+        let ud = crate::ident::simulate::delayed(&u, dt, 0.0134);
+        let y0 = simulate_tf(&num, &den, 0.0, &ud, dt, Hold::Foh).unwrap();
+        let y: Vec<f64> = y0
+            .iter()
+            .zip(noise(y0.len(), 5))
+            .map(|(a, e)| a + 0.01 * e)
+            .collect();
+        let mut st = start(&num, &[1.0, 25.0, 520.0, 3600.0], 3, 1);
+        st.delay = 0.0117;
+        let prob = Problem {
+            u: &u,
+            y: &y,
+            dt,
+            omega0: geometric_mean_magnitude(&st.poles),
+            hold: Hold::Foh,
+            initial: true,
+            fit_delay: true,
+            nz: 1,
+        };
+        let ls = prob
+            .evaluate(Params::from_fit(&st, prob.omega0).unwrap(), st.delay)
+            .unwrap();
+        let mut off = ls.clone();
+        off.params.b.iter_mut().for_each(|v| *v *= 1.3);
+        let (g, grad, _) = prob.normal(&off).unwrap();
+        let mt = prob.n_theta(3);
+        let keep = [0, 1, 2, mt - 1];
+        let b0 = implied_numerator(&g, &grad, mt, &keep, &[0.0; 4], 3, &off.params.b);
+        for (a, b) in b0.iter().zip(&ls.params.b) {
+            assert!(
+                (a - b).abs() < 1e-7 * b.abs(),
+                "{b0:?} vs {:?}",
+                ls.params.b
+            );
+        }
+        // A tenth of the Gauss-Newton step of the poles and the delay from the least-squares point (the
+        // implied numerator's error is second order in the step, the unchanged one's first order).
+        let (g, grad, _) = prob.normal(&ls).unwrap();
+        let (gr, rr) = eliminate(&g, &grad, mt, &keep).unwrap();
+        let step: Vec<f64> = solve_spd(&gr, &rr, 4)
+            .unwrap()
+            .iter()
+            .map(|v| 0.1 * v)
+            .collect();
+        let b1 = implied_numerator(&g, &grad, mt, &keep, &step, 3, &ls.params.b);
+        let mut th = ls.params.to_vec();
+        for i in 0..3 {
+            th[i] += step[i];
+        }
+        let mut q = ls.params.clone();
+        q.set_from(&th);
+        let cand = prob.evaluate(q, ls.delay + step[3] * dt).unwrap();
+        let dist = |b: &[f64]| -> f64 {
+            b.iter()
+                .zip(&cand.params.b)
+                .map(|(x, y)| (x - y).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        assert!(
+            dist(&b1) < 0.2 * dist(&ls.params.b),
+            "implied {} vs unchanged {}",
+            dist(&b1),
+            dist(&ls.params.b)
+        );
+    }
+
+    #[test]
     fn reduce_turns_each_real_pole_into_delay_with_the_dc_gain_kept() {
         // 2.5 / ((s + 2.5)(s + 50)) with 10 ms of delay.
         let fit = TfFit {
