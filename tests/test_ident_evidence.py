@@ -96,6 +96,27 @@ def test_whitened_sse_batch_matches_numpy_and_names_bad_input():
         _core.ident_whitened_sse(models, u[:-1], y, e.dt, filt)
 
 
+def test_batch_rows_keep_the_lag_products_of_their_residual():
+    # The batch keeps each row's simulation-error lag products (residual_lags=L); any filter of up to L + 1
+    # taps then gives the whitened sum of squares the residual itself gives, without simulating again.
+    e = chirp_flight(TRUTHS["2p"], seed=3, periods=1, period_s=10.0, fs=100.0)
+    u, y = centred(e)
+    _, rows = _core.ident_identify([(u, y, e.dt)], [(2, 0), (3, 1)], residual_lags=4)
+    filt = np.array([1.0, -0.6, 0.1, 0.05, -0.02])
+    for r in rows:
+        sse, count = _core.ident_lags_sse(r["residual_lags"], filt)
+        want = _core.ident_whitened_sse([(r["num"], r["den"], r["delay"])], u, y, e.dt, filt)[0]
+        assert count == want[1] and sse == pytest.approx(want[0], rel=1e-10)
+    with pytest.raises(ValueError, match="coefficients"):
+        _core.ident_lags_sse(rows[0]["residual_lags"], np.ones(6))  # more taps than lags + 1
+    sums, head, tail, n = rows[0]["residual_lags"]
+    with pytest.raises(ValueError, match="residual lags"):
+        _core.ident_lags_sse((sums, head[:-1], tail, n), [1.0])
+    # without the option the rows carry none
+    _, plain = _core.ident_identify([(u, y, e.dt)], [(2, 0)])
+    assert plain[0]["residual_lags"] is None
+
+
 def test_cross_validation_matrix_and_nominal_choice():
     flights = [chirp_flight(TRUTHS["2p"], seed=i, periods=1, period_s=20.0, fs=100.0) for i in range(3)]
     flights.append(chirp_flight(TRUTHS["3p"], seed=5, periods=1, period_s=20.0, fs=100.0))

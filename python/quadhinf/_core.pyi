@@ -59,6 +59,9 @@ class TfFit(TypedDict):
     reason: str
     uncertainty: object  # parameter uncertainty of the fit
 
+# (lag sums, head, tail, samples) of a residual: see ident_lags_sse
+ResidualLags = tuple[list[float], list[float], list[float], int]
+
 class _FitRowBase(TypedDict):
     index: int
     n_poles: int
@@ -67,6 +70,10 @@ class _FitRowBase(TypedDict):
     fit_percent: float  # NaN without a record or when the simulation failed
     fit_percent_error: str | None
     frf_error: float
+    # (lag sums 0..=L, first L and last L samples, length) of the simulation error, with residual_lags = L > 0
+    # and a record; None otherwise or when the model cannot be simulated
+    residual_lags: ResidualLags | None
+
 
 class FitRow(_FitRowBase, total=False):
     # present when ``error`` is None (the keys of TfFit)
@@ -286,6 +293,7 @@ def ident_identify(
     tolerance: float = 1e-9,
     refine_time: int = 0,
     refine_delay: bool = False,
+    residual_lags: int = 0,
 ) -> tuple[list[Frf], list[FitRow]]: ...
 def ident_fit_batch(
     items: Sequence[tuple[Array, Array, Array, Array, Record | None, float]],
@@ -298,6 +306,7 @@ def ident_fit_batch(
     tolerance: float = 1e-9,
     refine_time: int = 0,
     refine_delay: bool = False,
+    residual_lags: int = 0,
 ) -> list[FitRow]: ...
 def ident_simulate_tf(
     num: Array, den: Array, u: Array, dt: float, *, delay: float = 0.0, hold: Hold = "foh"
@@ -334,6 +343,7 @@ def ident_whitened_sse(
     hold: Hold = "foh",
     estimate_initial: bool = True,
 ) -> list[tuple[float, int] | None]: ...
+def ident_lags_sse(lags: ResidualLags, filt: Array) -> tuple[float, int]: ...
 def ident_estimate_delay(
     u: Array, y: Array, dt: float, *, decimate: int = 1, max_lag: int = 50, ar_order: int = 10
 ) -> DelayEstimate: ...

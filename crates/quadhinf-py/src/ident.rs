@@ -90,6 +90,13 @@ fn row_dict<'py>(py: Python<'py>, r: &FitRow) -> PyResult<Bound<'py, PyDict>> {
         }
     }
     d.set_item("frf_error", r.frf_error)?;
+    match &r.residual {
+        Some(Ok(l)) => d.set_item(
+            "residual_lags",
+            (l.sums.clone(), l.head.clone(), l.tail.clone(), l.n),
+        )?,
+        _ => d.set_item("residual_lags", py.None())?,
+    }
     Ok(d)
 }
 
@@ -129,6 +136,7 @@ fn fit_options(
         delay,
         refine_time,
         refine_delay,
+        residual_lags: 0,
         cancel: None,
     })
 }
@@ -262,7 +270,8 @@ fn structures_checked(structures: &[(usize, usize)]) -> PyResult<Vec<(usize, usi
 #[pyfunction]
 #[pyo3(name = "ident_identify")]
 #[pyo3(signature = (records, structures, *, frf_options=None, delays=None, hold=Wrap(Hold::Foh), estimate_initial=true,
-                    vf_iterations=30, lm_iterations=100, tolerance=1e-9, refine_time=0, refine_delay=false))]
+                    vf_iterations=30, lm_iterations=100, tolerance=1e-9, refine_time=0, refine_delay=false,
+                    residual_lags=0))]
 #[allow(clippy::too_many_arguments)]
 fn identify<'py>(
     py: Python<'py>,
@@ -277,6 +286,7 @@ fn identify<'py>(
     tolerance: f64,
     refine_time: usize,
     refine_delay: bool,
+    residual_lags: usize,
 ) -> PyResult<(Bound<'py, PyList>, Bound<'py, PyList>)> {
     let recs: Vec<Record> = records.into_iter().map(record_of).collect();
     let structs = structures_checked(&structures)?;
@@ -322,6 +332,7 @@ fn identify<'py>(
         refine_time,
         refine_delay,
     )?;
+    fit.residual_lags = residual_lags;
     let sim = sim_options(hold, estimate_initial);
     let (frfs, rows) = cancellable_batch(py, &mut fit, |f| {
         ident::identify(&recs, &fopts, &delays, &structs, f, &sim)
@@ -347,7 +358,7 @@ type ItemArg = (
 #[pyfunction]
 #[pyo3(name = "ident_fit_batch")]
 #[pyo3(signature = (items, structures, *, hold=Wrap(Hold::Foh), estimate_initial=true, vf_iterations=30,
-                    lm_iterations=100, tolerance=1e-9, refine_time=0, refine_delay=false))]
+                    lm_iterations=100, tolerance=1e-9, refine_time=0, refine_delay=false, residual_lags=0))]
 #[allow(clippy::too_many_arguments)]
 fn fit_batch<'py>(
     py: Python<'py>,
@@ -360,6 +371,7 @@ fn fit_batch<'py>(
     tolerance: f64,
     refine_time: usize,
     refine_delay: bool,
+    residual_lags: usize,
 ) -> PyResult<Bound<'py, PyList>> {
     let structs = structures_checked(&structures)?;
     let mut its = Vec::with_capacity(items.len());
@@ -380,6 +392,7 @@ fn fit_batch<'py>(
         refine_time,
         refine_delay,
     )?;
+    fit.residual_lags = residual_lags;
     let sim = sim_options(hold, estimate_initial);
     let rows = cancellable_batch(py, &mut fit, |f| ident::fit_batch(&its, &structs, f, &sim))?;
     row_list(py, &rows)
@@ -477,6 +490,25 @@ fn whitened_sse<'py>(
     Ok(out.into_iter().map(|r| r.ok()).collect())
 }
 
+/// (sum of squares, count) of a residual through the FIR `filt` from the residual's lag products (a batch
+/// row's `residual_lags`: sums, head, tail, length), as `ident_whitened_sse` computes it from the residual.
+#[pyfunction]
+#[pyo3(name = "ident_lags_sse")]
+#[allow(clippy::type_complexity)]
+fn lags_sse(
+    lags: (Wrap<Vec<f64>>, Wrap<Vec<f64>>, Wrap<Vec<f64>>, usize),
+    filt: Wrap<Vec<f64>>,
+) -> PyResult<(f64, usize)> {
+    let (Wrap(sums), Wrap(head), Wrap(tail), n) = lags;
+    let r = ident::ResidualLags {
+        sums,
+        head,
+        tail,
+        n,
+    };
+    ident::lags_sse(&r, &filt).map_err(to_py)
+}
+
 /// Correlation-analysis delay estimate.
 #[pyfunction]
 #[pyo3(name = "ident_estimate_delay")]
@@ -549,6 +581,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fit_percent, m)?)?;
     m.add_function(wrap_pyfunction!(residual, m)?)?;
     m.add_function(wrap_pyfunction!(whitened_sse, m)?)?;
+    m.add_function(wrap_pyfunction!(lags_sse, m)?)?;
     m.add_function(wrap_pyfunction!(estimate_delay, m)?)?;
     Ok(())
 }

@@ -157,7 +157,8 @@ def centred(experiment: Experiment) -> tuple[np.ndarray, np.ndarray]:
 def _row_fields(raw: dict) -> dict:
     """A core row as the fields of :class:`FitRow` (criteria still to add)."""
     nan = float("nan")
-    out = dict(index=raw["index"], n_poles=raw["n_poles"], n_zeros=raw["n_zeros"], status=_status(raw))
+    out = dict(index=raw["index"], n_poles=raw["n_poles"], n_zeros=raw["n_zeros"], status=_status(raw),
+               _lags=raw.get("residual_lags"))
     if raw.get("error"):
         out.update(_coefficients=None, fit_percent=nan, frf_error=nan, stable=False, rhp_zeros=0,
                    poles=np.array([], complex), zeros=np.array([], complex), delay=0.0, converged=False,
@@ -333,17 +334,16 @@ def _add_criteria(rows: list[dict], frfs: Sequence[FRF], delay_estimated: bool, 
         e_ref = None if ref is None else _residual(ref, frfs[i].experiment, hold)
         if e_ref is not None:
             n_eff, filt = effective_samples(e_ref), noise_model(e_ref)
-            with_model = [r for r in item_rows if _has_model(r)]
-            # every row's residual through the filter in one parallel core call (None: not simulable)
-            ws = _core.ident_whitened_sse([(*r["_coefficients"], r["delay"]) for r in with_model],
-                                          *centred(frfs[i].experiment), frfs[i].experiment.dt, filt, hold=hold)
-            for r, w in zip(with_model, ws, strict=True):
-                white[id(r)] = w if w is not None else (float("nan"), n)
+            # every row's residual through the filter, from the lag products the batch kept of it (None: not
+            # simulable)
             for r in item_rows:
-                white.setdefault(id(r), (float("nan"), n))
+                lags = r.get("_lags")
+                white[id(r)] = (_core.ident_lags_sse(lags, filt) if _has_model(r) and lags is not None
+                                else (float("nan"), n))
         elif kind == "time":
             n_eff = float("nan")
         for r in item_rows:
+            r.pop("_lags", None)
             _set_criteria(r, r.pop("_sse"), n, n_eff, delay_estimated, white.get(id(r)))
 
     # Items are independent, and their heavy parts (the core's filtered residuals, numpy's FFTs) release the
@@ -646,7 +646,8 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
         fopts = [_options(fmin_hz, fmax_hz, None, e.dt) for e in items]
         try:
             raw_frfs, raw_rows = _core.ident_identify(records, structs, frf_options=fopts, delays=delays, hold=hold,
-                                                      refine_time=refine_time, refine_delay=refine_delay)
+                                                      refine_time=refine_time, refine_delay=refine_delay,
+                                                      residual_lags=NOISE_MODEL_MAX_ORDER)
         except ValueError as exc:
             raise ValueError(f"data: {exc}") from None
         frfs = [_from_core(d, e) for d, e in zip(raw_frfs, items, strict=True)]
@@ -665,7 +666,8 @@ def fit_tf(data, *, poles: Iterable[int] | int = range(2, 6), zeros: Iterable[in
             [(f.omega, f.response.real.copy(), f.response.imag.copy(), f.weights(),
               None if f.experiment is None else (*centred(f.experiment), f.experiment.dt), d)
              for f, d in zip(frfs, delays, strict=True)],
-            structs, hold=hold, refine_time=refine_time, refine_delay=refine_delay)
+            structs, hold=hold, refine_time=refine_time, refine_delay=refine_delay,
+            residual_lags=NOISE_MODEL_MAX_ORDER)
     _check_enough(frfs, structs)
     fields_ = [_row_fields(r) for r in raw_rows]
     _add_criteria(fields_, frfs, refine_delay, hold)

@@ -4,7 +4,7 @@
 use super::fitting::{FitData, FitOptions, TfFit};
 use super::frf::{estimate_frf, Frf, FrfOptions};
 use super::output_error::{extend, fit_output_error, reduce, start_cost, OeOptions};
-use super::simulate::{fit_percents, SimOptions};
+use super::simulate::{fit_percents, residual, residual_lags, ResidualLags, SimOptions};
 use crate::error::{invalid, QuadError, Result};
 use nalgebra::Complex;
 use rayon::prelude::*;
@@ -55,6 +55,9 @@ pub struct FitRow {
     pub fit_percent: Option<Result<f64>>,
     /// Weighted RMS error relative to the data, sqrt(sum w^2 |G - H|^2 / sum w^2 |H|^2) (NaN when the fit failed).
     pub frf_error: f64,
+    /// The simulation error's lag products on the item's record (with `FitOptions::residual_lags` > 0), or why
+    /// the model cannot be simulated.
+    pub residual: Option<Result<ResidualLags>>,
 }
 
 /// Every structure (n_poles, n_zeros) with n_zeros <= n_poles from the given ranges.
@@ -362,6 +365,7 @@ fn fit_and_judge(
                 fit: Err(QuadError::Interrupted),
                 fit_percent: None,
                 frf_error: f64::NAN,
+                residual: None,
             })
             .collect();
     }
@@ -388,10 +392,23 @@ fn fit_and_judge(
             fps[k] = Some(v);
         }
     }
+    // The simulation errors' lag products, for criteria on the whitened error (one parallel task per row).
+    let residuals: Vec<Option<Result<ResidualLags>>> = fits
+        .par_iter()
+        .with_max_len(1)
+        .map(|res| {
+            let (r, f) = (record?, res.as_ref().ok()?);
+            (fit.residual_lags > 0).then(|| {
+                residual(&f.num, &f.den, f.delay, &r.u, &r.y, r.dt, sim)
+                    .map(|e| residual_lags(&e, fit.residual_lags))
+            })
+        })
+        .collect();
     fits.into_iter()
         .zip(fps)
+        .zip(residuals)
         .zip(structs)
-        .map(|((res, fp), &(np, nz))| {
+        .map(|(((res, fp), resid), &(np, nz))| {
             let frf_error = res.as_ref().map(|f| frf_error(item, f)).unwrap_or(f64::NAN);
             FitRow {
                 item: index,
@@ -400,6 +417,7 @@ fn fit_and_judge(
                 fit: res,
                 fit_percent: fp,
                 frf_error,
+                residual: resid,
             }
         })
         .collect()

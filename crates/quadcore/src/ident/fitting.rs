@@ -34,6 +34,9 @@ pub struct FitOptions {
     pub refine_time: usize,
     /// Estimate the input delay in the time-domain refinement.
     pub refine_delay: bool,
+    /// In batch fits with a record, keep each row's simulation-error lag products up to this lag
+    /// ([`crate::ident::simulate::ResidualLags`], for whitened criteria); 0 = none.
+    pub residual_lags: usize,
     /// Set by another thread (Ctrl-C in the binding) to stop a batch: fits not yet started fail with
     /// `QuadError::Interrupted`.
     pub cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
@@ -57,6 +60,7 @@ impl Default for FitOptions {
             delay: 0.0,
             refine_time: 0,
             refine_delay: false,
+            residual_lags: 0,
             cancel: None,
         }
     }

@@ -16,5 +16,6 @@ pub use fitting::{fit_frequency_response, FitData, FitOptions, TfFit};
 pub use frf::{estimate_frf, Averaging, Frf, FrfOptions};
 pub use output_error::{fit_output_error, OeOptions, Uncertainty};
 pub use simulate::{
-    discretize, fit_percent, residual, simulate_tf, whitened_sse, Hold, SimOptions,
+    discretize, fit_percent, lags_sse, residual, residual_lags, simulate_tf, whitened_sse, Hold,
+    ResidualLags, SimOptions,
 };

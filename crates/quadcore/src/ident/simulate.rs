@@ -955,42 +955,110 @@ pub fn whitened_sse(
         .with_max_len(1)
         .map(|(num, den, delay)| {
             let e = residual(num, den, *delay, u, y, dt, opts)?;
-            Ok(fir_sse(&e, filt))
+            lags_sse(&residual_lags(&e, filt.len() - 1), filt)
         })
         .collect())
 }
 
-/// (sum of squares, count) of `e` through the FIR `filt` (the samples with a full history).
-fn fir_sse(e: &[f64], filt: &[f64]) -> (f64, usize) {
-    if filt.len() <= 1 {
-        return (e.iter().map(|v| v * v).sum(), e.len());
+/// What the whitened sum of squares of a residual needs for every FIR filter of up to `lags` + 1 taps: its lag
+/// products and its first and last `lags` samples (a batch keeps these instead of the residual).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResidualLags {
+    /// sum_m e_m e_{m+l}, l = 0..=lags.
+    pub sums: Vec<f64>,
+    pub head: Vec<f64>,
+    pub tail: Vec<f64>,
+    /// Samples of the residual.
+    pub n: usize,
+}
+
+/// The [`ResidualLags`] of `e` up to lag `lags` (at most its length - 1).
+pub fn residual_lags(e: &[f64], lags: usize) -> ResidualLags {
+    let n = e.len();
+    let lags = lags.min(n.saturating_sub(1));
+    let sums = (0..=lags)
+        .map(|l| {
+            // Four partial sums: independent chains for the vector unit.
+            let (a, b) = (&e[..n - l], &e[l..]);
+            let mut acc = [0.0f64; 4];
+            let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+            let (ra, rb) = (ca.remainder(), cb.remainder());
+            for (x, y) in ca.zip(cb) {
+                for q in 0..4 {
+                    acc[q] += x[q] * y[q];
+                }
+            }
+            let tail: f64 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
+            (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+        })
+        .collect();
+    let k = lags.min(n);
+    ResidualLags {
+        sums,
+        head: e[..k].to_vec(),
+        tail: e[n - k..].to_vec(),
+        n,
+    }
+}
+
+/// (sum of squares, count) of the residual `r` describes through the FIR `filt`, over the samples with a full
+/// history: f' S f with S_ij = sum_{k=p}^{N-1} e_{k-i} e_{k-j} (p = taps - 1), each the lag product less the
+/// ends outside the window. An error when the filter has more taps than `r` holds lags for.
+pub fn lags_sse(r: &ResidualLags, filt: &[f64]) -> Result<(f64, usize)> {
+    check_finite("filt", filt)?;
+    if filt.is_empty() {
+        return invalid("filt must hold at least one coefficient");
+    }
+    // The shape `residual_lags` gives (checked: the lags may come from outside).
+    if r.sums.is_empty()
+        || r.head.len() + 1 != r.sums.len()
+        || r.tail.len() != r.head.len()
+        || r.sums.len() > r.n
+    {
+        return invalid(format!(
+            "residual lags need lag sums 0..=L, L head and L tail samples and at least L + 1 samples; got {} sums, \
+             {} head, {} tail, {} samples",
+            r.sums.len(),
+            r.head.len(),
+            r.tail.len(),
+            r.n
+        ));
     }
     let p = filt.len() - 1;
-    // Four outputs at a time (each summed over the taps in the same order): the taps' sum is a chain of
-    // dependent additions, four independent chains fill the vector unit.
+    if p + 1 > r.sums.len() || p >= r.n {
+        return invalid(format!(
+            "filt has {} coefficients; the residual's lags allow {}",
+            filt.len(),
+            r.sums.len()
+        ));
+    }
+    let n = r.n;
+    let at = |m: usize| -> f64 {
+        if m < r.head.len() {
+            r.head[m]
+        } else {
+            r.tail[m + r.tail.len() - n]
+        }
+    };
     let mut ss = 0.0;
-    let mut k = p;
-    while k + 4 <= e.len() {
-        let mut w = [0.0f64; 4];
-        for (i, c) in filt.iter().enumerate() {
-            let src = &e[k - i..k - i + 4];
-            for l in 0..4 {
-                w[l] += c * src[l];
+    for i in 0..=p {
+        for j in i..=p {
+            let lag = j - i;
+            let mut s = r.sums[lag];
+            for m in 0..p - j {
+                s -= at(m) * at(m + lag);
             }
+            for m in n - j..n - lag {
+                s -= at(m) * at(m + lag);
+            }
+            ss += if i == j {
+                filt[i] * filt[i] * s
+            } else {
+                2.0 * filt[i] * filt[j] * s
+            };
         }
-        for v in w {
-            ss += v * v;
-        }
-        k += 4;
     }
-    for k in k..e.len() {
-        let mut w = 0.0;
-        for (i, c) in filt.iter().enumerate() {
-            w += c * e[k - i];
-        }
-        ss += w * w;
-    }
-    (ss, e.len() - p)
+    Ok((ss, n - p))
 }
 
 /// The fit percent 100 (1 - |y - y_hat| / |y - mean(y)|) of the model simulated on `u` against `y`, with the
@@ -1085,6 +1153,43 @@ mod tests {
         assert!(whitened_sse(&models, &u, &y, dt, &opts, &[]).is_err());
         assert!(whitened_sse(&models, &u, &y, dt, &opts, &[1.0, f64::NAN]).is_err());
         assert!(whitened_sse(&models, &u, &y, dt, &opts, &vec![1.0; 401]).is_err());
+    }
+
+    #[test]
+    fn lag_products_give_every_filters_whitened_sum_of_squares() {
+        // A coloured residual, filters of 1..=6 taps, a record long against the filter and one shorter than
+        // twice the lags (head and tail overlap): the quadratic form equals the direct filtering.
+        for n in [5000usize, 9] {
+            let mut e = vec![0.0; n];
+            let mut a = 0.3;
+            for (k, v) in e.iter_mut().enumerate() {
+                a = 0.8 * a + ((k * 7919 % 1013) as f64 / 1013.0 - 0.5);
+                *v = a;
+            }
+            let lags = residual_lags(&e, 5);
+            for taps in 1..=6usize.min(n) {
+                let filt: Vec<f64> = (0..taps)
+                    .map(|i| if i == 0 { 1.0 } else { -0.7 / i as f64 })
+                    .collect();
+                let p = taps - 1;
+                let want: f64 = (p..n)
+                    .map(|k| (0..taps).map(|i| filt[i] * e[k - i]).sum::<f64>().powi(2))
+                    .sum();
+                let (ss, count) = lags_sse(&lags, &filt).unwrap();
+                assert_eq!(count, n - p);
+                assert!(
+                    (ss / want - 1.0).abs() < 1e-11,
+                    "n {n} taps {taps}: {ss} vs {want}"
+                );
+            }
+        }
+        let lags = residual_lags(&[1.0, 2.0, 3.0, 4.0], 2);
+        assert!(lags_sse(&lags, &[1.0, 0.5, 0.2, 0.1]).is_err());
+        assert!(lags_sse(&lags, &[]).is_err());
+        assert!(lags_sse(&lags, &[1.0, f64::NAN]).is_err());
+        let mut bad = lags.clone();
+        bad.head.pop();
+        assert!(lags_sse(&bad, &[1.0]).is_err());
     }
 
     #[test]
