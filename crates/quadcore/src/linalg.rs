@@ -379,6 +379,26 @@ pub fn expm(a: &DMatrix<f64>) -> Result<DMatrix<f64>> {
     Ok(r)
 }
 
+/// Dot product in four interleaved partial sums (a fixed order: the same data give the same bits on every
+/// machine and thread count; four independent chains fill the vector unit).
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+pub fn dot4(a: &[f64], b: &[f64]) -> f64 {
+    let mut s = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..4 {
+            s[l] += x[l] * y[l];
+        }
+    }
+    let mut tail = 0.0;
+    for (x, y) in ra.iter().zip(rb) {
+        tail += x * y;
+    }
+    (s[0] + s[1]) + (s[2] + s[3]) + tail
+}
+
 /// Runs `kernel` compiled for AVX2 when the CPU has it, else as compiled for the baseline target: the one place
 /// that picks the SIMD variant. `kernel` should be an `#[inline(always)]` closure over an `#[inline(always)]`
 /// function, so that its body is inlined into (and vectorised for) the AVX2-enabled frame: left to the inliner, a

@@ -21,6 +21,7 @@
 use super::fitting::{roots_ascending, Params, TfFit};
 use super::simulate::{discretize_matrices, DelayedView, Hold, SimOptions};
 use crate::error::{check_record, invalid, QuadError, Result};
+use crate::linalg::dot4;
 use nalgebra::{Complex, DMatrix};
 
 type C = Complex<f64>;
@@ -588,25 +589,6 @@ fn matvec_n(phi: &[f64], x: &[f64], y: &mut [f64], n: usize) {
     }
 }
 
-/// Dot product over one block in four interleaved partial sums (a fixed order: the same data give the same
-/// bits on every machine and thread count).
-#[inline(always)]
-fn block_dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut s = [0.0f64; 4];
-    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for l in 0..4 {
-            s[l] += x[l] * y[l];
-        }
-    }
-    let mut tail = 0.0;
-    for (x, y) in ra.iter().zip(rb) {
-        tail += x * y;
-    }
-    (s[0] + s[1]) + (s[2] + s[3]) + tail
-}
-
 /// Upper triangle of the Gram matrix and the gradient from one block of `len` samples of the `live`
 /// Jacobian columns (`cols` holds column i at i * GRAM_BLOCK).
 #[inline(always)]
@@ -622,9 +604,9 @@ fn flush_block(
     let rb = &r[..len];
     for i in 0..live {
         let ci = &cols[i * GRAM_BLOCK..i * GRAM_BLOCK + len];
-        grad[i] += block_dot(ci, rb);
+        grad[i] += dot4(ci, rb);
         for j in i..live {
-            gram[i * mm + j] += block_dot(ci, &cols[j * GRAM_BLOCK..j * GRAM_BLOCK + len]);
+            gram[i * mm + j] += dot4(ci, &cols[j * GRAM_BLOCK..j * GRAM_BLOCK + len]);
         }
     }
 }
@@ -1641,32 +1623,49 @@ mod tests {
             );
         }
     }
+    /// 3 poles, 1 zero (num, den), seen through a 13.4 ms delay on a 40 s chirp at 500 Hz.
+    const DELAYED_TRUTH: ([f64; 2], [f64; 4]) = ([40.0, 380.0], [1.0, 28.0, 580.0, 4000.0]);
+
+    /// The output-error problem of `st`'s structure (one zero) on (u, y) of [`delayed_truth_record`], with the
+    /// initial condition and the delay estimated.
+    fn delay_problem<'a>(u: &'a [f64], y: &'a [f64], st: &TfFit) -> Problem<'a> {
+        Problem {
+            u,
+            y,
+            dt: 0.002,
+            omega0: geometric_mean_magnitude(&st.poles),
+            hold: Hold::Foh,
+            initial: true,
+            fit_delay: true,
+            nz: st.n_zeros,
+        }
+    }
+
+    /// (u, y) of [`DELAYED_TRUTH`] with 1 % noise of seed `seed`.
+    fn delayed_truth_record(seed: u64) -> (Vec<f64>, Vec<f64>) {
+        let dt = 0.002;
+        let u = chirp(20000, dt);
+        let (num, den) = DELAYED_TRUTH;
+        let ud = crate::ident::simulate::delayed(&u, dt, 0.0134);
+        let y0 = simulate_tf(&num, &den, 0.0, &ud, dt, Hold::Foh).unwrap();
+        let y = y0
+            .iter()
+            .zip(noise(y0.len(), seed))
+            .map(|(a, e)| a + 0.01 * e)
+            .collect();
+        (u, y)
+    }
+
     #[test]
     fn projected_gradient_with_a_zero_and_the_delay_matches_central_differences() {
         // 3 poles, 1 zero, 13.4 ms delay; the point is off the optimum in poles and delay, and the numerator
         // and initial condition are re-solved at every evaluation (variable projection).
         let dt = 0.002;
-        let u = chirp(20000, dt);
-        let (num, den) = ([40.0, 380.0], [1.0, 28.0, 580.0, 4000.0]);
-        let ud = crate::ident::simulate::delayed(&u, dt, 0.0134);
-        let y0 = simulate_tf(&num, &den, 0.0, &ud, dt, Hold::Foh).unwrap();
-        let y: Vec<f64> = y0
-            .iter()
-            .zip(noise(y0.len(), 3))
-            .map(|(a, e)| a + 0.01 * e)
-            .collect();
+        let (num, den) = DELAYED_TRUTH;
+        let (u, y) = delayed_truth_record(3);
         let mut st = start(&num, &den, 3, 1);
         st.delay = 0.0117;
-        let prob = Problem {
-            u: &u,
-            y: &y,
-            dt,
-            omega0: geometric_mean_magnitude(&st.poles),
-            hold: Hold::Foh,
-            initial: true,
-            fit_delay: true,
-            nz: 1,
-        };
+        let prob = delay_problem(&u, &y, &st);
         let pt = prob
             .evaluate(Params::from_fit(&st, prob.omega0).unwrap(), st.delay)
             .unwrap();
@@ -1704,27 +1703,11 @@ mod tests {
         // numerator), and after a step of the poles and the delay it lands much nearer the candidate's
         // least-squares numerator than the unchanged one.
         let dt = 0.002;
-        let u = chirp(20000, dt);
-        let (num, den) = ([40.0, 380.0], [1.0, 28.0, 580.0, 4000.0]);
-        let ud = crate::ident::simulate::delayed(&u, dt, 0.0134);
-        let y0 = simulate_tf(&num, &den, 0.0, &ud, dt, Hold::Foh).unwrap();
-        let y: Vec<f64> = y0
-            .iter()
-            .zip(noise(y0.len(), 5))
-            .map(|(a, e)| a + 0.01 * e)
-            .collect();
+        let (num, _) = DELAYED_TRUTH;
+        let (u, y) = delayed_truth_record(5);
         let mut st = start(&num, &[1.0, 25.0, 520.0, 3600.0], 3, 1);
         st.delay = 0.0117;
-        let prob = Problem {
-            u: &u,
-            y: &y,
-            dt,
-            omega0: geometric_mean_magnitude(&st.poles),
-            hold: Hold::Foh,
-            initial: true,
-            fit_delay: true,
-            nz: 1,
-        };
+        let prob = delay_problem(&u, &y, &st);
         let ls = prob
             .evaluate(Params::from_fit(&st, prob.omega0).unwrap(), st.delay)
             .unwrap();

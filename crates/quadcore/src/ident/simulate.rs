@@ -977,20 +977,7 @@ pub fn residual_lags(e: &[f64], lags: usize) -> ResidualLags {
     let n = e.len();
     let lags = lags.min(n.saturating_sub(1));
     let sums = (0..=lags)
-        .map(|l| {
-            // Four partial sums: independent chains for the vector unit.
-            let (a, b) = (&e[..n - l], &e[l..]);
-            let mut acc = [0.0f64; 4];
-            let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-            let (ra, rb) = (ca.remainder(), cb.remainder());
-            for (x, y) in ca.zip(cb) {
-                for q in 0..4 {
-                    acc[q] += x[q] * y[q];
-                }
-            }
-            let tail: f64 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
-            (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
-        })
+        .map(|l| crate::linalg::dot4(&e[..n - l], &e[l..]))
         .collect();
     let k = lags.min(n);
     ResidualLags {
