@@ -112,9 +112,11 @@ def test_batch_rows_keep_the_lag_products_of_their_residual():
     sums, head, tail, n = rows[0]["residual_lags"]
     with pytest.raises(ValueError, match="residual lags"):
         _core.ident_lags_sse((sums, head[:-1], tail, n), [1.0])
-    # without the option the rows carry none
+    # without the option the rows carry none; a lag count past the bound is refused before any work
     _, plain = _core.ident_identify([(u, y, e.dt)], [(2, 0)])
     assert plain[0]["residual_lags"] is None
+    with pytest.raises(ValueError, match="residual_lags"):
+        _core.ident_identify([(u, y, e.dt)], [(2, 0)], residual_lags=10**9)
 
 
 def test_cross_validation_matrix_and_nominal_choice():

@@ -123,10 +123,17 @@ fn fit_options(
     delay: f64,
     refine_time: usize,
     refine_delay: bool,
+    residual_lags: usize,
 ) -> PyResult<FitOptions> {
     if !(tolerance.is_finite() && tolerance > 0.0) {
         return Err(PyValueError::new_err(format!(
             "tolerance must be positive, got {tolerance}"
+        )));
+    }
+    // Each lag costs a pass over the record per row: bounded before any work.
+    if residual_lags > MAX_RESIDUAL_LAGS {
+        return Err(PyValueError::new_err(format!(
+            "residual_lags must be at most {MAX_RESIDUAL_LAGS}, got {residual_lags}"
         )));
     }
     Ok(FitOptions {
@@ -136,10 +143,13 @@ fn fit_options(
         delay,
         refine_time,
         refine_delay,
-        residual_lags: 0,
+        residual_lags,
         cancel: None,
     })
 }
+
+/// Most residual lags a batch keeps per row (the whitened criteria's noise models have order 20 at most).
+const MAX_RESIDUAL_LAGS: usize = 1000;
 
 /// Runs a parallel batch `job` with the GIL released on a helper thread while this (the main) thread checks for
 /// Ctrl-C every 50 ms, with the same check as the Monte-Carlo's batches and flight.rs's `interruptible` (which
@@ -233,7 +243,7 @@ fn fit_frequency_response<'py>(
     tolerance: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let h = complex_from_parts(&re, &im)?;
-    let opts = fit_options(vf_iterations, lm_iterations, tolerance, delay, 0, false)?;
+    let opts = fit_options(vf_iterations, lm_iterations, tolerance, delay, 0, false, 0)?;
     let f = py
         .allow_threads(|| {
             ident::fit_frequency_response(&omega, &h, &weights, n_poles, n_zeros, &opts)
@@ -331,8 +341,8 @@ fn identify<'py>(
         0.0,
         refine_time,
         refine_delay,
+        residual_lags,
     )?;
-    fit.residual_lags = residual_lags;
     let sim = sim_options(hold, estimate_initial);
     let (frfs, rows) = cancellable_batch(py, &mut fit, |f| {
         ident::identify(&recs, &fopts, &delays, &structs, f, &sim)
@@ -391,8 +401,8 @@ fn fit_batch<'py>(
         0.0,
         refine_time,
         refine_delay,
+        residual_lags,
     )?;
-    fit.residual_lags = residual_lags;
     let sim = sim_options(hold, estimate_initial);
     let rows = cancellable_batch(py, &mut fit, |f| ident::fit_batch(&its, &structs, f, &sim))?;
     row_list(py, &rows)

@@ -346,8 +346,8 @@ def _add_criteria(rows: list[dict], frfs: Sequence[FRF], delay_estimated: bool, 
             r.pop("_lags", None)
             _set_criteria(r, r.pop("_sse"), n, n_eff, delay_estimated, white.get(id(r)))
 
-    # Items are independent, and their heavy parts (the core's filtered residuals, numpy's FFTs) release the
-    # GIL: one thread per CPU overlaps them.
+    # Items are independent, and their heavy parts (the reference row's simulation in the core, numpy's FFTs)
+    # release the GIL: one thread per CPU overlaps them.
     with ThreadPoolExecutor(max_workers=max(1, min(len(by_item), os.cpu_count() or 1))) as pool:
         list(pool.map(lambda kv: item_criteria(*kv), by_item.items()))
 

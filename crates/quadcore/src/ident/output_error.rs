@@ -1213,7 +1213,8 @@ fn lm_fit(
             reason = "output-error fit: the numerator is not determined by the record".into();
             break;
         };
-        last = Some(g_full.clone());
+        // Kept for the covariance; the steps read it there.
+        let g_full: &[f64] = last.insert(g_full);
         let theta0 = {
             let mut v = pt.params.to_vec();
             v.truncate(np);
@@ -1286,7 +1287,7 @@ fn lm_fit(
             let mut q = pt.params.clone();
             // The numerator the step implies, the candidate's least-squares one to first order: its
             // evaluation then settles in one simulation.
-            let b = implied_numerator(&g_full, &grad_full, mt, &keep, &step, np, &pt.params.b);
+            let b = implied_numerator(g_full, &grad_full, mt, &keep, &step, np, &pt.params.b);
             let full: Vec<f64> = cand[..np].iter().chain(&b).copied().collect();
             q.set_from(&full);
             let delay = if prob.fit_delay {
