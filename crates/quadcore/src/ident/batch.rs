@@ -4,7 +4,9 @@
 use super::fitting::{FitData, FitOptions, TfFit};
 use super::frf::{estimate_frf, Frf, FrfOptions};
 use super::output_error::{extend, fit_output_error, reduce, start_cost, OeOptions};
-use super::simulate::{fit_percents, residual, residual_lags, ResidualLags, SimOptions};
+use super::simulate::{
+    fit_percents, output_variation, percent_of, residual_lags_of, ResidualLags, SimOptions,
+};
 use crate::error::{invalid, QuadError, Result};
 use nalgebra::Complex;
 use rayon::prelude::*;
@@ -381,29 +383,50 @@ fn fit_and_judge(
         fits = output_error_fits(fits, structs, r, fit, sim, coarse_decimation(item, r.dt));
     }
     let mut fps: Vec<Option<Result<f64>>> = vec![None; fits.len()];
-    if let Some(r) = record {
-        let ok: Vec<usize> = (0..fits.len()).filter(|&k| fits[k].is_ok()).collect();
-        let models: Vec<(&[f64], &[f64], f64)> = ok
-            .iter()
-            .filter_map(|&k| fits[k].as_ref().ok())
-            .map(|f| (f.num.as_slice(), f.den.as_slice(), f.delay))
-            .collect();
-        for (&k, v) in ok.iter().zip(fit_percents(&models, &r.u, &r.y, r.dt, sim)) {
-            fps[k] = Some(v);
-        }
-    }
-    // The simulation errors' lag products, for criteria on the whitened error (one parallel task per row).
+    // With the lag products asked for, each row's simulation error is computed once (one parallel task per
+    // row) and its fit percent is its lag-0 sum; else the fit percents of all rows in one pass.
+    let keep_lags = record.is_some() && fit.residual_lags > 0;
     let residuals: Vec<Option<Result<ResidualLags>>> = fits
         .par_iter()
         .with_max_len(1)
         .map(|res| {
             let (r, f) = (record?, res.as_ref().ok()?);
-            (fit.residual_lags > 0).then(|| {
-                residual(&f.num, &f.den, f.delay, &r.u, &r.y, r.dt, sim)
-                    .map(|e| residual_lags(&e, fit.residual_lags))
+            keep_lags.then(|| {
+                residual_lags_of(
+                    &f.num,
+                    &f.den,
+                    f.delay,
+                    &r.u,
+                    &r.y,
+                    r.dt,
+                    sim,
+                    fit.residual_lags,
+                )
             })
         })
         .collect();
+    if let Some(r) = record {
+        let ok: Vec<usize> = (0..fits.len()).filter(|&k| fits[k].is_ok()).collect();
+        if keep_lags {
+            let variation = output_variation(&r.y);
+            for &k in &ok {
+                fps[k] = Some(match (&variation, &residuals[k]) {
+                    (Ok(v), Some(Ok(l))) => percent_of(l.sums[0], *v),
+                    (Err(e), _) | (_, Some(Err(e))) => Err(e.clone()),
+                    (_, None) => invalid("model was not simulated"),
+                });
+            }
+        } else {
+            let models: Vec<(&[f64], &[f64], f64)> = ok
+                .iter()
+                .filter_map(|&k| fits[k].as_ref().ok())
+                .map(|f| (f.num.as_slice(), f.den.as_slice(), f.delay))
+                .collect();
+            for (&k, v) in ok.iter().zip(fit_percents(&models, &r.u, &r.y, r.dt, sim)) {
+                fps[k] = Some(v);
+            }
+        }
+    }
     fits.into_iter()
         .zip(fps)
         .zip(residuals)

@@ -193,6 +193,7 @@ pub fn discretize(num: &[f64], den: &[f64], dt: f64, hold: Hold) -> Result<Sampl
 
 /// The state space of a [`Sampled`] model of order N on stack arrays: z+ = phi z + g u, y = c z + dz u, in
 /// the shifted state z = x - gb u.
+#[derive(Clone, Copy)]
 struct Fixed<const N: usize> {
     phi: [[f64; N]; N],
     g: [f64; N],
@@ -516,13 +517,10 @@ pub fn fit_percents(
             "need at least 2 samples".into(),
         ));
     }
-    let ym = y.iter().sum::<f64>() / y.len() as f64;
-    let den_norm: f64 = y.iter().map(|v| (v - ym).powi(2)).sum();
-    if den_norm <= 0.0 {
-        return fail(crate::error::QuadError::InvalidInput(
-            "y is constant: the fit percent is undefined".into(),
-        ));
-    }
+    let den_norm = match output_variation(y) {
+        Ok(v) => v,
+        Err(e) => return fail(e),
+    };
     let mut out: Vec<Option<Result<f64>>> = vec![None; models.len()];
     let mut discrete: Vec<Option<Sampled>> = Vec::with_capacity(models.len());
     for (k, (num, den, delay)) in models.iter().enumerate() {
@@ -540,14 +538,7 @@ pub fn fit_percents(
             }
         }
     }
-    let score = |err2: f64| -> Result<f64> {
-        if !err2.is_finite() {
-            return Err(crate::error::QuadError::Numerical(
-                "simulation diverged (non-finite output)".into(),
-            ));
-        }
-        Ok(100.0 * (1.0 - err2.max(0.0).sqrt() / den_norm.sqrt()))
-    };
+    let score = |err2: f64| percent_of(err2, den_norm);
     let mut todo: Vec<usize> = (0..models.len())
         .filter(|&k| discrete[k].is_some())
         .collect();
@@ -576,6 +567,29 @@ pub fn fit_percents(
     out.into_iter()
         .map(|r| r.unwrap_or_else(|| invalid("model was not simulated")))
         .collect()
+}
+
+/// The output's variation about its mean, sum (y - mean(y))^2: what a fit percent scores the error against
+/// (an error when it is zero).
+pub fn output_variation(y: &[f64]) -> Result<f64> {
+    let ym = y.iter().sum::<f64>() / y.len() as f64;
+    let den_norm: f64 = y.iter().map(|v| (v - ym).powi(2)).sum();
+    if den_norm > 0.0 {
+        Ok(den_norm)
+    } else {
+        invalid("y is constant: the fit percent is undefined")
+    }
+}
+
+/// The fit percent 100 (1 - sqrt(err2 / den_norm)) of an error with sum of squares `err2` on an output of
+/// variation `den_norm` ([`output_variation`]).
+pub fn percent_of(err2: f64, den_norm: f64) -> Result<f64> {
+    if !err2.is_finite() {
+        return Err(crate::error::QuadError::Numerical(
+            "simulation diverged (non-finite output)".into(),
+        ));
+    }
+    Ok(100.0 * (1.0 - err2.max(0.0).sqrt() / den_norm.sqrt()))
 }
 
 /// Least-squares solution of the initial-state normal equations (pseudo-inverse; None when it breaks down).
@@ -954,8 +968,10 @@ pub fn whitened_sse(
         .par_iter()
         .with_max_len(1)
         .map(|(num, den, delay)| {
-            let e = residual(num, den, *delay, u, y, dt, opts)?;
-            lags_sse(&residual_lags(&e, filt.len() - 1), filt)
+            lags_sse(
+                &residual_lags_of(num, den, *delay, u, y, dt, opts, filt.len() - 1)?,
+                filt,
+            )
         })
         .collect())
 }
@@ -974,17 +990,182 @@ pub struct ResidualLags {
 
 /// The [`ResidualLags`] of `e` up to lag `lags` (at most its length - 1).
 pub fn residual_lags(e: &[f64], lags: usize) -> ResidualLags {
-    let n = e.len();
-    let lags = lags.min(n.saturating_sub(1));
-    let sums = (0..=lags)
-        .map(|l| crate::linalg::dot4(&e[..n - l], &e[l..]))
-        .collect();
-    let k = lags.min(n);
-    ResidualLags {
-        sums,
-        head: e[..k].to_vec(),
-        tail: e[n - k..].to_vec(),
-        n,
+    let mut acc = LagSums::new(lags, e.len());
+    for &v in e {
+        acc.push(v);
+    }
+    acc.finish()
+}
+
+/// [`ResidualLags`] accumulated one sample at a time (the error need not be kept): the samples gather in a
+/// block behind the previous block's last `lags`, and each full block adds its lag products as dot products
+/// (vectorised, from cache).
+struct LagSums {
+    lags: usize,
+    buf: Vec<f64>,
+    sums: Vec<f64>,
+    k: usize,
+    head: Vec<f64>,
+}
+
+/// Samples per block of [`LagSums`].
+const LAG_BLOCK: usize = 512;
+
+impl LagSums {
+    /// For a residual of `n` samples (lags beyond n - 1 are dropped, as [`residual_lags`] documents).
+    fn new(lags: usize, n: usize) -> Self {
+        let lags = lags.min(n.saturating_sub(1));
+        let mut buf = Vec::with_capacity(lags + LAG_BLOCK);
+        buf.resize(lags, 0.0);
+        LagSums {
+            lags,
+            buf,
+            sums: vec![0.0; lags + 1],
+            k: 0,
+            head: Vec::with_capacity(lags),
+        }
+    }
+
+    #[inline(always)]
+    fn push(&mut self, e: f64) {
+        if self.k < self.lags {
+            self.head.push(e);
+        }
+        self.k += 1;
+        self.buf.push(e);
+        if self.buf.len() == self.lags + LAG_BLOCK {
+            self.flush();
+        }
+    }
+
+    /// Adds the lag products of the block's samples (zeros stand before the record's start) and keeps its last
+    /// `lags` samples as the next block's history.
+    #[inline(always)]
+    fn flush(&mut self) {
+        let (p, len) = (self.lags, self.buf.len() - self.lags);
+        let cur = &self.buf[p..];
+        for (l, s) in self.sums.iter_mut().enumerate() {
+            *s += crate::linalg::dot4(cur, &self.buf[p - l..p - l + len]);
+        }
+        let keep = self.buf.len() - p;
+        self.buf.copy_within(keep.., 0);
+        self.buf.truncate(p);
+    }
+
+    fn finish(mut self) -> ResidualLags {
+        self.flush();
+        ResidualLags {
+            sums: self.sums,
+            head: self.head,
+            tail: self.buf,
+            n: self.k,
+        }
+    }
+}
+
+/// The [`ResidualLags`] up to lag `lags` of the model's [`residual`] on the record (the same error, with the
+/// initial state estimated when `opts.estimate_initial`), without keeping the error: for orders 1-6 one pass
+/// for the initial state and one for the error and its lag products.
+#[allow(clippy::too_many_arguments)]
+pub fn residual_lags_of(
+    num: &[f64],
+    den: &[f64],
+    delay: f64,
+    u: &[f64],
+    y: &[f64],
+    dt: f64,
+    opts: &SimOptions,
+    lags: usize,
+) -> Result<ResidualLags> {
+    check_record(("u", "y"), u, y)?;
+    check_delay(delay)?;
+    let m = discretize(num, den, dt, opts.hold)?;
+    let ud = delayed_cow(u, dt, delay);
+    let initial = opts.estimate_initial;
+    // The dot products of the lag sums vectorise in the SIMD frame; the simulation is latency-bound anyway.
+    let r = crate::linalg::vectorised(
+        #[inline(always)]
+        || match m.order() {
+            1 => lags_fixed::<1>(&m, &ud, y, initial, lags),
+            2 => lags_fixed::<2>(&m, &ud, y, initial, lags),
+            3 => lags_fixed::<3>(&m, &ud, y, initial, lags),
+            4 => lags_fixed::<4>(&m, &ud, y, initial, lags),
+            5 => lags_fixed::<5>(&m, &ud, y, initial, lags),
+            6 => lags_fixed::<6>(&m, &ud, y, initial, lags),
+            _ => residual_lags(
+                &simulation_error(&m, &ud, y, initial && m.order() > 0),
+                lags,
+            ),
+        },
+    );
+    if !r.sums[0].is_finite() {
+        return Err(QuadError::Numerical(
+            "simulation diverged (non-finite output)".into(),
+        ));
+    }
+    Ok(r)
+}
+
+/// The lag sums of y - y_hat - (free response from `x0`) of the model `f` (taken by value: a local the
+/// buffer's stores cannot alias, so its matrices stay in registers).
+#[inline(always)]
+fn error_lags<const N: usize>(
+    f: Fixed<N>,
+    u: &[f64],
+    y: &[f64],
+    x0: Option<&[f64]>,
+    lags: usize,
+) -> ResidualLags {
+    let mut acc = LagSums::new(lags, y.len());
+    let mut z = f.rest(u.first().copied().unwrap_or(0.0));
+    let mut x = [0.0; N];
+    if let Some(x0) = x0 {
+        x.copy_from_slice(x0);
+    }
+    let x00: f64 = x.iter().map(|v| v * v).sum::<f64>();
+    let mut live = x00 > 0.0;
+    for (k, (&uk, &yk)) in u.iter().zip(y).enumerate() {
+        let mut e = yk - f.output(&z, uk);
+        if live {
+            e -= f.output(&x, 0.0);
+            x = f.step(&x, 0.0);
+            if k % 16 == 0 && x.iter().map(|v| v * v).sum::<f64>() < 1e-24 * x00 {
+                live = false;
+            }
+        }
+        acc.push(e);
+        z = f.step(&z, uk);
+    }
+    acc.finish()
+}
+
+/// [`residual_lags_of`] for order N: the initial state from [`sse_fixed`]'s normal equations, then the error
+/// less its free response, pushed into the lag sums; as [`simulation_error`] does, the error without the
+/// initial state when that does not lower the sum of squares.
+#[inline(always)]
+fn lags_fixed<const N: usize>(
+    m: &Sampled,
+    u: &[f64],
+    y: &[f64],
+    initial: bool,
+    lags: usize,
+) -> ResidualLags {
+    let (ee, ata, atb) = sse_fixed::<N>(m, u, y, initial);
+    let x0 = (initial && ee.is_finite())
+        .then(|| solve_initial(N, &ata, &atb))
+        .flatten();
+    let f = Fixed::<N>::new(m);
+    let pass = |x0: Option<&[f64]>| error_lags(f, u, y, x0, lags);
+    match x0 {
+        Some(x0) => {
+            let r = pass(Some(&x0));
+            if r.sums[0].is_finite() && r.sums[0] < ee {
+                r
+            } else {
+                pass(None)
+            }
+        }
+        None => pass(None),
     }
 }
 
@@ -1066,14 +1247,10 @@ pub fn fit_percent(
     }
     let m = discretize(num, den, dt, opts.hold)?;
     let ud = delayed_cow(u, dt, delay);
-    let ym = y.iter().sum::<f64>() / y.len() as f64;
-    let den_norm: f64 = y.iter().map(|v| (v - ym).powi(2)).sum();
-    if den_norm <= 0.0 {
-        return invalid("y is constant: the fit percent is undefined");
-    }
+    let den_norm = output_variation(y)?;
     let n = m.order();
     let initial = opts.estimate_initial && n > 0;
-    let mut err2 = match n {
+    let err2 = match n {
         0 => y
             .iter()
             .zip(ud.iter())
@@ -1090,13 +1267,7 @@ pub fn fit_percent(
             .map(|v| v * v)
             .sum(),
     };
-    if !err2.is_finite() {
-        return Err(crate::error::QuadError::Numerical(
-            "simulation diverged (non-finite output)".into(),
-        ));
-    }
-    err2 = err2.max(0.0);
-    Ok(100.0 * (1.0 - err2.max(0.0).sqrt() / den_norm.sqrt()))
+    percent_of(err2, den_norm)
 }
 
 #[cfg(test)]
@@ -1177,6 +1348,89 @@ mod tests {
         let mut bad = lags.clone();
         bad.head.pop();
         assert!(lags_sse(&bad, &[1.0]).is_err());
+    }
+
+    #[test]
+    fn lag_products_without_the_error_kept_match_the_residuals() {
+        // Orders 1-6 take the two-pass kernel, 7 the kept error; with and without the initial state (the
+        // record starts off rest, so it matters), with a delay.
+        let dt = 0.002;
+        let u: Vec<f64> = (0..6000)
+            .map(|k| (0.3 * k as f64 * dt * (1.0 + k as f64 * dt)).sin() + 0.2)
+            .collect();
+        for order in 1..=7usize {
+            let den: Vec<f64> = (0..=order)
+                .map(|i| binomial(order, i) * 8f64.powi(i as i32))
+                .collect();
+            let num = [den[order] * 1.1];
+            let y: Vec<f64> = simulate_tf(&num, &den, 0.01, &u, dt, Hold::Foh)
+                .unwrap()
+                .iter()
+                .enumerate()
+                .map(|(k, v)| {
+                    v + 0.3 * (-(k as f64) * dt * 2.0).exp()
+                        + 0.01 * ((k * 37 % 101) as f64 - 50.0) / 50.0
+                })
+                .collect();
+            for estimate_initial in [true, false] {
+                let opts = SimOptions {
+                    estimate_initial,
+                    ..SimOptions::default()
+                };
+                let m = (&num[..], &den[..]);
+                let e = residual(m.0, m.1, 0.012, &u, &y, dt, &opts).unwrap();
+                let want = residual_lags(&e, 20);
+                let got = residual_lags_of(m.0, m.1, 0.012, &u, &y, dt, &opts, 20).unwrap();
+                assert_eq!(got.n, want.n);
+                let scale = want.sums[0];
+                for (l, (a, b)) in got.sums.iter().zip(&want.sums).enumerate() {
+                    assert!(
+                        (a - b).abs() < 1e-9 * scale,
+                        "order {order} lag {l}: {a} vs {b}"
+                    );
+                }
+                for (a, b) in got
+                    .head
+                    .iter()
+                    .chain(&got.tail)
+                    .zip(want.head.iter().chain(&want.tail))
+                {
+                    assert!((a - b).abs() < 1e-9 * (scale / e.len() as f64).sqrt());
+                }
+                // The direct lag products.
+                for l in [0, 1, 7, 20] {
+                    let direct: f64 = (l..e.len()).map(|k| e[k] * e[k - l]).sum();
+                    assert!((want.sums[l] - direct).abs() < 1e-12 * scale);
+                }
+            }
+        }
+        // An unstable model overflows: a clear error, not infinite lag products.
+        let bad = residual_lags_of(
+            &[1.0],
+            &[1.0, -80.0],
+            0.0,
+            &u,
+            &u,
+            dt,
+            &SimOptions::default(),
+            3,
+        );
+        assert!(bad.unwrap_err().to_string().contains("diverged"));
+        assert!(residual_lags_of(
+            &[1.0],
+            &[1.0, 1.0],
+            -1.0,
+            &u,
+            &u,
+            dt,
+            &SimOptions::default(),
+            3
+        )
+        .is_err());
+    }
+
+    fn binomial(n: usize, k: usize) -> f64 {
+        (0..k).fold(1.0, |acc, i| acc * (n - i) as f64 / (i + 1) as f64)
     }
 
     #[test]
