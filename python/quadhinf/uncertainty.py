@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
-from quadhinf._lti import as_ss, is_discrete
+from quadhinf._lti import as_ss, freqresp, is_discrete
 from quadhinf._validate import as_1d_finite
 
 #: Default grid (rad/s) when none is given: it spans the models' poles and zeros by a decade each side.
@@ -49,7 +49,14 @@ def _tf(name: str, G) -> ct.TransferFunction:
     ss = as_ss(name, G)
     if is_discrete(ss):
         raise ValueError(f"{name} is discrete (dt={ss.dt}); give continuous-time models")
-    return G if isinstance(G, ct.TransferFunction) else ct.tf(ss)
+    delay = getattr(G, "io_delay", 0.0) or 0.0
+    if not (isinstance(delay, numbers.Real) and math.isfinite(delay) and delay >= 0):
+        raise ValueError(f"{name}.io_delay must be a finite delay >= 0 (s), got {delay!r}")
+    if isinstance(G, ct.TransferFunction):
+        return G
+    out = ct.tf(ss)
+    out.io_delay = float(delay)
+    return out
 
 
 def _models(models, nominal) -> tuple[list, ct.TransferFunction]:
@@ -92,13 +99,19 @@ def _grid(omega, models, nominal) -> np.ndarray:
 
 
 def profiles(models, nominal, omega) -> np.ndarray:
-    """|G_i(jw) / G0(jw) - 1| for each model, shape (n_models, n_omega); ``omega`` in rad/s."""
+    """|G_i(jw) / G0(jw) - 1| for each model, shape (n_models, n_omega); ``omega`` in rad/s.
+
+    Each response includes the model's input delay ``io_delay`` (s) when it has one (the identified models of
+    :meth:`FitTable.best` carry it, as MATLAB's ``IODelay``): a flight whose fit put lag into its delay rather
+    than its poles is compared by what it predicts, not by its rational part alone. The nominal's ``io_delay``
+    counts too: give the nominal the design uses (its rational part, without ``io_delay``, when the design
+    plant has no delay: the cover then includes the delays)."""
     models, nominal = _models(models, nominal)
     w = _grid(omega, models, nominal)
-    g0 = np.asarray(nominal(1j * w), dtype=complex).ravel()
+    g0 = freqresp(nominal, w)
     if np.any(g0 == 0):
         raise ValueError("nominal has a zero on the grid: the relative error is undefined there")
-    return np.vstack([np.abs(np.asarray(g(1j * w), dtype=complex).ravel() / g0 - 1.0) for g in models])
+    return np.vstack([np.abs(freqresp(g, w) / g0 - 1.0) for g in models])
 
 
 def _lp_feasible(Vx: np.ndarray, m2: np.ndarray, lam: float, Vpos: np.ndarray, pos_sc: np.ndarray):

@@ -387,11 +387,15 @@ def _cover_grid(frfs: list | None, omega: np.ndarray) -> np.ndarray:
 
 def _uncertainty(ar: AxisResult, omega: np.ndarray):
     """Profiles on the report grid ``omega`` (figure), and W covering them over the excited band, with the
-    cover's numbers computed on that band."""
-    prof = np.asarray(unc.profiles(ar.best, ar.nominal, omega), dtype=float)
+    cover's numbers computed on that band.
+
+    The flight models are compared with their estimated delays and the nominal by its rational part, the plant
+    the design takes: the cover then holds every flight's delay (the nominal's own included)."""
+    g0 = ct.tf(ar.nominal.num, ar.nominal.den)
+    prof = np.asarray(unc.profiles(ar.best, g0, omega), dtype=float)
     band = _cover_grid(ar.frfs, omega)
-    W = unc.cover(ar.best, ar.nominal, order=2, omega=band)
-    numbers = weight_numbers(W, band, np.asarray(unc.profiles(ar.best, ar.nominal, band), dtype=float))
+    W = unc.cover(ar.best, g0, order=2, omega=band)
+    numbers = weight_numbers(W, band, np.asarray(unc.profiles(ar.best, g0, band), dtype=float))
     numbers["W_band_lo"], numbers["W_band_hi"] = float(band[0]), float(band[-1])
     return prof, W, numbers
 
