@@ -127,3 +127,31 @@ def test_compare_scores_like_the_fit_table():
     assert cmp["y_hat"].shape == e.output.shape
     with pytest.raises(TypeError, match="experiment"):
         qh.ident.compare(row["model"], e.output)
+
+
+def _with_delay(g, delay):
+    out = ct.tf(g.num, g.den)
+    out.io_delay = delay
+    return out
+
+
+def test_nominal_choice_compares_what_the_flights_predict_delays_included():
+    # Three flights fitted in the delay's other basin: 60 ms of delay instead of a slow pole (each predicts
+    # about what the plain fits predict over the band), two plain fits with the pole and no delay. By rational
+    # parts alone the delayed fits are the majority and the median, and one of them would be the nominal: a
+    # rational part without the lag its flight has. With the delays the median is the common prediction, and
+    # the nominal the design takes (a rational part) is a plain fit.
+    s = ct.tf("s")
+    g = 400 / ((s + 4) * (s**2 + 12 * s + 400))
+    tau = 0.06
+    delayed = [_with_delay(g * k, tau) for k in (0.99, 1.0, 1.01)]
+    plain = [_with_delay(g * k / (1 + tau * s), 0.0) for k in (1.005, 0.995)]
+    models = delayed + plain
+    w = np.logspace(-1, np.log10(5.0), 100)
+    i, m = select_nominal(models, omega=w)
+    assert i in (3, 4), i
+    # The median is of the full responses: the delayed fits' delays included.
+    from quadhinf.ident.selection import median_response
+    med = median_response(models, w)
+    want = np.asarray(g(1j * w)).ravel() * np.exp(-1j * w * tau)
+    assert np.max(np.abs(med / want - 1)) < 0.02

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import control as ct
 import numpy as np
 
-from quadhinf._lti import check_coefficients
+from quadhinf._lti import check_coefficients, freqresp
 
 
 def _as_tf_list(models) -> list[ct.TransferFunction]:
@@ -39,14 +39,17 @@ def default_grid(models: Sequence, n: int = 300) -> np.ndarray:
     return np.logspace(np.log10(min(mags)) - 1, np.log10(max(mags)) + 1, n)
 
 
-def _responses(models, omega) -> np.ndarray:
+def _responses(models, omega, *, delays: bool = False) -> np.ndarray:
+    if delays:
+        return np.array([freqresp(m, omega) for m in models])
     return np.array([np.asarray(m(1j * omega), dtype=complex).ravel() for m in models])
 
 
 def median_response(models, omega) -> np.ndarray:
     """Frequency-wise median of the models' responses at ``omega`` (rad/s): median log-magnitude and median
-    unwrapped phase (a complex median has no order; magnitude and phase do)."""
-    r = _responses(_as_tf_list(models), np.asarray(omega, float))
+    unwrapped phase (a complex median has no order; magnitude and phase do). Each response includes the
+    model's input delay ``io_delay`` (s) when it has one: the median is of what the flights' models predict."""
+    r = _responses(_as_tf_list(models), np.asarray(omega, float), delays=True)
     logmag = np.median(np.log(np.abs(r)), axis=0)
     ph = np.unwrap(np.angle(r), axis=1)
     # Align every phase curve to the same branch at the first frequency before taking the median.
@@ -58,7 +61,10 @@ def select_nominal(models, *, omega=None, cross_validation=None) -> tuple[int, c
     """The campaign's nominal model: its index and the model.
 
     By default the model nearest the median frequency response: minimising the RMS over ``omega`` (rad/s;
-    default a log grid spanning the models' dynamics) of |G_i(jw) / G_med(jw) - 1|. With ``cross_validation``
+    default a log grid spanning the models' dynamics) of |G_i(jw) / G_med(jw) - 1|. The median is of the models'
+    full responses, each with its input delay ``io_delay`` (s) when it has one, and G_i is the rational part, the
+    plant the design takes: a model whose fit traded lag between its delay and its poles is not picked for a
+    rational part that alone predicts the flights poorly. With ``cross_validation``
     (the (n, n) fit-percent matrix of :meth:`FitTable.cross_validation`, model i on flight j), the model that
     predicts the other flights best: the highest median of row i off the diagonal (ties to the median-response
     rule's order).
