@@ -911,6 +911,22 @@ fn simulation_error(m: &Sampled, u: &[f64], y: &[f64], initial: bool) -> Vec<f64
     e
 }
 
+/// The record checked and the model (num, den with `delay` s) discretised for it, with the delayed input.
+fn checked_model<'a>(
+    num: &[f64],
+    den: &[f64],
+    delay: f64,
+    u: &'a [f64],
+    y: &[f64],
+    dt: f64,
+    opts: &SimOptions,
+) -> Result<(Sampled, Cow<'a, [f64]>)> {
+    check_record(("u", "y"), u, y)?;
+    check_delay(delay)?;
+    let m = discretize(num, den, dt, opts.hold)?;
+    Ok((m, delayed_cow(u, dt, delay)))
+}
+
 /// The simulation error y - y_hat of the model on `u` against `y`, with the initial state estimated by least
 /// squares when `opts.estimate_initial` (the residual whose norm the fit percent scores).
 pub fn residual(
@@ -922,15 +938,8 @@ pub fn residual(
     dt: f64,
     opts: &SimOptions,
 ) -> Result<Vec<f64>> {
-    check_record(("u", "y"), u, y)?;
-    check_delay(delay)?;
-    let m = discretize(num, den, dt, opts.hold)?;
-    let e = simulation_error(
-        &m,
-        &delayed_cow(u, dt, delay),
-        y,
-        opts.estimate_initial && m.order() > 0,
-    );
+    let (m, ud) = checked_model(num, den, delay, u, y, dt, opts)?;
+    let e = simulation_error(&m, &ud, y, opts.estimate_initial && m.order() > 0);
     if e.iter().any(|v| !v.is_finite()) {
         return Err(crate::error::QuadError::Numerical(
             "simulation diverged (non-finite output)".into(),
@@ -1077,10 +1086,7 @@ pub fn residual_lags_of(
     opts: &SimOptions,
     lags: usize,
 ) -> Result<ResidualLags> {
-    check_record(("u", "y"), u, y)?;
-    check_delay(delay)?;
-    let m = discretize(num, den, dt, opts.hold)?;
-    let ud = delayed_cow(u, dt, delay);
+    let (m, ud) = checked_model(num, den, delay, u, y, dt, opts)?;
     let initial = opts.estimate_initial;
     // The dot products of the lag sums vectorise in the SIMD frame; the simulation is latency-bound anyway.
     let r = crate::linalg::vectorised(
@@ -1240,13 +1246,10 @@ pub fn fit_percent(
     dt: f64,
     opts: &SimOptions,
 ) -> Result<f64> {
-    check_record(("u", "y"), u, y)?;
-    check_delay(delay)?;
+    let (m, ud) = checked_model(num, den, delay, u, y, dt, opts)?;
     if u.len() < 2 {
         return invalid("need at least 2 samples");
     }
-    let m = discretize(num, den, dt, opts.hold)?;
-    let ud = delayed_cow(u, dt, delay);
     let den_norm = output_variation(y)?;
     let n = m.order();
     let initial = opts.estimate_initial && n > 0;
