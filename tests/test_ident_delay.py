@@ -1,11 +1,12 @@
 """Input-output delay as the phase excess over minimum-phase models, on synthetic chirp flights (2 % output
 noise, 500 Hz, the paper's chirps) from known truths with and without a pure delay."""
 
+import control as ct
 import numpy as np
 import pytest
 from ident_synth import TRUTHS, chirp_flight
 from quadhinf.experiment import Experiment
-from quadhinf.ident import FRF, estimate_delay, estimate_frf, fit_tf
+from quadhinf.ident import FRF, compare, estimate_delay, estimate_frf, fit_tf
 
 DT = 1 / 500
 
@@ -123,3 +124,23 @@ def test_best_models_carry_the_estimated_delay():
     assert np.max(np.abs(np.asarray(gp(1j * w)).ravel() / want - 1)) < 1e-3
     with pytest.raises(ValueError, match="pade"):
         table.best(pade=0)
+
+
+def test_compare_honours_the_models_delay():
+    # ident.compare of a delayed row's model scores what the row reports; its rational part alone scores worse.
+    e = chirp_flight(TRUTHS["3p"], seed=6, delay=0.020)
+    table = fit_tf(e, poles=3, zeros=0)
+    row = table.rows[0]
+    g = row["model"]
+    assert g.io_delay > 0.01
+    cmp = compare(g, e)
+    assert abs(cmp.fit_percent - row["fit_percent"]) < 1e-6
+    rational = compare(ct.tf(g.num, g.den), e)
+    assert rational.fit_percent < row["fit_percent"] - 1.0
+    # the simulated output is the rational part's, delayed
+    k = int(round(g.io_delay / e.dt))
+    assert np.corrcoef(cmp.y_hat[k + 200:], rational.y_hat[200:cmp.y_hat.size - k])[0, 1] > 0.999
+    bad = ct.tf(g.num, g.den)
+    bad.io_delay = -0.01
+    with pytest.raises(ValueError, match="io_delay"):
+        compare(bad, e)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass
 
 import control as ct
@@ -28,6 +30,9 @@ def compare(model, experiment: Experiment, *, hold: str = "foh", estimate_initia
             detrend: bool = True) -> Comparison:
     """Simulate the continuous SISO ``model`` (reference -> output) on ``experiment`` and score it.
 
+    The model's input delay ``io_delay`` (s) is honoured when it has one (the models of :meth:`FitTable.best`
+    carry the estimated delay there), so a row's model scores what the row reports.
+
     ``hold`` is the inter-sample behaviour of the reference ("foh" linear, "zoh" held), as in ``fit_tf``;
     ``estimate_initial`` fits the initial state before scoring (MATLAB ``compare``'s default), so a record that
     does not start at rest is not penalised; ``detrend`` removes the means of reference and output first, as
@@ -39,6 +44,11 @@ def compare(model, experiment: Experiment, *, hold: str = "foh", estimate_initia
     if hold not in ("foh", "zoh"):
         raise ValueError(f"hold must be 'foh' or 'zoh', got {hold!r}")
     tf = ct.tf(as_ss("model", model, time="continuous"))
+    # The model's input delay (s), as MATLAB compare honours IODelay: the fit table's models carry it.
+    delay = getattr(model, "io_delay", 0.0) or 0.0
+    if not (isinstance(delay, numbers.Real) and math.isfinite(delay) and delay >= 0):
+        raise ValueError(f"model.io_delay must be a finite delay >= 0 (s), got {delay!r}")
+    delay = float(delay)
     num = np.ascontiguousarray(np.ravel(tf.num[0][0]), dtype=float)
     den = np.ascontiguousarray(np.ravel(tf.den[0][0]), dtype=float)
     if detrend:
@@ -49,6 +59,7 @@ def compare(model, experiment: Experiment, *, hold: str = "foh", estimate_initia
     else:
         u, y = np.ascontiguousarray(experiment.reference), np.ascontiguousarray(experiment.output)
         offset = 0.0
-    fit = _core.ident_fit_percent(num, den, u, y, experiment.dt, hold=hold, estimate_initial=bool(estimate_initial))
-    y_hat = _core.ident_simulate_tf(num, den, u, experiment.dt, hold=hold) + offset
+    fit = _core.ident_fit_percent(num, den, u, y, experiment.dt, delay=delay, hold=hold,
+                                  estimate_initial=bool(estimate_initial))
+    y_hat = _core.ident_simulate_tf(num, den, u, experiment.dt, delay=delay, hold=hold) + offset
     return Comparison(float(fit), np.asarray(y_hat))
