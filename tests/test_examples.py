@@ -31,7 +31,11 @@ def test_flight_data(tmp_path, capsys):
 
 def test_identification():
     best, i0, G0 = load("02_identification").main(["--flights", "3"])
-    assert len(best) == 3 and 0 <= i0 < 3 and G0 is best[i0]
+    assert len(best) == 3 and 0 <= i0 < 3
+    # the nominal is best[i0]'s rational part, the design plant (its delay is the cover's)
+    assert getattr(G0, "io_delay", 0.0) == 0.0
+    np.testing.assert_array_equal(G0.num[0][0], best[i0].num[0][0])
+    np.testing.assert_array_equal(G0.den[0][0], best[i0].den[0][0])
     assert np.all(G0.poles().real < 0)
 
 

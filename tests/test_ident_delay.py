@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from ident_synth import TRUTHS, chirp_flight
 from quadhinf.experiment import Experiment
-from quadhinf.ident import FRF, compare, estimate_delay, estimate_frf, fit_tf
+from quadhinf.ident import FRF, compare, estimate_delay, estimate_frf, fit_tf, select_nominal
 
 DT = 1 / 500
 
@@ -144,3 +144,27 @@ def test_compare_honours_the_models_delay():
     bad.io_delay = -0.01
     with pytest.raises(ValueError, match="io_delay"):
         compare(bad, e)
+
+
+def test_design_and_simulation_refuse_a_delay_they_would_drop():
+    # A state space cannot hold io_delay: the design and simulation steps say so (naming the two ways on)
+    # instead of designing or simulating the rational part as if it were the plant; select_nominal returns
+    # the rational part, the design plant, and the cover holds the delays.
+    from quadhinf import design, sim, uncertainty
+
+    e = chirp_flight(TRUTHS["3p"], seed=6, delay=0.020)
+    best = fit_tf(e, poles=3, zeros=0).best()
+    g = best[0]
+    assert g.io_delay > 0.01
+    W = ct.tf([1, 2], [0.05, 20])
+    with pytest.raises(ValueError, match=r"io_delay = 0\.0[12].*pade"):
+        design.mixsyn(g, Ws=ct.tf([0.5, 10], [1, 0.01]), Wu=0.05, W=W)
+    with pytest.raises(ValueError, match="io_delay"):
+        sim.monte_carlo(g, W, ct.tf([1], [1]), n=2, horizon=0.1)
+    _, g0 = select_nominal([g, g])
+    assert getattr(g0, "io_delay", 0.0) == 0.0
+    # the rational nominal designs; the cover relative to it includes the flight's 20 ms
+    prof = uncertainty.profiles([g], g0, np.array([1.0, 3.0, 10.0, 30.0]))
+    np.testing.assert_allclose(prof[0], np.abs(np.exp(-1j * np.array([1.0, 3.0, 10.0, 30.0]) * g.io_delay) - 1),
+                               rtol=1e-9)
+    design.mixsyn(g0, Ws=ct.tf([0.5, 10], [1, 0.01]), Wu=0.05, W=W)

@@ -7,6 +7,7 @@ an overflowing coefficient can make ``control.ss()`` loop for minutes.
 
 from __future__ import annotations
 
+import math
 import numbers
 import threading
 from collections import OrderedDict
@@ -90,12 +91,35 @@ def check_coefficients(name: str, sys) -> None:
                                      f"leading denominator coefficient {den[nz[0]]:g}: rescale the model")
 
 
-def as_ss(name: str, sys, *, siso: bool = True, time: str | None = None, balance: bool = True) -> ct.StateSpace:
+def io_delay(name: str, sys) -> float:
+    """The input delay (s) ``sys`` carries as its ``io_delay`` attribute (0 without one; the identified models of
+    ``FitTable.best`` carry it), checked: a ValueError naming ``name`` unless it is finite and >= 0."""
+    d = getattr(sys, "io_delay", 0.0) or 0.0
+    if isinstance(d, bool) or not (isinstance(d, numbers.Real) and math.isfinite(d) and d >= 0):
+        raise ValueError(f"{name}.io_delay must be a finite delay >= 0 (s), got {d!r}")
+    return float(d)
+
+
+def as_ss(name: str, sys, *, siso: bool = True, time: str | None = None, balance: bool = True,
+          delay: str = "error") -> ct.StateSpace:
     """A python-control StateSpace from a StateSpace, TransferFunction or real number; errors name ``name``.
 
     ``time="continuous"`` or ``"discrete"`` also requires that time base (a number is a static gain in any).
     A transfer function's realisation is balanced (:func:`balanced_realization`) unless ``balance=False``.
+    A model with an input delay (``io_delay`` > 0) is a ValueError (a state space cannot hold it, and dropping
+    it silently would design or simulate another plant) unless ``delay="separate"``: the caller accounts for
+    the delay itself (:func:`io_delay`).
     """
+    if delay not in ("error", "separate"):
+        raise ValueError(f"delay must be 'error' or 'separate', got {delay!r}")
+    d = io_delay(name, sys)
+    if d > 0 and delay == "error":
+        raise ValueError(
+            f"{name} has an input delay (io_delay = {d:.6g} s) that a state-space model cannot hold: fold it in "
+            f"as a rational approximation (FitTable.best(pade=N), control.pade), or take the rational part "
+            f"(control.tf({name}.num, {name}.den)) and cover the delay in the uncertainty (uncertainty.cover "
+            f"compares the identified models with their delays)"
+        )
     if isinstance(sys, bool):
         raise TypeError(f"{name} must be a transfer function, state-space model or number, not bool")
     if isinstance(sys, numbers.Real):

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
-from quadhinf._lti import as_ss, freqresp, is_discrete
+from quadhinf._lti import as_ss, freqresp, io_delay, is_discrete
 from quadhinf._validate import as_1d_finite
 
 #: Default grid (rad/s) when none is given: it spans the models' poles and zeros by a decade each side.
@@ -46,12 +46,11 @@ class CoverResult:
 
 
 def _tf(name: str, G) -> ct.TransferFunction:
-    ss = as_ss(name, G)
+    # the profiles take each model's delay into its response (freqresp)
+    ss = as_ss(name, G, delay="separate")
     if is_discrete(ss):
         raise ValueError(f"{name} is discrete (dt={ss.dt}); give continuous-time models")
-    delay = getattr(G, "io_delay", 0.0) or 0.0
-    if not (isinstance(delay, numbers.Real) and math.isfinite(delay) and delay >= 0):
-        raise ValueError(f"{name}.io_delay must be a finite delay >= 0 (s), got {delay!r}")
+    delay = io_delay(name, G)
     if isinstance(G, ct.TransferFunction):
         return G
     out = ct.tf(ss)

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import math
-import numbers
 from dataclasses import dataclass
 
 import control as ct
 import numpy as np
 
 from quadhinf import _core
-from quadhinf._lti import as_ss
+from quadhinf._lti import as_ss, io_delay
 from quadhinf._results import Record
 from quadhinf.experiment import Experiment
 
@@ -43,12 +41,9 @@ def compare(model, experiment: Experiment, *, hold: str = "foh", estimate_initia
         raise TypeError(f"experiment must be a quadhinf.Experiment, got {type(experiment).__name__}")
     if hold not in ("foh", "zoh"):
         raise ValueError(f"hold must be 'foh' or 'zoh', got {hold!r}")
-    tf = ct.tf(as_ss("model", model, time="continuous"))
+    tf = ct.tf(as_ss("model", model, time="continuous", delay="separate"))
     # The model's input delay (s), as MATLAB compare honours IODelay: the fit table's models carry it.
-    delay = getattr(model, "io_delay", 0.0) or 0.0
-    if not (isinstance(delay, numbers.Real) and math.isfinite(delay) and delay >= 0):
-        raise ValueError(f"model.io_delay must be a finite delay >= 0 (s), got {delay!r}")
-    delay = float(delay)
+    delay = io_delay("model", model)
     num = np.ascontiguousarray(np.ravel(tf.num[0][0]), dtype=float)
     den = np.ascontiguousarray(np.ravel(tf.den[0][0]), dtype=float)
     if detrend:

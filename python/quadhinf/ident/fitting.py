@@ -494,8 +494,9 @@ class FitTable:
 
         Each is the row's ``model``: the rational part, with the estimated input delay (s) in its ``io_delay``
         attribute (the response of the fit is ``model(s) exp(-s io_delay)``; a python-control TransferFunction
-        cannot hold a delay, and the rational part is what the uncertainty and design steps take, with the
-        delay accounted for separately). With ``pade`` (an order >= 1) the delay is folded in instead as
+        cannot hold a delay: ``uncertainty.cover`` and ``ident.compare`` take it into the response, the design
+        and simulation steps refuse it rather than drop it, and ``ident.select_nominal`` returns the nominal's
+        rational part, the design plant). With ``pade`` (an order >= 1) the delay is folded in instead as
         ``control.pade(io_delay, pade)``: a model with ``pade`` more poles and right-half-plane zeros, and
         ``io_delay`` 0."""
         if pade is not None and (isinstance(pade, bool) or not isinstance(pade, numbers.Integral) or pade < 1):

@@ -58,7 +58,9 @@ def median_response(models, omega) -> np.ndarray:
 
 
 def select_nominal(models, *, omega=None, cross_validation=None) -> tuple[int, ct.TransferFunction]:
-    """The campaign's nominal model: its index and the model.
+    """The campaign's nominal model: its index and the model, as the design plant: the rational part of
+    ``models[i]`` (without its ``io_delay``, which a state-space design cannot hold; ``uncertainty.cover``
+    relative to it covers every flight's delay, the nominal flight's own included).
 
     By default the model nearest the median frequency response: minimising the RMS over ``omega`` (rad/s;
     default a log grid spanning the models' dynamics) of |G_i(jw) / G_med(jw) - 1|. The median is of the models'
@@ -76,11 +78,11 @@ def select_nominal(models, *, omega=None, cross_validation=None) -> tuple[int, c
         if cv.shape != (n, n):
             raise ValueError(f"cross_validation must have shape ({n}, {n}) for {n} models, got {cv.shape}")
         if n == 1:
-            return 0, models[0]
+            return 0, _rational(models[0])
         off = np.where(np.eye(n, dtype=bool), np.nan, cv)
         score = np.nanmedian(np.where(np.isfinite(off), off, -np.inf), axis=1)
         i = int(np.argmax(score))
-        return i, models[i]
+        return i, _rational(models[i])
     omega = default_grid(models) if omega is None else np.asarray(omega, float)
     if omega.ndim != 1 or omega.size == 0 or np.any(~np.isfinite(omega)) or np.any(omega <= 0):
         raise ValueError("omega must be a non-empty 1-D array of positive frequencies (rad/s)")
@@ -94,7 +96,14 @@ def select_nominal(models, *, omega=None, cross_validation=None) -> tuple[int, c
     med = median_response(models, omega)
     d = np.sqrt(np.mean(np.abs(r / med - 1.0) ** 2, axis=1))
     i = int(np.argmin(d))
-    return i, models[i]
+    return i, _rational(models[i])
+
+
+def _rational(model):
+    """``model`` without its input delay (a copy; itself when it has none)."""
+    if not getattr(model, "io_delay", 0.0):
+        return model
+    return ct.tf(model.num, model.den)
 
 
 def near_cancellations(model: ct.TransferFunction, *, rtol: float = 0.2, atol: float = 0.2) -> list[dict]:

@@ -389,13 +389,12 @@ def _uncertainty(ar: AxisResult, omega: np.ndarray):
     """Profiles on the report grid ``omega`` (figure), and W covering them over the excited band, with the
     cover's numbers computed on that band.
 
-    The flight models are compared with their estimated delays and the nominal by its rational part, the plant
-    the design takes: the cover then holds every flight's delay (the nominal's own included)."""
-    g0 = ct.tf(ar.nominal.num, ar.nominal.den)
-    prof = np.asarray(unc.profiles(ar.best, g0, omega), dtype=float)
+    The flight models are compared with their estimated delays and the nominal (``select_nominal``'s: a rational
+    part, the plant the design takes): the cover then holds every flight's delay (the nominal's own included)."""
+    prof = np.asarray(unc.profiles(ar.best, ar.nominal, omega), dtype=float)
     band = _cover_grid(ar.frfs, omega)
-    W = unc.cover(ar.best, g0, order=2, omega=band)
-    numbers = weight_numbers(W, band, np.asarray(unc.profiles(ar.best, g0, band), dtype=float))
+    W = unc.cover(ar.best, ar.nominal, order=2, omega=band)
+    numbers = weight_numbers(W, band, np.asarray(unc.profiles(ar.best, ar.nominal, band), dtype=float))
     numbers["W_band_lo"], numbers["W_band_hi"] = float(band[0]), float(band[-1])
     return prof, W, numbers
 
@@ -569,11 +568,13 @@ def _campaign_pid(ar: AxisResult, tr: Track) -> None:
     nominal = design.hinfstruct(tr.G, "pid", Ws=tr.Ws, Wu=WU, W=tr.W, x0={"kp": kp, "ki": ki, "kd": kd},
                                 n_starts=4, seed=0)
     # the nominal design's gains start the campaign search, so it can only do better on the campaign's objective
-    campaign = design.hinfstruct(list(ar.best), "pid", Ws=tr.Ws, Wu=WU, x0=dict(nominal.gains), n_starts=4,
-                                 seed=0)
+    # the flight models' rational parts: their delays (about 1 ms on the embedded campaign, 0.02 rad of phase at
+    # the loops' crossover) are what the nominal design's cover W holds
+    flights = [ct.tf(g.num, g.den) for g in ar.best]
+    campaign = design.hinfstruct(flights, "pid", Ws=tr.Ws, Wu=WU, x0=dict(nominal.gains), n_starts=4, seed=0)
     tr.extra["pid_campaign_design"] = campaign
-    tr.numbers["pid_campaign_worst"] = _worst_nominal_performance(ar.best, ct.ss(campaign.controller), tr.Ws)
-    tr.numbers["pid_nominal_worst"] = _worst_nominal_performance(ar.best, ct.ss(nominal.controller), tr.Ws)
+    tr.numbers["pid_campaign_worst"] = _worst_nominal_performance(flights, ct.ss(campaign.controller), tr.Ws)
+    tr.numbers["pid_nominal_worst"] = _worst_nominal_performance(flights, ct.ss(nominal.controller), tr.Ws)
     tr.numbers["pid_campaign_models"] = len(ar.best)
 
 
