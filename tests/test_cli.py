@@ -150,6 +150,14 @@ def test_model_json_round_trip(tmp_path):
         model_from_dict({"kind": "tf", "num": [1.0]}, name="x")
     with pytest.raises(TypeError, match="model"):
         model_to_dict("not a model")
+    # an identified model's input delay survives the round trip (its rational part alone is another plant)
+    Gd = ct.tf(G.num, G.den)
+    Gd.io_delay = 0.021
+    back = read_models(write_models(tmp_path / "d.json", {"G": Gd, "K": K}))
+    assert back["G"].io_delay == 0.021 and not hasattr(back["K"], "io_delay")
+    assert "io_delay" not in model_to_dict(G)
+    with pytest.raises(ValueError, match="io_delay"):
+        model_from_dict({**model_to_dict(Gd), "io_delay": -1.0}, name="x")
 
 
 def test_stage_runner_statuses():

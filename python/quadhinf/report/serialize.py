@@ -16,7 +16,7 @@ from typing import Any
 import control as ct
 import numpy as np
 
-from quadhinf._lti import check_coefficients
+from quadhinf._lti import check_coefficients, io_delay
 
 
 def _roots(values) -> list[list[float]]:
@@ -48,6 +48,10 @@ def model_to_dict(model, **extra: Any) -> dict:
     out["order"] = int(len(ct.poles(model)))
     out["poles"] = _roots(ct.poles(model))
     out["zeros"] = _roots(ct.zeros(model))
+    delay = io_delay("model", model)
+    if delay > 0:
+        # an identified model's input delay (s): its rational part alone is another plant
+        out["io_delay"] = delay
     out.update(extra)
     return out
 
@@ -59,22 +63,30 @@ def model_from_dict(d: dict, *, name: str = "model"):
     dt = d.get("dt", 0.0)
     if dt is None or (isinstance(dt, float) and math.isnan(dt)):
         dt = True
+    delay = d.get("io_delay", 0.0)
+    if isinstance(delay, bool) or not (isinstance(delay, (int, float)) and math.isfinite(delay) and delay >= 0):
+        raise ValueError(f"{name}.io_delay must be a finite delay >= 0 (s), got {delay!r}")
     try:
         if d["kind"] == "tf":
             sys = ct.tf(np.asarray(d["num"], dtype=float), np.asarray(d["den"], dtype=float), dt)
             check_coefficients(name, sys)  # JSON's 1e400 reads as inf, on which control.ss never returns
-            return sys
-        if d["kind"] == "ss":
+        elif d["kind"] == "ss":
             mats = [np.atleast_2d(np.asarray(d[k], dtype=float)) for k in "ABCD"]
             for k, m in zip("ABCD", mats, strict=True):
                 if not np.all(np.isfinite(m)):
                     raise ValueError(f"{name}.{k} has a non-finite entry")
-            return ct.ss(*mats, dt)
+            sys = ct.ss(*mats, dt)
+        else:
+            sys = None
     except KeyError as exc:
         raise ValueError(f"{name}: missing field {exc}") from None
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name}: malformed model ({exc})") from None
-    raise ValueError(f"{name}: unknown kind {d['kind']!r} (expected 'tf' or 'ss')")
+    if sys is None:
+        raise ValueError(f"{name}: unknown kind {d['kind']!r} (expected 'tf' or 'ss')")
+    if delay:
+        sys.io_delay = float(delay)
+    return sys
 
 
 def write_models(path, models: dict, **extra: Any) -> pathlib.Path:
