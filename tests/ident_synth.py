@@ -41,3 +41,11 @@ def chirp_flight(G, *, noise: float = 0.02, seed: int = 0, axis: str = "pitch", 
     rng = np.random.default_rng(seed)
     y = y + noise * np.sqrt(np.mean(y**2)) * rng.standard_normal(y.size)
     return Experiment(t, r, y, axis=axis, name=f"synthetic seed={seed}")
+
+
+def with_delay(g, delay):
+    """A TransferFunction copy of ``g`` carrying the input delay ``delay`` (s) as ``io_delay``, as identified
+    models do."""
+    out = ct.tf(g.num, g.den)
+    out.io_delay = delay
+    return out

@@ -8,6 +8,7 @@ import sys
 import control as ct
 import numpy as np
 import pytest
+from ident_synth import with_delay
 from quadhinf.report.serialize import model_from_dict, model_to_dict, read_models, write_models
 from quadhinf.report.stages import StageRunner
 
@@ -151,8 +152,7 @@ def test_model_json_round_trip(tmp_path):
     with pytest.raises(TypeError, match="model"):
         model_to_dict("not a model")
     # an identified model's input delay survives the round trip (its rational part alone is another plant)
-    Gd = ct.tf(G.num, G.den)
-    Gd.io_delay = 0.021
+    Gd = with_delay(G, 0.021)
     back = read_models(write_models(tmp_path / "d.json", {"G": Gd, "K": K}))
     assert back["G"].io_delay == 0.021 and not hasattr(back["K"], "io_delay")
     assert "io_delay" not in model_to_dict(G)

@@ -4,7 +4,7 @@ noise, 500 Hz, the paper's chirps) from known truths with and without a pure del
 import control as ct
 import numpy as np
 import pytest
-from ident_synth import TRUTHS, chirp_flight
+from ident_synth import TRUTHS, chirp_flight, with_delay
 from quadhinf.experiment import Experiment
 from quadhinf.ident import FRF, compare, estimate_delay, estimate_frf, fit_tf, select_nominal
 
@@ -140,10 +140,8 @@ def test_compare_honours_the_models_delay():
     # the simulated output is the rational part's, delayed
     k = int(round(g.io_delay / e.dt))
     assert np.corrcoef(cmp.y_hat[k + 200:], rational.y_hat[200:cmp.y_hat.size - k])[0, 1] > 0.999
-    bad = ct.tf(g.num, g.den)
-    bad.io_delay = -0.01
     with pytest.raises(ValueError, match="io_delay"):
-        compare(bad, e)
+        compare(with_delay(g, -0.01), e)
 
 
 def test_design_and_simulation_refuse_a_delay_they_would_drop():

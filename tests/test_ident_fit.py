@@ -4,7 +4,7 @@
 import control as ct
 import numpy as np
 import pytest
-from ident_synth import TRUTHS, chirp_flight
+from ident_synth import TRUTHS, chirp_flight, with_delay
 from quadhinf.ident import (
     EVIDENCE_MARGIN,
     FRF,
@@ -129,12 +129,6 @@ def test_compare_scores_like_the_fit_table():
         qh.ident.compare(row["model"], e.output)
 
 
-def _with_delay(g, delay):
-    out = ct.tf(g.num, g.den)
-    out.io_delay = delay
-    return out
-
-
 def test_nominal_choice_compares_what_the_flights_predict_delays_included():
     # Three flights fitted in the delay's other basin: 60 ms of delay instead of a slow pole (each predicts
     # about what the plain fits predict over the band), two plain fits with the pole and no delay. By rational
@@ -144,8 +138,8 @@ def test_nominal_choice_compares_what_the_flights_predict_delays_included():
     s = ct.tf("s")
     g = 400 / ((s + 4) * (s**2 + 12 * s + 400))
     tau = 0.06
-    delayed = [_with_delay(g * k, tau) for k in (0.99, 1.0, 1.01)]
-    plain = [_with_delay(g * k / (1 + tau * s), 0.0) for k in (1.005, 0.995)]
+    delayed = [with_delay(g * k, tau) for k in (0.99, 1.0, 1.01)]
+    plain = [with_delay(g * k / (1 + tau * s), 0.0) for k in (1.005, 0.995)]
     models = delayed + plain
     w = np.logspace(-1, np.log10(5.0), 100)
     i, m = select_nominal(models, omega=w)

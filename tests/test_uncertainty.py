@@ -1,6 +1,7 @@
 import control as ct
 import numpy as np
 import pytest
+from ident_synth import with_delay
 from quadhinf import paper
 from quadhinf.uncertainty import cover, cover_result, profiles
 
@@ -32,30 +33,24 @@ def test_profiles_are_relative_errors():
     np.testing.assert_allclose(prof[2], _mag(d, OMEGA), rtol=1e-9)
 
 
-def _delayed(g, delay):
-    out = ct.tf(g.num, g.den)
-    out.io_delay = delay
-    return out
-
-
 def test_profiles_include_the_models_delays():
     # An identified model is its rational part and its io_delay together: two flights that differ only in
     # delay differ by |exp(-jw d) - 1|, and a delayed nominal is compared as delayed too.
-    prof = profiles([_delayed(G0, 0.02), _delayed(G0, 0.0)], G0, OMEGA)
+    prof = profiles([with_delay(G0, 0.02), with_delay(G0, 0.0)], G0, OMEGA)
     np.testing.assert_allclose(prof[0], np.abs(np.exp(-1j * OMEGA * 0.02) - 1.0), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(prof[1], 0.0, atol=1e-12)
-    same = profiles([_delayed(G0, 0.02)], _delayed(G0, 0.02), OMEGA)
+    same = profiles([with_delay(G0, 0.02)], with_delay(G0, 0.02), OMEGA)
     np.testing.assert_allclose(same, 0.0, atol=1e-12)
     # A state-space model keeps its delay through the conversion.
     ss = ct.ss(G0)
     ss.io_delay = 0.02
     np.testing.assert_allclose(profiles([ss], G0, OMEGA), prof[:1], rtol=1e-6, atol=1e-9)
     # The cover then holds the delay spread: above the band of the phase lag it reaches 2 near w = pi / d.
-    W = cover([_delayed(G0, 0.02), G0 * 1.05], G0, order=2, omega=np.logspace(-1, 2, 200))
+    W = cover([with_delay(G0, 0.02), G0 * 1.05], G0, order=2, omega=np.logspace(-1, 2, 200))
     assert _mag(W, np.array([100.0]))[0] >= np.abs(np.exp(-1j * 100.0 * 0.02) - 1.0)
     for bad in (-0.01, float("nan"), "x"):
         with pytest.raises(ValueError, match="io_delay"):
-            profiles([_delayed(G0, 0.0)], _delayed(G0, bad), OMEGA)
+            profiles([with_delay(G0, 0.0)], with_delay(G0, bad), OMEGA)
 
 
 def test_cover_recovers_a_known_weight():

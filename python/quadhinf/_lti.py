@@ -91,13 +91,26 @@ def check_coefficients(name: str, sys) -> None:
                                      f"leading denominator coefficient {den[nz[0]]:g}: rescale the model")
 
 
-def io_delay(name: str, sys) -> float:
-    """The input delay (s) ``sys`` carries as its ``io_delay`` attribute (0 without one; the identified models of
-    ``FitTable.best`` carry it), checked: a ValueError naming ``name`` unless it is finite and >= 0."""
-    d = getattr(sys, "io_delay", 0.0) or 0.0
+def checked_delay(name: str, d) -> float:
+    """``d`` as an input delay (s): a ValueError naming ``name`` (the model it belongs to) unless it is a finite
+    real >= 0."""
     if isinstance(d, bool) or not (isinstance(d, numbers.Real) and math.isfinite(d) and d >= 0):
         raise ValueError(f"{name}.io_delay must be a finite delay >= 0 (s), got {d!r}")
     return float(d)
+
+
+def io_delay(name: str, sys) -> float:
+    """The input delay (s) ``sys`` carries as its ``io_delay`` attribute (0 without one; the identified models of
+    ``FitTable.best`` carry it), checked (:func:`checked_delay`)."""
+    return checked_delay(name, getattr(sys, "io_delay", 0.0) or 0.0)
+
+
+def rational_part(sys):
+    """``sys`` without its input delay: a TransferFunction copy without ``io_delay``, or ``sys`` itself when it
+    has none."""
+    if not getattr(sys, "io_delay", 0.0):
+        return sys
+    return ct.tf(sys.num, sys.den)
 
 
 def as_ss(name: str, sys, *, siso: bool = True, time: str | None = None, balance: bool = True,

@@ -46,15 +46,14 @@ class CoverResult:
 
 
 def _tf(name: str, G) -> ct.TransferFunction:
-    # the profiles take each model's delay into its response (freqresp)
+    # the profiles take each model's delay into its response (freqresp); as_ss checks it
     ss = as_ss(name, G, delay="separate")
     if is_discrete(ss):
         raise ValueError(f"{name} is discrete (dt={ss.dt}); give continuous-time models")
-    delay = io_delay(name, G)
     if isinstance(G, ct.TransferFunction):
         return G
     out = ct.tf(ss)
-    out.io_delay = float(delay)
+    out.io_delay = io_delay(name, G)
     return out
 
 

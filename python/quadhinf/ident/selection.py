@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import control as ct
 import numpy as np
 
-from quadhinf._lti import check_coefficients, freqresp
+from quadhinf._lti import check_coefficients, freqresp, rational_part
 
 
 def _as_tf_list(models) -> list[ct.TransferFunction]:
@@ -78,11 +78,11 @@ def select_nominal(models, *, omega=None, cross_validation=None) -> tuple[int, c
         if cv.shape != (n, n):
             raise ValueError(f"cross_validation must have shape ({n}, {n}) for {n} models, got {cv.shape}")
         if n == 1:
-            return 0, _rational(models[0])
+            return 0, rational_part(models[0])
         off = np.where(np.eye(n, dtype=bool), np.nan, cv)
         score = np.nanmedian(np.where(np.isfinite(off), off, -np.inf), axis=1)
         i = int(np.argmax(score))
-        return i, _rational(models[i])
+        return i, rational_part(models[i])
     omega = default_grid(models) if omega is None else np.asarray(omega, float)
     if omega.ndim != 1 or omega.size == 0 or np.any(~np.isfinite(omega)) or np.any(omega <= 0):
         raise ValueError("omega must be a non-empty 1-D array of positive frequencies (rad/s)")
@@ -96,14 +96,8 @@ def select_nominal(models, *, omega=None, cross_validation=None) -> tuple[int, c
     med = median_response(models, omega)
     d = np.sqrt(np.mean(np.abs(r / med - 1.0) ** 2, axis=1))
     i = int(np.argmin(d))
-    return i, _rational(models[i])
+    return i, rational_part(models[i])
 
-
-def _rational(model):
-    """``model`` without its input delay (a copy; itself when it has none)."""
-    if not getattr(model, "io_delay", 0.0):
-        return model
-    return ct.tf(model.num, model.den)
 
 
 def near_cancellations(model: ct.TransferFunction, *, rtol: float = 0.2, atol: float = 0.2) -> list[dict]:

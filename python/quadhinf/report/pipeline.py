@@ -26,6 +26,7 @@ import numpy as np
 
 from quadhinf import analysis, datasets, design, fmu, ident, paper, runtime, sim
 from quadhinf import uncertainty as unc
+from quadhinf._lti import rational_part
 from quadhinf.design.hinf import loop_stack
 from quadhinf.report import loops
 from quadhinf.report.describe import describe_third_order, fastest_uncancelled_pole
@@ -570,7 +571,7 @@ def _campaign_pid(ar: AxisResult, tr: Track) -> None:
     # the nominal design's gains start the campaign search, so it can only do better on the campaign's objective
     # the flight models' rational parts: their delays (about 1 ms on the embedded campaign, 0.02 rad of phase at
     # the loops' crossover) are what the nominal design's cover W holds
-    flights = [ct.tf(g.num, g.den) for g in ar.best]
+    flights = [rational_part(g) for g in ar.best]
     campaign = design.hinfstruct(flights, "pid", Ws=tr.Ws, Wu=WU, x0=dict(nominal.gains), n_starts=4, seed=0)
     tr.extra["pid_campaign_design"] = campaign
     tr.numbers["pid_campaign_worst"] = _worst_nominal_performance(flights, ct.ss(campaign.controller), tr.Ws)

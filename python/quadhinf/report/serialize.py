@@ -16,7 +16,7 @@ from typing import Any
 import control as ct
 import numpy as np
 
-from quadhinf._lti import check_coefficients, io_delay
+from quadhinf._lti import check_coefficients, checked_delay, io_delay
 
 
 def _roots(values) -> list[list[float]]:
@@ -63,9 +63,7 @@ def model_from_dict(d: dict, *, name: str = "model"):
     dt = d.get("dt", 0.0)
     if dt is None or (isinstance(dt, float) and math.isnan(dt)):
         dt = True
-    delay = d.get("io_delay", 0.0)
-    if isinstance(delay, bool) or not (isinstance(delay, (int, float)) and math.isfinite(delay) and delay >= 0):
-        raise ValueError(f"{name}.io_delay must be a finite delay >= 0 (s), got {delay!r}")
+    delay = checked_delay(name, d.get("io_delay", 0.0))
     try:
         if d["kind"] == "tf":
             sys = ct.tf(np.asarray(d["num"], dtype=float), np.asarray(d["den"], dtype=float), dt)

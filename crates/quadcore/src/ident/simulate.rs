@@ -1056,8 +1056,7 @@ impl LagSums {
         for (l, s) in self.sums.iter_mut().enumerate() {
             *s += crate::linalg::dot4(cur, &self.buf[p - l..p - l + len]);
         }
-        let keep = self.buf.len() - p;
-        self.buf.copy_within(keep.., 0);
+        self.buf.copy_within(len.., 0);
         self.buf.truncate(p);
     }
 
