@@ -1102,6 +1102,25 @@ fn hold_corrected(v: &[f64], d: usize) -> Option<Vec<f64>> {
     Some(out)
 }
 
+/// Margin of the retry rule of [`lm_fit`]: a retry is evaluated once its step differs from the rejected one by
+/// a tenth of what could turn the rejection into a decrease.
+const SKIP_SAFETY: f64 = 10.0;
+
+/// |a - b| / |b| in the metric of the Gauss-Newton matrix's diagonal (`g`, m x m row-major).
+fn scaled_change(a: &[f64], b: &[f64], g: &[f64], m: usize) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for i in 0..m {
+        let d = g[i * m + i].max(1e-12);
+        num += d * (a[i] - b[i]).powi(2);
+        den += d * b[i] * b[i];
+    }
+    if den > 0.0 {
+        (num / den).sqrt()
+    } else {
+        f64::INFINITY
+    }
+}
+
 /// Accepted steps the stall criterion of [`OeOptions`] sums over.
 const STALL_STEPS: usize = 3;
 
@@ -1250,6 +1269,11 @@ fn lm_fit(
             break;
         }
         iterations = it + 1;
+        // The last evaluated rejected step of this iteration and how far (scaled) a retry must differ from it
+        // to be worth evaluating.
+        let mut rejected: Option<(Vec<f64>, f64)> = None;
+        // The boundary the last evaluated rejected step was clamped at.
+        let mut rejected_at: Option<f64> = None;
         loop {
             let mut lhs = g.clone();
             for i in 0..mr {
@@ -1263,6 +1287,7 @@ fn lm_fit(
                 continue;
             };
             let mut step = step;
+            let mut clamped_at = None;
             if prob.fit_delay {
                 // The delayed input interpolates linearly between samples, so the cost is smooth in the delay
                 // only within one sample; the Jacobian is that sample's. A step that would cross a whole-sample
@@ -1277,58 +1302,83 @@ fn lm_fit(
                 } else {
                     None
                 };
+                clamped_at = target;
                 if let Some(t) = target {
                     let scale = (t - s0) / ds;
                     step.iter_mut().for_each(|v| *v *= scale);
                     step[mr - 1] = t - s0;
                 }
             }
-            let cand: Vec<f64> = theta0.iter().zip(&step).map(|(t, d)| t + d).collect();
-            let mut q = pt.params.clone();
-            // The numerator the step implies, the candidate's least-squares one to first order: its
-            // evaluation then settles in one simulation.
-            let b = implied_numerator(g_full, &grad_full, mt, &keep, &step, np, &pt.params.b);
-            let full: Vec<f64> = cand[..np].iter().chain(&b).copied().collect();
-            q.set_from(&full);
-            let delay = if prob.fit_delay {
-                (cand[mr - 1] * dt).clamp(0.0, MAX_DELAY)
-            } else {
-                pt.delay
-            };
-            if let Some(c) = prob.evaluate(q, delay) {
-                if c.cost < pt.cost {
-                    // Decrease the Gauss-Newton model predicts for this damped step: h'g + mu h'Dh.
-                    let pred: f64 = (0..mr)
-                        .map(|i| step[i] * (grad[i] + mu * g[i * mr + i].max(1e-12) * step[i]))
-                        .sum();
-                    let rho = if pred > 0.0 {
-                        (pt.cost - c.cost) / pred
-                    } else {
-                        1.0
-                    };
-                    let gain = (pt.cost - c.cost) / variance;
-                    pt = c;
-                    mu = (mu * (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3))).max(1e-9);
-                    nu = 2.0;
-                    gains.push(gain);
-                    let span = opts.cost_steps.max(1);
-                    if gains.len() >= span
-                        && gains[gains.len() - span..].iter().sum::<f64>() < opts.cost_tol
-                    {
-                        // The covariance keeps the Gauss-Newton matrix of the previous iterate: the last
-                        // step moved the cost by a small fraction of one residual variance.
-                        converged = true;
-                        reason = "converged (relative cost criterion)".into();
-                        break 'outer;
+            // Decrease the Gauss-Newton model predicts for this damped step: h'g + mu h'Dh.
+            let pred: f64 = (0..mr)
+                .map(|i| step[i] * (grad[i] + mu * g[i * mr + i].max(1e-12) * step[i]))
+                .sum();
+            // A step too like the one just rejected to fare differently is not evaluated (only the damping
+            // grows): one within its scaled distance `tau`, or one the sample boundary clamps where it clamped
+            // the rejected one (the clamp holds the delay's move, which the rise of such a step mostly is;
+            // retries then wait until the damped step stays within the sample).
+            let similar = rejected
+                .as_ref()
+                .is_some_and(|(sr, tau)| scaled_change(&step, sr, &g, mr) < *tau)
+                || (clamped_at.is_some() && clamped_at == rejected_at);
+            if !similar {
+                let cand: Vec<f64> = theta0.iter().zip(&step).map(|(t, d)| t + d).collect();
+                let mut q = pt.params.clone();
+                // The numerator the step implies, the candidate's least-squares one to first order: its
+                // evaluation then settles in one simulation.
+                let b = implied_numerator(g_full, &grad_full, mt, &keep, &step, np, &pt.params.b);
+                let full: Vec<f64> = cand[..np].iter().chain(&b).copied().collect();
+                q.set_from(&full);
+                let delay = if prob.fit_delay {
+                    (cand[mr - 1] * dt).clamp(0.0, MAX_DELAY)
+                } else {
+                    pt.delay
+                };
+                let evaluated = prob.evaluate(q, delay);
+                if let Some(c) = evaluated {
+                    if c.cost < pt.cost {
+                        let rho = if pred > 0.0 {
+                            (pt.cost - c.cost) / pred
+                        } else {
+                            1.0
+                        };
+                        let gain = (pt.cost - c.cost) / variance;
+                        pt = c;
+                        mu = (mu * (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3))).max(1e-9);
+                        nu = 2.0;
+                        gains.push(gain);
+                        let span = opts.cost_steps.max(1);
+                        if gains.len() >= span
+                            && gains[gains.len() - span..].iter().sum::<f64>() < opts.cost_tol
+                        {
+                            // The covariance keeps the Gauss-Newton matrix of the previous iterate: the last
+                            // step moved the cost by a small fraction of one residual variance.
+                            converged = true;
+                            reason = "converged (relative cost criterion)".into();
+                            break 'outer;
+                        }
+                        if gains.len() >= STALL_STEPS
+                            && gains[gains.len() - STALL_STEPS..].iter().sum::<f64>()
+                                < opts.stall_tol
+                        {
+                            converged = true;
+                            reason =
+                                "converged (stalled: progress below the stall tolerance)".into();
+                            break 'outer;
+                        }
+                        break;
                     }
-                    if gains.len() >= STALL_STEPS
-                        && gains[gains.len() - STALL_STEPS..].iter().sum::<f64>() < opts.stall_tol
-                    {
-                        converged = true;
-                        reason = "converged (stalled: progress below the stall tolerance)".into();
-                        break 'outer;
-                    }
-                    break;
+                    // A retry whose step differs from this one by a scaled fraction d changes the cost by about
+                    // (rise + pred) d; it can only be kept where that exceeds the rise, so a retry nearer than
+                    // SKIP_SAFETY times that is not evaluated (the damping grows until the step has changed).
+                    let rise = c.cost - pt.cost;
+                    rejected = Some((
+                        step,
+                        rise / (SKIP_SAFETY * (rise + pred.max(0.0))).max(1e-300),
+                    ));
+                    rejected_at = clamped_at;
+                } else {
+                    rejected = None;
                 }
             }
             mu *= nu;
@@ -1755,6 +1805,17 @@ mod tests {
             dist(&b1),
             dist(&ls.params.b)
         );
+    }
+
+    #[test]
+    fn scaled_change_weighs_each_component_by_the_gauss_newton_diagonal() {
+        // diag(G) = (4, 1): a change of 1 in the first component counts twice one in the second.
+        let g = [4.0, 0.5, 0.5, 1.0];
+        let b = [1.0, 0.0];
+        assert!((scaled_change(&[2.0, 0.0], &b, &g, 2) - 1.0).abs() < 1e-15);
+        assert!((scaled_change(&[1.0, 1.0], &b, &g, 2) - 0.5).abs() < 1e-15);
+        assert_eq!(scaled_change(&b, &b, &g, 2), 0.0);
+        assert!(scaled_change(&b, &[0.0, 0.0], &g, 2).is_infinite());
     }
 
     #[test]
