@@ -240,15 +240,18 @@ def effective_samples(residual: np.ndarray) -> float:
     [1, N]. Reported in the rows' ``n_eff`` (how coloured the best model's residual is); the selection uses
     the whitened residuals of :func:`noise_model` instead (see :meth:`FitTable.best_rows`)."""
     e = np.asarray(residual, float)
-    n = e.size
-    if n < 4:
-        return float(n)
+    if e.size < 4:
+        return float(e.size)
+    return _effective_from(_autocovariance(e, int(np.sqrt(e.size))), e.size)
+
+
+def _effective_from(ac: np.ndarray, n: int) -> float:
+    """:func:`effective_samples` from the residual's autocovariance ``ac`` (lags 0..at least sqrt(N))."""
     m = int(np.sqrt(n))
-    ac = _autocovariance(e, m)
-    if not ac[0] > 0:
+    if n < 4 or not ac[0] > 0:
         return float(n)
     k = np.arange(1, m + 1)
-    tau = 1.0 + 2.0 * float(np.sum((1.0 - k / (m + 1.0)) * ac[1:] / ac[0]))
+    tau = 1.0 + 2.0 * float(np.sum((1.0 - k / (m + 1.0)) * ac[1:m + 1] / ac[0]))
     return float(min(n, max(1.0, n / max(tau, 1e-12))))
 
 
@@ -262,9 +265,13 @@ def noise_model(residual: np.ndarray, max_order: int = NOISE_MODEL_MAX_ORDER) ->
     0..min(``max_order``, sqrt(N)) with the lowest BIC N ln var(w) + p ln N; returned as the FIR coefficients
     [1, -c_1, .., -c_p] that turn e into w ([1.0] for white residuals)."""
     e = as_1d_finite("residual", residual)
-    n = e.size
-    top = min(int(max_order), int(np.sqrt(n)))
-    r = _autocovariance(e, max(top, 0)) / max(n, 1)
+    top = min(int(max_order), int(np.sqrt(e.size)))
+    return _whitening_from(_autocovariance(e, max(top, 0)), e.size, top)
+
+
+def _whitening_from(ac: np.ndarray, n: int, top: int) -> np.ndarray:
+    """:func:`noise_model` of order at most ``top`` from the residual's autocovariance ``ac`` (lags 0..top)."""
+    r = ac[:max(top, 0) + 1] / max(n, 1)
     if top < 1 or not r[0] > 0:
         return np.array([1.0])
     a, var = np.array([1.0]), float(r[0])
@@ -333,7 +340,11 @@ def _add_criteria(rows: list[dict], frfs: Sequence[FRF], delay_estimated: bool, 
         ref = _reference(item_rows) if kind == "time" else None
         e_ref = None if ref is None else _residual(ref, frfs[i].experiment, hold)
         if e_ref is not None:
-            n_eff, filt = effective_samples(e_ref), noise_model(e_ref)
+            # One autocovariance of the reference residual serves both (lags up to sqrt(N)).
+            e_ref = as_1d_finite("residual", e_ref)
+            top = min(NOISE_MODEL_MAX_ORDER, int(np.sqrt(e_ref.size)))
+            ac = _autocovariance(e_ref, max(int(np.sqrt(e_ref.size)), top))
+            n_eff, filt = _effective_from(ac, e_ref.size), _whitening_from(ac, e_ref.size, top)
             # every row's residual through the filter, from the lag products the batch kept of it (None: not
             # simulable)
             for r in item_rows:
