@@ -271,12 +271,14 @@ fn run_fixed<const N: usize>(m: &Sampled, u: &[f64], out: &mut [f64]) {
 
 /// Squared simulation error of a model of order N from rest, and the normal equations of the initial state
 /// (rows o_k = c phi^k of the free response, accumulated until they decay below 1e-10 of o_0) in the same
-/// pass: (sum e^2, O^T O row-major, O^T e).
+/// pass: (sum e^2, O^T O row-major, O^T e). With `whole` false the pass ends where the free response has
+/// decayed (the normal equations are complete there; the sum of squares is then the prefix's).
 fn sse_fixed<const N: usize>(
     m: &Sampled,
     u: &[f64],
     y: &[f64],
     initial: bool,
+    whole: bool,
 ) -> (f64, Vec<f64>, Vec<f64>) {
     let f = Fixed::<N>::new(m);
     let mut z = f.rest(u.first().copied().unwrap_or(0.0));
@@ -299,7 +301,7 @@ fn sse_fixed<const N: usize>(
             }
         }
     }
-    while k < len {
+    while whole && k < len {
         let e = y[k] - f.output(&z, u[k]);
         ee += e * e;
         z = f.step(&z, u[k]);
@@ -1155,16 +1157,20 @@ fn lags_fixed<const N: usize>(
     initial: bool,
     lags: usize,
 ) -> ResidualLags {
-    let (ee, ata, atb) = sse_fixed::<N>(m, u, y, initial);
+    // The initial state's normal equations need only the samples where the free response lives.
+    let (ee, ata, atb) = sse_fixed::<N>(m, u, y, initial, false);
     let x0 = (initial && ee.is_finite())
         .then(|| solve_initial(N, &ata, &atb))
-        .flatten();
+        .flatten()
+        // The state is kept where it lowers the sum of squares: by x0'(2 O'e - O'O x0), which the rest of
+        // the record does not change.
+        .filter(|x0| lowers_sse(x0, &ata, &atb));
     let f = Fixed::<N>::new(m);
     let pass = |x0: Option<&[f64]>| error_lags(f, u, y, x0, lags);
     match x0 {
         Some(x0) => {
             let r = pass(Some(&x0));
-            if r.sums[0].is_finite() && r.sums[0] < ee {
+            if r.sums[0].is_finite() {
                 r
             } else {
                 pass(None)
@@ -1172,6 +1178,22 @@ fn lags_fixed<const N: usize>(
         }
         None => pass(None),
     }
+}
+
+/// Whether the initial state `x0` lowers the sum of squares whose normal equations are (ata, atb) (n x n
+/// row-major, n): 2 x0'atb - x0'ata x0 > 0.
+fn lowers_sse(x0: &[f64], ata: &[f64], atb: &[f64]) -> bool {
+    let n = x0.len();
+    let mut lin = 0.0;
+    let mut quad = 0.0;
+    for i in 0..n {
+        lin += x0[i] * atb[i];
+        for j in 0..n {
+            quad += x0[i] * ata[i * n + j] * x0[j];
+        }
+    }
+    let drop = 2.0 * lin - quad;
+    drop.is_finite() && drop > 0.0
 }
 
 /// (sum of squares, count) of the residual `r` describes through the FIR `filt`, over the samples with a full
@@ -1258,12 +1280,12 @@ pub fn fit_percent(
             .zip(ud.iter())
             .map(|(a, b)| (a - m.ss.feedthrough() * b).powi(2))
             .sum(),
-        1 => sse_with_initial(n, sse_fixed::<1>(&m, &ud, y, initial), initial),
-        2 => sse_with_initial(n, sse_fixed::<2>(&m, &ud, y, initial), initial),
-        3 => sse_with_initial(n, sse_fixed::<3>(&m, &ud, y, initial), initial),
-        4 => sse_with_initial(n, sse_fixed::<4>(&m, &ud, y, initial), initial),
-        5 => sse_with_initial(n, sse_fixed::<5>(&m, &ud, y, initial), initial),
-        6 => sse_with_initial(n, sse_fixed::<6>(&m, &ud, y, initial), initial),
+        1 => sse_with_initial(n, sse_fixed::<1>(&m, &ud, y, initial, true), initial),
+        2 => sse_with_initial(n, sse_fixed::<2>(&m, &ud, y, initial, true), initial),
+        3 => sse_with_initial(n, sse_fixed::<3>(&m, &ud, y, initial, true), initial),
+        4 => sse_with_initial(n, sse_fixed::<4>(&m, &ud, y, initial, true), initial),
+        5 => sse_with_initial(n, sse_fixed::<5>(&m, &ud, y, initial, true), initial),
+        6 => sse_with_initial(n, sse_fixed::<6>(&m, &ud, y, initial, true), initial),
         _ => simulation_error(&m, &ud, y, initial)
             .iter()
             .map(|v| v * v)
