@@ -875,14 +875,7 @@ fn sse_with_initial(n: usize, (ee, ata, atb): (f64, Vec<f64>, Vec<f64>), initial
     let Some(x0) = solve_initial(n, &ata, &atb) else {
         return ee;
     };
-    let mut quad = 0.0;
-    let mut lin = 0.0;
-    for i in 0..n {
-        lin += x0[i] * atb[i];
-        for j in 0..n {
-            quad += x0[i] * ata[i * n + j] * x0[j];
-        }
-    }
+    let (lin, quad) = initial_terms(&x0, &ata, &atb);
     let e2 = ee - 2.0 * lin + quad;
     if e2.is_finite() && e2 < ee {
         e2.max(0.0)
@@ -1180,18 +1173,24 @@ fn lags_fixed<const N: usize>(
     }
 }
 
-/// Whether the initial state `x0` lowers the sum of squares whose normal equations are (ata, atb) (n x n
-/// row-major, n): 2 x0'atb - x0'ata x0 > 0.
-fn lowers_sse(x0: &[f64], ata: &[f64], atb: &[f64]) -> bool {
+/// The terms (x0'atb, x0'ata x0) by which the initial state `x0` changes a sum of squares whose normal
+/// equations are (ata, atb) (n x n row-major, n = x0's length): |e - O x0|^2 = |e|^2 - 2 x0'atb + x0'ata x0.
+fn initial_terms(x0: &[f64], ata: &[f64], atb: &[f64]) -> (f64, f64) {
     let n = x0.len();
-    let mut lin = 0.0;
     let mut quad = 0.0;
+    let mut lin = 0.0;
     for i in 0..n {
         lin += x0[i] * atb[i];
         for j in 0..n {
             quad += x0[i] * ata[i * n + j] * x0[j];
         }
     }
+    (lin, quad)
+}
+
+/// Whether the initial state `x0` lowers the sum of squares whose normal equations are (ata, atb).
+fn lowers_sse(x0: &[f64], ata: &[f64], atb: &[f64]) -> bool {
+    let (lin, quad) = initial_terms(x0, ata, atb);
     let drop = 2.0 * lin - quad;
     drop.is_finite() && drop > 0.0
 }
