@@ -587,11 +587,16 @@ pub fn output_variation(y: &[f64]) -> Result<f64> {
 /// variation `den_norm` ([`output_variation`]).
 pub fn percent_of(err2: f64, den_norm: f64) -> Result<f64> {
     if !err2.is_finite() {
-        return Err(crate::error::QuadError::Numerical(
-            "simulation diverged (non-finite output)".into(),
-        ));
+        return diverged();
     }
     Ok(100.0 * (1.0 - err2.max(0.0).sqrt() / den_norm.sqrt()))
+}
+
+/// The error of a simulation whose output is not finite.
+fn diverged<T>() -> Result<T> {
+    Err(QuadError::Numerical(
+        "simulation diverged (non-finite output)".into(),
+    ))
 }
 
 /// Least-squares solution of the initial-state normal equations (pseudo-inverse; None when it breaks down).
@@ -936,9 +941,7 @@ pub fn residual(
     let (m, ud) = checked_model(num, den, delay, u, y, dt, opts)?;
     let e = simulation_error(&m, &ud, y, opts.estimate_initial && m.order() > 0);
     if e.iter().any(|v| !v.is_finite()) {
-        return Err(crate::error::QuadError::Numerical(
-            "simulation diverged (non-finite output)".into(),
-        ));
+        return diverged();
     }
     Ok(e)
 }
@@ -1099,9 +1102,7 @@ pub fn residual_lags_of(
         },
     );
     if !r.sums[0].is_finite() {
-        return Err(QuadError::Numerical(
-            "simulation diverged (non-finite output)".into(),
-        ));
+        return diverged();
     }
     Ok(r)
 }
