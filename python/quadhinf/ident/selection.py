@@ -39,17 +39,16 @@ def default_grid(models: Sequence, n: int = 300) -> np.ndarray:
     return np.logspace(np.log10(min(mags)) - 1, np.log10(max(mags)) + 1, n)
 
 
-def _responses(models, omega, *, delays: bool = False) -> np.ndarray:
-    if delays:
-        return np.array([freqresp(m, omega) for m in models])
-    return np.array([np.asarray(m(1j * omega), dtype=complex).ravel() for m in models])
+def _responses(models, omega) -> np.ndarray:
+    """The models' responses at ``omega`` (rad/s), one row each, with their input delays (``io_delay``)."""
+    return np.array([freqresp(m, omega) for m in models])
 
 
 def median_response(models, omega) -> np.ndarray:
     """Frequency-wise median of the models' responses at ``omega`` (rad/s): median log-magnitude and median
     unwrapped phase (a complex median has no order; magnitude and phase do). Each response includes the
     model's input delay ``io_delay`` (s) when it has one: the median is of what the flights' models predict."""
-    r = _responses(_as_tf_list(models), np.asarray(omega, float), delays=True)
+    r = _responses(_as_tf_list(models), np.asarray(omega, float))
     logmag = np.median(np.log(np.abs(r)), axis=0)
     ph = np.unwrap(np.angle(r), axis=1)
     # Align every phase curve to the same branch at the first frequency before taking the median.
@@ -87,7 +86,7 @@ def select_nominal(models, *, omega=None, cross_validation=None) -> tuple[int, c
     if omega.ndim != 1 or omega.size == 0 or np.any(~np.isfinite(omega)) or np.any(omega <= 0):
         raise ValueError("omega must be a non-empty 1-D array of positive frequencies (rad/s)")
     with np.errstate(divide="ignore", invalid="ignore"):  # a pole on the grid is reported just below
-        r = _responses(models, omega)
+        r = _responses([rational_part(m) for m in models], omega)
     bad = np.flatnonzero(~np.all(np.isfinite(r) & (r != 0), axis=1))
     if bad.size:
         # a pole (or zero) on the grid has no distance to the median: never pick or weigh it silently
@@ -97,7 +96,6 @@ def select_nominal(models, *, omega=None, cross_validation=None) -> tuple[int, c
     d = np.sqrt(np.mean(np.abs(r / med - 1.0) ** 2, axis=1))
     i = int(np.argmin(d))
     return i, rational_part(models[i])
-
 
 
 def near_cancellations(model: ct.TransferFunction, *, rtol: float = 0.2, atol: float = 0.2) -> list[dict]:
