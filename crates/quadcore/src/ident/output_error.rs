@@ -1269,11 +1269,9 @@ fn lm_fit(
             break;
         }
         iterations = it + 1;
-        // The last evaluated rejected step of this iteration and how far (scaled) a retry must differ from it
-        // to be worth evaluating.
-        let mut rejected: Option<(Vec<f64>, f64)> = None;
-        // The boundary the last evaluated rejected step was clamped at.
-        let mut rejected_at: Option<f64> = None;
+        // The last evaluated rejected step of this iteration: the step, how far (scaled) a retry must differ
+        // from it to be worth evaluating, and the sample boundary it was clamped at.
+        let mut rejected: Option<(Vec<f64>, f64, Option<f64>)> = None;
         loop {
             let mut lhs = g.clone();
             for i in 0..mr {
@@ -1317,10 +1315,10 @@ fn lm_fit(
             // grows): one within its scaled distance `tau`, or one the sample boundary clamps where it clamped
             // the rejected one (the clamp holds the delay's move, which the rise of such a step mostly is;
             // retries then wait until the damped step stays within the sample).
-            let similar = rejected
-                .as_ref()
-                .is_some_and(|(sr, tau)| scaled_change(&step, sr, &g, mr) < *tau)
-                || (clamped_at.is_some() && clamped_at == rejected_at);
+            let similar = rejected.as_ref().is_some_and(|(sr, tau, at)| {
+                scaled_change(&step, sr, &g, mr) < *tau
+                    || (clamped_at.is_some() && clamped_at == *at)
+            });
             if !similar {
                 let cand: Vec<f64> = theta0.iter().zip(&step).map(|(t, d)| t + d).collect();
                 let mut q = pt.params.clone();
@@ -1334,8 +1332,7 @@ fn lm_fit(
                 } else {
                     pt.delay
                 };
-                let evaluated = prob.evaluate(q, delay);
-                if let Some(c) = evaluated {
+                if let Some(c) = prob.evaluate(q, delay) {
                     if c.cost < pt.cost {
                         let rho = if pred > 0.0 {
                             (pt.cost - c.cost) / pred
@@ -1375,8 +1372,8 @@ fn lm_fit(
                     rejected = Some((
                         step,
                         rise / (SKIP_SAFETY * (rise + pred.max(0.0))).max(1e-300),
+                        clamped_at,
                     ));
-                    rejected_at = clamped_at;
                 } else {
                     rejected = None;
                 }
